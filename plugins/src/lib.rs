@@ -1,0 +1,4 @@
+//! Contact laws of demcal, registered by name at link time.
+
+/// Referenced by the facade so that this crate (and its registrations) is linked.
+pub fn link() {}
