@@ -34,7 +34,7 @@ impl ContactSpec {
 }
 
 /// Forces and torques of one evaluated contact.
-#[derive(Clone, Copy, Debug, Default, PartialEq)]
+#[derive(Clone, Copy, Debug, Default, PartialEq, Serialize, Deserialize)]
 pub struct ContactOutput {
     /// Force on body i (j receives the opposite).
     pub force_i: Vec3,

@@ -1,0 +1,67 @@
+//! Checkpoints: the complete state (particles, contact history, walls with servo state, time,
+//! contact models by name with their parameters), written atomically; a restored run
+//! continues bit-identically to one never interrupted.
+
+use crate::error::{CoreError, Result};
+use crate::registry::Registry;
+use crate::simulation::{Simulation, State};
+use std::io::Write;
+use std::path::Path;
+
+const MAGIC: &[u8; 8] = b"DEMCALCK";
+/// Bumped whenever [`State`]'s layout changes.
+pub const CHECKPOINT_VERSION: u32 = 1;
+
+/// Writes `bytes` to `path` atomically (temporary file in the same folder, fsync, rename).
+pub fn write_atomic(path: &Path, bytes: &[u8]) -> Result<()> {
+    let dir = path.parent().filter(|d| !d.as_os_str().is_empty()).unwrap_or(Path::new("."));
+    std::fs::create_dir_all(dir).map_err(|e| CoreError::io(format!("creating {}", dir.display()), e))?;
+    let tmp = dir.join(format!(".{}.tmp{}", path.file_name().and_then(|n| n.to_str()).unwrap_or("out"), std::process::id()));
+    let mut f = std::fs::File::create(&tmp).map_err(|e| CoreError::io(format!("creating {}", tmp.display()), e))?;
+    f.write_all(bytes).map_err(|e| CoreError::io(format!("writing {}", tmp.display()), e))?;
+    f.sync_all().map_err(|e| CoreError::io(format!("syncing {}", tmp.display()), e))?;
+    drop(f);
+    std::fs::rename(&tmp, path).map_err(|e| CoreError::io(format!("renaming {} to {}", tmp.display(), path.display()), e))
+}
+
+/// The state as checkpoint bytes.
+pub fn to_bytes(state: &State) -> Result<Vec<u8>> {
+    let mut out = MAGIC.to_vec();
+    out.extend_from_slice(&CHECKPOINT_VERSION.to_le_bytes());
+    bincode::serialize_into(&mut out, state).map_err(|e| CoreError::Checkpoint(e.to_string()))?;
+    Ok(out)
+}
+
+/// A state from checkpoint bytes.
+pub fn from_bytes(bytes: &[u8]) -> Result<State> {
+    if bytes.len() < 12 || &bytes[..8] != MAGIC {
+        return Err(CoreError::Checkpoint("not a demcal checkpoint (bad magic)".into()));
+    }
+    let version = u32::from_le_bytes(bytes[8..12].try_into().unwrap());
+    if version != CHECKPOINT_VERSION {
+        return Err(CoreError::Checkpoint(format!("checkpoint format {version}, this demcal reads {CHECKPOINT_VERSION}; rerun with the demcal that wrote it")));
+    }
+    bincode::deserialize(&bytes[12..]).map_err(|e| CoreError::Checkpoint(format!("corrupt checkpoint: {e}")))
+}
+
+impl Simulation {
+    /// Writes a checkpoint of the current state (atomically) and remembers it as the last
+    /// good one, which a later blow-up error names.
+    pub fn save_checkpoint(&mut self, path: &Path) -> Result<()> {
+        self.check_health()?;
+        write_atomic(path, &to_bytes(&self.state)?)?;
+        self.last_checkpoint = Some(path.to_path_buf());
+        Ok(())
+    }
+
+    /// Restores a simulation from a checkpoint; contact models are rebuilt by name.
+    pub fn load_checkpoint(path: &Path, registry: &Registry) -> Result<Simulation> {
+        let bytes = std::fs::read(path).map_err(|e| CoreError::io(format!("reading checkpoint {}", path.display()), e))?;
+        Simulation::from_state(from_bytes(&bytes)?, registry)
+    }
+
+    /// An in-memory snapshot of the state (restart several runs from one state).
+    pub fn snapshot(&self) -> State {
+        self.state.clone()
+    }
+}

@@ -1,0 +1,743 @@
+//! The simulation: state, velocity-Verlet integration with a fixed time step, force
+//! evaluation through the composed contact models, blow-up detection.
+//!
+//! Forces are computed in parallel (rayon) into a buffer indexed by contact, then summed per
+//! particle in contact order through a compressed per-particle index, so the result does not
+//! depend on the thread count: runs with the same seed and config are bit-reproducible.
+
+use crate::contact::{ContactKinematics, ContactModel, ContactOutput, ContactSpec};
+use crate::domain::Domain;
+use crate::error::{CoreError, Result};
+use crate::material::MaterialTable;
+use crate::math::Vec3;
+use crate::neighbor::PairList;
+use crate::particles::Particles;
+use crate::registry::Registry;
+use crate::walls::{WallBody, WallMotion, WallPrimitive};
+use rayon::prelude::*;
+use serde::{Deserialize, Serialize};
+use std::path::PathBuf;
+use std::sync::Arc;
+
+/// Integration and search settings.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct Settings {
+    /// Fixed time step (s).
+    pub dt: f64,
+    /// Verlet skin (m).
+    pub skin: f64,
+    pub gravity: Vec3,
+    /// A contact whose overlap exceeds this fraction of the smaller radius stops the run.
+    pub max_overlap_fraction: f64,
+    /// Steps between blow-up checks.
+    pub check_every: u64,
+    /// Worker threads (0: rayon's default).
+    pub threads: usize,
+}
+
+impl Default for Settings {
+    fn default() -> Self {
+        Settings { dt: 1e-6, skin: 0.0, gravity: Vec3::new(0.0, 0.0, -9.81), max_overlap_fraction: 0.25, check_every: 100, threads: 1 }
+    }
+}
+
+/// Particle-wall candidate contacts with their history, sorted by (particle, primitive).
+#[derive(Clone, Debug, Default, Serialize, Deserialize)]
+pub struct WallContactList {
+    pub pairs: Vec<[u32; 2]>,
+    pub stride: usize,
+    pub history: Vec<f64>,
+    /// Per-particle CSR into `pairs` (contacts of one particle are contiguous).
+    pub offsets: Vec<u32>,
+}
+
+/// Everything a checkpoint stores.
+#[derive(Clone, Debug, Serialize, Deserialize)]
+pub struct State {
+    pub domain: Domain,
+    pub particles: Particles,
+    pub materials: MaterialTable,
+    /// The contact model of every material pair, row-major `n x n` (symmetric).
+    pub contact_specs: Vec<ContactSpec>,
+    pub bodies: Vec<WallBody>,
+    pub primitives: Vec<WallPrimitive>,
+    pub settings: Settings,
+    pub time: f64,
+    pub step: u64,
+    pub pairs: PairList,
+    pub wall_contacts: WallContactList,
+    /// Positions and wall displacements at the last neighbor build.
+    pub reference_positions: Vec<Vec3>,
+    pub reference_wall_displacements: Vec<Vec3>,
+    pub rebuilds: u64,
+    pub pair_outputs: Vec<Option<ContactOutput>>,
+    pub wall_outputs: Vec<Option<ContactOutput>>,
+    pub clumps: crate::clump::Clumps,
+}
+
+pub struct Simulation {
+    pub state: State,
+    models: Vec<Arc<ContactModel>>,
+    /// Per material pair: a gap beyond which no model acts (quick reject).
+    gap_bound: Vec<f64>,
+    pool: Arc<rayon::ThreadPool>,
+    /// The last checkpoint written by [`Simulation::save_checkpoint`] (kept on blow-up).
+    pub last_checkpoint: Option<PathBuf>,
+}
+
+impl Clone for Simulation {
+    fn clone(&self) -> Self {
+        Simulation { state: self.state.clone(), models: self.models.clone(), gap_bound: self.gap_bound.clone(), pool: self.pool.clone(), last_checkpoint: None }
+    }
+}
+
+fn make_pool(threads: usize) -> Result<Arc<rayon::ThreadPool>> {
+    rayon::ThreadPoolBuilder::new()
+        .num_threads(threads)
+        .build()
+        .map(Arc::new)
+        .map_err(|e| CoreError::config(format!("cannot start {threads} worker threads: {e}")))
+}
+
+impl Simulation {
+    /// A simulation from a complete state; models are built from their names by `registry`.
+    pub fn from_state(state: State, registry: &Registry) -> Result<Self> {
+        let n = state.materials.len();
+        if state.contact_specs.len() != n * n {
+            return Err(CoreError::config(format!("{} contact models for {} materials; expected {}", state.contact_specs.len(), n, n * n)));
+        }
+        let mut models: Vec<Arc<ContactModel>> = Vec::with_capacity(n * n);
+        for spec in &state.contact_specs {
+            // Share one model between identical specs.
+            if let Some(m) = models.iter().find(|m| m.spec() == spec) {
+                models.push(m.clone());
+            } else {
+                models.push(Arc::new(registry.build_contact(spec)?));
+            }
+        }
+        let pool = make_pool(state.settings.threads)?;
+        let mut sim = Simulation { state, models, gap_bound: Vec::new(), pool, last_checkpoint: None };
+        sim.update_gap_bounds();
+        Ok(sim)
+    }
+
+    fn update_gap_bounds(&mut self) {
+        let n = self.state.materials.len();
+        let r_max = self.state.particles.max_radius().max(1e-300);
+        self.gap_bound = (0..n * n).map(|k| self.models[k].max_gap(self.state.materials.pair(k / n, k % n), r_max)).collect();
+    }
+
+    /// The largest interaction gap of any model (what the neighbor search must reach).
+    pub fn max_gap(&self) -> f64 {
+        self.gap_bound.iter().cloned().fold(0.0, f64::max)
+    }
+
+    pub fn history_stride(&self) -> usize {
+        self.models.iter().map(|m| m.history_len()).max().unwrap_or(0).max(1)
+    }
+
+    pub fn set_threads(&mut self, threads: usize) -> Result<()> {
+        self.state.settings.threads = threads;
+        self.pool = make_pool(threads)?;
+        Ok(())
+    }
+
+    pub fn model(&self, mat_a: usize, mat_b: usize) -> &ContactModel {
+        &self.models[mat_a * self.state.materials.len() + mat_b]
+    }
+
+    pub fn particles(&self) -> &Particles {
+        &self.state.particles
+    }
+    pub fn particles_mut(&mut self) -> &mut Particles {
+        &mut self.state.particles
+    }
+    pub fn time(&self) -> f64 {
+        self.state.time
+    }
+    pub fn dt(&self) -> f64 {
+        self.state.settings.dt
+    }
+    pub fn step_count(&self) -> u64 {
+        self.state.step
+    }
+    pub fn body(&self, name: &str) -> Option<&WallBody> {
+        self.state.bodies.iter().find(|b| b.name == name)
+    }
+    pub fn body_index(&self, name: &str) -> Result<usize> {
+        self.state.bodies.iter().position(|b| b.name == name).ok_or_else(|| CoreError::UnknownName {
+            kind: "wall".into(),
+            name: name.into(),
+            known: self.state.bodies.iter().map(|b| b.name.clone()).collect(),
+        })
+    }
+    pub fn body_mut(&mut self, name: &str) -> Result<&mut WallBody> {
+        let i = self.body_index(name)?;
+        Ok(&mut self.state.bodies[i])
+    }
+
+    /// Sets how a wall body moves from now on.
+    pub fn set_motion(&mut self, name: &str, motion: WallMotion) -> Result<()> {
+        let b = self.body_mut(name)?;
+        b.velocity = match &motion {
+            WallMotion::Velocity(v) => *v,
+            WallMotion::Servo(_) => b.velocity,
+            WallMotion::Fixed => Vec3::zeros(),
+        };
+        b.motion = motion;
+        Ok(())
+    }
+
+    /// Forces a neighbor rebuild at the next step (after particles were added or moved).
+    pub fn invalidate_neighbors(&mut self) {
+        self.state.reference_positions.clear();
+    }
+
+    /// Adds particles after the start: call before stepping on; contact history is kept.
+    pub fn after_particles_changed(&mut self) {
+        let n = self.state.particles.len();
+        let p = &mut self.state.particles;
+        p.force.resize(n, Vec3::zeros());
+        p.torque.resize(n, Vec3::zeros());
+        self.update_gap_bounds();
+        self.invalidate_neighbors();
+    }
+
+    /// Removes particles (ids are renumbered and all contact history is dropped).
+    pub fn remove_particles(&mut self, keep: &[bool]) {
+        self.state.particles.retain(keep);
+        self.state.pairs = PairList::default();
+        self.state.wall_contacts = WallContactList::default();
+        self.state.pair_outputs.clear();
+        self.state.wall_outputs.clear();
+        self.after_particles_changed();
+    }
+
+    fn needs_rebuild(&self) -> bool {
+        let s = &self.state;
+        if s.reference_positions.len() != s.particles.len() || s.reference_wall_displacements.len() != s.bodies.len() {
+            return true;
+        }
+        let max_p = s
+            .particles
+            .position
+            .par_iter()
+            .zip(s.reference_positions.par_iter())
+            .map(|(p, r)| s.domain.minimum_image(p - r).norm_squared())
+            .reduce(|| 0.0, f64::max)
+            .sqrt();
+        let max_w = s.bodies.iter().zip(&s.reference_wall_displacements).map(|(b, r)| (b.displacement - r).norm()).fold(0.0, f64::max);
+        2.0 * max_p > s.settings.skin || max_p + max_w > s.settings.skin
+    }
+
+    fn rebuild(&mut self) {
+        let gap = self.max_gap();
+        let stride = self.history_stride();
+        let s = &mut self.state;
+        s.pairs.rebuild(&s.domain, &s.particles, gap, s.settings.skin, stride);
+        rebuild_wall_contacts(s, gap, stride);
+        s.reference_positions = s.particles.position.clone();
+        s.reference_wall_displacements = s.bodies.iter().map(|b| b.displacement).collect();
+        s.rebuilds += 1;
+    }
+
+    /// Advances one time step.
+    pub fn step(&mut self) -> Result<()> {
+        let pool = self.pool.clone();
+        pool.install(|| self.step_inner())
+    }
+
+    /// Advances `n` steps.
+    pub fn run_steps(&mut self, n: u64) -> Result<()> {
+        let pool = self.pool.clone();
+        pool.install(|| {
+            for _ in 0..n {
+                self.step_inner()?;
+            }
+            Ok(())
+        })
+    }
+
+    /// Advances by (at least) `duration` seconds, calling `observe` after every step.
+    pub fn run_for(&mut self, duration: f64, mut observe: impl FnMut(&Simulation)) -> Result<()> {
+        let steps = (duration / self.state.settings.dt).round().max(0.0) as u64;
+        for _ in 0..steps {
+            self.step()?;
+            observe(self);
+        }
+        Ok(())
+    }
+
+    fn step_inner(&mut self) -> Result<()> {
+        let dt = self.state.settings.dt;
+        if self.state.reference_positions.len() != self.state.particles.len() {
+            // First step (or particles changed): forces at the current positions. The history
+            // is restored so this evaluation does not advance the tangential springs twice.
+            self.rebuild();
+            let (h, w) = (self.state.pairs.history.clone(), self.state.wall_contacts.history.clone());
+            self.compute_forces();
+            self.state.pairs.history = h;
+            self.state.wall_contacts.history = w;
+        }
+        self.half_kick(dt);
+        self.drift(dt);
+        for b in &mut self.state.bodies {
+            b.displacement += b.velocity * dt;
+        }
+        if self.needs_rebuild() {
+            self.rebuild();
+        }
+        self.compute_forces();
+        self.half_kick(dt);
+        self.update_servos(dt);
+        self.state.time += dt;
+        self.state.step += 1;
+        if self.state.step % self.state.settings.check_every.max(1) == 0 {
+            self.check_health()?;
+        }
+        Ok(())
+    }
+
+    fn half_kick(&mut self, dt: f64) {
+        if !self.state.clumps.is_empty() {
+            crate::clump::half_kick(&mut self.state, dt);
+        }
+        let p = &mut self.state.particles;
+        let h = 0.5 * dt;
+        let clumps = &p.clump;
+        p.velocity
+            .par_iter_mut()
+            .zip(p.angular_velocity.par_iter_mut())
+            .zip(p.force.par_iter().zip(p.torque.par_iter()))
+            .zip(p.mass.par_iter().zip(p.inertia.par_iter()))
+            .zip(p.rotation_locked.par_iter().zip(p.fixed.par_iter()))
+            .zip(clumps.par_iter())
+            .for_each(|(((((v, w), (f, t)), (m, inertia)), (locked, fixed)), clump)| {
+                if *clump != crate::particles::NO_CLUMP {
+                    return;
+                }
+                if !*fixed {
+                    *v += f * (h / m);
+                }
+                if !*locked {
+                    *w += t * (h / inertia);
+                }
+            });
+    }
+
+    fn drift(&mut self, dt: f64) {
+        if !self.state.clumps.is_empty() {
+            crate::clump::drift(&mut self.state, dt);
+        }
+        let domain = self.state.domain;
+        let p = &mut self.state.particles;
+        p.position.par_iter_mut().zip(p.velocity.par_iter()).zip(p.fixed.par_iter()).zip(p.clump.par_iter()).for_each(|(((x, v), fixed), clump)| {
+            if *clump != crate::particles::NO_CLUMP || *fixed {
+                return;
+            }
+            *x = domain.wrap(*x + v * dt);
+        });
+    }
+
+    fn update_servos(&mut self, dt: f64) {
+        for b in &mut self.state.bodies {
+            if let WallMotion::Servo(servo) = &mut b.motion {
+                b.velocity = servo.update(&b.force, dt);
+            }
+        }
+    }
+
+    /// Kinematics of the pair contact `(i, j)`.
+    #[inline]
+    fn pair_kinematics(s: &State, i: usize, j: usize) -> (ContactKinematics, Vec3) {
+        let p = &s.particles;
+        let d = s.domain.minimum_image(p.position[i] - p.position[j]);
+        let dist = d.norm();
+        let n = if dist > 0.0 { d / dist } else { Vec3::z() };
+        let (ri, rj) = (p.radius[i], p.radius[j]);
+        let overlap = ri + rj - dist;
+        let (mi, mj) = (effective_mass(p, i), effective_mass(p, j));
+        let m_star = if mj.is_infinite() { mi } else if mi.is_infinite() { mj } else { mi * mj / (mi + mj) };
+        let lever_i = ri - 0.5 * overlap;
+        let lever_j = rj - 0.5 * overlap;
+        let (wi, wj) = (p.angular_velocity[i], p.angular_velocity[j]);
+        let v_rel = p.velocity[i] - p.velocity[j];
+        let v_n = v_rel.dot(&n);
+        let v_t = v_rel - n * v_n - (wi * lever_i + wj * lever_j).cross(&n);
+        (
+            ContactKinematics {
+                normal: n,
+                overlap,
+                r_star: ri * rj / (ri + rj),
+                m_star,
+                radius_i: ri,
+                radius_j: rj,
+                lever_i,
+                lever_j,
+                v_n,
+                v_t,
+                omega_i: wi,
+                omega_j: wj,
+                mass_i: mi,
+                mass_j: mj,
+                dt: s.settings.dt,
+            },
+            d,
+        )
+    }
+
+    /// Kinematics of the wall contact of particle `i` with primitive `k`; `None` if the
+    /// primitive does not see the particle (past a cylinder's open end).
+    #[inline]
+    fn wall_kinematics(s: &State, i: usize, k: usize) -> Option<(ContactKinematics, Vec3)> {
+        let p = &s.particles;
+        let prim = &s.primitives[k];
+        let body = &s.bodies[prim.body];
+        let origin = prim.origin + body.displacement;
+        let r = s.domain.minimum_image(p.position[i] - origin);
+        let sp = prim.shape.closest(&r)?;
+        let n = sp.normal;
+        let ri = p.radius[i];
+        let overlap = ri - sp.distance;
+        let lever_i = (ri - overlap).max(0.0);
+        let wi = p.angular_velocity[i];
+        let v_rel = p.velocity[i] - body.velocity;
+        let v_n = v_rel.dot(&n);
+        let v_t = v_rel - n * v_n - (wi * lever_i).cross(&n);
+        let mi = effective_mass(p, i);
+        let contact_point = origin + r - n * sp.distance;
+        Some((
+            ContactKinematics {
+                normal: n,
+                overlap,
+                r_star: ri,
+                m_star: mi,
+                radius_i: ri,
+                radius_j: f64::INFINITY,
+                lever_i,
+                lever_j: f64::INFINITY,
+                v_n,
+                v_t,
+                omega_i: wi,
+                omega_j: Vec3::zeros(),
+                mass_i: mi,
+                mass_j: f64::INFINITY,
+                dt: s.settings.dt,
+            },
+            contact_point,
+        ))
+    }
+
+    /// Evaluates every contact and sums forces and torques on particles and walls.
+    pub fn compute_forces(&mut self) {
+        let nmat = self.state.materials.len();
+        let models = &self.models;
+        let gap_bound = &self.gap_bound;
+        let s = &mut self.state;
+        // Pair contacts, in parallel, one output per listed pair.
+        let stride = s.pairs.stride.max(1);
+        if s.pairs.history.len() != s.pairs.pairs.len() * stride {
+            s.pairs.history.resize(s.pairs.pairs.len() * stride, 0.0);
+        }
+        let mut history = std::mem::take(&mut s.pairs.history);
+        let mut outputs = std::mem::take(&mut s.pair_outputs);
+        {
+            let st: &State = s;
+            st.pairs
+                .pairs
+                .par_iter()
+                .zip(history.par_chunks_mut(stride))
+                .map(|(pair, h)| {
+                    let (i, j) = (pair[0] as usize, pair[1] as usize);
+                    let (mi, mj) = (st.particles.material[i] as usize, st.particles.material[j] as usize);
+                    let k = mi * nmat + mj;
+                    let (kin, _) = Self::pair_kinematics(st, i, j);
+                    if kin.overlap < -gap_bound[k] {
+                        if h.iter().any(|x| *x != 0.0) {
+                            h.iter_mut().for_each(|x| *x = 0.0);
+                        }
+                        return None;
+                    }
+                    models[k].evaluate(&kin, st.materials.pair(mi, mj), h)
+                })
+                .collect_into_vec(&mut outputs);
+        }
+        s.pairs.history = history;
+        s.pair_outputs = outputs;
+
+        // Wall contacts.
+        let wstride = s.wall_contacts.stride.max(1);
+        let mut whistory = std::mem::take(&mut s.wall_contacts.history);
+        if whistory.len() != s.wall_contacts.pairs.len() * wstride {
+            whistory.resize(s.wall_contacts.pairs.len() * wstride, 0.0);
+        }
+        let mut woutputs = std::mem::take(&mut s.wall_outputs);
+        {
+            let st: &State = s;
+            st.wall_contacts
+                .pairs
+                .par_iter()
+                .zip(whistory.par_chunks_mut(wstride))
+                .map(|(pair, h)| {
+                    let (i, kprim) = (pair[0] as usize, pair[1] as usize);
+                    let prim = &st.primitives[kprim];
+                    if !st.bodies[prim.body].enabled {
+                        h.iter_mut().for_each(|x| *x = 0.0);
+                        return None;
+                    }
+                    let mi = st.particles.material[i] as usize;
+                    let mw = prim.material as usize;
+                    let k = mi * nmat + mw;
+                    let Some((kin, _)) = Self::wall_kinematics(st, i, kprim) else {
+                        h.iter_mut().for_each(|x| *x = 0.0);
+                        return None;
+                    };
+                    if kin.overlap < -gap_bound[k] {
+                        if h.iter().any(|x| *x != 0.0) {
+                            h.iter_mut().for_each(|x| *x = 0.0);
+                        }
+                        return None;
+                    }
+                    models[k].evaluate(&kin, st.materials.pair(mi, mw), h)
+                })
+                .collect_into_vec(&mut woutputs);
+        }
+        s.wall_contacts.history = whistory;
+        s.wall_outputs = woutputs;
+
+        // Per-particle sums in a fixed order.
+        let gravity = s.settings.gravity;
+        let (mut force, mut torque) = (std::mem::take(&mut s.particles.force), std::mem::take(&mut s.particles.torque));
+        {
+            let st: &State = s;
+            force.par_iter_mut().zip(torque.par_iter_mut()).enumerate().for_each(|(i, (f, t))| {
+                let mut fi = gravity * st.particles.mass[i];
+                let mut ti = Vec3::zeros();
+                let pl = &st.pairs;
+                if i + 1 < pl.offsets.len() {
+                    for &e in &pl.entries[pl.offsets[i] as usize..pl.offsets[i + 1] as usize] {
+                        if let Some(o) = &st.pair_outputs[(e >> 1) as usize] {
+                            if e & 1 == 0 {
+                                fi += o.force_i;
+                                ti += o.torque_i;
+                            } else {
+                                fi -= o.force_i;
+                                ti += o.torque_j;
+                            }
+                        }
+                    }
+                }
+                let wl = &st.wall_contacts;
+                if i + 1 < wl.offsets.len() {
+                    for c in wl.offsets[i] as usize..wl.offsets[i + 1] as usize {
+                        if let Some(o) = &st.wall_outputs[c] {
+                            fi += o.force_i;
+                            ti += o.torque_i;
+                        }
+                    }
+                }
+                *f = fi;
+                *t = ti;
+            });
+        }
+        s.particles.force = force;
+        s.particles.torque = torque;
+
+        // Wall body totals, sequentially in contact order.
+        for b in &mut s.bodies {
+            b.force = Vec3::zeros();
+            b.torque = Vec3::zeros();
+        }
+        for (c, pair) in s.wall_contacts.pairs.iter().enumerate() {
+            if let Some(o) = &s.wall_outputs[c] {
+                let (i, k) = (pair[0] as usize, pair[1] as usize);
+                let body = s.primitives[k].body;
+                let reference = s.primitives.iter().find(|p| p.body == body).map(|p| p.origin).unwrap_or_default() + s.bodies[body].displacement;
+                let n = Self::wall_kinematics(s, i, k).map(|(kin, cp)| (kin.normal, cp));
+                let b = &mut s.bodies[body];
+                b.force -= o.force_i;
+                if let Some((_, cp)) = n {
+                    b.torque += s.domain.minimum_image(cp - reference).cross(&(-o.force_i));
+                }
+            }
+        }
+        if !s.clumps.is_empty() {
+            crate::clump::gather_forces(s);
+        }
+    }
+
+    /// Stops the run with a named error on a non-finite value or an excessive overlap.
+    pub fn check_health(&self) -> Result<()> {
+        let s = &self.state;
+        let p = &s.particles;
+        let blow = |particle: usize, reason: String| CoreError::BlowUp { step: s.step, time: s.time, particle, reason, checkpoint: self.last_checkpoint.clone() };
+        for i in 0..p.len() {
+            let ok = p.position[i].iter().all(|x| x.is_finite()) && p.velocity[i].iter().all(|x| x.is_finite()) && p.angular_velocity[i].iter().all(|x| x.is_finite());
+            if !ok {
+                return Err(blow(i, "non-finite position or velocity".into()));
+            }
+        }
+        let limit = s.settings.max_overlap_fraction;
+        for (n, pair) in s.pairs.pairs.iter().enumerate() {
+            if s.pair_outputs.get(n).map(|o| o.is_some()).unwrap_or(false) {
+                let (i, j) = (pair[0] as usize, pair[1] as usize);
+                let d = s.domain.minimum_image(p.position[i] - p.position[j]).norm();
+                let overlap = p.radius[i] + p.radius[j] - d;
+                let r = p.radius[i].min(p.radius[j]);
+                if overlap > limit * r {
+                    return Err(blow(i, format!("overlap with particle {j} is {:.3} of its radius (limit {limit})", overlap / r)));
+                }
+            }
+        }
+        for (c, pair) in s.wall_contacts.pairs.iter().enumerate() {
+            if s.wall_outputs.get(c).map(|o| o.is_some()).unwrap_or(false) {
+                let i = pair[0] as usize;
+                if let Some((kin, _)) = Self::wall_kinematics(s, i, pair[1] as usize) {
+                    if kin.overlap > limit * p.radius[i] {
+                        let wall = &s.bodies[s.primitives[pair[1] as usize].body].name;
+                        return Err(blow(i, format!("overlap with wall `{wall}` is {:.3} of its radius (limit {limit})", kin.overlap / p.radius[i])));
+                    }
+                }
+            }
+        }
+        Ok(())
+    }
+
+    /// Kinetic energy, translational plus rotational (clump members count once, as their body).
+    pub fn kinetic_energy(&self) -> f64 {
+        let p = &self.state.particles;
+        let mut e: f64 = (0..p.len())
+            .filter(|&i| p.clump[i] == crate::particles::NO_CLUMP)
+            .map(|i| 0.5 * p.mass[i] * p.velocity[i].norm_squared() + if p.rotation_locked[i] { 0.0 } else { 0.5 * p.inertia[i] * p.angular_velocity[i].norm_squared() })
+            .sum();
+        e += self.state.clumps.kinetic_energy();
+        e
+    }
+
+    /// Elastic energy stored in all contacts (pairs and walls).
+    pub fn elastic_energy(&self) -> f64 {
+        let s = &self.state;
+        let nmat = s.materials.len();
+        let mut e = 0.0;
+        for (n, pair) in s.pairs.pairs.iter().enumerate() {
+            if s.pair_outputs.get(n).map(|o| o.is_some()).unwrap_or(false) {
+                let (i, j) = (pair[0] as usize, pair[1] as usize);
+                let (mi, mj) = (s.particles.material[i] as usize, s.particles.material[j] as usize);
+                let (kin, _) = Self::pair_kinematics(s, i, j);
+                let h = &s.pairs.history[n * s.pairs.stride.max(1)..(n + 1) * s.pairs.stride.max(1)];
+                e += self.models[mi * nmat + mj].elastic_energy(&kin, s.materials.pair(mi, mj), h);
+            }
+        }
+        for (c, pair) in s.wall_contacts.pairs.iter().enumerate() {
+            if s.wall_outputs.get(c).map(|o| o.is_some()).unwrap_or(false) {
+                let (i, k) = (pair[0] as usize, pair[1] as usize);
+                let (mi, mw) = (s.particles.material[i] as usize, s.primitives[k].material as usize);
+                if let Some((kin, _)) = Self::wall_kinematics(s, i, k) {
+                    let w = s.wall_contacts.stride.max(1);
+                    e += self.models[mi * nmat + mw].elastic_energy(&kin, s.materials.pair(mi, mw), &s.wall_contacts.history[c * w..(c + 1) * w]);
+                }
+            }
+        }
+        e
+    }
+
+    /// Active pair contacts and, per particle, the number of active contacts (pairs and walls).
+    pub fn contact_counts(&self) -> (usize, Vec<u32>) {
+        let s = &self.state;
+        let mut per = vec![0u32; s.particles.len()];
+        let mut active = 0;
+        for (n, pair) in s.pairs.pairs.iter().enumerate() {
+            if s.pair_outputs.get(n).map(|o| o.is_some()).unwrap_or(false) {
+                active += 1;
+                per[pair[0] as usize] += 1;
+                per[pair[1] as usize] += 1;
+            }
+        }
+        for (c, pair) in s.wall_contacts.pairs.iter().enumerate() {
+            if s.wall_outputs.get(c).map(|o| o.is_some()).unwrap_or(false) {
+                per[pair[0] as usize] += 1;
+            }
+        }
+        (active, per)
+    }
+
+    /// Each active pair contact: particle ids, branch vector `x_i - x_j` and force on i.
+    pub fn pair_contacts(&self) -> impl Iterator<Item = (usize, usize, Vec3, &ContactOutput)> + '_ {
+        let s = &self.state;
+        s.pairs.pairs.iter().zip(s.pair_outputs.iter()).filter_map(move |(pair, o)| {
+            o.as_ref().map(|o| {
+                let (i, j) = (pair[0] as usize, pair[1] as usize);
+                (i, j, s.domain.minimum_image(s.particles.position[i] - s.particles.position[j]), o)
+            })
+        })
+    }
+
+    /// The history of the pair `(i, j)` (for tests and diagnostics).
+    pub fn pair_history(&self, i: usize, j: usize) -> Option<&[f64]> {
+        self.state.pairs.history_of(i, j)
+    }
+
+    /// The contact model specs by material pair (for reports).
+    pub fn contact_specs(&self) -> &[ContactSpec] {
+        &self.state.contact_specs
+    }
+}
+
+#[inline]
+fn effective_mass(p: &Particles, i: usize) -> f64 {
+    if p.fixed[i] {
+        f64::INFINITY
+    } else {
+        p.mass[i]
+    }
+}
+
+fn rebuild_wall_contacts(s: &mut State, gap: f64, stride: usize) {
+    let reach = gap + s.settings.skin;
+    let prims = &s.primitives;
+    let bodies = &s.bodies;
+    let domain = s.domain;
+    let particles = &s.particles;
+    let per_particle: Vec<Vec<u32>> = (0..particles.len())
+        .into_par_iter()
+        .map(|i| {
+            let mut out = Vec::new();
+            if particles.fixed[i] {
+                return out;
+            }
+            for (k, prim) in prims.iter().enumerate() {
+                if !bodies[prim.body].enabled {
+                    continue;
+                }
+                let origin = prim.origin + bodies[prim.body].displacement;
+                let r = domain.minimum_image(particles.position[i] - origin);
+                if let Some(sp) = prim.shape.closest(&r) {
+                    if sp.distance - particles.radius[i] < reach {
+                        out.push(k as u32);
+                    }
+                }
+            }
+            out
+        })
+        .collect();
+    let old = std::mem::take(&mut s.wall_contacts);
+    let mut pairs = Vec::new();
+    let mut offsets = vec![0u32; particles.len() + 1];
+    for (i, ks) in per_particle.iter().enumerate() {
+        pairs.extend(ks.iter().map(|&k| [i as u32, k]));
+        offsets[i + 1] = pairs.len() as u32;
+    }
+    let mut history = vec![0.0; pairs.len() * stride];
+    if old.stride == stride {
+        let mut k = 0;
+        for (n, p) in pairs.iter().enumerate() {
+            while k < old.pairs.len() && old.pairs[k] < *p {
+                k += 1;
+            }
+            if k < old.pairs.len() && old.pairs[k] == *p {
+                history[n * stride..(n + 1) * stride].copy_from_slice(&old.history[k * stride..(k + 1) * stride]);
+            }
+        }
+    }
+    s.wall_contacts = WallContactList { pairs, stride, history, offsets };
+}

@@ -1,0 +1,21 @@
+//! Named compositions of parts.
+
+use demcal_core::registry::{PresetParts, Registration, StaticBuilder};
+
+inventory::submit! {
+    Registration {
+        name: "hertz_mindlin",
+        description: "Hertz-Mindlin (no slip) with Tsuji damping: hertz + tsuji + mindlin (EDEM's default)",
+        params: &[],
+        builder: StaticBuilder::Preset(PresetParts { normal: "hertz", damping: "tsuji", tangential: "mindlin", rolling: None }),
+    }
+}
+
+inventory::submit! {
+    Registration {
+        name: "linear_spring_dashpot",
+        description: "linear spring-dashpot: linear_spring + linear_viscous + linear_history",
+        params: &[],
+        builder: StaticBuilder::Preset(PresetParts { normal: "linear_spring", damping: "linear_viscous", tangential: "linear_history", rolling: None }),
+    }
+}

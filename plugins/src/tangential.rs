@@ -1,0 +1,106 @@
+//! Tangential springs with a Coulomb limit.
+
+use demcal_core::contact::{HistoryKind, TangentialInput, TangentialModel};
+use demcal_core::math::Vec3;
+use demcal_core::params::{ParamSpec, Params};
+use demcal_core::registry::{Registration, StaticBuilder};
+use demcal_core::Result;
+use std::sync::Arc;
+
+const SPRING: &[HistoryKind] = &[HistoryKind::TangentVector];
+
+/// A tangential spring-dashpot with stored displacement `delta_t` (kept in the tangent plane by
+/// the engine): `F_t = -S_t delta_t - eta_t v_t`, capped at the Coulomb limit. When capped, the
+/// stored spring is rescaled so that spring plus dashpot equal the limit (contact-models.md;
+/// Eq. 4.11 as printed caps the dashpot only).
+#[inline]
+fn spring_dashpot(input: &TangentialInput<'_>, stiffness: f64, history: &mut [f64]) -> Vec3 {
+    let kin = input.kin;
+    let mut delta = Vec3::new(history[0], history[1], history[2]) + kin.v_t * kin.dt;
+    if stiffness <= 0.0 {
+        history[..3].iter_mut().for_each(|h| *h = 0.0);
+        return Vec3::zeros();
+    }
+    let eta = input.damping.tangential_coefficient(kin, input.pair, input.normal, stiffness);
+    let mut force = -stiffness * delta - eta * kin.v_t;
+    let limit = input.coulomb_limit;
+    let magnitude = force.norm();
+    if magnitude > limit {
+        force *= if magnitude > 0.0 { limit / magnitude } else { 0.0 };
+        delta = -(force + eta * kin.v_t) / stiffness;
+    }
+    history[0] = delta.x;
+    history[1] = delta.y;
+    history[2] = delta.z;
+    force
+}
+
+/// Mindlin no-slip: `S_t = 8 G* a` (Eq. 4.10 with a = sqrt(R* delta) for Hertz; the contact
+/// radius of cohesive laws otherwise).
+#[derive(Debug, Default)]
+pub struct Mindlin;
+
+impl TangentialModel for Mindlin {
+    fn history_layout(&self) -> &[HistoryKind] {
+        SPRING
+    }
+    #[inline]
+    fn compute(&self, input: &TangentialInput<'_>, history: &mut [f64]) -> Vec3 {
+        spring_dashpot(input, 8.0 * input.pair.g_star * input.normal.contact_radius, history)
+    }
+    fn elastic_energy(&self, input: &TangentialInput<'_>, history: &[f64]) -> f64 {
+        let s = 8.0 * input.pair.g_star * input.normal.contact_radius;
+        0.5 * s * (history[0] * history[0] + history[1] * history[1] + history[2] * history[2])
+    }
+}
+
+/// Linear tangential spring `k_t = ratio k_n`.
+#[derive(Debug)]
+pub struct LinearHistory {
+    pub ratio: f64,
+}
+
+impl TangentialModel for LinearHistory {
+    fn history_layout(&self) -> &[HistoryKind] {
+        SPRING
+    }
+    #[inline]
+    fn compute(&self, input: &TangentialInput<'_>, history: &mut [f64]) -> Vec3 {
+        spring_dashpot(input, self.ratio * input.normal.stiffness, history)
+    }
+    fn elastic_energy(&self, input: &TangentialInput<'_>, history: &[f64]) -> f64 {
+        0.5 * self.ratio * input.normal.stiffness * (history[0] * history[0] + history[1] * history[1] + history[2] * history[2])
+    }
+}
+
+/// Frictionless.
+#[derive(Debug, Default)]
+pub struct NoTangential;
+
+impl TangentialModel for NoTangential {
+    fn compute(&self, _: &TangentialInput<'_>, _: &mut [f64]) -> Vec3 {
+        Vec3::zeros()
+    }
+}
+
+const LINEAR_PARAMS: &[ParamSpec] = &[ParamSpec::range("stiffness_ratio", "-", "tangential over normal stiffness k_t / k_n", 0.0, 10.0, false, true, Some(2.0 / 7.0))];
+
+fn build_mindlin(_: &Params) -> Result<Arc<dyn TangentialModel>> {
+    Ok(Arc::new(Mindlin))
+}
+fn build_linear(p: &Params) -> Result<Arc<dyn TangentialModel>> {
+    Ok(Arc::new(LinearHistory { ratio: p.number("stiffness_ratio") }))
+}
+fn build_none(_: &Params) -> Result<Arc<dyn TangentialModel>> {
+    Ok(Arc::new(NoTangential))
+}
+
+inventory::submit! {
+    Registration { name: "mindlin", description: "Mindlin no-slip tangential spring S_t = 8 G* a with Coulomb limit (Eq. 4.9-4.11)", params: &[], builder: StaticBuilder::Tangential(build_mindlin) }
+}
+inventory::submit! {
+    Registration { name: "linear_history", description: "linear tangential spring k_t = ratio k_n with Coulomb limit", params: LINEAR_PARAMS, builder: StaticBuilder::Tangential(build_linear) }
+}
+inventory::submit! {
+    Registration { name: "none", description: "frictionless (no tangential force)", params: &[], builder: StaticBuilder::Tangential(build_none) }
+}
