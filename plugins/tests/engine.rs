@@ -1,0 +1,221 @@
+//! Engine behaviour: energy conservation, periodic history, wall geometry, restart and
+//! thread-count determinism.
+
+mod common;
+use common::*;
+use demcal_core::domain::Domain;
+use demcal_core::insertion::{insert_random, seeded_rng, InsertSpec, Region, SizeDistribution};
+use demcal_core::math::Vec3;
+use demcal_core::scene::SceneBuilder;
+use demcal_core::simulation::Simulation;
+use demcal_core::timestep::hertz_contact_time;
+use demcal_core::walls::{Servo, WallBody, WallMotion, WallShape};
+use rand::Rng;
+
+const E_STAR: f64 = 1e7;
+const R: f64 = 1e-3;
+
+fn mass(r: f64) -> f64 {
+    1000.0 * 4.0 / 3.0 * std::f64::consts::PI * r.powi(3)
+}
+
+#[test]
+fn elastic_frictionless_gas_conserves_energy_without_drift() {
+    let reg = registry();
+    let l = 0.012;
+    let domain = Domain::new(Vec3::zeros(), Vec3::new(l, l, l), [true; 3]);
+    let vmax: f64 = 0.3;
+    // dt is a fiftieth of the Hertz contact time at twice the largest speed (head-on).
+    let tc = hertz_contact_time(mass(R) / 2.0, R / 2.0, E_STAR, 2.0 * vmax * 3f64.sqrt());
+    let spec = contact(&reg, "normal = \"hertz\"\ndamping = \"none\"\ntangential = \"none\"");
+    let mut sim = SceneBuilder::new(domain).material(material("m", E_STAR, 1.0, 0.0)).contact(spec).settings(settings(tc / 50.0, 2e-4, Vec3::zeros())).build(&reg).unwrap();
+    let mut rng = seeded_rng(7);
+    let spec = InsertSpec { region: Region::Box { lo: [0.0; 3], hi: [l; 3] }, sizes: SizeDistribution::Constant { diameter: 2.0 * R }, material: 0, rotation_locked: false, velocity: Vec3::zeros() };
+    let n = insert_random(&mut sim, &spec, 40, &mut rng, 1000).unwrap();
+    assert_eq!(n, 40);
+    for v in sim.particles_mut().velocity.iter_mut() {
+        *v = Vec3::new(rng.gen_range(-vmax..vmax), rng.gen_range(-vmax..vmax), rng.gen_range(-vmax..vmax));
+    }
+    sim.step().unwrap();
+    let e0 = sim.kinetic_energy() + sim.elastic_energy();
+    let mut worst = 0.0f64;
+    let (mut first, mut last) = (0.0, 0.0);
+    let steps = 100_000;
+    let mut contacts_seen = 0usize;
+    for k in 0..steps {
+        sim.step().unwrap();
+        if k % 10 == 0 {
+            let e = sim.kinetic_energy() + sim.elastic_energy();
+            worst = worst.max(((e - e0) / e0).abs());
+            if k < steps / 10 {
+                first += e;
+            }
+            if k >= steps - steps / 10 {
+                last += e;
+            }
+            contacts_seen += sim.contact_counts().0;
+        }
+    }
+    assert!(contacts_seen > 1000, "the gas must collide ({contacts_seen} contact samples)");
+    assert!(worst < 5e-4, "largest relative energy error {worst}");
+    // No drift: the mean over the last tenth equals the mean over the first tenth.
+    let drift = ((last - first) / first).abs();
+    assert!(drift < 1e-4, "energy drift {drift}");
+}
+
+/// A rotation-locked sphere pushed by gravity (along +x) onto a fixed one and set sliding
+/// sideways, either straddling the periodic x boundary or in the middle of the box: the
+/// tangential history and every force must agree.
+fn sheared_pair(straddle: bool) -> (Vec<f64>, u64) {
+    let reg = registry();
+    let l = 0.02;
+    let domain = Domain::new(Vec3::zeros(), Vec3::new(l, l, l), [true, true, true]);
+    let spec = contact(&reg, "type = \"hertz_mindlin\"");
+    let mut sim = SceneBuilder::new(domain).material(material("m", E_STAR, 0.5, 0.5)).contact(spec).settings(settings(1e-6, 1e-6, Vec3::new(9.81, 0.0, 0.0))).build(&reg).unwrap();
+    let cx = if straddle { 0.3 * R } else { 0.5 * l };
+    let overlap = 1e-6;
+    let a = domain.wrap(Vec3::new(cx - 2.0 * R + overlap, 0.01, 0.01));
+    let b = domain.wrap(Vec3::new(cx, 0.01, 0.01));
+    sphere(&mut sim, a, Vec3::new(0.0, 0.01, 0.0), R, true);
+    let ib = sphere(&mut sim, b, Vec3::zeros(), R, true);
+    sim.particles_mut().fixed[ib] = true;
+    sim.invalidate_neighbors();
+    let mut trace = Vec::new();
+    for _ in 0..4000 {
+        sim.step().unwrap();
+        let h = sim.pair_history(0, 1).expect("pair listed");
+        trace.extend_from_slice(&h[..3]);
+        trace.push(sim.particles().force[0].y);
+    }
+    (trace, sim.state.rebuilds)
+}
+
+#[test]
+fn contact_across_periodic_boundary_keeps_its_history() {
+    let (straddling, rebuilds) = sheared_pair(true);
+    let (centred, _) = sheared_pair(false);
+    assert!(rebuilds > 3, "the list must be rebuilt during the test ({rebuilds})");
+    let scale = centred.iter().fold(0.0f64, |m, x| m.max(x.abs()));
+    assert!(scale > 0.0);
+    let worst = straddling.iter().zip(&centred).map(|(a, b)| (a - b).abs()).fold(0.0, f64::max);
+    // Only the rounding of the wrapped coordinates differs.
+    assert!(worst < 1e-6 * scale, "histories differ by {worst} (scale {scale})");
+    // The spring built up while sliding, and the sphere came to a stop held by it.
+    let last = &centred[centred.len() - 4..];
+    assert!(last[1].abs() > 1e-9, "tangential spring at rest: {last:?}");
+}
+
+fn first_contact_force_direction(shape: WallShape, start: Vec3, velocity: Vec3) -> Vec3 {
+    let reg = registry();
+    let spec = contact(&reg, "type = \"hertz_mindlin\"");
+    let mut sim = SceneBuilder::new(open_box(0.1))
+        .material(material("m", E_STAR, 0.5, 0.0))
+        .contact(spec)
+        .settings(settings(1e-6, 1e-4, Vec3::zeros()))
+        .wall(WallBody::new("w", WallMotion::Fixed), vec![(shape, Vec3::zeros(), "m")])
+        .build(&reg)
+        .unwrap();
+    sphere(&mut sim, start, velocity, R, true);
+    for _ in 0..100_000 {
+        sim.step().unwrap();
+        let f = sim.particles().force[0];
+        if f.norm() > 0.0 {
+            return f.normalize();
+        }
+    }
+    panic!("no contact");
+}
+
+#[test]
+fn fin_edge_and_orifice_rim_push_along_the_closest_point_normal() {
+    // A fin (box) edge along y at x = 1 mm, z = 1 mm; the sphere approaches diagonally.
+    let fin = WallShape::Box { half: Vec3::new(1e-3, 5e-3, 1e-3) };
+    let diag = Vec3::new(1.0, 0.0, 1.0).normalize();
+    let start = Vec3::new(1e-3, 0.0, 1e-3) + diag * (R + 1e-5);
+    let n = first_contact_force_direction(fin, start, -diag * 0.1);
+    assert!((n - diag).norm() < 1e-6, "edge normal {n:?}");
+    // A corner.
+    let corner = Vec3::new(1.0, 1.0, 1.0).normalize();
+    let start = Vec3::new(1e-3, 5e-3, 1e-3) + corner * (R + 1e-5);
+    let n = first_contact_force_direction(WallShape::Box { half: Vec3::new(1e-3, 5e-3, 1e-3) }, start, -corner * 0.1);
+    assert!((n - corner).norm() < 1e-6, "corner normal {n:?}");
+    // An orifice rim (hole radius 2 mm) met by a sphere falling off-axis.
+    let plate = WallShape::OrificePlate { normal: Vec3::z(), hole_radius: 2e-3, outer_radius: 2e-2 };
+    let rim_dir = Vec3::new(-0.6, 0.0, 0.8);
+    let start = Vec3::new(2e-3, 0.0, 0.0) + rim_dir * (R + 1e-5);
+    let n = first_contact_force_direction(plate, start, -rim_dir * 0.1);
+    assert!((n - rim_dir).norm() < 1e-6, "rim normal {n:?}");
+}
+
+/// A frictional bed under gravity with a servo-held lid: rich state (history, servo).
+fn bed(threads: usize) -> Simulation {
+    let reg = registry();
+    let l = 0.01;
+    let domain = Domain::new(Vec3::zeros(), Vec3::new(l, l, 0.03), [true, true, false]);
+    let spec = contact(&reg, "type = \"hertz_mindlin\"");
+    let mut s = settings(4e-6, 2e-4, Vec3::new(0.0, 0.0, -9.81));
+    s.threads = threads;
+    let mut sim = SceneBuilder::new(domain)
+        .material(material("m", E_STAR, 0.5, 0.5))
+        .contact(spec)
+        .settings(s)
+        .wall(WallBody::new("floor", WallMotion::Fixed), vec![(WallShape::infinite_plane(Vec3::z()), Vec3::zeros(), "m")])
+        .wall(WallBody::new("lid", WallMotion::Servo(Servo::new(-Vec3::z(), 0.05, 0.5, 0.0, 0.2, 200))), vec![(WallShape::infinite_plane(-Vec3::z()), Vec3::new(0.0, 0.0, 0.025), "m")])
+        .build(&reg)
+        .unwrap();
+    let mut rng = seeded_rng(3);
+    let spec = InsertSpec {
+        region: Region::Box { lo: [0.0, 0.0, 0.0], hi: [l, l, 0.024] },
+        sizes: SizeDistribution::Normal { mean: 2e-3, std: 2e-4, truncate_sigmas: 2.0 },
+        material: 0,
+        rotation_locked: false,
+        velocity: Vec3::new(0.0, 0.0, -0.3),
+    };
+    insert_random(&mut sim, &spec, 120, &mut rng, 1000).unwrap();
+    sim
+}
+
+fn bits(sim: &Simulation) -> Vec<u64> {
+    let p = sim.particles();
+    p.position.iter().chain(&p.velocity).chain(&p.angular_velocity).flat_map(|v| v.iter().map(|x| x.to_bits()).collect::<Vec<_>>()).collect()
+}
+
+#[test]
+fn restart_from_checkpoint_is_bit_identical() {
+    let dir = std::env::temp_dir().join(format!("demcal-restart-{}", std::process::id()));
+    let path = dir.join("state.ckpt");
+    let mut a = bed(1);
+    a.run_steps(15000).unwrap();
+    a.save_checkpoint(&path).unwrap();
+    a.run_steps(3000).unwrap();
+    let mut b = Simulation::load_checkpoint(&path, &registry()).unwrap();
+    assert_eq!(b.step_count(), 15000);
+    b.run_steps(3000).unwrap();
+    assert!(a.contact_counts().0 > 50, "the bed must be in contact");
+    assert_eq!(bits(&a), bits(&b));
+    assert_eq!(a.body("lid").unwrap().displacement, b.body("lid").unwrap().displacement);
+    let _ = std::fs::remove_dir_all(dir);
+}
+
+#[test]
+fn one_and_two_threads_give_identical_trajectories() {
+    let mut a = bed(1);
+    let mut b = bed(2);
+    a.run_steps(15000).unwrap();
+    b.run_steps(15000).unwrap();
+    assert!(a.contact_counts().0 > 50);
+    assert_eq!(bits(&a), bits(&b));
+}
+
+#[test]
+fn blow_up_names_step_particle_and_cause() {
+    let reg = registry();
+    let spec = contact(&reg, "type = \"hertz_mindlin\"");
+    let mut s = settings(1e-3, 1e-4, Vec3::zeros());
+    s.check_every = 1;
+    let mut sim = SceneBuilder::new(open_box(0.1)).material(material("m", E_STAR, 0.5, 0.3)).contact(spec).settings(s).build(&reg).unwrap();
+    sphere(&mut sim, Vec3::new(-R, 0.0, 0.0), Vec3::new(1.0, 0.0, 0.0), R, false);
+    sphere(&mut sim, Vec3::new(R, 0.0, 0.0), Vec3::new(-1.0, 0.0, 0.0), R, false);
+    let err = sim.run_steps(100).unwrap_err().to_string();
+    assert!(err.contains("blew up at step") && err.contains("particle") && err.contains("time step"), "{err}");
+}
