@@ -1,6 +1,10 @@
 use clap::{Parser, Subcommand};
+use std::path::PathBuf;
 
 mod calibration_cli;
+mod locus_cli;
+mod plugins_cli;
+mod run;
 
 /// demcal: a DEM engine with plugin contact laws, virtual test rigs and a calibration toolkit.
 #[derive(Parser)]
@@ -12,13 +16,65 @@ struct Cli {
 
 #[derive(Subcommand)]
 enum Command {
+    /// Run a scene or a rig described in TOML (a rig config has a top-level `type = "..."`).
+    Run {
+        config: PathBuf,
+        /// Output folder (default: out/<config stem>).
+        #[arg(long)]
+        output: Option<PathBuf>,
+        /// Worker threads for the simulation.
+        #[arg(long)]
+        threads: Option<usize>,
+    },
+    /// The registry of contact laws, presets and rigs.
+    Plugins {
+        #[command(subcommand)]
+        command: PluginsCommand,
+    },
+    /// Ring shear yield loci from tester data.
+    Locus {
+        #[command(subcommand)]
+        command: LocusCommand,
+    },
     #[command(flatten)]
     Calibration(calibration_cli::CalibrationCommand),
+}
+
+#[derive(Subcommand)]
+enum LocusCommand {
+    /// Evaluate measured ring shear data (CSV, several pre-shear levels): phi_lin, cohesion,
+    /// f_c, sigma_1, ff_c with Jenike's class, phi_e, phi_sf, ff_rho.
+    Evaluate {
+        file: PathBuf,
+        /// Print a JSON list of levels with unit-carrying keys.
+        #[arg(long)]
+        json: bool,
+        /// Fit the locus through the pre-shear point too (the thesis's convention).
+        #[arg(long)]
+        with_preshear: bool,
+    },
+}
+
+#[derive(Subcommand)]
+enum PluginsCommand {
+    /// Print every registered plugin with its parameters, units and ranges.
+    List {
+        /// Machine-readable output.
+        #[arg(long)]
+        json: bool,
+    },
+}
+
+fn registry() -> Result<demcal_core::registry::Registry, String> {
+    demcal::builtin_registry().map_err(|e| e.to_string())
 }
 
 fn main() {
     let cli = Cli::parse();
     let result = match cli.command {
+        Command::Run { config, output, threads } => registry().and_then(|r| run::run(&config, output, threads, &r)),
+        Command::Plugins { command: PluginsCommand::List { json } } => registry().map(|r| print!("{}", plugins_cli::list(&r, json))),
+        Command::Locus { command: LocusCommand::Evaluate { file, json, with_preshear } } => locus_cli::evaluate(&file, json, with_preshear).map(|s| print!("{s}")),
         Command::Calibration(cmd) => calibration_cli::run(cmd),
     };
     if let Err(e) = result {

@@ -205,6 +205,9 @@ impl Simulation {
 
     /// Removes particles (ids are renumbered and all contact history is dropped).
     pub fn remove_particles(&mut self, keep: &[bool]) {
+        // A clump goes as a whole when any of its spheres goes.
+        let keep = &crate::clump::whole_clumps(&self.state, keep);
+        crate::clump::renumber(&mut self.state, keep);
         self.state.particles.retain(keep);
         self.state.pairs = PairList::default();
         self.state.wall_contacts = WallContactList::default();
@@ -441,26 +444,26 @@ impl Simulation {
         }
         let mut history = std::mem::take(&mut s.pairs.history);
         let mut outputs = std::mem::take(&mut s.pair_outputs);
+        outputs.resize(s.pairs.pairs.len(), None);
         {
             let st: &State = s;
-            st.pairs
-                .pairs
-                .par_iter()
-                .zip(history.par_chunks_mut(stride))
-                .map(|(pair, h)| {
-                    let (i, j) = (pair[0] as usize, pair[1] as usize);
-                    let (mi, mj) = (st.particles.material[i] as usize, st.particles.material[j] as usize);
-                    let k = mi * nmat + mj;
-                    let (kin, _) = Self::pair_kinematics(st, i, j);
-                    if kin.overlap < -gap_bound[k] {
-                        if h.iter().any(|x| *x != 0.0) {
-                            h.iter_mut().for_each(|x| *x = 0.0);
-                        }
-                        return None;
+            let p = &st.particles;
+            st.pairs.pairs.par_iter().zip(history.par_chunks_mut(stride)).zip(outputs.par_iter_mut()).with_min_len(512).for_each(|((pair, h), out)| {
+                let (i, j) = (pair[0] as usize, pair[1] as usize);
+                let (mi, mj) = (p.material[i] as usize, p.material[j] as usize);
+                let k = mi * nmat + mj;
+                // Cheap reject on the distance before the full kinematics.
+                let reach = p.radius[i] + p.radius[j] + gap_bound[k];
+                if st.domain.minimum_image(p.position[i] - p.position[j]).norm_squared() > reach * reach {
+                    if h.iter().any(|x| *x != 0.0) {
+                        h.iter_mut().for_each(|x| *x = 0.0);
                     }
-                    models[k].evaluate(&kin, st.materials.pair(mi, mj), h)
-                })
-                .collect_into_vec(&mut outputs);
+                    *out = None;
+                    return;
+                }
+                let (kin, _) = Self::pair_kinematics(st, i, j);
+                *out = models[k].evaluate(&kin, st.materials.pair(mi, mj), h);
+            });
         }
         s.pairs.history = history;
         s.pair_outputs = outputs;

@@ -1,0 +1,67 @@
+//! Bad input gets an error that names the problem (and the line of the config).
+
+use std::path::PathBuf;
+use std::process::Command;
+
+fn example() -> String {
+    std::fs::read_to_string(concat!(env!("CARGO_MANIFEST_DIR"), "/examples/settle.toml")).unwrap()
+}
+
+fn run_config(name: &str, text: &str) -> (bool, String) {
+    let dir = std::env::temp_dir().join(format!("demcal-cli-errors-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let path: PathBuf = dir.join(format!("{name}.toml"));
+    std::fs::write(&path, text).unwrap();
+    let out = Command::new(env!("CARGO_BIN_EXE_demcal")).arg("run").arg(&path).arg("--output").arg(dir.join(name)).output().unwrap();
+    (out.status.success(), String::from_utf8_lossy(&out.stderr).to_string())
+}
+
+#[test]
+fn unknown_law_name_lists_the_registered_ones_and_the_line() {
+    let (ok, err) = run_config("unknown", &example().replace("type = \"hertz_mindlin\"", "type = \"hertz_mindlin\"\nnormal = \"hertzz\""));
+    assert!(!ok);
+    assert!(err.contains("unknown normal law `hertzz`") && err.contains("hertz, linear_spring") && err.contains("line "), "{err}");
+    let (ok, err) = run_config("unknown-preset", &example().replace("type = \"hertz_mindlin\"", "type = \"hertz_mindlinn\""));
+    assert!(!ok && err.contains("unknown contact model `hertz_mindlinn`") && err.contains("hertz_mindlin"), "{err}");
+}
+
+#[test]
+fn negative_modulus_is_refused_naming_the_parameter() {
+    let (ok, err) = run_config("modulus", &example().replace("youngs_modulus_pa = 1.82e7", "youngs_modulus_pa = -1.82e7"));
+    assert!(!ok && err.contains("material `glass`") && err.contains("youngs_modulus_pa"), "{err}");
+}
+
+#[test]
+fn restitution_outside_the_unit_interval_is_refused() {
+    for bad in ["0.0", "1.2"] {
+        let (ok, err) = run_config("restitution", &example().replacen("restitution = 0.6", &format!("restitution = {bad}"), 1));
+        assert!(!ok && err.contains("restitution") && err.contains("(0, 1]"), "{bad}: {err}");
+    }
+}
+
+#[test]
+fn missing_parameter_is_named_with_its_range() {
+    let text = example().replace("type = \"hertz_mindlin\"", "type = \"linear_spring_dashpot\"");
+    let (ok, err) = run_config("missing", &text);
+    assert!(!ok && err.contains("missing parameter `stiffness_n_m`") && err.contains("N/m"), "{err}");
+    let (ok, err) = run_config("missing-material-key", &example().replacen("poisson_ratio = 0.3\n", "", 1));
+    assert!(!ok && err.contains("poisson_ratio") && err.contains("line"), "{err}");
+}
+
+#[test]
+fn malformed_toml_points_at_the_line() {
+    let text = example().replace("duration_s = 0.15", "duration_s = = 0.15");
+    let (ok, err) = run_config("malformed", &text);
+    assert!(!ok && err.contains("line 4"), "{err}");
+}
+
+#[test]
+fn registry_has_every_builtin_name() {
+    let out = Command::new(env!("CARGO_BIN_EXE_demcal")).args(["plugins", "list", "--json"]).output().unwrap();
+    assert!(out.status.success());
+    let list: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    let names: Vec<&str> = list.as_array().unwrap().iter().map(|e| e["name"].as_str().unwrap()).collect();
+    for n in ["hertz", "linear_spring", "tsuji", "linear_viscous", "mindlin", "linear_history", "hertz_mindlin", "linear_spring_dashpot"] {
+        assert!(names.contains(&n), "{n} missing from {names:?}");
+    }
+}
