@@ -1,13 +1,508 @@
-//! `demcal doe`, `demcal campaign ...`, `demcal calibrate`.
+//! `demcal doe`, `demcal campaign plan|run|run-case|status|collect|analyze`, `demcal calibrate`.
 
-#[derive(clap::Subcommand)]
+use clap::{Args, Subcommand};
+use demcal::calibration as cal;
+use std::path::{Path, PathBuf};
+
+/// The bundled design of the thesis, Table 5.4.
+const THESIS_DESIGN: &str = include_str!("../examples/calibration/thesis-table-5.4.toml");
+
+#[derive(Subcommand)]
 pub enum CalibrationCommand {
-    /// Print a design of experiments.
-    Doe,
+    /// Print (and optionally write as CSV) a design of experiments.
+    Doe(DoeArgs),
+    /// Plan, run, inspect, collect and analyze a campaign of rig runs.
+    Campaign {
+        #[command(subcommand)]
+        cmd: CampaignCommand,
+    },
+    /// Calibrate a measured material against a campaign's response models (thesis 6.3).
+    Calibrate(CalibrateArgs),
+}
+
+#[derive(Args)]
+pub struct DoeArgs {
+    /// A design file (`schema = "demcal-design/1"`); without it, the thesis's Table 5.4.
+    pub design: Option<PathBuf>,
+    /// Also write the cases as CSV here.
+    #[arg(long)]
+    pub csv: Option<PathBuf>,
+}
+
+#[derive(Subcommand)]
+pub enum CampaignCommand {
+    /// Write a campaign directory's plan from a campaign config.
+    Plan {
+        /// The campaign config (`schema = "demcal-campaign/1"`).
+        config: PathBuf,
+        /// The campaign directory.
+        #[arg(long)]
+        dir: PathBuf,
+        /// Replace a different existing plan (deletes its results).
+        #[arg(long)]
+        force: bool,
+    },
+    /// Run every case without a result, in parallel; restartable.
+    Run {
+        dir: PathBuf,
+        /// Cases run at once (default: the number of cores).
+        #[arg(long)]
+        jobs: Option<usize>,
+        /// Rerun cases recorded as failed.
+        #[arg(long)]
+        retry_failed: bool,
+        /// No progress bar.
+        #[arg(long)]
+        quiet: bool,
+    },
+    /// Run one case by index (idempotent: skipped when its result exists), e.g. as a Slurm array task.
+    RunCase {
+        dir: PathBuf,
+        /// The case index; defaults to $SLURM_ARRAY_TASK_ID.
+        index: Option<usize>,
+        /// Rerun even when a result exists.
+        #[arg(long)]
+        force: bool,
+    },
+    /// Count completed, failed and pending cases.
+    Status { dir: PathBuf },
+    /// Gather every result into DIR/results.csv.
+    Collect { dir: PathBuf },
+    /// Factorial analysis of the responses: ANOVA, Pareto, selected terms, models, plots.
+    Analyze {
+        dir: PathBuf,
+        /// Responses to analyze (default: all the plan collects).
+        #[arg(long)]
+        response: Vec<String>,
+        #[arg(long, default_value_t = 0.05)]
+        alpha: f64,
+        /// Holm-correct the term p-values.
+        #[arg(long)]
+        holm: bool,
+        /// Where plots go (default DIR/analysis).
+        #[arg(long)]
+        out: Option<PathBuf>,
+    },
+}
+
+#[derive(Args)]
+pub struct CalibrateArgs {
+    /// The campaign directory whose results give the response models.
+    #[arg(long)]
+    pub campaign: PathBuf,
+    /// Measured powders (`schema = "measured-powders/1"`).
+    #[arg(long)]
+    pub measured: PathBuf,
+    /// The material to calibrate.
+    #[arg(long)]
+    pub material: String,
+    /// Run the rig at the calibrated values and compare with the measurements.
+    #[arg(long)]
+    pub verify: bool,
+    /// Interpolate the calibrated values at these sigma_end (kPa), comma separated.
+    #[arg(long, value_delimiter = ',')]
+    pub interpolate_kpa: Vec<f64>,
+    /// Where the report and plots go (default CAMPAIGN/calibration-MATERIAL).
+    #[arg(long)]
+    pub out: Option<PathBuf>,
+}
+
+fn e2s<E: std::fmt::Display>(e: E) -> String {
+    e.to_string()
 }
 
 pub fn run(cmd: CalibrationCommand) -> Result<(), String> {
     match cmd {
-        CalibrationCommand::Doe => Err("not yet".into()),
+        CalibrationCommand::Doe(a) => doe(a),
+        CalibrationCommand::Campaign { cmd } => campaign(cmd),
+        CalibrationCommand::Calibrate(a) => calibrate(a),
     }
+}
+
+fn doe(a: DoeArgs) -> Result<(), String> {
+    let (text, origin) = match &a.design {
+        Some(p) => (
+            std::fs::read_to_string(p).map_err(|e| format!("reading {}: {e}", p.display()))?,
+            p.display().to_string(),
+        ),
+        None => (
+            THESIS_DESIGN.to_string(),
+            "thesis Table 5.4 (bundled)".to_string(),
+        ),
+    };
+    let spec = cal::design::DesignSpec::parse(&text, &origin).map_err(e2s)?;
+    let d = spec.build().map_err(e2s)?;
+    println!("design: {origin} ({}, {} cases)", spec.kind, d.cases.len());
+    let mut csv = String::from("index,kind,replicate");
+    print!("{:>5} {:>9}", "case", "kind");
+    for f in &d.factors {
+        print!(" {:>12}", f.name);
+        csv += &format!(",{}", f.name);
+    }
+    println!();
+    csv.push('\n');
+    for c in &d.cases {
+        let kind = format!("{:?}", c.kind).to_lowercase();
+        print!("{:>5} {:>9}", c.index, kind);
+        csv += &format!("{},{kind},{}", c.index, c.replicate);
+        for v in &c.values {
+            print!(" {:>12.4e}", v);
+            csv += &format!(",{v:e}");
+        }
+        println!();
+        csv.push('\n');
+    }
+    if let Some(p) = a.csv {
+        cal::campaign::write_atomic(&p, csv.as_bytes()).map_err(e2s)?;
+        println!("wrote {}", p.display());
+    }
+    Ok(())
+}
+
+fn registry() -> Result<demcal::core::registry::Registry, String> {
+    demcal::builtin_registry().map_err(e2s)
+}
+
+fn open(dir: &Path) -> Result<cal::campaign::Campaign, String> {
+    cal::campaign::Campaign::open(dir).map_err(e2s)
+}
+
+fn campaign(cmd: CampaignCommand) -> Result<(), String> {
+    match cmd {
+        CampaignCommand::Plan { config, dir, force } => {
+            let reg = registry()?;
+            let plan = cal::campaign::Campaign::plan_from_config(&config, &reg).map_err(e2s)?;
+            let c = cal::campaign::Campaign::create(&dir, &plan, force).map_err(e2s)?;
+            println!(
+                "planned {} cases of `{}` in {} (factors: {}; responses: {})",
+                c.plan.design.cases.len(),
+                c.plan.name,
+                dir.display(),
+                c.plan.design.factor_names().join(", "),
+                c.plan.responses.join(", ")
+            );
+            Ok(())
+        }
+        CampaignCommand::Run {
+            dir,
+            jobs,
+            retry_failed,
+            quiet,
+        } => {
+            let reg = registry()?;
+            let c = open(&dir)?;
+            let s = c
+                .run(
+                    &reg,
+                    &cal::campaign::RunOptions {
+                        jobs,
+                        retry_failed,
+                        progress: !quiet,
+                    },
+                )
+                .map_err(e2s)?;
+            println!(
+                "ran {} cases ({} failed), skipped {} already done",
+                s.ran, s.failed, s.skipped
+            );
+            print_status(&c)
+        }
+        CampaignCommand::RunCase { dir, index, force } => {
+            let index = match index {
+                Some(i) => i,
+                None => std::env::var("SLURM_ARRAY_TASK_ID")
+                    .ok()
+                    .and_then(|v| v.parse().ok())
+                    .ok_or("give the case index, or run inside a Slurm array task (SLURM_ARRAY_TASK_ID)")?,
+            };
+            let reg = registry()?;
+            let c = open(&dir)?;
+            match c.run_case(&reg, index, force).map_err(e2s)? {
+                cal::campaign::CaseOutcome::Skipped => println!(
+                    "case {index}: already done ({})",
+                    c.case_path(index).display()
+                ),
+                cal::campaign::CaseOutcome::Ran(r) => match &r.error {
+                    None => println!("case {index}: ok in {:.3} s", r.elapsed_s),
+                    Some(e) => println!("case {index}: failed: {e}"),
+                },
+            }
+            Ok(())
+        }
+        CampaignCommand::Status { dir } => print_status(&open(&dir)?),
+        CampaignCommand::Collect { dir } => {
+            let c = open(&dir)?;
+            let (p, n) = c.collect().map_err(e2s)?;
+            let total = c.plan.design.cases.len();
+            println!("wrote {} ({n} of {total} cases)", p.display());
+            if n < total {
+                eprintln!(
+                    "warning: {} cases are still pending; run `demcal campaign run {}`",
+                    total - n,
+                    dir.display()
+                );
+            }
+            Ok(())
+        }
+        CampaignCommand::Analyze {
+            dir,
+            response,
+            alpha,
+            holm,
+            out,
+        } => {
+            let c = open(&dir)?;
+            let data = c.dataset().map_err(e2s)?;
+            let responses = if response.is_empty() {
+                c.plan.responses.clone()
+            } else {
+                response
+            };
+            let out = out.unwrap_or_else(|| dir.join("analysis"));
+            let opts = cal::factorial::AnovaOptions {
+                alpha,
+                holm,
+                interactions: true,
+            };
+            let a = cal::workflow::analyze(&data, &responses, &opts, Some(&out)).map_err(e2s)?;
+            for r in &a.responses {
+                let an = &r.anova;
+                println!("\n== {} ({} runs, {} residual dof, MSE {:.4e}, R^2 {:.4}, critical t {:.3} at alpha {}) ==", an.response, an.n, an.df_resid, an.mse, an.r2, an.t_critical, an.alpha);
+                println!(
+                    "{:<28} {:>3} {:>12} {:>10} {:>10} {:>10}  sel",
+                    "term",
+                    "df",
+                    "SS",
+                    "F",
+                    "p",
+                    if an.holm { "p (Holm)" } else { "" }
+                );
+                for t in &an.terms {
+                    println!(
+                        "{:<28} {:>3} {:>12.4e} {:>10.3} {:>10.4} {:>10}  {}",
+                        t.name,
+                        t.df,
+                        t.ss,
+                        t.f,
+                        t.p,
+                        t.p_holm.map(|p| format!("{p:.4}")).unwrap_or_default(),
+                        if t.significant { "*" } else { "" }
+                    );
+                }
+                println!(
+                    "Pareto of standardized effects (|t| > {:.3} significant):",
+                    an.t_critical
+                );
+                for e in an.pareto.iter().take(8) {
+                    println!(
+                        "  {:<34} |t| = {:>8.3}{}",
+                        e.name,
+                        e.t.abs(),
+                        if e.t.abs() > an.t_critical { " *" } else { "" }
+                    );
+                }
+                println!(
+                    "model: {}   (R^2 {:.4}, adjusted {:.4})",
+                    r.model.equation(),
+                    r.model.r2,
+                    r.model.adj_r2
+                );
+                for w in &r.model.warnings {
+                    println!("warning: {w}");
+                }
+            }
+            println!("\ncorrelations (Pearson r, p):");
+            for k in &a.correlations {
+                println!("  {} ~ {}: r = {:.3}, p = {:.3e}", k.a, k.b, k.r, k.p);
+            }
+            let json = serde_json::to_string_pretty(&a).map_err(e2s)?;
+            cal::campaign::write_atomic(&out.join("analysis.json"), json.as_bytes())
+                .map_err(e2s)?;
+            println!("plots and analysis.json in {}", out.display());
+            Ok(())
+        }
+    }
+}
+
+fn print_status(c: &cal::campaign::Campaign) -> Result<(), String> {
+    let s = c.status().map_err(e2s)?;
+    println!(
+        "{}: {} cases: {} ok, {} failed, {} pending",
+        c.dir.display(),
+        s.total,
+        s.ok,
+        s.failed.len(),
+        s.pending.len()
+    );
+    for (i, e) in &s.failed {
+        println!("  case {i} failed: {e}");
+    }
+    Ok(())
+}
+
+fn calibrate(a: CalibrateArgs) -> Result<(), String> {
+    let c = open(&a.campaign)?;
+    let measured = cal::measured::MeasuredFile::load(&a.measured).map_err(e2s)?;
+    let material = measured.material(&a.material).map_err(e2s)?;
+    let settings = cal::workflow::CalibrationSettings::from_plan(&c.plan).map_err(e2s)?;
+    let reg = if a.verify { Some(registry()?) } else { None };
+    let report = cal::workflow::calibrate_material(
+        &c,
+        material,
+        &settings,
+        reg.as_ref(),
+        &a.interpolate_kpa,
+    )
+    .map_err(e2s)?;
+    let out = a
+        .out
+        .unwrap_or_else(|| a.campaign.join(format!("calibration-{}", material.name)));
+    std::fs::create_dir_all(&out).map_err(|e| format!("creating {}: {e}", out.display()))?;
+    let target_names: Vec<String> = settings
+        .targets
+        .iter()
+        .map(|t| t.response.clone())
+        .collect();
+    println!(
+        "Calibration of {} against campaign `{}` (E' = {:.3} MPa; tolerance {:.1}%; thesis Table 6.3 layout)",
+        material.name,
+        c.plan.name,
+        settings.pair_modulus_pa / 1e6,
+        100.0 * settings.tolerance
+    );
+    print!("{:>10}", "sigma_end");
+    for v in &settings.variables {
+        print!(" {:>12}", v);
+    }
+    for t in &target_names {
+        print!(" {:>18}", format!("err {t} %"));
+    }
+    print!(" {:>20}", "partial valid. %");
+    println!(" {:>9}  rig inputs", "solutions");
+    for r in &report.rows {
+        let b = r.calibration.best();
+        print!("{:>6.2} kPa", r.sigma_end_kpa);
+        for v in &settings.variables {
+            print!(" {:>12.4e}", b.values[v]);
+        }
+        for e in &b.errors {
+            print!(" {:>18.3}", 100.0 * e);
+        }
+        match &r.validation {
+            Some((_, _, _, e)) => print!(" {:>20.2}", 100.0 * e),
+            None => print!(" {:>20}", "-"),
+        }
+        let inputs: Vec<String> = r
+            .inputs
+            .iter()
+            .filter(|(p, _)| {
+                settings
+                    .variables
+                    .iter()
+                    .any(|v| c.plan.space.iter().any(|e| &e.factor == v && &e.path == *p))
+            })
+            .map(|(p, v)| format!("{p} = {v:.4e}"))
+            .collect();
+        println!(
+            " {:>9}  {}",
+            r.calibration.solutions.len(),
+            inputs.join(", ")
+        );
+    }
+    for r in &report.rows {
+        println!(
+            "\nsigma_end = {} kPa ({} = {:.4e}{}):",
+            r.sigma_end_kpa,
+            settings.stress_factor,
+            r.stress_value,
+            if r.at_design_level {
+                ", a design level: fixed-stress fit"
+            } else {
+                ""
+            }
+        );
+        for m in &r.models {
+            println!("  model {}   R^2 {:.4}", m.equation(), m.r2);
+            for n in &m.notes {
+                println!("    note: {n}");
+            }
+        }
+        println!(
+            "  NSGA-II Pareto front: {} members, {} evaluations; {} solution(s){}",
+            r.calibration.pareto.len(),
+            r.calibration.evaluations,
+            r.calibration.solutions.len(),
+            if r.calibration.unique {
+                ", unique"
+            } else {
+                ", NOT unique"
+            }
+        );
+        for (i, s) in r.calibration.solutions.iter().enumerate() {
+            println!(
+                "  solution {}: {}  errors {:?} %{}",
+                i + 1,
+                cal::calibrate::fmt_values(&s.values),
+                s.errors
+                    .iter()
+                    .map(|e| (1e4 * e).round() / 1e2)
+                    .collect::<Vec<_>>(),
+                if s.converged { "" } else { " (not converged)" }
+            );
+        }
+        if let Some((name, pred, meas, e)) = &r.validation {
+            println!(
+                "  partial validation: model {name} = {pred:.3} vs measured {meas:.3} ({:.2}%)",
+                100.0 * e
+            );
+        }
+        for (name, y, meas, e) in &r.verify {
+            println!(
+                "  verify (rig run): {name} = {y:.4e} vs measured {meas:.4e} ({:.2}%)",
+                100.0 * e
+            );
+        }
+        for w in &r.warnings {
+            println!("  warning: {w}");
+        }
+        let svg = cal::plots::calibration_front_svg(
+            &r.calibration,
+            &format!("{} at {} kPa", material.name, r.sigma_end_kpa),
+            &target_names,
+        );
+        cal::campaign::write_atomic(
+            &out.join(format!("front-{}kPa.svg", r.sigma_end_kpa)),
+            svg.as_bytes(),
+        )
+        .map_err(e2s)?;
+    }
+    for v in &settings.variables {
+        let pts: Vec<(f64, f64)> = report
+            .rows
+            .iter()
+            .map(|r| (r.sigma_end_kpa, r.calibration.best().values[v]))
+            .collect();
+        cal::campaign::write_atomic(
+            &out.join(format!("{v}-over-sigma_end.svg")),
+            cal::plots::over_sigma_svg(v, &pts).as_bytes(),
+        )
+        .map_err(e2s)?;
+    }
+    for (v, i) in &report.interpolations {
+        println!(
+            "interpolated {v} at {} kPa: linear {:.4e}, log-log {:.4e}{}",
+            i.at,
+            i.linear,
+            i.log_log,
+            if i.extrapolated {
+                " (EXTRAPOLATED beyond the calibrated sigma_end)"
+            } else {
+                ""
+            }
+        );
+    }
+    let json = serde_json::to_string_pretty(&report).map_err(e2s)?;
+    cal::campaign::write_atomic(&out.join("report.json"), json.as_bytes()).map_err(e2s)?;
+    println!("report and plots in {}", out.display());
+    Ok(())
 }

@@ -302,7 +302,7 @@ impl Plot {
         let ((mut x0, mut x1), (mut y0, mut y1)) = self.data_bounds();
         let has_bars = self.items.iter().any(|i| matches!(i, Item::Bars { .. }));
         let has_boxes = self.items.iter().any(|i| matches!(i, Item::Boxes { .. }));
-        let margin_l = if has_bars { 150.0 } else { MARGIN_L };
+        let margin_l = if has_bars { 210.0 } else { MARGIN_L };
         let pw = self.width - margin_l - MARGIN_R;
         let ph = self.height - MARGIN_T - MARGIN_B;
         if self.equal_aspect {
@@ -430,9 +430,12 @@ impl Plot {
             MARGIN_T + ph / 2.0,
             esc(&self.y_label)
         );
+        // A unique clip id: several charts may share one document (grid_svg).
+        static CLIP_ID: std::sync::atomic::AtomicUsize = std::sync::atomic::AtomicUsize::new(0);
+        let clip = CLIP_ID.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
         let _ = writeln!(
             s,
-            r#"<clipPath id="plotarea"><rect x="{margin_l}" y="{MARGIN_T}" width="{pw}" height="{ph}"/></clipPath><g clip-path="url(#plotarea)">"#
+            r#"<clipPath id="plotarea{clip}"><rect x="{margin_l}" y="{MARGIN_T}" width="{pw}" height="{ph}"/></clipPath><g clip-path="url(#plotarea{clip})">"#
         );
         let stroke = |st: &Style| {
             format!(

@@ -1,0 +1,275 @@
+//! Response models (thesis Eq. 6.1 to 6.3): a constant plus named terms (`"mu"`,
+//! `"mu*gamma_star"`), fitted in natural units by OLS (SVD), or with chosen factors entering as
+//! log10 (stated in the model). Fits at a fixed value of a factor (sigma_end, section 6.3)
+//! substitute it: a term made only of fixed factors folds into the intercept, a term with one
+//! fixed factor merges into the term without it. R^2 < 0.95 gives a warning (section 6.3).
+//! Pearson correlation between responses (section 6.2).
+
+use crate::error::{CalibError, Result};
+use crate::factorial::Dataset;
+use crate::regression::ols;
+use crate::stats::pearson;
+use nalgebra::DMatrix;
+use serde::{Deserialize, Serialize};
+use std::collections::BTreeMap;
+
+/// A fitted response model: y = c0 + sum c_i prod(factors of term i).
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct ResponseModel {
+    pub response: String,
+    /// Terms as written (`mu*gamma_star`), after folding; the constant is `coefficients[0]`.
+    pub terms: Vec<String>,
+    pub coefficients: Vec<f64>,
+    /// Factors entering as log10 of their value.
+    pub log10: Vec<String>,
+    /// Factors substituted by a fixed value before the fit.
+    pub fixed: BTreeMap<String, f64>,
+    pub r2: f64,
+    pub adj_r2: f64,
+    pub n: usize,
+    pub residuals: Vec<f64>,
+    pub notes: Vec<String>,
+    pub warnings: Vec<String>,
+}
+
+/// The factors of a term (`"mu*gamma_star"` -> mu, gamma_star), checked against `known`.
+pub fn parse_term(term: &str, known: &[String]) -> Result<Vec<String>> {
+    let f: Vec<String> = term.split('*').map(|s| s.trim().to_string()).collect();
+    for x in &f {
+        if !known.contains(x) {
+            return Err(CalibError::Unknown {
+                what: format!("factor in term `{term}`"),
+                name: x.clone(),
+                known: known.to_vec(),
+            });
+        }
+    }
+    Ok(f)
+}
+
+fn term_value(factors: &[String], point: &BTreeMap<String, f64>, log10: &[String]) -> Result<f64> {
+    let mut v = 1.0;
+    for f in factors {
+        let x = *point.get(f).ok_or_else(|| {
+            CalibError::invalid(format!(
+                "the model needs a value of `{f}`; known here: {}",
+                point.keys().cloned().collect::<Vec<_>>().join(", ")
+            ))
+        })?;
+        v *= if log10.contains(f) { x.log10() } else { x };
+    }
+    Ok(v)
+}
+
+impl ResponseModel {
+    /// The model's value at `point` (values of every factor the terms use; fixed ones optional).
+    pub fn predict(&self, point: &BTreeMap<String, f64>) -> Result<f64> {
+        let mut p = self.fixed.clone();
+        p.extend(point.iter().map(|(k, v)| (k.clone(), *v)));
+        let mut y = self.coefficients[0];
+        for (t, c) in self.terms.iter().zip(&self.coefficients[1..]) {
+            let f: Vec<String> = t.split('*').map(str::to_string).collect();
+            y += c * term_value(&f, &p, &self.log10)?;
+        }
+        Ok(y)
+    }
+    /// The model as an equation.
+    pub fn equation(&self) -> String {
+        let mut s = format!("{} = {:.6e}", self.response, self.coefficients[0]);
+        for (t, c) in self.terms.iter().zip(&self.coefficients[1..]) {
+            let t = t
+                .split('*')
+                .map(|f| {
+                    if self.log10.iter().any(|l| l == f) {
+                        format!("log10({f})")
+                    } else {
+                        f.to_string()
+                    }
+                })
+                .collect::<Vec<_>>()
+                .join("*");
+            s += &format!(" {} {:.6e}*{t}", if *c < 0.0 { "-" } else { "+" }, c.abs());
+        }
+        s
+    }
+}
+
+/// Fits `response` of `data` on a constant plus `terms`; factors in `fixed` are taken at that
+/// value (only runs at it are used) and folded; factors in `log10` enter as log10.
+pub fn fit_model(
+    data: &Dataset,
+    response: &str,
+    terms: &[String],
+    log10: &[String],
+    fixed: &BTreeMap<String, f64>,
+) -> Result<ResponseModel> {
+    let mut sub = data.clone();
+    let mut notes = Vec::new();
+    for (f, v) in fixed {
+        let k = data.factor_index(f)?;
+        sub = sub.subset(k, *v);
+        if sub.rows.is_empty() {
+            let levels = data.levels(k);
+            return Err(CalibError::invalid(format!(
+                "no runs have `{f}` = {v}; its values in the data are {levels:?}"
+            )));
+        }
+    }
+    for l in log10 {
+        data.factor_index(l)?;
+    }
+    let y = sub.response(response)?.to_vec();
+    // Reduce terms: drop fixed factors (their value multiplies the column), merge duplicates.
+    let mut reduced: Vec<(Vec<String>, String)> = Vec::new();
+    let mut folded_into_const = Vec::new();
+    for t in terms {
+        let f = parse_term(t, &data.factors)?;
+        let free: Vec<String> = f
+            .iter()
+            .filter(|x| !fixed.contains_key(*x))
+            .cloned()
+            .collect();
+        if free.is_empty() {
+            folded_into_const.push(t.clone());
+            continue;
+        }
+        let name = free.join("*");
+        if free.len() < f.len() {
+            notes.push(format!(
+                "`{t}` at fixed {} folds into `{name}`",
+                f.iter()
+                    .filter(|x| fixed.contains_key(*x))
+                    .cloned()
+                    .collect::<Vec<_>>()
+                    .join(", ")
+            ));
+        }
+        if !reduced.iter().any(|(_, n)| *n == name) {
+            reduced.push((free, name));
+        }
+    }
+    if !folded_into_const.is_empty() {
+        notes.push(format!(
+            "{} at fixed values fold into the intercept",
+            folded_into_const.join(", ")
+        ));
+    }
+    if !log10.is_empty() {
+        notes.push(format!("fitted in log10 of {}", log10.join(", ")));
+    }
+    let n = y.len();
+    let mut x = DMatrix::from_element(n, reduced.len() + 1, 1.0);
+    for (i, row) in sub.rows.iter().enumerate() {
+        let point: BTreeMap<String, f64> = sub
+            .factors
+            .iter()
+            .cloned()
+            .zip(row.iter().copied())
+            .collect();
+        for (j, (f, _)) in reduced.iter().enumerate() {
+            x[(i, j + 1)] = term_value(f, &point, log10)?;
+        }
+    }
+    let mut names = vec!["const".to_string()];
+    names.extend(reduced.iter().map(|(_, n)| n.clone()));
+    let fit = ols(&names, &x, &y, true)?;
+    let mut warnings = Vec::new();
+    if fit.r2 < 0.95 {
+        warnings.push(format!("R^2 = {:.3} < 0.95 for `{response}` (section 6.3 asks for 0.95); add terms or check the data", fit.r2));
+    }
+    Ok(ResponseModel {
+        response: response.into(),
+        terms: reduced.into_iter().map(|(_, n)| n).collect(),
+        coefficients: fit.coef,
+        log10: log10.to_vec(),
+        fixed: fixed.clone(),
+        r2: fit.r2,
+        adj_r2: fit.adj_r2,
+        n,
+        residuals: fit.residuals,
+        notes,
+        warnings,
+    })
+}
+
+/// Pearson's r between two responses and its p-value (section 6.2).
+#[derive(Clone, Debug, Serialize)]
+pub struct Correlation {
+    pub a: String,
+    pub b: String,
+    pub r: f64,
+    pub p: f64,
+}
+
+pub fn correlations(data: &Dataset) -> Vec<Correlation> {
+    let names: Vec<&String> = data.responses.keys().collect();
+    let mut out = Vec::new();
+    for i in 0..names.len() {
+        for j in i + 1..names.len() {
+            let (r, p) = pearson(&data.responses[names[i]], &data.responses[names[j]]);
+            out.push(Correlation {
+                a: names[i].clone(),
+                b: names[j].clone(),
+                r,
+                p,
+            });
+        }
+    }
+    out
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn data() -> Dataset {
+        let mut rows = Vec::new();
+        let mut y = Vec::new();
+        for s in [1e-4, 3e-4, 7e-4] {
+            for g in [1e-6, 5e-6, 4e-5] {
+                for mu in [0.3, 0.4, 0.5] {
+                    rows.push(vec![s, g, mu]);
+                    y.push(1.0 + 2.0 * mu + 3e4 * g + 5e3 * s * g + 7e2 * s);
+                }
+            }
+        }
+        Dataset {
+            factors: vec!["sigma_star".into(), "gamma_star".into(), "mu".into()],
+            rows,
+            responses: [("c".to_string(), y)].into(),
+        }
+    }
+
+    #[test]
+    fn recovers_coefficients_and_folds_fixed_terms() {
+        let d = data();
+        let terms: Vec<String> = ["mu", "gamma_star", "sigma_star", "sigma_star*gamma_star"]
+            .iter()
+            .map(|s| s.to_string())
+            .collect();
+        let m = fit_model(&d, "c", &terms, &[], &BTreeMap::new()).unwrap();
+        assert!((m.r2 - 1.0).abs() < 1e-12 && (m.coefficients[1] - 2.0).abs() < 1e-9);
+        let fixed: BTreeMap<String, f64> = [("sigma_star".to_string(), 3e-4)].into();
+        let m = fit_model(&d, "c", &terms, &[], &fixed).unwrap();
+        assert_eq!(m.terms, vec!["mu", "gamma_star"]);
+        assert_eq!(m.n, 9);
+        // Intercept 1 + 700 * 3e-4; gamma_star coefficient 3e4 + 5e3 * 3e-4.
+        assert!(
+            (m.coefficients[0] - 1.21).abs() < 1e-9 && (m.coefficients[2] - 30001.5).abs() < 1e-5,
+            "{:?}",
+            m.coefficients
+        );
+        assert!(m.notes.iter().any(|n| n.contains("intercept")));
+        let p: BTreeMap<String, f64> =
+            [("mu".to_string(), 0.4), ("gamma_star".into(), 2e-5)].into();
+        assert!(
+            (m.predict(&p).unwrap() - (1.0 + 0.8 + 0.6 + 5e3 * 3e-4 * 2e-5 + 0.21)).abs() < 1e-9
+        );
+        let e = fit_model(&d, "c", &["mu*gama".to_string()], &[], &BTreeMap::new())
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains("`gama`") && e.contains("gamma_star"), "{e}");
+        let m = fit_model(&d, "c", &["mu".to_string()], &[], &BTreeMap::new()).unwrap();
+        assert!(m.warnings.iter().any(|w| w.contains("R^2")));
+    }
+}

@@ -1,0 +1,402 @@
+//! The calibration CLI as real processes: a campaign on the synthetic rig killed with SIGKILL
+//! and restarted completes every case exactly once; idempotent run-case; collect; analyze;
+//! calibrate; bad input named.
+
+use std::collections::{BTreeMap, BTreeSet};
+use std::path::{Path, PathBuf};
+use std::process::{Command, Stdio};
+use std::time::{Duration, Instant};
+
+const BIN: &str = env!("CARGO_BIN_EXE_demcal");
+
+fn tmpdir(name: &str) -> PathBuf {
+    let d = std::env::temp_dir().join(format!("demcal-cli-{name}-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&d);
+    std::fs::create_dir_all(&d).unwrap();
+    d
+}
+
+fn demcal(args: &[&str]) -> (bool, String, String) {
+    let out = Command::new(BIN).args(args).output().expect("run demcal");
+    (
+        out.status.success(),
+        String::from_utf8_lossy(&out.stdout).into_owned(),
+        String::from_utf8_lossy(&out.stderr).into_owned(),
+    )
+}
+
+/// A campaign config of Table 5.4's design on the synthetic rig.
+fn config(dir: &Path, rig_extra: &str) -> PathBuf {
+    let text = format!(
+        r#"schema = "demcal-campaign/1"
+name = "test"
+responses = ["phi_inc_deg", "phi_crit_deg", "cohesion_star"]
+case_index_key = "case_index"
+
+[design]
+kind = "full_factorial"
+[[design.factor]]
+name = "psd"
+levels = [0.07, 0.13]
+[[design.factor]]
+name = "sigma_star"
+levels = [0.70e-4, 3.47e-4, 6.94e-4]
+[[design.factor]]
+name = "gamma_star"
+levels = [8.68e-7, 4.34e-6, 4.34e-5]
+[[design.factor]]
+name = "mu"
+levels = [0.3, 0.5]
+
+[rig]
+type = "synthetic"
+effective_modulus_pa = 5.76e6
+mean_diameter_m = 2e-3
+{rig_extra}
+
+[references]
+E_pair = "effective_modulus_pa"
+d = "mean_diameter_m"
+
+[[space]]
+factor = "psd"
+path = "psd_relative_std"
+[[space]]
+factor = "sigma_star"
+path = "sigma_end_pa"
+multiply = ["E_pair"]
+[[space]]
+factor = "gamma_star"
+path = "surface_energy_j_m2"
+multiply = ["E_pair", "d"]
+bounds = [1e-8, 1e-3]
+log = true
+[[space]]
+factor = "mu"
+path = "sliding_friction"
+bounds = [0.0, 1.5]
+"#
+    );
+    let p = dir.join("campaign.toml");
+    std::fs::write(&p, text).unwrap();
+    p
+}
+
+fn result_files(cases: &Path) -> BTreeSet<usize> {
+    std::fs::read_dir(cases)
+        .map(|rd| {
+            rd.flatten()
+                .filter_map(|e| {
+                    let n = e.file_name().to_string_lossy().into_owned();
+                    n.strip_prefix("case-")
+                        .and_then(|r| r.strip_suffix(".json"))
+                        .and_then(|i| i.parse().ok())
+                })
+                .collect()
+        })
+        .unwrap_or_default()
+}
+
+/// Lines `start i`, `end i`, `fail i` of the rig's log, counted per case and kind.
+fn log_counts(lines: &[&str]) -> BTreeMap<(String, usize), usize> {
+    let mut m = BTreeMap::new();
+    for l in lines {
+        let mut it = l.split_whitespace();
+        if let (Some(k), Some(i)) = (it.next(), it.next().and_then(|i| i.parse().ok())) {
+            *m.entry((k.to_string(), i)).or_default() += 1;
+        }
+    }
+    m
+}
+
+#[test]
+fn killed_campaign_restarts_and_completes_every_case_exactly_once() {
+    let dir = tmpdir("kill");
+    let log = dir.join("runs.log");
+    let cfg = config(
+        &dir,
+        &format!(
+            "delay_ms = 100\nlog_file = \"{}\"\nfail_if = \"case_index == 5\"",
+            log.display()
+        ),
+    );
+    let camp = dir.join("camp");
+    let (ok, out, err) = demcal(&[
+        "campaign",
+        "plan",
+        cfg.to_str().unwrap(),
+        "--dir",
+        camp.to_str().unwrap(),
+    ]);
+    assert!(ok, "{out}{err}");
+    assert!(out.contains("planned 36 cases"), "{out}");
+    let cases = camp.join("cases");
+
+    // Start the real process, let a few cases finish, then SIGKILL it.
+    let mut child = Command::new(BIN)
+        .args([
+            "campaign",
+            "run",
+            camp.to_str().unwrap(),
+            "--jobs",
+            "2",
+            "--quiet",
+        ])
+        .stdout(Stdio::null())
+        .stderr(Stdio::null())
+        .spawn()
+        .unwrap();
+    let t0 = Instant::now();
+    while result_files(&cases).len() < 6 {
+        assert!(t0.elapsed() < Duration::from_secs(60), "no progress");
+        std::thread::sleep(Duration::from_millis(5));
+    }
+    child.kill().unwrap(); // SIGKILL on Unix
+    child.wait().unwrap();
+    let done_at_kill = result_files(&cases);
+    assert!(
+        done_at_kill.len() >= 6 && done_at_kill.len() < 36,
+        "killed too late: {} done",
+        done_at_kill.len()
+    );
+    let before = std::fs::read_to_string(&log).unwrap();
+    let n_before = before.lines().count();
+
+    let (ok, out, err) = demcal(&[
+        "campaign",
+        "run",
+        camp.to_str().unwrap(),
+        "--jobs",
+        "2",
+        "--quiet",
+    ]);
+    assert!(ok, "{out}{err}");
+    assert!(
+        out.contains(&format!("skipped {} already done", done_at_kill.len())),
+        "{out}"
+    );
+    assert!(
+        out.contains("36 cases: 35 ok, 1 failed, 0 pending"),
+        "{out}"
+    );
+
+    // Every case has exactly one result file.
+    assert_eq!(result_files(&cases), (0..36).collect());
+    let all = std::fs::read_to_string(&log).unwrap();
+    let lines: Vec<&str> = all.lines().collect();
+    let (first, second) = lines.split_at(n_before);
+    let (c1, c2) = (log_counts(first), log_counts(second));
+    for i in 0..36 {
+        let started_again = c2.get(&("start".to_string(), i)).copied().unwrap_or(0);
+        let finished_again = c2.get(&("end".to_string(), i)).copied().unwrap_or(0)
+            + c2.get(&("fail".to_string(), i)).copied().unwrap_or(0);
+        if done_at_kill.contains(&i) {
+            // Completed before the kill: never run again, and it ran exactly once before.
+            assert_eq!(
+                started_again, 0,
+                "case {i} was rerun after its result existed"
+            );
+            assert_eq!(c1.get(&("start".to_string(), i)), Some(&1), "case {i}");
+        } else {
+            // Pending or in flight at the kill: run exactly once by the restart.
+            assert_eq!(
+                (started_again, finished_again),
+                (1, 1),
+                "case {i} after the restart"
+            );
+        }
+    }
+    // No leftover temp files, and the failed case kept its message.
+    assert!(std::fs::read_dir(&cases)
+        .unwrap()
+        .flatten()
+        .all(|e| !e.file_name().to_string_lossy().contains(".tmp-")));
+    let failed = std::fs::read_to_string(cases.join("case-00005.json")).unwrap();
+    assert!(
+        failed.contains("\"status\": \"failed\"") && failed.contains("fail_if"),
+        "{failed}"
+    );
+
+    // run-case is idempotent: nothing runs for a finished case.
+    let (ok, out, _) = demcal(&["campaign", "run-case", camp.to_str().unwrap(), "3"]);
+    assert!(ok && out.contains("already done"), "{out}");
+    assert_eq!(
+        std::fs::read_to_string(&log).unwrap().lines().count(),
+        lines.len()
+    );
+    let (ok, _, err) = demcal(&["campaign", "run-case", camp.to_str().unwrap(), "99"]);
+    assert!(
+        !ok && err.contains("case 99 does not exist") && err.contains("0 to 35"),
+        "{err}"
+    );
+
+    // collect: one CSV row per case.
+    let (ok, out, err) = demcal(&["campaign", "collect", camp.to_str().unwrap()]);
+    assert!(ok, "{out}{err}");
+    let csv = std::fs::read_to_string(camp.join("results.csv")).unwrap();
+    assert_eq!(csv.lines().count(), 37);
+    assert!(csv
+        .lines()
+        .next()
+        .unwrap()
+        .starts_with("index,status,psd,sigma_star,gamma_star,mu,"));
+    assert_eq!(csv.lines().filter(|l| l.contains(",failed,")).count(), 1);
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+#[test]
+fn analyze_and_calibrate_a_synthetic_campaign() {
+    let dir = tmpdir("calib");
+    let cfg = config(&dir, "noise_std_deg = 0.2\nseed = 3");
+    let camp = dir.join("camp");
+    let c = camp.to_str().unwrap();
+    assert!(demcal(&["campaign", "plan", cfg.to_str().unwrap(), "--dir", c]).0);
+    let (ok, out, err) = demcal(&["campaign", "run", c, "--quiet"]);
+    assert!(ok, "{out}{err}");
+    let (ok, out, err) = demcal(&["campaign", "analyze", c]);
+    assert!(ok, "{out}{err}");
+    assert!(
+        out.contains("16 residual dof") && out.contains("critical t 2.120"),
+        "{out}"
+    );
+    for f in [
+        "pareto-phi_inc_deg.svg",
+        "main-effects-cohesion_star.svg",
+        "interactions-phi_crit_deg.svg",
+        "analysis.json",
+    ] {
+        assert!(camp.join("analysis").join(f).exists(), "{f}");
+    }
+    let measured = dir.join("powders.toml");
+    std::fs::write(
+        &measured,
+        "schema = \"measured-powders/1\"\n[[material]]\nname = \"lactose\"\nmean_diameter_um = 19.1\nshear_cell = [\n { sigma_end_kpa = 0.4, phi_inc_deg = 31.7, cohesion_kpa = 0.164, phi_crit_deg = 43.7 },\n { sigma_end_kpa = 2.0, phi_inc_deg = 34.7, cohesion_kpa = 0.461, phi_crit_deg = 40.8 },\n]\n",
+    )
+    .unwrap();
+    let (ok, out, err) = demcal(&[
+        "calibrate",
+        "--campaign",
+        c,
+        "--measured",
+        measured.to_str().unwrap(),
+        "--material",
+        "lactose",
+        "--verify",
+        "--interpolate-kpa",
+        "1,8",
+    ]);
+    assert!(ok, "{out}{err}");
+    assert!(
+        out.contains("err phi_inc_deg %") && out.contains("0.40 kPa") && out.contains("2.00 kPa"),
+        "{out}"
+    );
+    assert!(
+        out.contains("verify (rig run)") && out.contains("partial validation"),
+        "{out}"
+    );
+    assert!(out.contains("EXTRAPOLATED"), "{out}");
+    assert!(camp
+        .join("calibration-lactose")
+        .join("report.json")
+        .exists());
+    let (ok, _, err) = demcal(&[
+        "calibrate",
+        "--campaign",
+        c,
+        "--measured",
+        measured.to_str().unwrap(),
+        "--material",
+        "sugar",
+    ]);
+    assert!(
+        !ok && err.contains("unknown material `sugar`") && err.contains("lactose"),
+        "{err}"
+    );
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+#[test]
+fn bad_input_is_named() {
+    let dir = tmpdir("bad");
+    let cfg = config(&dir, "");
+    let camp = dir.join("camp");
+    let c = camp.to_str().unwrap();
+    // A space entry for an unknown factor leaves a design factor unmapped.
+    let text = std::fs::read_to_string(&cfg)
+        .unwrap()
+        .replace("factor = \"mu\"", "factor = \"muu\"");
+    std::fs::write(dir.join("bad-factor.toml"), text).unwrap();
+    let (ok, _, err) = demcal(&[
+        "campaign",
+        "plan",
+        dir.join("bad-factor.toml").to_str().unwrap(),
+        "--dir",
+        c,
+    ]);
+    assert!(
+        !ok && err.contains("factor `mu` has no parameter-space entry"),
+        "{err}"
+    );
+    // A design level outside its bounds.
+    let text = std::fs::read_to_string(&cfg)
+        .unwrap()
+        .replace("bounds = [0.0, 1.5]", "bounds = [0.0, 0.4]");
+    std::fs::write(dir.join("bad-bounds.toml"), text).unwrap();
+    let (ok, _, err) = demcal(&[
+        "campaign",
+        "plan",
+        dir.join("bad-bounds.toml").to_str().unwrap(),
+        "--dir",
+        c,
+    ]);
+    assert!(
+        !ok && err.contains("outside its bounds") && err.contains("widen"),
+        "{err}"
+    );
+    // Malformed TOML names the file.
+    std::fs::write(dir.join("broken.toml"), "[design\nkind = 1").unwrap();
+    let (ok, _, err) = demcal(&[
+        "campaign",
+        "plan",
+        dir.join("broken.toml").to_str().unwrap(),
+        "--dir",
+        c,
+    ]);
+    assert!(
+        !ok && err.contains("broken.toml") && err.contains("not a valid campaign config"),
+        "{err}"
+    );
+    // A plan that does not match the directory's plan.
+    assert!(demcal(&["campaign", "plan", cfg.to_str().unwrap(), "--dir", c]).0);
+    let text = std::fs::read_to_string(&cfg)
+        .unwrap()
+        .replace("levels = [0.3, 0.5]", "levels = [0.3, 0.6]");
+    std::fs::write(dir.join("other.toml"), text).unwrap();
+    let (ok, _, err) = demcal(&[
+        "campaign",
+        "plan",
+        dir.join("other.toml").to_str().unwrap(),
+        "--dir",
+        c,
+    ]);
+    assert!(
+        !ok && err.contains("different plan") && err.contains("--force"),
+        "{err}"
+    );
+    // An unknown rig parameter is caught at plan time.
+    let (ok, _, err) = demcal(&[
+        "campaign",
+        "plan",
+        config(&dir, "sliding_frictoin = 0.3").to_str().unwrap(),
+        "--dir",
+        dir.join("c2").to_str().unwrap(),
+    ]);
+    assert!(
+        !ok && err.contains("unknown parameter `sliding_frictoin`"),
+        "{err}"
+    );
+    // The bundled thesis design prints 36 cases.
+    let (ok, out, _) = demcal(&["doe"]);
+    assert!(ok && out.contains("36 cases"), "{out}");
+    let _ = std::fs::remove_dir_all(&dir);
+}
