@@ -20,7 +20,7 @@ fn run_config(name: &str, text: &str) -> (bool, String) {
 fn unknown_law_name_lists_the_registered_ones_and_the_line() {
     let (ok, err) = run_config("unknown", &example().replace("type = \"hertz_mindlin\"", "type = \"hertz_mindlin\"\nnormal = \"hertzz\""));
     assert!(!ok);
-    assert!(err.contains("unknown normal law `hertzz`") && err.contains("hertz, linear_spring") && err.contains("line "), "{err}");
+    assert!(err.contains("unknown normal law `hertzz`") && err.contains("hertz") && err.contains("linear_spring") && err.contains("line "), "{err}");
     let (ok, err) = run_config("unknown-preset", &example().replace("type = \"hertz_mindlin\"", "type = \"hertz_mindlinn\""));
     assert!(!ok && err.contains("unknown contact model `hertz_mindlinn`") && err.contains("hertz_mindlin"), "{err}");
 }

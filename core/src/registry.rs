@@ -246,11 +246,21 @@ impl Registry {
     }
 
     /// Rebuilds a composed model from names and validated parameters (checkpoint restore).
+    /// A part that is not registered (a law of a plugin library not loaded again before a
+    /// checkpoint is restored, for instance) is an error naming it and the fix.
     pub fn build_contact(&self, spec: &ContactSpec) -> Result<ContactModel> {
-        let normal = self.build_normal(&spec.normal)?;
-        let damping = self.build_damping(&spec.damping)?;
-        let tangential = self.build_tangential(&spec.tangential)?;
-        let rolling = spec.rolling.as_ref().map(|r| self.build_rolling(r)).transpose()?;
+        let missing = |e: CoreError| match e {
+            CoreError::UnknownName { kind, name, known } => CoreError::config(format!(
+                "contact model `{}` needs the {kind} `{name}`, which is not registered (registered {kind}s: {}); if `{name}` comes from a plugin library, load that library first (`--plugin PATH`)",
+                spec.label(),
+                known.join(", ")
+            )),
+            e => e,
+        };
+        let normal = self.build_normal(&spec.normal).map_err(missing)?;
+        let damping = self.build_damping(&spec.damping).map_err(missing)?;
+        let tangential = self.build_tangential(&spec.tangential).map_err(missing)?;
+        let rolling = spec.rolling.as_ref().map(|r| self.build_rolling(r)).transpose().map_err(missing)?;
         ContactModel::new(spec.clone(), normal, damping, tangential, rolling)
     }
 

@@ -19,3 +19,21 @@ inventory::submit! {
         builder: StaticBuilder::Preset(PresetParts { normal: "linear_spring", damping: "linear_viscous", tangential: "linear_history", rolling: None }),
     }
 }
+
+inventory::submit! {
+    Registration {
+        name: "hertz_mindlin_jkr",
+        description: "Hertz-Mindlin with JKR cohesion (the thesis's model, Eq. 4.1-4.11): jkr + tsuji + mindlin; set surface_energy_j_m2",
+        params: &[],
+        builder: StaticBuilder::Preset(PresetParts { normal: "jkr", damping: "tsuji", tangential: "mindlin", rolling: None }),
+    }
+}
+
+inventory::submit! {
+    Registration {
+        name: "hertz_mindlin_dmt",
+        description: "Hertz-Mindlin with DMT cohesion: dmt + tsuji + mindlin; set surface_energy_j_m2",
+        params: &[],
+        builder: StaticBuilder::Preset(PresetParts { normal: "dmt", damping: "tsuji", tangential: "mindlin", rolling: None }),
+    }
+}

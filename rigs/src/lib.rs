@@ -2,3 +2,6 @@
 
 /// Referenced by the facade so that this crate (and its registrations) is linked.
 pub fn link() {}
+
+pub mod synthetic;
+pub mod ring_shear;

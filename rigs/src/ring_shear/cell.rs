@@ -1,0 +1,248 @@
+//! The periodic finned-plate cell (thesis section 4.2, Fig. 4.2) and its stages.
+
+use super::config::{Resolved, RingShearConfig};
+use demcal_core::domain::Domain;
+use demcal_core::error::{CoreError, Result};
+use demcal_core::insertion::{fill_to_height, seeded_rng, InsertSpec, Region, SizeDistribution};
+use demcal_core::material::Material;
+use demcal_core::math::Vec3;
+use demcal_core::registry::Registry;
+use demcal_core::scene::SceneBuilder;
+use demcal_core::simulation::{Settings, Simulation};
+use demcal_core::walls::{Servo, WallBody, WallMotion, WallShape};
+
+pub const BOTTOM: &str = "bottom_plate";
+pub const TOP: &str = "top_plate";
+
+/// One sample of the top plate's stresses during shear.
+#[derive(Clone, Copy, Debug, Default, serde::Serialize)]
+pub struct Sample {
+    pub time_s: f64,
+    /// Bottom plate travel since the start of the stage (m).
+    pub travel_m: f64,
+    /// Shear stress on the top plate (Pa).
+    pub tau_pa: f64,
+    /// Normal stress on the top plate (Pa).
+    pub sigma_pa: f64,
+    /// Top plate height (m).
+    pub top_z_m: f64,
+}
+
+pub struct Cell {
+    pub sim: Simulation,
+    pub dims: Resolved,
+    pub area: f64,
+}
+
+fn particle_material(cfg: &RingShearConfig) -> Material {
+    let p = &cfg.particles;
+    Material {
+        name: "powder".into(),
+        density_kg_m3: p.density_kg_m3,
+        youngs_modulus_pa: Material::youngs_modulus_for_pair_modulus(p.effective_modulus_pa, p.poisson_ratio),
+        poisson_ratio: p.poisson_ratio,
+        restitution: p.restitution,
+        sliding_friction: p.sliding_friction,
+        rolling_friction: p.rolling_friction,
+    }
+}
+
+fn servo(cfg: &RingShearConfig, dims: &Resolved, target_force: f64) -> Servo {
+    // Gains: the plate approaches at up to 0.5 m/s... scaled to the cell: full speed for a
+    // 100% force error is one separation per 0.05 s, capped at 10 d/s.
+    let kp = dims.separation / 0.05;
+    let _ = cfg;
+    Servo::new(-Vec3::z(), target_force, kp, 0.0, 10.0 * dims.d, 200)
+}
+
+impl Cell {
+    /// Builds the cell with the top plate raised, fills it until the settled bed reaches the
+    /// plate separation, and settles.
+    pub fn fill(cfg: &RingShearConfig, registry: &Registry, threads: usize) -> Result<Cell> {
+        let dims = cfg.resolve();
+        let d = dims.d;
+        let (l, w, sep) = (dims.length, dims.width, dims.separation);
+        let top0 = 2.6 * sep + dims.fin_height;
+        let domain = Domain::new(Vec3::zeros(), Vec3::new(l, w, top0 + 2.0 * d), [true, true, false]);
+        let contact = match &cfg.contact {
+            Some(t) => registry.resolve_contact(t)?,
+            None => registry.resolve_contact(&toml::toml! { type = "hertz_mindlin" })?,
+        };
+        let wm = &cfg.wall;
+        let wall_material = Material {
+            name: "wall".into(),
+            density_kg_m3: 7800.0,
+            youngs_modulus_pa: wm.youngs_modulus_pa,
+            poisson_ratio: wm.poisson_ratio,
+            restitution: wm.restitution,
+            sliding_friction: wm.sliding_friction,
+            rolling_friction: 0.0,
+        };
+        let pitch = l / dims.fin_count as f64;
+        let half_fin = Vec3::new(0.5 * dims.fin_thickness, w, 0.5 * dims.fin_height);
+        let mut bottom = vec![(WallShape::infinite_plane(Vec3::z()), Vec3::new(0.5 * l, 0.5 * w, 0.0), "wall")];
+        let mut top = vec![(WallShape::infinite_plane(-Vec3::z()), Vec3::new(0.5 * l, 0.5 * w, top0), "wall")];
+        for k in 0..dims.fin_count {
+            let x = (k as f64 + 0.5) * pitch;
+            bottom.push((WallShape::Box { half: half_fin }, Vec3::new(x, 0.5 * w, 0.5 * dims.fin_height), "wall"));
+            // Top fins offset by half a pitch.
+            let xt = (x + 0.5 * pitch) % l;
+            top.push((WallShape::Box { half: half_fin }, Vec3::new(xt, 0.5 * w, top0 - 0.5 * dims.fin_height), "wall"));
+        }
+        let settings = Settings {
+            dt: 1.0,
+            skin: 0.15 * d,
+            gravity: Vec3::new(0.0, 0.0, -cfg.protocol.gravity_m_s2),
+            max_overlap_fraction: 0.3,
+            check_every: 200,
+            threads: threads.max(1),
+        };
+        let mut sim = SceneBuilder::new(domain)
+            .material(particle_material(cfg))
+            .material(wall_material)
+            .contact(contact)
+            .settings(settings)
+            .wall(WallBody::new(BOTTOM, WallMotion::Fixed), bottom)
+            .wall(WallBody::new(TOP, WallMotion::Fixed), top)
+            .build(registry)?;
+        // The time step from the mean particle (its Rayleigh time), set before any particle
+        // exists from the material directly.
+        let dt = cfg.protocol.dt_fraction * demcal_core::timestep::rayleigh_time(0.5 * d, sim.state.materials.get(0));
+        sim.set_dt(dt)?;
+        let sd = cfg.particles.psd_relative_std * d;
+        let sizes = match cfg.particles.distribution.as_str() {
+            "log_normal" => SizeDistribution::LogNormal { mean: d, std: sd },
+            _ => SizeDistribution::Normal { mean: d, std: sd, truncate_sigmas: 2.0 },
+        };
+        let spec = InsertSpec {
+            region: Region::Box { lo: [0.0, 0.0, dims.fin_height], hi: [l, w, top0 - dims.fin_height - 0.05 * d] },
+            sizes,
+            material: 0,
+            rotation_locked: cfg.particles.rotation_locked,
+            velocity: Vec3::zeros(),
+        };
+        let mut rng = seeded_rng(cfg.seed);
+        let g = cfg.protocol.gravity_m_s2.max(1e-12);
+        let ke_fraction = cfg.protocol.settle_energy_fraction;
+        let mut settle = |sim: &mut Simulation| settle(sim, g, d, ke_fraction);
+        fill_to_height(&mut sim, &spec, sep, &mut rng, 8, &mut settle)?;
+        // Keep the particles below the separation (the column "matches" the plate separation).
+        let keep: Vec<bool> = sim.particles().position.iter().map(|p| p.z <= sep).collect();
+        sim.remove_particles(&keep);
+        // Bring the raised top plate down to just above the bed (its fins clear of the
+        // particles) so the servo does not spend its time on an empty approach.
+        let bed_top = sim.bed_top(2);
+        let drop = top0 - (bed_top + dims.fin_height + 0.2 * d);
+        if drop > 0.0 {
+            sim.body_mut(TOP)?.displacement.z = -drop;
+            sim.invalidate_neighbors();
+        }
+        let area = l * w;
+        Ok(Cell { sim, dims, area })
+    }
+
+    /// Lowers the top plate under servo control to the target normal stress and waits until
+    /// the window mean holds it within 2%.
+    pub fn consolidate(&mut self, cfg: &RingShearConfig, sigma: f64) -> Result<()> {
+        let target = sigma * self.area;
+        let servo = servo(cfg, &self.dims, target);
+        self.sim.set_motion(TOP, WallMotion::Servo(servo))?;
+        let dt = self.sim.dt();
+        let max_steps = (2.0 / dt) as u64;
+        let mut steps = 0;
+        // Approach, then hold for 200 steps within 2%.
+        let mut held = 0;
+        while steps < max_steps {
+            self.sim.run_steps(50)?;
+            steps += 50;
+            let b = self.sim.body(TOP).unwrap();
+            let f = b.force.z;
+            if (f - target).abs() < 0.02 * target && b.velocity.norm() < 0.05 * self.dims.d / 0.01 {
+                held += 50;
+                if held >= 400 {
+                    return Ok(());
+                }
+            } else {
+                held = 0;
+            }
+        }
+        Err(CoreError::Rig { rig: "ring_shear".into(), message: format!("the top plate did not reach {sigma:.1} Pa within 2 s; check the servo or the bed") })
+    }
+
+    /// Moves the bottom plate by `travel` at the wall speed, sampling the top plate; the servo
+    /// holds `sigma`.
+    pub fn shear(&mut self, cfg: &RingShearConfig, travel: f64, mut progress: impl FnMut(f64)) -> Result<Vec<Sample>> {
+        let v = self.dims.wall_speed;
+        self.sim.set_motion(BOTTOM, WallMotion::Velocity(Vec3::new(v, 0.0, 0.0)))?;
+        let dt = self.sim.dt();
+        let sample_travel = self.dims.window_travel / cfg.protocol.samples_per_window.max(1) as f64;
+        let every = ((sample_travel / v / dt).round() as u64).max(1);
+        let steps = (travel / v / dt).round() as u64;
+        let x0 = self.sim.body(BOTTOM).unwrap().displacement.x;
+        let mut out = Vec::with_capacity((steps / every) as usize + 1);
+        let mut done = 0;
+        while done < steps {
+            let n = every.min(steps - done);
+            self.sim.run_steps(n)?;
+            done += n;
+            let top = self.sim.body(TOP).unwrap();
+            let bottom = self.sim.body(BOTTOM).unwrap();
+            out.push(Sample {
+                time_s: self.sim.time(),
+                travel_m: bottom.displacement.x - x0,
+                tau_pa: top.force.x / self.area,
+                sigma_pa: top.force.z / self.area,
+                top_z_m: top.displacement.z,
+            });
+            progress(done as f64 / steps as f64);
+        }
+        self.sim.set_motion(BOTTOM, WallMotion::Fixed)?;
+        Ok(out)
+    }
+
+    /// Bulk density of the bed between the plates (particle mass over the volume between the
+    /// plate surfaces, fins excluded).
+    pub fn bulk_density(&self) -> f64 {
+        let (h, mass) = self.bed_height_and_mass();
+        let fins = 2.0 * self.dims.fin_count as f64 * self.dims.fin_thickness * self.dims.width * self.dims.fin_height;
+        mass / (self.area * h - fins)
+    }
+
+    pub fn solid_fraction(&self) -> f64 {
+        self.bulk_density() / self.sim.state.materials.get(0).density_kg_m3
+    }
+
+    /// Current plate gap and particle mass.
+    pub fn bed_height_and_mass(&self) -> (f64, f64) {
+        let top = self.sim.body(TOP).unwrap();
+        let origin = self.sim.state.primitives.iter().find(|p| self.sim.state.bodies[p.body].name == TOP).unwrap().origin;
+        let h = origin.z + top.displacement.z;
+        (h, self.sim.particles().mass.iter().sum())
+    }
+
+    /// The bed weight over the plate area relative to `sigma` (gravity is not a Pi group).
+    pub fn bed_weight_ratio(&self, sigma: f64, g: f64) -> f64 {
+        let (_, m) = self.bed_height_and_mass();
+        m * g / self.area / sigma
+    }
+}
+
+/// Runs until the mean kinetic energy per particle is below `fraction` of m g d (at most 3 s).
+pub fn settle(sim: &mut Simulation, g: f64, d: f64, fraction: f64) -> Result<()> {
+    let n = sim.particles().len().max(1) as f64;
+    let mean_mass = sim.particles().mass.iter().sum::<f64>() / n;
+    let threshold = fraction * mean_mass * g * d;
+    let dt = sim.dt();
+    let max = (3.0 / dt) as u64;
+    let mut steps = 0;
+    // At least 0.05 s so a freshly inserted cloud falls.
+    sim.run_steps((0.05 / dt) as u64)?;
+    while steps < max {
+        sim.run_steps(200)?;
+        steps += 200;
+        if sim.kinetic_energy() / n < threshold {
+            return Ok(());
+        }
+    }
+    Ok(())
+}
