@@ -10,6 +10,9 @@ mod run;
 #[derive(Parser)]
 #[command(name = "demcal", version, about)]
 struct Cli {
+    /// Load a contact-law plugin library (a cdylib built against demcal-plugin-abi); repeatable.
+    #[arg(long = "plugin", global = true, value_name = "PATH")]
+    plugins: Vec<PathBuf>,
     #[command(subcommand)]
     command: Command,
 }
@@ -65,15 +68,19 @@ enum PluginsCommand {
     },
 }
 
-fn registry() -> Result<demcal_core::registry::Registry, String> {
-    demcal::builtin_registry().map_err(|e| e.to_string())
+/// The built-in registry plus the libraries given with `--plugin`.
+fn registry(plugins: &[PathBuf]) -> Result<demcal_core::registry::Registry, String> {
+    let mut r = demcal::builtin_registry().map_err(|e| e.to_string())?;
+    demcal_core::dynamic::load_libraries(&mut r, plugins).map_err(|e| e.to_string())?;
+    Ok(r)
 }
 
 fn main() {
     let cli = Cli::parse();
+    let plugins = cli.plugins;
     let result = match cli.command {
-        Command::Run { config, output, threads } => registry().and_then(|r| run::run(&config, output, threads, &r)),
-        Command::Plugins { command: PluginsCommand::List { json } } => registry().map(|r| print!("{}", plugins_cli::list(&r, json))),
+        Command::Run { config, output, threads } => registry(&plugins).and_then(|r| run::run(&config, output, threads, &r)),
+        Command::Plugins { command: PluginsCommand::List { json } } => registry(&plugins).map(|r| print!("{}", plugins_cli::list(&r, json))),
         Command::Locus { command: LocusCommand::Evaluate { file, json, with_preshear } } => locus_cli::evaluate(&file, json, with_preshear).map(|s| print!("{s}")),
         Command::Calibration(cmd) => calibration_cli::run(cmd),
     };

@@ -23,7 +23,14 @@ pub fn output_dir(config: &Path, output: Option<PathBuf>) -> PathBuf {
 pub fn run(config: &Path, output: Option<PathBuf>, threads: Option<usize>, registry: &Registry) -> Result<(), String> {
     let text = std::fs::read_to_string(config).map_err(|e| format!("cannot read {}: {e}", config.display()))?;
     let origin = config.display().to_string();
-    let table: toml::Table = text.parse().map_err(|e: toml::de::Error| format!("{origin}: {}", e.to_string().trim_end()))?;
+    let mut table: toml::Table = text.parse().map_err(|e: toml::de::Error| format!("{origin}: {}", e.to_string().trim_end()))?;
+    // Plugin libraries the config names join the one registry before any name is resolved.
+    let mut registry = registry.clone();
+    let dir = config.parent().unwrap_or(Path::new("."));
+    let paths = demcal_core::dynamic::plugin_paths(&table, dir).map_err(|e| format!("{origin}: {e}"))?;
+    demcal_core::dynamic::load_libraries(&mut registry, &paths).map_err(|e| format!("{origin}: {e}"))?;
+    table.remove("plugins");
+    let registry = &registry;
     let out = output_dir(config, output);
     std::fs::create_dir_all(&out).map_err(|e| format!("cannot create {}: {e}", out.display()))?;
     if table.contains_key("type") {

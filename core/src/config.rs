@@ -57,6 +57,9 @@ use toml::Spanned;
 #[derive(Debug, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct SceneConfig {
+    /// Plugin libraries to load before names are resolved (see [`crate::dynamic::plugin_paths`]).
+    #[serde(default)]
+    pub plugins: Vec<String>,
     pub simulation: SimulationConfig,
     pub domain: DomainConfig,
     #[serde(rename = "material")]
