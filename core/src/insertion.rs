@@ -98,7 +98,8 @@ pub enum Region {
 }
 
 impl Region {
-    fn sample(&self, rng: &mut SeededRng, margin: f64) -> Vec3 {
+    /// A random point where a sphere of radius `margin` lies inside the region.
+    pub(crate) fn sample(&self, rng: &mut SeededRng, margin: f64) -> Vec3 {
         match self {
             Region::Box { lo, hi } => Vec3::new(
                 rng.gen_range(lo[0] + margin..(hi[0] - margin).max(lo[0] + margin + 1e-300)),
@@ -145,8 +146,20 @@ pub fn insert_random(sim: &mut Simulation, spec: &InsertSpec, count: usize, rng:
     let cell = spec.sizes.max().max(2.0 * sim.particles().max_radius());
     let domain = sim.state.domain;
     // Cells indexed from the domain's lower corner; periodic axes wrap modulo their count.
-    let ncell: [i64; 3] = std::array::from_fn(|a| ((domain.hi[a] - domain.lo[a]) / cell).ceil().max(1.0) as i64);
-    let index = |p: &Vec3| -> [i64; 3] { std::array::from_fn(|a| ((p[a] - domain.lo[a]) / cell).floor() as i64) };
+    // Along periodic axes a whole number of cells no smaller than `cell`, so the last and the
+    // first cell are neighbours across the boundary.
+    let ncell: [i64; 3] = std::array::from_fn(|a| ((domain.hi[a] - domain.lo[a]) / cell).floor().max(1.0) as i64);
+    let size: [f64; 3] = std::array::from_fn(|a| if domain.periodic[a] { (domain.hi[a] - domain.lo[a]) / ncell[a] as f64 } else { cell });
+    let index = |p: &Vec3| -> [i64; 3] {
+        std::array::from_fn(|a| {
+            let k = ((p[a] - domain.lo[a]) / size[a]).floor() as i64;
+            if domain.periodic[a] {
+                k.clamp(0, ncell[a] - 1)
+            } else {
+                k
+            }
+        })
+    };
     let mut grid: HashMap<[i64; 3], Vec<usize>> = HashMap::new();
     for (i, p) in sim.particles().position.iter().enumerate() {
         grid.entry(index(p)).or_default().push(i);

@@ -13,6 +13,7 @@
 
 pub mod checkpoint;
 pub mod clump;
+pub mod clump_insertion;
 pub mod config;
 pub mod contact;
 pub mod domain;

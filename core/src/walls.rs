@@ -132,8 +132,10 @@ pub struct WallPrimitive {
 /// `v = clamp(kp e + ki integral(e) dt, -max_speed, max_speed)`, where
 /// `e = (F_target - F_measured) / F_target` is the relative force error and `F_measured` the
 /// compressive force the particles exert (against `direction`). The integral term is frozen
-/// while the speed is clamped (no wind-up). The held value is reported as the mean over the last
-/// `window` samples.
+/// while the speed is clamped (no wind-up). While nothing touches the wall (`F_measured <= 0`)
+/// it approaches at `max_speed`. The held value is reported as the mean over the last `window`
+/// samples. For stability keep the loop gain `kp dt K / F_target` well below 1, with `K` the
+/// stiffness of the particle bed against the wall.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct Servo {
     pub direction: Vec3,
@@ -175,6 +177,10 @@ impl Servo {
         self.samples.push_back(measured);
         self.sum += measured;
         let e = (self.target_force - measured) / self.target_force.abs().max(1e-300);
+        if measured <= 0.0 && e > 0.0 {
+            // Free approach: nothing touches the wall yet.
+            return self.direction * self.max_speed;
+        }
         let trial = self.kp * e + self.ki * (self.integral + e * dt);
         let speed = trial.clamp(-self.max_speed, self.max_speed);
         if speed == trial {

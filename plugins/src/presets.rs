@@ -37,3 +37,21 @@ inventory::submit! {
         builder: StaticBuilder::Preset(PresetParts { normal: "dmt", damping: "tsuji", tangential: "mindlin", rolling: None }),
     }
 }
+
+inventory::submit! {
+    Registration {
+        name: "hertz_mindlin_eepa",
+        description: "EEPA elasto-plastic adhesion with Tsuji damping and scaled Mindlin friction: eepa + tsuji + mindlin_scaled; set plasticity_ratio, surface_energy_j_m2, stiffness_multiplier",
+        params: &[],
+        builder: StaticBuilder::Preset(PresetParts { normal: "eepa", damping: "tsuji", tangential: "mindlin_scaled", rolling: None }),
+    }
+}
+
+inventory::submit! {
+    Registration {
+        name: "walton_braun",
+        description: "Walton-Braun linear hysteretic spring (thesis section 8): linear_hysteretic + linear_viscous + linear_history; set plasticity_ratio",
+        params: &[],
+        builder: StaticBuilder::Preset(PresetParts { normal: "linear_hysteretic", damping: "linear_viscous", tangential: "linear_history", rolling: None }),
+    }
+}
