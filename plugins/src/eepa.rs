@@ -278,25 +278,7 @@ impl TangentialModel for MindlinScaled {
     }
     #[inline]
     fn compute(&self, input: &TangentialInput<'_>, history: &mut [f64]) -> Vec3 {
-        let kin = input.kin;
-        let stiffness = self.multiplier * 8.0 * input.pair.g_star * input.normal.contact_radius;
-        let mut delta = Vec3::new(history[0], history[1], history[2]) + kin.v_t * kin.dt;
-        if stiffness <= 0.0 {
-            history[..3].iter_mut().for_each(|h| *h = 0.0);
-            return Vec3::zeros();
-        }
-        let eta = input.damping.tangential_coefficient(kin, input.pair, input.normal, stiffness);
-        let mut force = -stiffness * delta - eta * kin.v_t;
-        let limit = input.coulomb_limit;
-        let magnitude = force.norm();
-        if magnitude > limit {
-            force *= if magnitude > 0.0 { limit / magnitude } else { 0.0 };
-            delta = -(force + eta * kin.v_t) / stiffness;
-        }
-        history[0] = delta.x;
-        history[1] = delta.y;
-        history[2] = delta.z;
-        force
+        crate::tangential::spring_dashpot(input, self.multiplier * 8.0 * input.pair.g_star * input.normal.contact_radius, history)
     }
     fn elastic_energy(&self, input: &TangentialInput<'_>, history: &[f64]) -> f64 {
         let s = self.multiplier * 8.0 * input.pair.g_star * input.normal.contact_radius;

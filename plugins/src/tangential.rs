@@ -14,7 +14,7 @@ const SPRING: &[HistoryKind] = &[HistoryKind::TangentVector];
 /// stored spring is rescaled so that spring plus dashpot equal the limit (contact-models.md;
 /// Eq. 4.11 as printed caps the dashpot only).
 #[inline]
-fn spring_dashpot(input: &TangentialInput<'_>, stiffness: f64, history: &mut [f64]) -> Vec3 {
+pub(crate) fn spring_dashpot(input: &TangentialInput<'_>, stiffness: f64, history: &mut [f64]) -> Vec3 {
     let kin = input.kin;
     let mut delta = Vec3::new(history[0], history[1], history[2]) + kin.v_t * kin.dt;
     if stiffness <= 0.0 {

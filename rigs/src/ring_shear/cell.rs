@@ -47,12 +47,16 @@ fn particle_material(cfg: &RingShearConfig) -> Material {
     }
 }
 
-fn servo(cfg: &RingShearConfig, dims: &Resolved, target_force: f64) -> Servo {
-    // Gains: the plate approaches at up to 0.5 m/s... scaled to the cell: full speed for a
-    // 100% force error is one separation per 0.05 s, capped at 10 d/s.
-    let kp = dims.separation / 0.05;
-    let _ = cfg;
-    Servo::new(-Vec3::z(), target_force, kp, 0.0, 10.0 * dims.d, 200)
+/// The top plate's servo (PI). The proportional gain keeps the loop gain `kp dt K / F` near
+/// 0.05 for a bed stiffness `K = 0.2 E' A / H` (a dense bed's constrained modulus is a fraction
+/// of E'); the integral time, 400 steps, is some twenty response times of the plate-bed loop, so
+/// the plate follows the bed's dilation during shear without a standing error. It approaches
+/// an untouched bed at 20 d/s.
+fn servo(cfg: &RingShearConfig, dims: &Resolved, target_force: f64, dt: f64) -> Servo {
+    let sigma = target_force / (dims.length * dims.width);
+    let kp = 0.25 * sigma * dims.separation / (cfg.particles.effective_modulus_pa * dt);
+    let ki = kp / (400.0 * dt);
+    Servo::new(-Vec3::z(), target_force, kp, ki, 20.0 * dims.d, 200)
 }
 
 impl Cell {
@@ -107,7 +111,7 @@ impl Cell {
             .build(registry)?;
         // The time step from the mean particle (its Rayleigh time), set before any particle
         // exists from the material directly.
-        let dt = cfg.protocol.dt_fraction * demcal_core::timestep::rayleigh_time(0.5 * d, sim.state.materials.get(0));
+        let dt = dims.dt_fraction * demcal_core::timestep::rayleigh_time(0.5 * d, sim.state.materials.get(0));
         sim.set_dt(dt)?;
         let sd = cfg.particles.psd_relative_std * d;
         let sizes = match cfg.particles.distribution.as_str() {
@@ -132,7 +136,7 @@ impl Cell {
         // Bring the raised top plate down to just above the bed (its fins clear of the
         // particles) so the servo does not spend its time on an empty approach.
         let bed_top = sim.bed_top(2);
-        let drop = top0 - (bed_top + dims.fin_height + 0.2 * d);
+        let drop = top0 - (bed_top + dims.fin_height + 0.05 * d);
         if drop > 0.0 {
             sim.body_mut(TOP)?.displacement.z = -drop;
             sim.invalidate_neighbors();
@@ -145,28 +149,24 @@ impl Cell {
     /// the window mean holds it within 2%.
     pub fn consolidate(&mut self, cfg: &RingShearConfig, sigma: f64) -> Result<()> {
         let target = sigma * self.area;
-        let servo = servo(cfg, &self.dims, target);
+        let servo = servo(cfg, &self.dims, target, self.sim.dt());
         self.sim.set_motion(TOP, WallMotion::Servo(servo))?;
         let dt = self.sim.dt();
-        let max_steps = (2.0 / dt) as u64;
+        let max_steps = (3.0 / dt) as u64;
         let mut steps = 0;
-        // Approach, then hold for 200 steps within 2%.
-        let mut held = 0;
+        // Held when the servo's window mean is within 2% of the target and the plate has
+        // stopped (moving less than 0.01 d per 1,000 steps).
         while steps < max_steps {
-            self.sim.run_steps(50)?;
-            steps += 50;
+            let z0 = self.sim.body(TOP).unwrap().displacement.z;
+            self.sim.run_steps(1000)?;
+            steps += 1000;
             let b = self.sim.body(TOP).unwrap();
-            let f = b.force.z;
-            if (f - target).abs() < 0.02 * target && b.velocity.norm() < 0.05 * self.dims.d / 0.01 {
-                held += 50;
-                if held >= 400 {
-                    return Ok(());
-                }
-            } else {
-                held = 0;
+            let WallMotion::Servo(s) = &b.motion else { unreachable!() };
+            if (s.window_mean() - target).abs() < 0.02 * target && (b.displacement.z - z0).abs() < 0.01 * self.dims.d {
+                return Ok(());
             }
         }
-        Err(CoreError::Rig { rig: "ring_shear".into(), message: format!("the top plate did not reach {sigma:.1} Pa within 2 s; check the servo or the bed") })
+        Err(CoreError::Rig { rig: "ring_shear".into(), message: format!("the top plate did not hold {sigma:.1} Pa within 3 s; check the servo or the bed") })
     }
 
     /// Moves the bottom plate by `travel` at the wall speed, sampling the top plate; the servo

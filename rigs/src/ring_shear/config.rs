@@ -156,9 +156,9 @@ pub struct ProtocolConfig {
     /// `shear_points` (Schulze's convention) or `with_preshear` (the thesis's).
     #[serde(default = "p_fit")]
     pub locus_fit: String,
-    /// Time step as a fraction of the Rayleigh time of the mean particle.
-    #[serde(default = "p_dt")]
-    pub dt_fraction: f64,
+    /// Time step as a fraction of the Rayleigh time of the mean particle (0.35 at `quick`,
+    /// 0.25 otherwise).
+    pub dt_fraction: Option<f64>,
     /// Settled when the mean kinetic energy per particle falls below this fraction of m g d.
     #[serde(default = "p_ke")]
     pub settle_energy_fraction: f64,
@@ -189,9 +189,6 @@ fn p_drop() -> f64 {
 }
 fn p_fit() -> String {
     "shear_points".into()
-}
-fn p_dt() -> f64 {
-    0.25
 }
 fn p_ke() -> f64 {
     1e-4
@@ -257,6 +254,7 @@ pub struct Resolved {
     pub shear_travel: f64,
     pub window_travel: f64,
     pub steady_travel: f64,
+    pub dt_fraction: f64,
 }
 
 impl RingShearConfig {
@@ -324,6 +322,10 @@ impl RingShearConfig {
                 Profile::Quick => 0.3,
                 _ => 1.5,
             }) * d,
+            dt_fraction: self.protocol.dt_fraction.unwrap_or(match self.profile {
+                Profile::Quick => 0.35,
+                _ => 0.25,
+            }),
             steady_travel: self.protocol.steady_travel_d.unwrap_or(match self.profile {
                 Profile::Quick => 1.0,
                 _ => 3.0,

@@ -22,16 +22,18 @@ pub mod cell;
 pub mod config;
 pub mod evaluation;
 
-use cell::{Cell, Sample, TOP};
+use cell::{Cell, Sample};
 use config::RingShearConfig;
 use demcal_core::error::{CoreError, Result};
 use demcal_core::math::Vec3;
 use demcal_core::registry::{Registration, Registry, StaticBuilder};
 use demcal_core::rig::{ResponseSpec, Rig, RigContext, RigOutput, TimeSeries};
 use demcal_core::simulation::Simulation;
-use demcal_core::walls::WallMotion;
 use evaluation::{LocusFit, StressPoint};
 use rayon::prelude::*;
+
+/// Window of the servo's held value, in mean diameters of wall travel.
+const SERVO_WINDOW_D: f64 = 1.5;
 
 pub struct RingShearRig {
     cfg: RingShearConfig,
@@ -99,9 +101,11 @@ impl Rig for RingShearRig {
         let pre = cell.shear(cfg, dims.preshear_travel, |f| ctx.report(0.2 + 0.4 * f, "pre-shear"))?;
         let (x, tau): (Vec<f64>, Vec<f64>) = pre.iter().map(|s| (s.travel_m, s.tau_pa)).unzip();
         let steady = evaluation::steady_state(&x, &tau, dims.window_travel, dims.steady_travel, cfg.protocol.steady_tolerance).map_err(rig_error)?;
-        let sigma_smooth = evaluation::window_mean(&x, &pre.iter().map(|s| s.sigma_pa).collect::<Vec<_>>(), dims.window_travel);
-        // The servo's held value over the shear phase (after the first window).
-        let start = x.iter().position(|&t| t >= dims.window_travel).unwrap_or(0);
+        // The servo's held value: the window mean over the thesis's window (1 s at 3 mm/s,
+        // 1.5 d of travel) over the pre-shear, after the first window.
+        let servo_window = SERVO_WINDOW_D * dims.d;
+        let sigma_smooth = evaluation::window_mean(&x, &pre.iter().map(|s| s.sigma_pa).collect::<Vec<_>>(), servo_window);
+        let start = x.iter().position(|&t| t >= servo_window).unwrap_or(0);
         let servo_error = sigma_smooth[start..].iter().map(|s| ((s - sigma_end) / sigma_end).abs()).fold(0.0, f64::max);
         let sigma_held = sigma_smooth[start..].iter().sum::<f64>() / (sigma_smooth.len() - start).max(1) as f64;
         let bed_weight_ratio = cell.bed_weight_ratio(sigma_end, cfg.protocol.gravity_m_s2);
@@ -141,9 +145,6 @@ impl Rig for RingShearRig {
             let mut sim = Simulation::from_state(state.clone(), registry)?;
             sim.set_threads(1)?;
             let mut c = Cell { sim, dims: dims.clone(), area: cell.area };
-            if let WallMotion::Servo(s) = &mut c.sim.body_mut(TOP)?.motion {
-                s.set_target(f * sigma_end * c.area);
-            }
             c.consolidate(cfg, f * sigma_end)?;
             let samples = c.shear(cfg, dims.shear_travel, |_| {})?;
             Ok((f, samples))

@@ -1,0 +1,185 @@
+//! The ring shear rig against the trends the thesis and the literature establish, at the
+//! `quick` profile. Every run the tests need is made once, in parallel, and shared.
+
+use demcal_core::rig::{RigContext, RigOutput};
+use rayon::prelude::*;
+use std::collections::BTreeMap;
+use std::sync::OnceLock;
+
+const SEEDS: [u64; 3] = [1, 2, 3];
+
+/// A quick-profile config. Gravity is off during consolidation and shear, so the top-plate
+/// stresses are the shear plane's (the bed weight does not enter the locus).
+fn config(mu: f64, gamma: f64, d: f64, g: f64, seed: u64, locus: bool) -> toml::Table {
+    let contact = if gamma > 0.0 { format!("type = \"hertz_mindlin_jkr\"\nsurface_energy_j_m2 = {gamma:e}") } else { "type = \"hertz_mindlin\"".into() };
+    format!(
+        r#"type = "ring_shear"
+profile = "quick"
+seed = {seed}
+[particles]
+mean_diameter_m = {d:e}
+sliding_friction = {mu}
+[contact]
+{contact}
+[protocol]
+sigma_end_pa = 2000.0
+gravity_m_s2 = {g}
+gravity_during_shear = false
+yield_locus = {locus}
+"#
+    )
+    .parse()
+    .unwrap()
+}
+
+/// The runs of the tests that CI runs: phi_crit over mu (3 seeds each; the mu = 0.3 seed-1 run
+/// carries the full locus and is the gamma = 0 cohesion run) and the cohesion over gamma.
+fn default_cases() -> Vec<(String, toml::Table)> {
+    let mut cases: Vec<(String, toml::Table)> = Vec::new();
+    for mu in [0.1, 0.3, 0.5] {
+        for seed in SEEDS {
+            cases.push((format!("mu{mu}-s{seed}"), config(mu, 0.0, 2e-3, 9.81, seed, mu == 0.3 && seed == 1)));
+        }
+    }
+    cases.push(("gamma0.1-s1".into(), config(0.3, 0.1, 2e-3, 9.81, 1, true)));
+    cases.push(("gamma0.5-s1".into(), config(0.3, 0.5, 2e-3, 9.81, 1, true)));
+    cases
+}
+
+/// The dimensional-analysis study (thesis section 5.1), nine full runs: halve d and sigma_d
+/// (psd ratio held), halve gamma (gamma / (E' d) held), keep E', sigma_end, rho and v_wall
+/// (sigma_end / E', E' / (rho v^2) held; the automatic wall speed keeps the inertial number),
+/// double g (bed weight ratio rho g H / sigma_end held), cell in d (geometry held). The
+/// negative control halves d but not gamma (gamma / (E' d) doubles).
+fn scaling_cases() -> Vec<(String, toml::Table)> {
+    let mut cases = Vec::new();
+    for seed in SEEDS {
+        cases.push((format!("base-s{seed}"), config(0.3, 0.1, 2e-3, 9.81, seed, true)));
+        cases.push((format!("scaled-s{seed}"), config(0.3, 0.05, 1e-3, 19.62, seed, true)));
+        cases.push((format!("control-s{seed}"), config(0.3, 0.1, 1e-3, 19.62, seed, true)));
+    }
+    cases
+}
+
+/// Runs cases in parallel (one thread per run). With `DEMCAL_TEST_CACHE=DIR` results are kept
+/// in DIR by case name for local iteration (never set in CI).
+fn run_cases(cases: Vec<(String, toml::Table)>) -> BTreeMap<String, RigOutput> {
+    demcal_plugins::link();
+    let registry = demcal::builtin_registry().unwrap();
+    let cache = std::env::var_os("DEMCAL_TEST_CACHE").map(std::path::PathBuf::from);
+    let t = std::time::Instant::now();
+    let out: BTreeMap<String, RigOutput> = cases
+        .into_par_iter()
+        .map(|(name, cfg)| {
+            let file = cache.as_ref().map(|d| d.join(format!("{name}.json")));
+            if let Some(r) = file.as_ref().and_then(|f| std::fs::read(f).ok()).and_then(|b| serde_json::from_slice(&b).ok()) {
+                return (name, r);
+            }
+            let rig = registry.build_rig(&cfg).unwrap();
+            let r = rig.run(&RigContext::new(&registry)).unwrap_or_else(|e| panic!("{name}: {e}"));
+            if let Some(f) = file {
+                let _ = std::fs::create_dir_all(f.parent().unwrap());
+                let _ = std::fs::write(f, serde_json::to_vec(&r).unwrap());
+            }
+            (name, r)
+        })
+        .collect();
+    eprintln!("ring shear runs: {:.1} s", t.elapsed().as_secs_f64());
+    for (name, r) in &out {
+        let v = |k: &str| r.response(k).unwrap_or(f64::NAN);
+        eprintln!(
+            "{name:<14} phi_inc {:6.2} c {:7.1} Pa phi_crit {:6.2} servo {:.4} converged {} n {}",
+            v("phi_inc_deg"),
+            v("cohesion_pa"),
+            v("phi_crit_deg"),
+            v("servo_error"),
+            v("preshear_converged"),
+            v("particle_count")
+        );
+    }
+    out
+}
+
+fn runs() -> &'static BTreeMap<String, RigOutput> {
+    static RUNS: OnceLock<BTreeMap<String, RigOutput>> = OnceLock::new();
+    RUNS.get_or_init(|| run_cases(default_cases()))
+}
+
+fn scaling_runs() -> &'static BTreeMap<String, RigOutput> {
+    static RUNS: OnceLock<BTreeMap<String, RigOutput>> = OnceLock::new();
+    RUNS.get_or_init(|| run_cases(scaling_cases()))
+}
+
+fn get(name: &str, response: &str) -> f64 {
+    let r = runs().get(name).or_else(|| scaling_runs().get(name)).unwrap();
+    r.response(response).unwrap_or_else(|| panic!("{name} has no {response}"))
+}
+
+fn mean(v: &[f64]) -> f64 {
+    v.iter().sum::<f64>() / v.len() as f64
+}
+
+/// Sample standard deviation.
+fn sd(v: &[f64]) -> f64 {
+    let m = mean(v);
+    (v.iter().map(|x| (x - m).powi(2)).sum::<f64>() / (v.len() - 1) as f64).sqrt()
+}
+
+fn arm(prefix: &str, response: &str) -> Vec<f64> {
+    SEEDS.iter().map(|s| get(&format!("{prefix}-s{s}"), response)).collect()
+}
+
+#[test]
+fn critical_state_angle_rises_with_friction_beyond_the_seed_scatter() {
+    let groups: Vec<Vec<f64>> = [0.1, 0.3, 0.5].iter().map(|mu| arm(&format!("mu{mu}"), "phi_crit_deg")).collect();
+    // Pooled seed-to-seed standard deviation: the repeatability of phi_crit at `quick`.
+    let scatter = (groups.iter().map(|g| sd(g).powi(2)).sum::<f64>() / groups.len() as f64).sqrt();
+    let means: Vec<f64> = groups.iter().map(|g| mean(g)).collect();
+    eprintln!("phi_crit by mu 0.1, 0.3, 0.5: {means:?} (per seed {groups:?}); seed scatter {scatter:.3} deg");
+    for k in 0..2 {
+        let step = means[k + 1] - means[k];
+        assert!(step > 2.0 * scatter, "phi_crit step {step:.3} deg is not above twice the seed scatter {scatter:.3} deg");
+    }
+}
+
+#[test]
+fn cohesion_is_nil_without_surface_energy_and_rises_with_it() {
+    let sigma_end = 2000.0;
+    let c0 = get("mu0.3-s1", "cohesion_pa");
+    let c01 = get("gamma0.1-s1", "cohesion_pa");
+    let c05 = get("gamma0.5-s1", "cohesion_pa");
+    eprintln!("cohesion at gamma 0, 0.1, 0.5 J/m^2: {c0:.1}, {c01:.1}, {c05:.1} Pa");
+    assert!(c0.abs() < 0.03 * sigma_end, "c = {c0} Pa at gamma = 0");
+    assert!(c01 > c0 && c05 > c01, "cohesion must rise with gamma: {c0}, {c01}, {c05}");
+}
+
+#[test]
+fn servo_holds_the_normal_stress_within_two_percent_while_shearing() {
+    for (name, r) in runs() {
+        let Some(e) = r.response("servo_error") else { continue };
+        assert!(e < 0.02, "{name}: window mean strays {:.2}% from sigma_end", 100.0 * e);
+        let bed = r.response("bed_weight_ratio").unwrap();
+        assert!(bed > 0.0 && bed < 0.2, "{name}: bed weight ratio {bed}");
+    }
+}
+
+/// Nine full runs (about 5 core-minutes): an example-level study, run with
+/// `cargo test --release --test ring_shear -- --ignored`.
+#[test]
+#[ignore = "nine full ring shear runs; run with --ignored"]
+fn scaling_that_holds_every_pi_group_leaves_the_responses_unchanged() {
+    // Two-sided Student t at 1% with 4 degrees of freedom (3 seeds per arm): the difference of
+    // two arm means is compared with t times its standard error, per response.
+    let t_crit = 4.604;
+    let se = |a: &[f64], b: &[f64]| ((sd(a).powi(2) + sd(b).powi(2)) / 2.0).sqrt() * (2.0 / SEEDS.len() as f64).sqrt();
+    for response in ["phi_inc_deg", "phi_crit_deg", "cohesion_star"] {
+        let (a, b, c) = (arm("base", response), arm("scaled", response), arm("control", response));
+        let diff = (mean(&a) - mean(&b)).abs();
+        eprintln!("{response}: base {a:?}, scaled {b:?}, control {c:?}; |diff| {diff:.3e}, standard error {:.3e}", se(&a, &b));
+        assert!(diff <= t_crit * se(&a, &b), "{response}: the scaled arm differs by {diff:.3e}, beyond the seed scatter (t {t_crit} x {:.3e})", se(&a, &b));
+    }
+    // The negative control doubles gamma / (E' d): its cohesion must differ.
+    let (a, c) = (arm("base", "cohesion_star"), arm("control", "cohesion_star"));
+    let diff = mean(&c) - mean(&a);
+    assert!(diff > t_crit * se(&a, &c), "negative control: c/E' differs by only {diff:.3e} (standard error {:.3e})", se(&a, &c));
+}
