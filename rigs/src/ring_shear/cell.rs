@@ -129,7 +129,11 @@ impl Cell {
         let g = cfg.protocol.gravity_m_s2.max(1e-12);
         let ke_fraction = cfg.protocol.settle_energy_fraction;
         let mut settle = |sim: &mut Simulation| settle(sim, g, d, ke_fraction);
-        fill_to_height(&mut sim, &spec, sep, &mut rng, 8, &mut settle)?;
+        if cfg.particles.shape == "capsule" {
+            fill_capsules(&mut sim, cfg, &spec, sep, &mut rng, &mut settle)?;
+        } else {
+            fill_to_height(&mut sim, &spec, sep, &mut rng, 8, &mut settle)?;
+        }
         // Keep the particles below the separation (the column "matches" the plate separation).
         let keep: Vec<bool> = sim.particles().position.iter().map(|p| p.z <= sep).collect();
         sim.remove_particles(&keep);
@@ -225,6 +229,32 @@ impl Cell {
         let (_, m) = self.bed_height_and_mass();
         m * g / self.area / sigma
     }
+}
+
+/// Insert, settle, top up with capsules (random orientations) until the settled bed reaches
+/// `target` (at most 8 rounds).
+fn fill_capsules(
+    sim: &mut Simulation,
+    cfg: &RingShearConfig,
+    spec: &InsertSpec,
+    target: f64,
+    rng: &mut demcal_core::insertion::SeededRng,
+    settle: &mut impl FnMut(&mut Simulation) -> Result<()>,
+) -> Result<()> {
+    use demcal_core::clump_insertion::{capsules_by_volume_equivalent_diameter, insert_random_clumps, ClumpInsertSpec};
+    let p = &cfg.particles;
+    let mut shapes = capsules_by_volume_equivalent_diameter(p.spheres_per_capsule, p.aspect_ratio, spec.sizes.clone())?;
+    let clump_spec = ClumpInsertSpec { region: spec.region.clone(), material: spec.material, rotation_locked: spec.rotation_locked, random_orientation: true, velocity: Vec3::zeros() };
+    let mean_volume = std::f64::consts::PI / 6.0 * spec.sizes.mean().powi(3);
+    for _ in 0..8 {
+        let count = ((spec.region.volume() * 0.25 / mean_volume).ceil() as usize).max(1);
+        let added = insert_random_clumps(sim, &clump_spec, &mut shapes, count, rng, 300)?;
+        settle(sim)?;
+        if sim.bed_height(2, 0.97) + spec.sizes.mean() >= target || added == 0 {
+            break;
+        }
+    }
+    Ok(())
 }
 
 /// Runs until the mean kinetic energy per particle is below `fraction` of m g d (at most 3 s).

@@ -48,6 +48,27 @@ pub struct ParticlesConfig {
     /// Thesis section 4.1: rotation frozen to stand in for shape.
     #[serde(default = "d_true")]
     pub rotation_locked: bool,
+    /// `sphere` or `capsule` (glued spheres in a row, thesis section 6.4). For capsules the
+    /// size distribution applies to the volume-equivalent diameter, which is the d of the Pi
+    /// groups.
+    #[serde(default = "d_shape")]
+    pub shape: String,
+    /// Capsule aspect ratio A_r (length over width).
+    #[serde(default = "d_ar")]
+    pub aspect_ratio: f64,
+    /// Spheres per capsule (5 for A_r = 2, Fig. 6.13).
+    #[serde(default = "d_nspheres")]
+    pub spheres_per_capsule: usize,
+}
+
+fn d_shape() -> String {
+    "sphere".into()
+}
+fn d_ar() -> f64 {
+    2.0
+}
+fn d_nspheres() -> usize {
+    5
 }
 
 fn d_mean() -> f64 {
@@ -283,6 +304,12 @@ impl RingShearConfig {
         }
         if !["shear_points", "with_preshear"].contains(&pr.locus_fit.as_str()) {
             return bad(format!("protocol.locus_fit = \"{}\": use \"shear_points\" or \"with_preshear\"", pr.locus_fit));
+        }
+        if !["sphere", "capsule"].contains(&p.shape.as_str()) {
+            return bad(format!("particles.shape = \"{}\": use \"sphere\" or \"capsule\"", p.shape));
+        }
+        if p.shape == "capsule" && !(p.aspect_ratio >= 1.0 && p.spheres_per_capsule >= 2) {
+            return bad("particles: a capsule needs aspect_ratio >= 1 and spheres_per_capsule >= 2".into());
         }
         if !["normal", "log_normal"].contains(&p.distribution.as_str()) {
             return bad(format!("particles.distribution = \"{}\": use \"normal\" or \"log_normal\"", p.distribution));
