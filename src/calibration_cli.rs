@@ -121,14 +121,8 @@ pub fn run(cmd: CalibrationCommand) -> Result<(), String> {
 
 fn doe(a: DoeArgs) -> Result<(), String> {
     let (text, origin) = match &a.design {
-        Some(p) => (
-            std::fs::read_to_string(p).map_err(|e| format!("reading {}: {e}", p.display()))?,
-            p.display().to_string(),
-        ),
-        None => (
-            THESIS_DESIGN.to_string(),
-            "thesis Table 5.4 (bundled)".to_string(),
-        ),
+        Some(p) => (std::fs::read_to_string(p).map_err(|e| format!("reading {}: {e}", p.display()))?, p.display().to_string()),
+        None => (THESIS_DESIGN.to_string(), "thesis Table 5.4 (bundled)".to_string()),
     };
     let spec = cal::design::DesignSpec::parse(&text, &origin).map_err(e2s)?;
     let d = spec.build().map_err(e2s)?;
@@ -183,28 +177,11 @@ fn campaign(cmd: CampaignCommand) -> Result<(), String> {
             );
             Ok(())
         }
-        CampaignCommand::Run {
-            dir,
-            jobs,
-            retry_failed,
-            quiet,
-        } => {
+        CampaignCommand::Run { dir, jobs, retry_failed, quiet } => {
             let reg = registry()?;
             let c = open(&dir)?;
-            let s = c
-                .run(
-                    &reg,
-                    &cal::campaign::RunOptions {
-                        jobs,
-                        retry_failed,
-                        progress: !quiet,
-                    },
-                )
-                .map_err(e2s)?;
-            println!(
-                "ran {} cases ({} failed), skipped {} already done",
-                s.ran, s.failed, s.skipped
-            );
+            let s = c.run(&reg, &cal::campaign::RunOptions { jobs, retry_failed, progress: !quiet }).map_err(e2s)?;
+            println!("ran {} cases ({} failed), skipped {} already done", s.ran, s.failed, s.skipped);
             print_status(&c)
         }
         CampaignCommand::RunCase { dir, index, force } => {
@@ -218,10 +195,7 @@ fn campaign(cmd: CampaignCommand) -> Result<(), String> {
             let reg = registry()?;
             let c = open(&dir)?;
             match c.run_case(&reg, index, force).map_err(e2s)? {
-                cal::campaign::CaseOutcome::Skipped => println!(
-                    "case {index}: already done ({})",
-                    c.case_path(index).display()
-                ),
+                cal::campaign::CaseOutcome::Skipped => println!("case {index}: already done ({})", c.case_path(index).display()),
                 cal::campaign::CaseOutcome::Ran(r) => match &r.error {
                     None => println!("case {index}: ok in {:.3} s", r.elapsed_s),
                     Some(e) => println!("case {index}: failed: {e}"),
@@ -236,47 +210,24 @@ fn campaign(cmd: CampaignCommand) -> Result<(), String> {
             let total = c.plan.design.cases.len();
             println!("wrote {} ({n} of {total} cases)", p.display());
             if n < total {
-                eprintln!(
-                    "warning: {} cases are still pending; run `demcal campaign run {}`",
-                    total - n,
-                    dir.display()
-                );
+                eprintln!("warning: {} cases are still pending; run `demcal campaign run {}`", total - n, dir.display());
             }
             Ok(())
         }
-        CampaignCommand::Analyze {
-            dir,
-            response,
-            alpha,
-            holm,
-            out,
-        } => {
+        CampaignCommand::Analyze { dir, response, alpha, holm, out } => {
             let c = open(&dir)?;
             let data = c.dataset().map_err(e2s)?;
-            let responses = if response.is_empty() {
-                c.plan.responses.clone()
-            } else {
-                response
-            };
+            let responses = if response.is_empty() { c.plan.responses.clone() } else { response };
             let out = out.unwrap_or_else(|| dir.join("analysis"));
-            let opts = cal::factorial::AnovaOptions {
-                alpha,
-                holm,
-                interactions: true,
-            };
+            let opts = cal::factorial::AnovaOptions { alpha, holm, interactions: true };
             let a = cal::workflow::analyze(&data, &responses, &opts, Some(&out)).map_err(e2s)?;
             for r in &a.responses {
                 let an = &r.anova;
-                println!("\n== {} ({} runs, {} residual dof, MSE {:.4e}, R^2 {:.4}, critical t {:.3} at alpha {}) ==", an.response, an.n, an.df_resid, an.mse, an.r2, an.t_critical, an.alpha);
                 println!(
-                    "{:<28} {:>3} {:>12} {:>10} {:>10} {:>10}  sel",
-                    "term",
-                    "df",
-                    "SS",
-                    "F",
-                    "p",
-                    if an.holm { "p (Holm)" } else { "" }
+                    "\n== {} ({} runs, {} residual dof, MSE {:.4e}, R^2 {:.4}, critical t {:.3} at alpha {}) ==",
+                    an.response, an.n, an.df_resid, an.mse, an.r2, an.t_critical, an.alpha
                 );
+                println!("{:<28} {:>3} {:>12} {:>10} {:>10} {:>10}  sel", "term", "df", "SS", "F", "p", if an.holm { "p (Holm)" } else { "" });
                 for t in &an.terms {
                     println!(
                         "{:<28} {:>3} {:>12.4e} {:>10.3} {:>10.4} {:>10}  {}",
@@ -289,24 +240,11 @@ fn campaign(cmd: CampaignCommand) -> Result<(), String> {
                         if t.significant { "*" } else { "" }
                     );
                 }
-                println!(
-                    "Pareto of standardized effects (|t| > {:.3} significant):",
-                    an.t_critical
-                );
+                println!("Pareto of standardized effects (|t| > {:.3} significant):", an.t_critical);
                 for e in an.pareto.iter().take(8) {
-                    println!(
-                        "  {:<34} |t| = {:>8.3}{}",
-                        e.name,
-                        e.t.abs(),
-                        if e.t.abs() > an.t_critical { " *" } else { "" }
-                    );
+                    println!("  {:<34} |t| = {:>8.3}{}", e.name, e.t.abs(), if e.t.abs() > an.t_critical { " *" } else { "" });
                 }
-                println!(
-                    "model: {}   (R^2 {:.4}, adjusted {:.4})",
-                    r.model.equation(),
-                    r.model.r2,
-                    r.model.adj_r2
-                );
+                println!("model: {}   (R^2 {:.4}, adjusted {:.4})", r.model.equation(), r.model.r2, r.model.adj_r2);
                 for w in &r.model.warnings {
                     println!("warning: {w}");
                 }
@@ -316,8 +254,7 @@ fn campaign(cmd: CampaignCommand) -> Result<(), String> {
                 println!("  {} ~ {}: r = {:.3}, p = {:.3e}", k.a, k.b, k.r, k.p);
             }
             let json = serde_json::to_string_pretty(&a).map_err(e2s)?;
-            cal::campaign::write_atomic(&out.join("analysis.json"), json.as_bytes())
-                .map_err(e2s)?;
+            cal::campaign::write_atomic(&out.join("analysis.json"), json.as_bytes()).map_err(e2s)?;
             println!("plots and analysis.json in {}", out.display());
             Ok(())
         }
@@ -326,14 +263,7 @@ fn campaign(cmd: CampaignCommand) -> Result<(), String> {
 
 fn print_status(c: &cal::campaign::Campaign) -> Result<(), String> {
     let s = c.status().map_err(e2s)?;
-    println!(
-        "{}: {} cases: {} ok, {} failed, {} pending",
-        c.dir.display(),
-        s.total,
-        s.ok,
-        s.failed.len(),
-        s.pending.len()
-    );
+    println!("{}: {} cases: {} ok, {} failed, {} pending", c.dir.display(), s.total, s.ok, s.failed.len(), s.pending.len());
     for (i, e) in &s.failed {
         println!("  case {i} failed: {e}");
     }
@@ -346,23 +276,10 @@ fn calibrate(a: CalibrateArgs) -> Result<(), String> {
     let material = measured.material(&a.material).map_err(e2s)?;
     let settings = cal::workflow::CalibrationSettings::from_plan(&c.plan).map_err(e2s)?;
     let reg = if a.verify { Some(registry()?) } else { None };
-    let report = cal::workflow::calibrate_material(
-        &c,
-        material,
-        &settings,
-        reg.as_ref(),
-        &a.interpolate_kpa,
-    )
-    .map_err(e2s)?;
-    let out = a
-        .out
-        .unwrap_or_else(|| a.campaign.join(format!("calibration-{}", material.name)));
+    let report = cal::workflow::calibrate_material(&c, material, &settings, reg.as_ref(), &a.interpolate_kpa).map_err(e2s)?;
+    let out = a.out.unwrap_or_else(|| a.campaign.join(format!("calibration-{}", material.name)));
     std::fs::create_dir_all(&out).map_err(|e| format!("creating {}: {e}", out.display()))?;
-    let target_names: Vec<String> = settings
-        .targets
-        .iter()
-        .map(|t| t.response.clone())
-        .collect();
+    let target_names: Vec<String> = settings.targets.iter().map(|t| t.response.clone()).collect();
     println!(
         "Calibration of {} against campaign `{}` (E' = {:.3} MPa; tolerance {:.1}%; thesis Table 6.3 layout)",
         material.name,
@@ -395,19 +312,10 @@ fn calibrate(a: CalibrateArgs) -> Result<(), String> {
         let inputs: Vec<String> = r
             .inputs
             .iter()
-            .filter(|(p, _)| {
-                settings
-                    .variables
-                    .iter()
-                    .any(|v| c.plan.space.iter().any(|e| &e.factor == v && &e.path == *p))
-            })
+            .filter(|(p, _)| settings.variables.iter().any(|v| c.plan.space.iter().any(|e| &e.factor == v && &e.path == *p)))
             .map(|(p, v)| format!("{p} = {v:.4e}"))
             .collect();
-        println!(
-            " {:>9}  {}",
-            r.calibration.solutions.len(),
-            inputs.join(", ")
-        );
+        println!(" {:>9}  {}", r.calibration.solutions.len(), inputs.join(", "));
     }
     for r in &report.rows {
         println!(
@@ -415,11 +323,7 @@ fn calibrate(a: CalibrateArgs) -> Result<(), String> {
             r.sigma_end_kpa,
             settings.stress_factor,
             r.stress_value,
-            if r.at_design_level {
-                ", a design level: fixed-stress fit"
-            } else {
-                ""
-            }
+            if r.at_design_level { ", a design level: fixed-stress fit" } else { "" }
         );
         for m in &r.models {
             println!("  model {}   R^2 {:.4}", m.equation(), m.r2);
@@ -432,61 +336,32 @@ fn calibrate(a: CalibrateArgs) -> Result<(), String> {
             r.calibration.pareto.len(),
             r.calibration.evaluations,
             r.calibration.solutions.len(),
-            if r.calibration.unique {
-                ", unique"
-            } else {
-                ", NOT unique"
-            }
+            if r.calibration.unique { ", unique" } else { ", NOT unique" }
         );
         for (i, s) in r.calibration.solutions.iter().enumerate() {
             println!(
                 "  solution {}: {}  errors {:?} %{}",
                 i + 1,
                 cal::calibrate::fmt_values(&s.values),
-                s.errors
-                    .iter()
-                    .map(|e| (1e4 * e).round() / 1e2)
-                    .collect::<Vec<_>>(),
+                s.errors.iter().map(|e| (1e4 * e).round() / 1e2).collect::<Vec<_>>(),
                 if s.converged { "" } else { " (not converged)" }
             );
         }
         if let Some((name, pred, meas, e)) = &r.validation {
-            println!(
-                "  partial validation: model {name} = {pred:.3} vs measured {meas:.3} ({:.2}%)",
-                100.0 * e
-            );
+            println!("  partial validation: model {name} = {pred:.3} vs measured {meas:.3} ({:.2}%)", 100.0 * e);
         }
         for (name, y, meas, e) in &r.verify {
-            println!(
-                "  verify (rig run): {name} = {y:.4e} vs measured {meas:.4e} ({:.2}%)",
-                100.0 * e
-            );
+            println!("  verify (rig run): {name} = {y:.4e} vs measured {meas:.4e} ({:.2}%)", 100.0 * e);
         }
         for w in &r.warnings {
             println!("  warning: {w}");
         }
-        let svg = cal::plots::calibration_front_svg(
-            &r.calibration,
-            &format!("{} at {} kPa", material.name, r.sigma_end_kpa),
-            &target_names,
-        );
-        cal::campaign::write_atomic(
-            &out.join(format!("front-{}kPa.svg", r.sigma_end_kpa)),
-            svg.as_bytes(),
-        )
-        .map_err(e2s)?;
+        let svg = cal::plots::calibration_front_svg(&r.calibration, &format!("{} at {} kPa", material.name, r.sigma_end_kpa), &target_names);
+        cal::campaign::write_atomic(&out.join(format!("front-{}kPa.svg", r.sigma_end_kpa)), svg.as_bytes()).map_err(e2s)?;
     }
     for v in &settings.variables {
-        let pts: Vec<(f64, f64)> = report
-            .rows
-            .iter()
-            .map(|r| (r.sigma_end_kpa, r.calibration.best().values[v]))
-            .collect();
-        cal::campaign::write_atomic(
-            &out.join(format!("{v}-over-sigma_end.svg")),
-            cal::plots::over_sigma_svg(v, &pts).as_bytes(),
-        )
-        .map_err(e2s)?;
+        let pts: Vec<(f64, f64)> = report.rows.iter().map(|r| (r.sigma_end_kpa, r.calibration.best().values[v])).collect();
+        cal::campaign::write_atomic(&out.join(format!("{v}-over-sigma_end.svg")), cal::plots::over_sigma_svg(v, &pts).as_bytes()).map_err(e2s)?;
     }
     for (v, i) in &report.interpolations {
         println!(
@@ -494,11 +369,7 @@ fn calibrate(a: CalibrateArgs) -> Result<(), String> {
             i.at,
             i.linear,
             i.log_log,
-            if i.extrapolated {
-                " (EXTRAPOLATED beyond the calibrated sigma_end)"
-            } else {
-                ""
-            }
+            if i.extrapolated { " (EXTRAPOLATED beyond the calibrated sigma_end)" } else { "" }
         );
     }
     let json = serde_json::to_string_pretty(&report).map_err(e2s)?;

@@ -62,10 +62,7 @@ impl Level {
     }
     fn pre_shear_point(&self) -> StressPoint {
         let n = self.pre_shear.len() as f64;
-        StressPoint {
-            sigma_pa: self.pre_shear.iter().map(|p| p.sigma_pa).sum::<f64>() / n,
-            tau_pa: self.pre_shear.iter().map(|p| p.tau_pa).sum::<f64>() / n,
-        }
+        StressPoint { sigma_pa: self.pre_shear.iter().map(|p| p.sigma_pa).sum::<f64>() / n, tau_pa: self.pre_shear.iter().map(|p| p.tau_pa).sum::<f64>() / n }
     }
     fn bulk_density(&self) -> Option<f64> {
         if self.densities_kg_m3.is_empty() {
@@ -96,27 +93,15 @@ fn parse_header(file: &str, line_no: usize, line: &str) -> Result<Columns, Strin
              write decimal points, not decimal commas)"
         ));
     }
-    let names: Vec<String> = line
-        .split(',')
-        .map(|f| f.trim().to_ascii_lowercase())
-        .collect();
+    let names: Vec<String> = line.split(',').map(|f| f.trim().to_ascii_lowercase()).collect();
     let mut level = None;
     let mut kind = None;
     let mut sigma: Option<(usize, f64, &str)> = None;
     let mut tau: Option<(usize, f64, &str)> = None;
     let mut density: Option<(usize, f64, &str)> = None;
     for (i, name) in names.iter().enumerate() {
-        let dup = |what: &str| {
-            format!(
-                "{file}:{line_no}: the header names {what} twice (column {}): keep one",
-                i + 1
-            )
-        };
-        let set = |slot: &mut Option<(usize, f64, &str)>,
-                   scale: f64,
-                   label: &'static str,
-                   what: &str|
-         -> Result<(), String> {
+        let dup = |what: &str| format!("{file}:{line_no}: the header names {what} twice (column {}): keep one", i + 1);
+        let set = |slot: &mut Option<(usize, f64, &str)>, scale: f64, label: &'static str, what: &str| -> Result<(), String> {
             if let Some((_, _, other)) = slot {
                 return Err(if *other == label {
                     dup(&format!("`{label}`"))
@@ -145,36 +130,18 @@ fn parse_header(file: &str, line_no: usize, line: &str) -> Result<Columns, Strin
             "sigma_kpa" => set(&mut sigma, 1000.0, "sigma_kpa", "the normal stress")?,
             "tau_pa" => set(&mut tau, 1.0, "tau_pa", "the shear stress")?,
             "tau_kpa" => set(&mut tau, 1000.0, "tau_kpa", "the shear stress")?,
-            "bulk_density_kg_m3" => {
-                set(&mut density, 1.0, "bulk_density_kg_m3", "the bulk density")?
-            }
-            "bulk_density_g_cm3" => set(
-                &mut density,
-                1000.0,
-                "bulk_density_g_cm3",
-                "the bulk density",
-            )?,
-            other => {
-                return Err(format!(
-                "{file}:{line_no}: unknown column `{other}` (column {}): the columns are {KNOWN}",
-                i + 1
-            ))
-            }
+            "bulk_density_kg_m3" => set(&mut density, 1.0, "bulk_density_kg_m3", "the bulk density")?,
+            "bulk_density_g_cm3" => set(&mut density, 1000.0, "bulk_density_g_cm3", "the bulk density")?,
+            other => return Err(format!("{file}:{line_no}: unknown column `{other}` (column {}): the columns are {KNOWN}", i + 1)),
         }
     }
-    let missing = |what: &str| {
-        format!("{file}:{line_no}: the header has no {what} column: the columns are {KNOWN}")
-    };
+    let missing = |what: &str| format!("{file}:{line_no}: the header has no {what} column: the columns are {KNOWN}");
     Ok(Columns {
         count: names.len(),
         level: level.ok_or_else(|| missing("`level`"))?,
         kind: kind.ok_or_else(|| missing("`kind`"))?,
-        sigma: sigma
-            .map(|(i, s, _)| (i, s))
-            .ok_or_else(|| missing("`sigma_kpa` (or `sigma_pa`)"))?,
-        tau: tau
-            .map(|(i, s, _)| (i, s))
-            .ok_or_else(|| missing("`tau_kpa` (or `tau_pa`)"))?,
+        sigma: sigma.map(|(i, s, _)| (i, s)).ok_or_else(|| missing("`sigma_kpa` (or `sigma_pa`)"))?,
+        tau: tau.map(|(i, s, _)| (i, s)).ok_or_else(|| missing("`tau_kpa` (or `tau_pa`)"))?,
         density: density.map(|(i, s, _)| (i, s)),
     })
 }
@@ -191,10 +158,7 @@ fn parse(file: &str, text: &str) -> Result<(Vec<Level>, Vec<String>), String> {
         }
         let Some(cols) = &columns else {
             columns = Some(parse_header(file, line_no, line)?);
-            header_names = line
-                .split(',')
-                .map(|f| f.trim().to_ascii_lowercase())
-                .collect();
+            header_names = line.split(',').map(|f| f.trim().to_ascii_lowercase()).collect();
             continue;
         };
         let fields: Vec<&str> = line.split(',').map(str::trim).collect();
@@ -211,14 +175,7 @@ fn parse(file: &str, text: &str) -> Result<(Vec<Level>, Vec<String>), String> {
         let number = |(i, scale): (usize, f64), required: bool| -> Result<Option<f64>, String> {
             let f = field(i);
             if f.is_empty() {
-                return if required {
-                    Err(format!(
-                        "{file}:{line_no}: column `{}` is empty: give a positive number",
-                        name_of(i)
-                    ))
-                } else {
-                    Ok(None)
-                };
+                return if required { Err(format!("{file}:{line_no}: column `{}` is empty: give a positive number", name_of(i))) } else { Ok(None) };
             }
             let v: f64 = f.parse().map_err(|_| {
                 format!(
@@ -228,27 +185,22 @@ fn parse(file: &str, text: &str) -> Result<(Vec<Level>, Vec<String>), String> {
                 )
             })?;
             if !v.is_finite() || v <= 0.0 {
-                return Err(format!(
-                    "{file}:{line_no}: column `{}` is {f}: it must be a positive finite number",
-                    name_of(i)
-                ));
+                return Err(format!("{file}:{line_no}: column `{}` is {f}: it must be a positive finite number", name_of(i)));
             }
             Ok(Some(v * scale))
         };
         let level = field(cols.level);
         if level.is_empty() {
-            return Err(format!(
-                "{file}:{line_no}: column `level` is empty: name the pre-shear level of the row (e.g. 2kPa)"
-            ));
+            return Err(format!("{file}:{line_no}: column `level` is empty: name the pre-shear level of the row (e.g. 2kPa)"));
         }
         let kind = match field(cols.kind).to_ascii_lowercase().as_str() {
             "preshear" | "pre-shear" | "pre_shear" => Kind::PreShear,
             "shear" => Kind::Shear,
             other => {
                 return Err(format!(
-                "{file}:{line_no}: column `kind` is `{other}`: write `preshear` (the steady-state \
+                    "{file}:{line_no}: column `kind` is `{other}`: write `preshear` (the steady-state \
                      point) or `shear` (a failure point)"
-            ))
+                ))
             }
         };
         let sigma = number(cols.sigma, true)?.unwrap();
@@ -289,9 +241,7 @@ fn parse(file: &str, text: &str) -> Result<(Vec<Level>, Vec<String>), String> {
         ));
     }
     if levels.is_empty() {
-        return Err(format!(
-            "{file}: no data rows after the header: add the measured points"
-        ));
+        return Err(format!("{file}: no data rows after the header: add the measured points"));
     }
     for l in &levels {
         if l.pre_shear.is_empty() {
@@ -331,8 +281,7 @@ fn kpa(v: f64, digits: usize) -> String {
 }
 
 fn opt(v: Option<f64>, digits: usize) -> String {
-    v.map(|x| format!("{x:.digits$}"))
-        .unwrap_or_else(|| "-".into())
+    v.map(|x| format!("{x:.digits$}")).unwrap_or_else(|| "-".into())
 }
 
 /// Evaluates every pre-shear level of the tester file at `path` and returns the text to print: an
@@ -342,18 +291,12 @@ fn opt(v: Option<f64>, digits: usize) -> String {
 /// the level and its lines) and the fix.
 pub fn evaluate(path: &Path, json: bool, fit_with_preshear: bool) -> Result<String, String> {
     let file = path.display().to_string();
-    let text = std::fs::read_to_string(path)
-        .map_err(|e| format!("cannot read {file}: {e} (give the path of a CSV file)"))?;
+    let text = std::fs::read_to_string(path).map_err(|e| format!("cannot read {file}: {e} (give the path of a CSV file)"))?;
     let (levels, _) = parse(&file, &text)?;
-    let fit = if fit_with_preshear {
-        LocusFit::WithPreShear
-    } else {
-        LocusFit::ShearPointsOnly
-    };
+    let fit = if fit_with_preshear { LocusFit::WithPreShear } else { LocusFit::ShearPointsOnly };
     let mut evals = Vec::with_capacity(levels.len());
     for l in &levels {
-        let e = evaluate_locus(l.pre_shear_point(), &l.shear, fit, l.bulk_density())
-            .map_err(|e| format!("{file}: level `{}` ({}): {e}", l.name, l.lines()))?;
+        let e = evaluate_locus(l.pre_shear_point(), &l.shear, fit, l.bulk_density()).map_err(|e| format!("{file}: level `{}` ({}): {e}", l.name, l.lines()))?;
         evals.push(e);
     }
     if json {
@@ -408,11 +351,7 @@ fn table(file: &str, fit: LocusFit, levels: &[Level], evals: &[LocusEvaluation])
                 kpa(e.cohesion_pa, 3),
                 kpa(e.f_c_pa, 3),
                 kpa(e.sigma_1_pa, 3),
-                if e.ff_c.is_finite() {
-                    format!("{:.2}", e.ff_c)
-                } else {
-                    "inf".into()
-                },
+                if e.ff_c.is_finite() { format!("{:.2}", e.ff_c) } else { "inf".into() },
                 e.flow_class.to_string(),
                 format!("{:.2}", e.phi_e_deg),
                 format!("{:.2}", e.phi_sf_deg),
@@ -422,15 +361,8 @@ fn table(file: &str, fit: LocusFit, levels: &[Level], evals: &[LocusEvaluation])
             ]
         })
         .collect();
-    let widths: Vec<usize> = (0..head.len())
-        .map(|c| {
-            rows.iter()
-                .map(|r| r[c].chars().count())
-                .chain([head[c].0.len(), head[c].1.len()])
-                .max()
-                .unwrap()
-        })
-        .collect();
+    let widths: Vec<usize> =
+        (0..head.len()).map(|c| rows.iter().map(|r| r[c].chars().count()).chain([head[c].0.len(), head[c].1.len()]).max().unwrap()).collect();
     let line = |cells: Vec<&str>| {
         let mut s = String::new();
         for (c, cell) in cells.iter().enumerate() {
@@ -468,19 +400,10 @@ fn table(file: &str, fit: LocusFit, levels: &[Level], evals: &[LocusEvaluation])
     s.push('\n');
     for (l, e) in levels.iter().zip(evals) {
         if l.pre_shear.len() > 1 {
-            let _ = writeln!(
-                s,
-                "level {}: {} pre-shear rows averaged",
-                l.name,
-                l.pre_shear.len()
-            );
+            let _ = writeln!(s, "level {}: {} pre-shear rows averaged", l.name, l.pre_shear.len());
         }
         if e.discriminant_clamped {
-            let _ = writeln!(
-                s,
-                "level {}: the pre-shear point lies on the locus up to rounding (discriminant clamped to 0)",
-                l.name
-            );
+            let _ = writeln!(s, "level {}: the pre-shear point lies on the locus up to rounding (discriminant clamped to 0)", l.name);
         }
     }
     let _ = writeln!(
@@ -514,47 +437,17 @@ mod tests {
     fn errors_name_the_line_and_the_fix() {
         let head = "level,kind,sigma_kpa,tau_kpa\n";
         let cases = [
-            (
-                format!("{head}A,preshear,2,x\n"),
-                "f.csv:2: column `tau_kpa`: `x` is not a number",
-            ),
-            (
-                format!("{head}A,preshear,-2,1\n"),
-                "f.csv:2: column `sigma_kpa` is -2",
-            ),
-            (
-                format!("{head}A,flow,2,1\n"),
-                "f.csv:2: column `kind` is `flow`",
-            ),
+            (format!("{head}A,preshear,2,x\n"), "f.csv:2: column `tau_kpa`: `x` is not a number"),
+            (format!("{head}A,preshear,-2,1\n"), "f.csv:2: column `sigma_kpa` is -2"),
+            (format!("{head}A,flow,2,1\n"), "f.csv:2: column `kind` is `flow`"),
             (format!("{head}A,shear,2,1,3\n"), "f.csv:2: 5 fields"),
-            (
-                format!("{head},shear,2,1\n"),
-                "f.csv:2: column `level` is empty",
-            ),
-            (
-                "level,kind,sigma_kpa,sigma_pa,tau_kpa\n".to_string(),
-                "both `sigma_kpa` and `sigma_pa`",
-            ),
-            (
-                "level,kind,sigma,tau_kpa\n".to_string(),
-                "f.csv:1: unknown column `sigma`",
-            ),
-            (
-                "level;kind;sigma_kpa;tau_kpa\n".to_string(),
-                "separated by ';'",
-            ),
-            (
-                "level,kind,tau_kpa\nA,shear,1\n".to_string(),
-                "no `sigma_kpa` (or `sigma_pa`) column",
-            ),
-            (
-                format!("{head}A,shear,1,1\nA,shear,1.5,1.2\n"),
-                "level `A` (lines 2-3) has no `preshear` row",
-            ),
-            (
-                format!("{head}A,preshear,2,1\nA,shear,1,1\n"),
-                "has 1 `shear` row(s)",
-            ),
+            (format!("{head},shear,2,1\n"), "f.csv:2: column `level` is empty"),
+            ("level,kind,sigma_kpa,sigma_pa,tau_kpa\n".to_string(), "both `sigma_kpa` and `sigma_pa`"),
+            ("level,kind,sigma,tau_kpa\n".to_string(), "f.csv:1: unknown column `sigma`"),
+            ("level;kind;sigma_kpa;tau_kpa\n".to_string(), "separated by ';'"),
+            ("level,kind,tau_kpa\nA,shear,1\n".to_string(), "no `sigma_kpa` (or `sigma_pa`) column"),
+            (format!("{head}A,shear,1,1\nA,shear,1.5,1.2\n"), "level `A` (lines 2-3) has no `preshear` row"),
+            (format!("{head}A,preshear,2,1\nA,shear,1,1\n"), "has 1 `shear` row(s)"),
             ("# only a comment\n".to_string(), "no header line"),
         ];
         for (text, want) in cases {

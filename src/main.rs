@@ -81,7 +81,9 @@ fn main() {
     let result = match cli.command {
         Command::Run { config, output, threads } => registry(&plugins).and_then(|r| run::run(&config, output, threads, &r)),
         Command::Plugins { command: PluginsCommand::List { json } } => registry(&plugins).map(|r| print!("{}", plugins_cli::list(&r, json))),
-        Command::Locus { command: LocusCommand::Evaluate { file, json, with_preshear } } => locus_cli::evaluate(&file, json, with_preshear).map(|s| print!("{s}")),
+        Command::Locus { command: LocusCommand::Evaluate { file, json, with_preshear } } => {
+            locus_cli::evaluate(&file, json, with_preshear).map(|s| print!("{s}"))
+        }
         Command::Calibration(cmd) => calibration_cli::run(cmd),
     };
     if let Err(e) = result {

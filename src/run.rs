@@ -146,7 +146,13 @@ fn run_scene(text: &str, origin: &str, out: &Path, threads: Option<usize>, regis
     bar.finish_and_clear();
     write_atomic(&out.join("observables.csv"), csv.as_bytes()).map_err(|e| e.to_string())?;
     sim.save_checkpoint(&ckpt).map_err(|e| e.to_string())?;
-    println!("t = {:.4} s after {} steps: kinetic energy {:.4e} J, coordination number {:.3}", sim.time(), sim.step_count(), sim.kinetic_energy(), sim.coordination_number());
+    println!(
+        "t = {:.4} s after {} steps: kinetic energy {:.4e} J, coordination number {:.3}",
+        sim.time(),
+        sim.step_count(),
+        sim.kinetic_energy(),
+        sim.coordination_number()
+    );
     for b in &sim.state.bodies {
         println!("wall {:<12} force [{:+.4e}, {:+.4e}, {:+.4e}] N", b.name, b.force.x, b.force.y, b.force.z);
     }

@@ -18,11 +18,7 @@ fn tmpdir(name: &str) -> PathBuf {
 
 fn demcal(args: &[&str]) -> (bool, String, String) {
     let out = Command::new(BIN).args(args).output().expect("run demcal");
-    (
-        out.status.success(),
-        String::from_utf8_lossy(&out.stdout).into_owned(),
-        String::from_utf8_lossy(&out.stderr).into_owned(),
-    )
+    (out.status.success(), String::from_utf8_lossy(&out.stdout).into_owned(), String::from_utf8_lossy(&out.stderr).into_owned())
 }
 
 /// A campaign config of Table 5.4's design on the synthetic rig.
@@ -88,9 +84,7 @@ fn result_files(cases: &Path) -> BTreeSet<usize> {
             rd.flatten()
                 .filter_map(|e| {
                     let n = e.file_name().to_string_lossy().into_owned();
-                    n.strip_prefix("case-")
-                        .and_then(|r| r.strip_suffix(".json"))
-                        .and_then(|i| i.parse().ok())
+                    n.strip_prefix("case-").and_then(|r| r.strip_suffix(".json")).and_then(|i| i.parse().ok())
                 })
                 .collect()
         })
@@ -113,35 +107,16 @@ fn log_counts(lines: &[&str]) -> BTreeMap<(String, usize), usize> {
 fn killed_campaign_restarts_and_completes_every_case_exactly_once() {
     let dir = tmpdir("kill");
     let log = dir.join("runs.log");
-    let cfg = config(
-        &dir,
-        &format!(
-            "delay_ms = 100\nlog_file = \"{}\"\nfail_if = \"case_index == 5\"",
-            log.display()
-        ),
-    );
+    let cfg = config(&dir, &format!("delay_ms = 100\nlog_file = \"{}\"\nfail_if = \"case_index == 5\"", log.display()));
     let camp = dir.join("camp");
-    let (ok, out, err) = demcal(&[
-        "campaign",
-        "plan",
-        cfg.to_str().unwrap(),
-        "--dir",
-        camp.to_str().unwrap(),
-    ]);
+    let (ok, out, err) = demcal(&["campaign", "plan", cfg.to_str().unwrap(), "--dir", camp.to_str().unwrap()]);
     assert!(ok, "{out}{err}");
     assert!(out.contains("planned 36 cases"), "{out}");
     let cases = camp.join("cases");
 
     // Start the real process, let a few cases finish, then SIGKILL it.
     let mut child = Command::new(BIN)
-        .args([
-            "campaign",
-            "run",
-            camp.to_str().unwrap(),
-            "--jobs",
-            "2",
-            "--quiet",
-        ])
+        .args(["campaign", "run", camp.to_str().unwrap(), "--jobs", "2", "--quiet"])
         .stdout(Stdio::null())
         .stderr(Stdio::null())
         .spawn()
@@ -154,31 +129,14 @@ fn killed_campaign_restarts_and_completes_every_case_exactly_once() {
     child.kill().unwrap(); // SIGKILL on Unix
     child.wait().unwrap();
     let done_at_kill = result_files(&cases);
-    assert!(
-        done_at_kill.len() >= 6 && done_at_kill.len() < 36,
-        "killed too late: {} done",
-        done_at_kill.len()
-    );
+    assert!(done_at_kill.len() >= 6 && done_at_kill.len() < 36, "killed too late: {} done", done_at_kill.len());
     let before = std::fs::read_to_string(&log).unwrap();
     let n_before = before.lines().count();
 
-    let (ok, out, err) = demcal(&[
-        "campaign",
-        "run",
-        camp.to_str().unwrap(),
-        "--jobs",
-        "2",
-        "--quiet",
-    ]);
+    let (ok, out, err) = demcal(&["campaign", "run", camp.to_str().unwrap(), "--jobs", "2", "--quiet"]);
     assert!(ok, "{out}{err}");
-    assert!(
-        out.contains(&format!("skipped {} already done", done_at_kill.len())),
-        "{out}"
-    );
-    assert!(
-        out.contains("36 cases: 35 ok, 1 failed, 0 pending"),
-        "{out}"
-    );
+    assert!(out.contains(&format!("skipped {} already done", done_at_kill.len())), "{out}");
+    assert!(out.contains("36 cases: 35 ok, 1 failed, 0 pending"), "{out}");
 
     // Every case has exactly one result file.
     assert_eq!(result_files(&cases), (0..36).collect());
@@ -188,58 +146,34 @@ fn killed_campaign_restarts_and_completes_every_case_exactly_once() {
     let (c1, c2) = (log_counts(first), log_counts(second));
     for i in 0..36 {
         let started_again = c2.get(&("start".to_string(), i)).copied().unwrap_or(0);
-        let finished_again = c2.get(&("end".to_string(), i)).copied().unwrap_or(0)
-            + c2.get(&("fail".to_string(), i)).copied().unwrap_or(0);
+        let finished_again = c2.get(&("end".to_string(), i)).copied().unwrap_or(0) + c2.get(&("fail".to_string(), i)).copied().unwrap_or(0);
         if done_at_kill.contains(&i) {
             // Completed before the kill: never run again, and it ran exactly once before.
-            assert_eq!(
-                started_again, 0,
-                "case {i} was rerun after its result existed"
-            );
+            assert_eq!(started_again, 0, "case {i} was rerun after its result existed");
             assert_eq!(c1.get(&("start".to_string(), i)), Some(&1), "case {i}");
         } else {
             // Pending or in flight at the kill: run exactly once by the restart.
-            assert_eq!(
-                (started_again, finished_again),
-                (1, 1),
-                "case {i} after the restart"
-            );
+            assert_eq!((started_again, finished_again), (1, 1), "case {i} after the restart");
         }
     }
     // No leftover temp files, and the failed case kept its message.
-    assert!(std::fs::read_dir(&cases)
-        .unwrap()
-        .flatten()
-        .all(|e| !e.file_name().to_string_lossy().contains(".tmp-")));
+    assert!(std::fs::read_dir(&cases).unwrap().flatten().all(|e| !e.file_name().to_string_lossy().contains(".tmp-")));
     let failed = std::fs::read_to_string(cases.join("case-00005.json")).unwrap();
-    assert!(
-        failed.contains("\"status\": \"failed\"") && failed.contains("fail_if"),
-        "{failed}"
-    );
+    assert!(failed.contains("\"status\": \"failed\"") && failed.contains("fail_if"), "{failed}");
 
     // run-case is idempotent: nothing runs for a finished case.
     let (ok, out, _) = demcal(&["campaign", "run-case", camp.to_str().unwrap(), "3"]);
     assert!(ok && out.contains("already done"), "{out}");
-    assert_eq!(
-        std::fs::read_to_string(&log).unwrap().lines().count(),
-        lines.len()
-    );
+    assert_eq!(std::fs::read_to_string(&log).unwrap().lines().count(), lines.len());
     let (ok, _, err) = demcal(&["campaign", "run-case", camp.to_str().unwrap(), "99"]);
-    assert!(
-        !ok && err.contains("case 99 does not exist") && err.contains("0 to 35"),
-        "{err}"
-    );
+    assert!(!ok && err.contains("case 99 does not exist") && err.contains("0 to 35"), "{err}");
 
     // collect: one CSV row per case.
     let (ok, out, err) = demcal(&["campaign", "collect", camp.to_str().unwrap()]);
     assert!(ok, "{out}{err}");
     let csv = std::fs::read_to_string(camp.join("results.csv")).unwrap();
     assert_eq!(csv.lines().count(), 37);
-    assert!(csv
-        .lines()
-        .next()
-        .unwrap()
-        .starts_with("index,status,psd,sigma_star,gamma_star,mu,"));
+    assert!(csv.lines().next().unwrap().starts_with("index,status,psd,sigma_star,gamma_star,mu,"));
     assert_eq!(csv.lines().filter(|l| l.contains(",failed,")).count(), 1);
     let _ = std::fs::remove_dir_all(&dir);
 }
@@ -255,16 +189,8 @@ fn analyze_and_calibrate_a_synthetic_campaign() {
     assert!(ok, "{out}{err}");
     let (ok, out, err) = demcal(&["campaign", "analyze", c]);
     assert!(ok, "{out}{err}");
-    assert!(
-        out.contains("16 residual dof") && out.contains("critical t 2.120"),
-        "{out}"
-    );
-    for f in [
-        "pareto-phi_inc_deg.svg",
-        "main-effects-cohesion_star.svg",
-        "interactions-phi_crit_deg.svg",
-        "analysis.json",
-    ] {
+    assert!(out.contains("16 residual dof") && out.contains("critical t 2.120"), "{out}");
+    for f in ["pareto-phi_inc_deg.svg", "main-effects-cohesion_star.svg", "interactions-phi_crit_deg.svg", "analysis.json"] {
         assert!(camp.join("analysis").join(f).exists(), "{f}");
     }
     let measured = dir.join("powders.toml");
@@ -273,45 +199,15 @@ fn analyze_and_calibrate_a_synthetic_campaign() {
         "schema = \"measured-powders/1\"\n[[material]]\nname = \"lactose\"\nmean_diameter_um = 19.1\nshear_cell = [\n { sigma_end_kpa = 0.4, phi_inc_deg = 31.7, cohesion_kpa = 0.164, phi_crit_deg = 43.7 },\n { sigma_end_kpa = 2.0, phi_inc_deg = 34.7, cohesion_kpa = 0.461, phi_crit_deg = 40.8 },\n]\n",
     )
     .unwrap();
-    let (ok, out, err) = demcal(&[
-        "calibrate",
-        "--campaign",
-        c,
-        "--measured",
-        measured.to_str().unwrap(),
-        "--material",
-        "lactose",
-        "--verify",
-        "--interpolate-kpa",
-        "1,8",
-    ]);
+    let (ok, out, err) =
+        demcal(&["calibrate", "--campaign", c, "--measured", measured.to_str().unwrap(), "--material", "lactose", "--verify", "--interpolate-kpa", "1,8"]);
     assert!(ok, "{out}{err}");
-    assert!(
-        out.contains("err phi_inc_deg %") && out.contains("0.40 kPa") && out.contains("2.00 kPa"),
-        "{out}"
-    );
-    assert!(
-        out.contains("verify (rig run)") && out.contains("partial validation"),
-        "{out}"
-    );
+    assert!(out.contains("err phi_inc_deg %") && out.contains("0.40 kPa") && out.contains("2.00 kPa"), "{out}");
+    assert!(out.contains("verify (rig run)") && out.contains("partial validation"), "{out}");
     assert!(out.contains("EXTRAPOLATED"), "{out}");
-    assert!(camp
-        .join("calibration-lactose")
-        .join("report.json")
-        .exists());
-    let (ok, _, err) = demcal(&[
-        "calibrate",
-        "--campaign",
-        c,
-        "--measured",
-        measured.to_str().unwrap(),
-        "--material",
-        "sugar",
-    ]);
-    assert!(
-        !ok && err.contains("unknown material `sugar`") && err.contains("lactose"),
-        "{err}"
-    );
+    assert!(camp.join("calibration-lactose").join("report.json").exists());
+    let (ok, _, err) = demcal(&["calibrate", "--campaign", c, "--measured", measured.to_str().unwrap(), "--material", "sugar"]);
+    assert!(!ok && err.contains("unknown material `sugar`") && err.contains("lactose"), "{err}");
     let _ = std::fs::remove_dir_all(&dir);
 }
 
@@ -322,79 +218,28 @@ fn bad_input_is_named() {
     let camp = dir.join("camp");
     let c = camp.to_str().unwrap();
     // A space entry for an unknown factor leaves a design factor unmapped.
-    let text = std::fs::read_to_string(&cfg)
-        .unwrap()
-        .replace("factor = \"mu\"", "factor = \"muu\"");
+    let text = std::fs::read_to_string(&cfg).unwrap().replace("factor = \"mu\"", "factor = \"muu\"");
     std::fs::write(dir.join("bad-factor.toml"), text).unwrap();
-    let (ok, _, err) = demcal(&[
-        "campaign",
-        "plan",
-        dir.join("bad-factor.toml").to_str().unwrap(),
-        "--dir",
-        c,
-    ]);
-    assert!(
-        !ok && err.contains("factor `mu` has no parameter-space entry"),
-        "{err}"
-    );
+    let (ok, _, err) = demcal(&["campaign", "plan", dir.join("bad-factor.toml").to_str().unwrap(), "--dir", c]);
+    assert!(!ok && err.contains("factor `mu` has no parameter-space entry"), "{err}");
     // A design level outside its bounds.
-    let text = std::fs::read_to_string(&cfg)
-        .unwrap()
-        .replace("bounds = [0.0, 1.5]", "bounds = [0.0, 0.4]");
+    let text = std::fs::read_to_string(&cfg).unwrap().replace("bounds = [0.0, 1.5]", "bounds = [0.0, 0.4]");
     std::fs::write(dir.join("bad-bounds.toml"), text).unwrap();
-    let (ok, _, err) = demcal(&[
-        "campaign",
-        "plan",
-        dir.join("bad-bounds.toml").to_str().unwrap(),
-        "--dir",
-        c,
-    ]);
-    assert!(
-        !ok && err.contains("outside its bounds") && err.contains("widen"),
-        "{err}"
-    );
+    let (ok, _, err) = demcal(&["campaign", "plan", dir.join("bad-bounds.toml").to_str().unwrap(), "--dir", c]);
+    assert!(!ok && err.contains("outside its bounds") && err.contains("widen"), "{err}");
     // Malformed TOML names the file.
     std::fs::write(dir.join("broken.toml"), "[design\nkind = 1").unwrap();
-    let (ok, _, err) = demcal(&[
-        "campaign",
-        "plan",
-        dir.join("broken.toml").to_str().unwrap(),
-        "--dir",
-        c,
-    ]);
-    assert!(
-        !ok && err.contains("broken.toml") && err.contains("not a valid campaign config"),
-        "{err}"
-    );
+    let (ok, _, err) = demcal(&["campaign", "plan", dir.join("broken.toml").to_str().unwrap(), "--dir", c]);
+    assert!(!ok && err.contains("broken.toml") && err.contains("not a valid campaign config"), "{err}");
     // A plan that does not match the directory's plan.
     assert!(demcal(&["campaign", "plan", cfg.to_str().unwrap(), "--dir", c]).0);
-    let text = std::fs::read_to_string(&cfg)
-        .unwrap()
-        .replace("levels = [0.3, 0.5]", "levels = [0.3, 0.6]");
+    let text = std::fs::read_to_string(&cfg).unwrap().replace("levels = [0.3, 0.5]", "levels = [0.3, 0.6]");
     std::fs::write(dir.join("other.toml"), text).unwrap();
-    let (ok, _, err) = demcal(&[
-        "campaign",
-        "plan",
-        dir.join("other.toml").to_str().unwrap(),
-        "--dir",
-        c,
-    ]);
-    assert!(
-        !ok && err.contains("different plan") && err.contains("--force"),
-        "{err}"
-    );
+    let (ok, _, err) = demcal(&["campaign", "plan", dir.join("other.toml").to_str().unwrap(), "--dir", c]);
+    assert!(!ok && err.contains("different plan") && err.contains("--force"), "{err}");
     // An unknown rig parameter is caught at plan time.
-    let (ok, _, err) = demcal(&[
-        "campaign",
-        "plan",
-        config(&dir, "sliding_frictoin = 0.3").to_str().unwrap(),
-        "--dir",
-        dir.join("c2").to_str().unwrap(),
-    ]);
-    assert!(
-        !ok && err.contains("unknown parameter `sliding_frictoin`"),
-        "{err}"
-    );
+    let (ok, _, err) = demcal(&["campaign", "plan", config(&dir, "sliding_frictoin = 0.3").to_str().unwrap(), "--dir", dir.join("c2").to_str().unwrap()]);
+    assert!(!ok && err.contains("unknown parameter `sliding_frictoin`"), "{err}");
     // The bundled thesis design prints 36 cases.
     let (ok, out, _) = demcal(&["doe"]);
     assert!(ok && out.contains("36 cases"), "{out}");

@@ -8,7 +8,12 @@ fn plugin() -> PathBuf {
     let root = Path::new(env!("CARGO_MANIFEST_DIR"));
     let exe = std::env::current_exe().unwrap();
     let target = exe.parent().and_then(Path::parent).and_then(Path::parent).unwrap().to_path_buf();
-    let out = Command::new(env!("CARGO")).current_dir(root).args(["build", "--release", "-p", "demcal-dmt-dynamic"]).env("CARGO_TARGET_DIR", &target).output().unwrap();
+    let out = Command::new(env!("CARGO"))
+        .current_dir(root)
+        .args(["build", "--release", "-p", "demcal-dmt-dynamic"])
+        .env("CARGO_TARGET_DIR", &target)
+        .output()
+        .unwrap();
     assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
     target.join("release").join(format!("{}demcal_dmt_dynamic{}", std::env::consts::DLL_PREFIX, std::env::consts::DLL_SUFFIX))
 }

@@ -38,32 +38,18 @@ pub struct CalibrationProblem {
 }
 
 impl CalibrationProblem {
-    pub fn new(
-        variables: Vec<Variable>,
-        fixed: BTreeMap<String, f64>,
-        targets: Vec<Target>,
-    ) -> Result<Self> {
+    pub fn new(variables: Vec<Variable>, fixed: BTreeMap<String, f64>, targets: Vec<Target>) -> Result<Self> {
         for v in &variables {
             if !(v.low < v.high) || (v.log && v.low <= 0.0) {
-                return Err(CalibError::invalid(format!(
-                    "variable `{}`: range [{}, {}] must be increasing (and positive when log)",
-                    v.name, v.low, v.high
-                )));
+                return Err(CalibError::invalid(format!("variable `{}`: range [{}, {}] must be increasing (and positive when log)", v.name, v.low, v.high)));
             }
         }
         for t in &targets {
             if t.measured == 0.0 || !t.measured.is_finite() {
-                return Err(CalibError::invalid(format!(
-                    "measured `{}` = {} cannot be a relative-error target",
-                    t.model.response, t.measured
-                )));
+                return Err(CalibError::invalid(format!("measured `{}` = {} cannot be a relative-error target", t.model.response, t.measured)));
             }
         }
-        let p = CalibrationProblem {
-            variables,
-            fixed,
-            targets,
-        };
+        let p = CalibrationProblem { variables, fixed, targets };
         let mid: Vec<f64> = p.bounds().iter().map(|(l, h)| 0.5 * (l + h)).collect();
         for t in &p.targets {
             t.model.predict(&p.point(&mid))?;
@@ -79,23 +65,11 @@ impl CalibrationProblem {
         m
     }
     pub fn to_internal(&self, values: &[f64]) -> Vec<f64> {
-        self.variables
-            .iter()
-            .zip(values)
-            .map(|(v, x)| if v.log { x.log10() } else { *x })
-            .collect()
+        self.variables.iter().zip(values).map(|(v, x)| if v.log { x.log10() } else { *x }).collect()
     }
     /// The relative errors at named values.
     pub fn errors_at(&self, point: &BTreeMap<String, f64>) -> Vec<f64> {
-        self.targets
-            .iter()
-            .map(|t| {
-                t.model
-                    .predict(point)
-                    .map(|y| ((y - t.measured) / t.measured).abs())
-                    .unwrap_or(f64::INFINITY)
-            })
-            .collect()
+        self.targets.iter().map(|t| t.model.predict(point).map(|y| ((y - t.measured) / t.measured).abs()).unwrap_or(f64::INFINITY)).collect()
     }
 }
 
@@ -107,16 +81,7 @@ impl Problem for CalibrationProblem {
         self.targets.len()
     }
     fn bounds(&self) -> Vec<(f64, f64)> {
-        self.variables
-            .iter()
-            .map(|v| {
-                if v.log {
-                    (v.low.log10(), v.high.log10())
-                } else {
-                    (v.low, v.high)
-                }
-            })
-            .collect()
+        self.variables.iter().map(|v| if v.log { (v.low.log10(), v.high.log10()) } else { (v.low, v.high) }).collect()
     }
     fn evaluate(&self, z: &[f64]) -> Vec<f64> {
         self.errors_at(&self.point(z))
@@ -139,17 +104,8 @@ impl Default for CalibrationOptions {
     fn default() -> Self {
         CalibrationOptions {
             tolerance: 0.05,
-            nsga: Nsga2 {
-                pop_size: 60,
-                generations: 120,
-                ..Default::default()
-            },
-            polish: NelderMead {
-                max_iter: 4000,
-                f_tol: 0.0,
-                x_tol: 1e-12,
-                step: 0.05,
-            },
+            nsga: Nsga2 { pop_size: 60, generations: 120, ..Default::default() },
+            polish: NelderMead { max_iter: 4000, f_tol: 0.0, x_tol: 1e-12, step: 0.05 },
             lhs_starts: 16,
             distinct: 0.01,
         }
@@ -189,45 +145,24 @@ impl Calibration {
 
 /// Runs the calibration; `design_range` gives each variable's range in the design (for the
 /// extrapolation warning).
-pub fn calibrate(
-    problem: &CalibrationProblem,
-    design_range: &BTreeMap<String, (f64, f64)>,
-    opts: &CalibrationOptions,
-) -> Result<Calibration> {
+pub fn calibrate(problem: &CalibrationProblem, design_range: &BTreeMap<String, (f64, f64)>, opts: &CalibrationOptions) -> Result<Calibration> {
     let counted = crate::nsga2::Counted::new(problem);
     let p = &counted;
     let bounds = p.bounds();
-    let nsga = Nsga2 {
-        stop_below: None,
-        ..opts.nsga.clone()
-    };
+    let nsga = Nsga2 { stop_below: None, ..opts.nsga.clone() };
     let run = nsga.run(&p, &[]);
     let make = |z: &[f64]| -> Solution {
         let pt = problem.point(z);
-        let values: BTreeMap<String, f64> = problem
-            .variables
-            .iter()
-            .map(|v| (v.name.clone(), pt[&v.name]))
-            .collect();
+        let values: BTreeMap<String, f64> = problem.variables.iter().map(|v| (v.name.clone(), pt[&v.name])).collect();
         let errors = p.evaluate(z);
         let max_error = errors.iter().copied().fold(0.0, f64::max);
         let extrapolated = problem
             .variables
             .iter()
-            .filter(|v| {
-                design_range.get(&v.name).is_some_and(|(lo, hi)| {
-                    values[&v.name] < lo * (1.0 - 1e-9) || values[&v.name] > hi * (1.0 + 1e-9)
-                })
-            })
+            .filter(|v| design_range.get(&v.name).is_some_and(|(lo, hi)| values[&v.name] < lo * (1.0 - 1e-9) || values[&v.name] > hi * (1.0 + 1e-9)))
             .map(|v| v.name.clone())
             .collect();
-        Solution {
-            values,
-            errors,
-            max_error,
-            converged: max_error < opts.tolerance,
-            extrapolated,
-        }
+        Solution { values, errors, max_error, converged: max_error < opts.tolerance, extrapolated }
     };
     let mut front: Vec<Solution> = run.front.iter().map(|i| make(&i.x)).collect();
     front.sort_by(|a, b| a.max_error.partial_cmp(&b.max_error).unwrap());
@@ -242,17 +177,8 @@ pub fn calibrate(
     starts.dedup();
     starts.truncate(30);
     if opts.lhs_starts > 0 {
-        let f: Vec<Factor> = bounds
-            .iter()
-            .enumerate()
-            .map(|(i, (l, h))| Factor::range(&format!("v{i}"), *l, *h, false))
-            .collect();
-        starts.extend(
-            latin_hypercube(&f, opts.lhs_starts, opts.nsga.seed ^ 0x5eed)?
-                .cases
-                .into_iter()
-                .map(|c| c.values),
-        );
+        let f: Vec<Factor> = bounds.iter().enumerate().map(|(i, (l, h))| Factor::range(&format!("v{i}"), *l, *h, false)).collect();
+        starts.extend(latin_hypercube(&f, opts.lhs_starts, opts.nsga.seed ^ 0x5eed)?.cases.into_iter().map(|c| c.values));
     }
     let cost = Scalarized(&p, Scalarize::SumOfSquares);
     let mut polished: Vec<(Vec<f64>, Solution)> = starts
@@ -264,19 +190,10 @@ pub fn calibrate(
         })
         .collect();
     polished.sort_by(|a, b| a.1.max_error.partial_cmp(&b.1.max_error).unwrap());
-    let norm_dist = |a: &[f64], b: &[f64]| {
-        a.iter()
-            .zip(b)
-            .zip(&bounds)
-            .map(|((x, y), (l, h))| ((x - y) / (h - l)).abs())
-            .fold(0.0, f64::max)
-    };
+    let norm_dist = |a: &[f64], b: &[f64]| a.iter().zip(b).zip(&bounds).map(|((x, y), (l, h))| ((x - y) / (h - l)).abs()).fold(0.0, f64::max);
     let mut distinct: Vec<(Vec<f64>, Solution)> = Vec::new();
     for (z, s) in polished.iter().filter(|(_, s)| s.converged) {
-        if !distinct
-            .iter()
-            .any(|(w, _)| norm_dist(w, z) < opts.distinct)
-        {
+        if !distinct.iter().any(|(w, _)| norm_dist(w, z) < opts.distinct) {
             distinct.push((z.clone(), s.clone()));
         }
     }
@@ -300,11 +217,7 @@ pub fn calibrate(
         vec![best]
     };
     if solutions.len() > 1 {
-        warnings.push(format!(
-            "the solution is not unique: {} distinct parameter sets match within {:.1}%",
-            solutions.len(),
-            100.0 * opts.tolerance
-        ));
+        warnings.push(format!("the solution is not unique: {} distinct parameter sets match within {:.1}%", solutions.len(), 100.0 * opts.tolerance));
     }
     for s in &solutions {
         if !s.extrapolated.is_empty() {
@@ -316,21 +229,11 @@ pub fn calibrate(
         }
     }
     let unique = solutions.len() == 1;
-    Ok(Calibration {
-        solutions,
-        pareto: front,
-        converged,
-        unique,
-        warnings,
-        evaluations: counted.count(),
-    })
+    Ok(Calibration { solutions, pareto: front, converged, unique, warnings, evaluations: counted.count() })
 }
 
 pub fn fmt_values(v: &BTreeMap<String, f64>) -> String {
-    v.iter()
-        .map(|(k, x)| format!("{k} = {x:.4e}"))
-        .collect::<Vec<_>>()
-        .join(", ")
+    v.iter().map(|(k, x)| format!("{k} = {x:.4e}")).collect::<Vec<_>>().join(", ")
 }
 
 /// A value interpolated over sigma_end, linearly and log-log.
@@ -349,16 +252,10 @@ pub fn interpolate(points: &[(f64, f64)], at: f64) -> Result<Interpolated> {
     p.sort_by(|a, b| a.0.partial_cmp(&b.0).unwrap());
     p.dedup_by(|a, b| a.0 == b.0);
     if p.len() < 2 {
-        return Err(CalibError::invalid(
-            "interpolation needs calibrated values at two or more sigma_end",
-        ));
+        return Err(CalibError::invalid("interpolation needs calibrated values at two or more sigma_end"));
     }
     let seg = |x: f64, q: &[(f64, f64)]| {
-        let i = q
-            .windows(2)
-            .position(|w| x <= w[1].0)
-            .unwrap_or(q.len() - 2)
-            .min(q.len() - 2);
+        let i = q.windows(2).position(|w| x <= w[1].0).unwrap_or(q.len() - 2).min(q.len() - 2);
         let (a, b) = (q[i], q[i + 1]);
         a.1 + (x - a.0) * (b.1 - a.1) / (b.0 - a.0)
     };
@@ -369,12 +266,7 @@ pub fn interpolate(points: &[(f64, f64)], at: f64) -> Result<Interpolated> {
     } else {
         f64::NAN
     };
-    Ok(Interpolated {
-        at,
-        linear,
-        log_log,
-        extrapolated: at < p[0].0 || at > p[p.len() - 1].0,
-    })
+    Ok(Interpolated { at, linear, log_log, extrapolated: at < p[0].0 || at > p[p.len() - 1].0 })
 }
 
 #[cfg(test)]
@@ -387,10 +279,7 @@ mod tests {
         let i = interpolate(&pts, 1.0).unwrap();
         assert!(!i.extrapolated);
         assert!((i.linear - (3.13e-6 + 0.6 / 1.6 * (1.88e-5 - 3.13e-6))).abs() < 1e-15);
-        let want = ((3.13e-6f64).ln()
-            + (1.0f64.ln() - 0.4f64.ln()) / (2.0f64.ln() - 0.4f64.ln())
-                * ((1.88e-5f64).ln() - (3.13e-6f64).ln()))
-        .exp();
+        let want = ((3.13e-6f64).ln() + (1.0f64.ln() - 0.4f64.ln()) / (2.0f64.ln() - 0.4f64.ln()) * ((1.88e-5f64).ln() - (3.13e-6f64).ln())).exp();
         assert!((i.log_log - want).abs() < 1e-15);
         assert!(interpolate(&pts, 8.0).unwrap().extrapolated);
         assert!(interpolate(&pts[..1], 1.0).is_err());

@@ -67,10 +67,7 @@ pub struct Plan {
 
 impl Plan {
     pub fn parameter_space(&self) -> ParameterSpace {
-        ParameterSpace {
-            entries: self.space.clone(),
-            references: self.references.clone(),
-        }
+        ParameterSpace { entries: self.space.clone(), references: self.references.clone() }
     }
 }
 
@@ -116,33 +113,16 @@ pub fn fingerprint(text: &str) -> String {
 /// Writes `bytes` to `path` atomically: a temp file in the same folder, fsync, rename, and an
 /// fsync of the folder.
 pub fn write_atomic(path: &Path, bytes: &[u8]) -> Result<()> {
-    let dir = path
-        .parent()
-        .filter(|p| !p.as_os_str().is_empty())
-        .unwrap_or(Path::new("."));
+    let dir = path.parent().filter(|p| !p.as_os_str().is_empty()).unwrap_or(Path::new("."));
     static COUNTER: std::sync::atomic::AtomicUsize = std::sync::atomic::AtomicUsize::new(0);
-    let name = path
-        .file_name()
-        .map(|n| n.to_string_lossy().into_owned())
-        .unwrap_or_default();
-    let tmp = dir.join(format!(
-        ".{name}.tmp-{}-{}",
-        std::process::id(),
-        COUNTER.fetch_add(1, std::sync::atomic::Ordering::Relaxed)
-    ));
+    let name = path.file_name().map(|n| n.to_string_lossy().into_owned()).unwrap_or_default();
+    let tmp = dir.join(format!(".{name}.tmp-{}-{}", std::process::id(), COUNTER.fetch_add(1, std::sync::atomic::Ordering::Relaxed)));
     let ctx = |what: &str| format!("{what} {}", tmp.display());
     let mut f = std::fs::File::create(&tmp).map_err(|e| CalibError::io(ctx("creating"), e))?;
-    f.write_all(bytes)
-        .map_err(|e| CalibError::io(ctx("writing"), e))?;
-    f.sync_all()
-        .map_err(|e| CalibError::io(ctx("syncing"), e))?;
+    f.write_all(bytes).map_err(|e| CalibError::io(ctx("writing"), e))?;
+    f.sync_all().map_err(|e| CalibError::io(ctx("syncing"), e))?;
     drop(f);
-    std::fs::rename(&tmp, path).map_err(|e| {
-        CalibError::io(
-            format!("renaming {} to {}", tmp.display(), path.display()),
-            e,
-        )
-    })?;
+    std::fs::rename(&tmp, path).map_err(|e| CalibError::io(format!("renaming {} to {}", tmp.display(), path.display()), e))?;
     if let Ok(d) = std::fs::File::open(dir) {
         let _ = d.sync_all();
     }
@@ -189,8 +169,7 @@ pub struct Campaign {
 }
 
 fn read(path: &Path) -> Result<String> {
-    std::fs::read_to_string(path)
-        .map_err(|e| CalibError::io(format!("reading {}", path.display()), e))
+    std::fs::read_to_string(path).map_err(|e| CalibError::io(format!("reading {}", path.display()), e))
 }
 
 impl Campaign {
@@ -202,49 +181,29 @@ impl Campaign {
     /// the rig builds for the base config and for the first case.
     pub fn plan_from_config(config_path: &Path, registry: &Registry) -> Result<Plan> {
         let text = read(config_path)?;
-        let cfg: CampaignConfig = toml::from_str(&text).map_err(|e| {
-            CalibError::file(config_path, format!("not a valid campaign config: {e}"))
-        })?;
+        let cfg: CampaignConfig = toml::from_str(&text).map_err(|e| CalibError::file(config_path, format!("not a valid campaign config: {e}")))?;
         if let Some(s) = &cfg.schema {
             if s != CONFIG_SCHEMA {
-                return Err(CalibError::file(
-                    config_path,
-                    format!("schema `{s}` is not `{CONFIG_SCHEMA}`"),
-                ));
+                return Err(CalibError::file(config_path, format!("schema `{s}` is not `{CONFIG_SCHEMA}`")));
             }
         }
         let spec = if let Some(f) = cfg.design.get("file") {
-            let f = f.as_str().ok_or_else(|| {
-                CalibError::file(config_path, "design.file must be a path string")
-            })?;
+            let f = f.as_str().ok_or_else(|| CalibError::file(config_path, "design.file must be a path string"))?;
             let p = config_path.parent().unwrap_or(Path::new(".")).join(f);
             DesignSpec::parse(&read(&p)?, &p.display().to_string())?
         } else {
-            cfg.design
-                .clone()
-                .try_into::<DesignSpec>()
-                .map_err(|e| CalibError::file(config_path, format!("[design]: {e}")))?
+            cfg.design.clone().try_into::<DesignSpec>().map_err(|e| CalibError::file(config_path, format!("[design]: {e}")))?
         };
         let design = spec.build()?;
-        let space = ParameterSpace {
-            entries: cfg.space.clone(),
-            references: cfg.references.clone(),
-        };
+        let space = ParameterSpace { entries: cfg.space.clone(), references: cfg.references.clone() };
         space.validate(&design, &cfg.rig)?;
         let rig = registry.build_rig(&cfg.rig)?;
         let specs: Vec<String> = rig.response_specs().into_iter().map(|s| s.name).collect();
-        let responses = if cfg.responses.is_empty() {
-            specs.clone()
-        } else {
-            cfg.responses.clone()
-        };
+        let responses = if cfg.responses.is_empty() { specs.clone() } else { cfg.responses.clone() };
         for r in &responses {
             if !specs.contains(r) {
                 return Err(CalibError::unknown(
-                    &format!(
-                        "response of rig `{}`",
-                        cfg.rig.get("type").and_then(|t| t.as_str()).unwrap_or("?")
-                    ),
+                    &format!("response of rig `{}`", cfg.rig.get("type").and_then(|t| t.as_str()).unwrap_or("?")),
                     r,
                     specs.clone(),
                 ));
@@ -252,12 +211,7 @@ impl Campaign {
         }
         let plan = Plan {
             schema: PLAN_SCHEMA.into(),
-            name: cfg.name.clone().unwrap_or_else(|| {
-                config_path
-                    .file_stem()
-                    .map(|s| s.to_string_lossy().into_owned())
-                    .unwrap_or_default()
-            }),
+            name: cfg.name.clone().unwrap_or_else(|| config_path.file_stem().map(|s| s.to_string_lossy().into_owned()).unwrap_or_default()),
             responses,
             case_index_key: cfg.case_index_key.clone(),
             rig: cfg.rig.clone(),
@@ -276,8 +230,7 @@ impl Campaign {
     /// Writes `plan` into `dir`. An existing different plan is an error unless `force`
     /// (which also removes the old results).
     pub fn create(dir: &Path, plan: &Plan, force: bool) -> Result<Campaign> {
-        let text = toml::to_string(plan)
-            .map_err(|e| CalibError::invalid(format!("cannot write the plan: {e}")))?;
+        let text = toml::to_string(plan).map_err(|e| CalibError::invalid(format!("cannot write the plan: {e}")))?;
         let path = Self::plan_path(dir);
         if path.exists() {
             let old = read(&path)?;
@@ -288,8 +241,7 @@ impl Campaign {
                 let _ = std::fs::remove_dir_all(dir.join("cases"));
             }
         }
-        std::fs::create_dir_all(dir.join("cases"))
-            .map_err(|e| CalibError::io(format!("creating {}", dir.display()), e))?;
+        std::fs::create_dir_all(dir.join("cases")).map_err(|e| CalibError::io(format!("creating {}", dir.display()), e))?;
         write_atomic(&path, text.as_bytes())?;
         Self::open(dir)
     }
@@ -297,27 +249,15 @@ impl Campaign {
     pub fn open(dir: &Path) -> Result<Campaign> {
         let path = Self::plan_path(dir);
         if !path.exists() {
-            return Err(CalibError::file(
-                &path,
-                "no plan here; create one with `demcal campaign plan CONFIG --dir DIR`",
-            ));
+            return Err(CalibError::file(&path, "no plan here; create one with `demcal campaign plan CONFIG --dir DIR`"));
         }
         let text = read(&path)?;
-        let plan: Plan = toml::from_str(&text)
-            .map_err(|e| CalibError::file(&path, format!("not a valid plan: {e}")))?;
+        let plan: Plan = toml::from_str(&text).map_err(|e| CalibError::file(&path, format!("not a valid plan: {e}")))?;
         if plan.schema != PLAN_SCHEMA {
-            return Err(CalibError::file(
-                &path,
-                format!("schema `{}` is not `{PLAN_SCHEMA}`", plan.schema),
-            ));
+            return Err(CalibError::file(&path, format!("schema `{}` is not `{PLAN_SCHEMA}`", plan.schema)));
         }
-        std::fs::create_dir_all(dir.join("cases"))
-            .map_err(|e| CalibError::io(format!("creating {}", dir.display()), e))?;
-        Ok(Campaign {
-            dir: dir.to_path_buf(),
-            plan,
-            fingerprint: fingerprint(&text),
-        })
+        std::fs::create_dir_all(dir.join("cases")).map_err(|e| CalibError::io(format!("creating {}", dir.display()), e))?;
+        Ok(Campaign { dir: dir.to_path_buf(), plan, fingerprint: fingerprint(&text) })
     }
 
     pub fn case_path(&self, index: usize) -> PathBuf {
@@ -337,9 +277,7 @@ impl Campaign {
     /// The rig config of a case and the inputs it sets.
     pub fn case_config(plan: &Plan, index: usize) -> Result<(toml::Table, BTreeMap<String, f64>)> {
         let case = &plan.design.cases[index];
-        let (mut t, set) =
-            plan.parameter_space()
-                .apply(&plan.rig, &plan.design.factor_names(), &case.values)?;
+        let (mut t, set) = plan.parameter_space().apply(&plan.rig, &plan.design.factor_names(), &case.values)?;
         if let Some(k) = &plan.case_index_key {
             crate::space::set_path(&mut t, k, index as f64)?;
         }
@@ -354,14 +292,16 @@ impl Campaign {
             Err(e) if e.kind() == std::io::ErrorKind::NotFound => return Ok(None),
             Err(e) => return Err(CalibError::io(format!("reading {}", p.display()), e)),
         };
-        let r: CaseResult = serde_json::from_str(&text).map_err(|e| {
-            CalibError::file(
-                &p,
-                format!("not a valid case result ({e}); delete it to rerun the case"),
-            )
-        })?;
+        let r: CaseResult =
+            serde_json::from_str(&text).map_err(|e| CalibError::file(&p, format!("not a valid case result ({e}); delete it to rerun the case")))?;
         if r.plan_fingerprint != self.fingerprint || r.index != index {
-            return Err(CalibError::file(&p, format!("was written for another plan (fingerprint {} vs {}) or case; delete the stale results or plan into a new directory", r.plan_fingerprint, self.fingerprint)));
+            return Err(CalibError::file(
+                &p,
+                format!(
+                    "was written for another plan (fingerprint {} vs {}) or case; delete the stale results or plan into a new directory",
+                    r.plan_fingerprint, self.fingerprint
+                ),
+            ));
         }
         Ok(Some(r))
     }
@@ -370,66 +310,31 @@ impl Campaign {
     fn execute(&self, registry: &Registry, index: usize) -> CaseResult {
         let start = std::time::Instant::now();
         let case = &self.plan.design.cases[index];
-        let factors: BTreeMap<String, f64> = self
-            .plan
-            .design
-            .factor_names()
-            .into_iter()
-            .zip(case.values.iter().copied())
-            .collect();
+        let factors: BTreeMap<String, f64> = self.plan.design.factor_names().into_iter().zip(case.values.iter().copied()).collect();
         let mut inputs = BTreeMap::new();
-        let outcome = std::panic::catch_unwind(std::panic::AssertUnwindSafe(
-            || -> Result<BTreeMap<String, ResponseValue>> {
-                let (t, set) = Campaign::case_config(&self.plan, index)?;
-                inputs = set;
-                let rig = registry.build_rig(&t)?;
-                let ctx = RigContext {
-                    registry,
-                    output_dir: None,
-                    threads: 1,
-                    progress: None,
-                };
-                let out = rig.run(&ctx)?;
-                let mut resp = BTreeMap::new();
-                for name in &self.plan.responses {
-                    let r = out
-                        .responses
-                        .iter()
-                        .find(|r| &r.name == name)
-                        .ok_or_else(|| {
-                            CalibError::invalid(format!("the rig returned no response `{name}`"))
-                        })?;
-                    if !r.value.is_finite() {
-                        return Err(CalibError::invalid(format!(
-                            "response `{name}` is not finite ({}); the run blew up",
-                            r.value
-                        )));
-                    }
-                    resp.insert(
-                        name.clone(),
-                        ResponseValue {
-                            value: r.value,
-                            unit: r.unit.clone(),
-                        },
-                    );
+        let outcome = std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| -> Result<BTreeMap<String, ResponseValue>> {
+            let (t, set) = Campaign::case_config(&self.plan, index)?;
+            inputs = set;
+            let rig = registry.build_rig(&t)?;
+            let ctx = RigContext { registry, output_dir: None, threads: 1, progress: None };
+            let out = rig.run(&ctx)?;
+            let mut resp = BTreeMap::new();
+            for name in &self.plan.responses {
+                let r = out.responses.iter().find(|r| &r.name == name).ok_or_else(|| CalibError::invalid(format!("the rig returned no response `{name}`")))?;
+                if !r.value.is_finite() {
+                    return Err(CalibError::invalid(format!("response `{name}` is not finite ({}); the run blew up", r.value)));
                 }
-                Ok(resp)
-            },
-        ));
+                resp.insert(name.clone(), ResponseValue { value: r.value, unit: r.unit.clone() });
+            }
+            Ok(resp)
+        }));
         let (status, responses, error) = match outcome {
             Ok(Ok(r)) => (CaseStatus::Ok, r, None),
             Ok(Err(e)) => (CaseStatus::Failed, BTreeMap::new(), Some(e.to_string())),
             Err(p) => {
-                let msg = p
-                    .downcast_ref::<String>()
-                    .cloned()
-                    .or_else(|| p.downcast_ref::<&str>().map(|s| s.to_string()))
-                    .unwrap_or_else(|| "unknown panic".into());
-                (
-                    CaseStatus::Failed,
-                    BTreeMap::new(),
-                    Some(format!("panicked: {msg}")),
-                )
+                let msg =
+                    p.downcast_ref::<String>().cloned().or_else(|| p.downcast_ref::<&str>().map(|s| s.to_string())).unwrap_or_else(|| "unknown panic".into());
+                (CaseStatus::Failed, BTreeMap::new(), Some(format!("panicked: {msg}")))
             }
         };
         CaseResult {
@@ -452,17 +357,13 @@ impl Campaign {
             return Ok(CaseOutcome::Skipped);
         }
         let r = self.execute(registry, index);
-        let json =
-            serde_json::to_string_pretty(&r).map_err(|e| CalibError::invalid(e.to_string()))?;
+        let json = serde_json::to_string_pretty(&r).map_err(|e| CalibError::invalid(e.to_string()))?;
         write_atomic(&self.case_path(index), json.as_bytes())?;
         Ok(CaseOutcome::Ran(r))
     }
 
     pub fn status(&self) -> Result<Status> {
-        let mut s = Status {
-            total: self.plan.design.cases.len(),
-            ..Default::default()
-        };
+        let mut s = Status { total: self.plan.design.cases.len(), ..Default::default() };
         for i in 0..s.total {
             match self.load_result(i)? {
                 None => s.pending.push(i),
@@ -483,24 +384,16 @@ impl Campaign {
             todo.sort();
         }
         let skipped = st.total - todo.len();
-        let pb = if opts.progress {
-            indicatif::ProgressBar::new(todo.len() as u64)
-        } else {
-            indicatif::ProgressBar::hidden()
-        };
+        let pb = if opts.progress { indicatif::ProgressBar::new(todo.len() as u64) } else { indicatif::ProgressBar::hidden() };
         pb.set_style(
-            indicatif::ProgressStyle::with_template(
-                "{bar:40} {pos}/{len} cases  {elapsed_precise} (eta {eta})  {msg}",
-            )
-            .unwrap_or_else(|_| indicatif::ProgressStyle::default_bar()),
+            indicatif::ProgressStyle::with_template("{bar:40} {pos}/{len} cases  {elapsed_precise} (eta {eta})  {msg}")
+                .unwrap_or_else(|_| indicatif::ProgressStyle::default_bar()),
         );
         let mut builder = rayon::ThreadPoolBuilder::new();
         if let Some(j) = opts.jobs {
             builder = builder.num_threads(j.max(1));
         }
-        let pool = builder
-            .build()
-            .map_err(|e| CalibError::invalid(format!("cannot start the worker pool: {e}")))?;
+        let pool = builder.build().map_err(|e| CalibError::invalid(format!("cannot start the worker pool: {e}")))?;
         let failed = std::sync::atomic::AtomicUsize::new(0);
         let results: Vec<Result<()>> = pool.install(|| {
             todo.par_iter()
@@ -510,8 +403,7 @@ impl Campaign {
                         failed.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
                         pb.set_message(format!("case {i} failed"));
                     }
-                    let json = serde_json::to_string_pretty(&r)
-                        .map_err(|e| CalibError::invalid(e.to_string()))?;
+                    let json = serde_json::to_string_pretty(&r).map_err(|e| CalibError::invalid(e.to_string()))?;
                     write_atomic(&self.case_path(i), json.as_bytes())?;
                     pb.inc(1);
                     Ok(())
@@ -520,11 +412,7 @@ impl Campaign {
         });
         pb.finish_and_clear();
         results.into_iter().collect::<Result<Vec<()>>>()?;
-        Ok(RunSummary {
-            ran: todo.len(),
-            skipped,
-            failed: failed.into_inner(),
-        })
+        Ok(RunSummary { ran: todo.len(), skipped, failed: failed.into_inner() })
     }
 
     /// Removes temp files of processes that are gone (a kill between create and rename).
@@ -534,11 +422,7 @@ impl Campaign {
         };
         for e in rd.flatten() {
             let n = e.file_name().to_string_lossy().into_owned();
-            if let Some(rest) = n
-                .strip_prefix('.')
-                .and_then(|r| r.split_once(".tmp-"))
-                .map(|(_, r)| r.to_string())
-            {
+            if let Some(rest) = n.strip_prefix('.').and_then(|r| r.split_once(".tmp-")).map(|(_, r)| r.to_string()) {
                 let pid = rest.split('-').next().unwrap_or("");
                 if !Path::new("/proc").join(pid).exists() || pid == std::process::id().to_string() {
                     let _ = std::fs::remove_file(e.path());
@@ -562,13 +446,7 @@ impl Campaign {
     pub fn collect(&self) -> Result<(PathBuf, usize)> {
         let results = self.results()?;
         let factors = self.plan.design.factor_names();
-        let paths: Vec<String> = self
-            .plan
-            .space
-            .iter()
-            .filter(|e| factors.contains(&e.factor))
-            .map(|e| e.path.clone())
-            .collect();
+        let paths: Vec<String> = self.plan.space.iter().filter(|e| factors.contains(&e.factor)).map(|e| e.path.clone()).collect();
         let mut s = String::from("index,status");
         for f in &factors {
             s += &format!(",{f}");
@@ -581,47 +459,17 @@ impl Campaign {
         }
         s += ",elapsed_s,error\n";
         for r in &results {
-            s += &format!(
-                "{},{}",
-                r.index,
-                if r.status == CaseStatus::Ok {
-                    "ok"
-                } else {
-                    "failed"
-                }
-            );
+            s += &format!("{},{}", r.index, if r.status == CaseStatus::Ok { "ok" } else { "failed" });
             for f in &factors {
-                s += &format!(
-                    ",{}",
-                    r.factors
-                        .get(f)
-                        .map(|v| format!("{v:e}"))
-                        .unwrap_or_default()
-                );
+                s += &format!(",{}", r.factors.get(f).map(|v| format!("{v:e}")).unwrap_or_default());
             }
             for p in &paths {
-                s += &format!(
-                    ",{}",
-                    r.inputs
-                        .get(p)
-                        .map(|v| format!("{v:e}"))
-                        .unwrap_or_default()
-                );
+                s += &format!(",{}", r.inputs.get(p).map(|v| format!("{v:e}")).unwrap_or_default());
             }
             for n in &self.plan.responses {
-                s += &format!(
-                    ",{}",
-                    r.responses
-                        .get(n)
-                        .map(|v| format!("{:e}", v.value))
-                        .unwrap_or_default()
-                );
+                s += &format!(",{}", r.responses.get(n).map(|v| format!("{:e}", v.value)).unwrap_or_default());
             }
-            s += &format!(
-                ",{:.6},\"{}\"\n",
-                r.elapsed_s,
-                r.error.clone().unwrap_or_default().replace('"', "\"\"")
-            );
+            s += &format!(",{:.6},\"{}\"\n", r.elapsed_s, r.error.clone().unwrap_or_default().replace('"', "\"\""));
         }
         let path = self.dir.join("results.csv");
         write_atomic(&path, s.as_bytes())?;
@@ -631,21 +479,8 @@ impl Campaign {
     /// The completed (ok) cases as a dataset of factors and responses.
     pub fn dataset(&self) -> Result<Dataset> {
         let factors = self.plan.design.factor_names();
-        let mut d = Dataset {
-            factors: factors.clone(),
-            rows: vec![],
-            responses: self
-                .plan
-                .responses
-                .iter()
-                .map(|r| (r.clone(), vec![]))
-                .collect(),
-        };
-        for r in self
-            .results()?
-            .into_iter()
-            .filter(|r| r.status == CaseStatus::Ok)
-        {
+        let mut d = Dataset { factors: factors.clone(), rows: vec![], responses: self.plan.responses.iter().map(|r| (r.clone(), vec![])).collect() };
+        for r in self.results()?.into_iter().filter(|r| r.status == CaseStatus::Ok) {
             d.rows.push(self.plan.design.cases[r.index].values.clone());
             for n in &self.plan.responses {
                 d.responses.get_mut(n).unwrap().push(r.responses[n].value);

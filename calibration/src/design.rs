@@ -31,56 +31,25 @@ pub struct Factor {
 
 impl Factor {
     pub fn with_levels(name: &str, levels: &[f64]) -> Self {
-        Factor {
-            name: name.into(),
-            description: String::new(),
-            levels: levels.to_vec(),
-            low: None,
-            high: None,
-            log: false,
-        }
+        Factor { name: name.into(), description: String::new(), levels: levels.to_vec(), low: None, high: None, log: false }
     }
     pub fn range(name: &str, low: f64, high: f64, log: bool) -> Self {
-        Factor {
-            name: name.into(),
-            description: String::new(),
-            levels: vec![],
-            low: Some(low),
-            high: Some(high),
-            log,
-        }
+        Factor { name: name.into(), description: String::new(), levels: vec![], low: Some(low), high: Some(high), log }
     }
     /// (low, high), from the levels when not given.
     pub fn bounds(&self) -> Result<(f64, f64)> {
-        let lo = self
-            .low
-            .or_else(|| self.levels.iter().copied().reduce(f64::min));
-        let hi = self
-            .high
-            .or_else(|| self.levels.iter().copied().reduce(f64::max));
+        let lo = self.low.or_else(|| self.levels.iter().copied().reduce(f64::min));
+        let hi = self.high.or_else(|| self.levels.iter().copied().reduce(f64::max));
         match (lo, hi) {
             (Some(l), Some(h)) if l < h && (!self.log || l > 0.0) => Ok((l, h)),
-            (Some(l), Some(h)) if l >= h => Err(CalibError::invalid(format!(
-                "factor `{}`: low {l} must be below high {h}",
-                self.name
-            ))),
-            (Some(_), Some(_)) => Err(CalibError::invalid(format!(
-                "factor `{}`: a log-scale factor needs a positive range",
-                self.name
-            ))),
-            _ => Err(CalibError::invalid(format!(
-                "factor `{}` needs `levels = [...]` or `low` and `high`",
-                self.name
-            ))),
+            (Some(l), Some(h)) if l >= h => Err(CalibError::invalid(format!("factor `{}`: low {l} must be below high {h}", self.name))),
+            (Some(_), Some(_)) => Err(CalibError::invalid(format!("factor `{}`: a log-scale factor needs a positive range", self.name))),
+            _ => Err(CalibError::invalid(format!("factor `{}` needs `levels = [...]` or `low` and `high`", self.name))),
         }
     }
     fn center(&self) -> Result<f64> {
         let (l, h) = self.bounds()?;
-        Ok(if self.log {
-            (l * h).sqrt()
-        } else {
-            0.5 * (l + h)
-        })
+        Ok(if self.log { (l * h).sqrt() } else { 0.5 * (l + h) })
     }
 }
 
@@ -114,10 +83,7 @@ impl Design {
         self.factors.iter().map(|f| f.name.clone()).collect()
     }
     pub fn factor_index(&self, name: &str) -> Result<usize> {
-        self.factors
-            .iter()
-            .position(|f| f.name == name)
-            .ok_or_else(|| CalibError::unknown("factor", name, self.factor_names()))
+        self.factors.iter().position(|f| f.name == name).ok_or_else(|| CalibError::unknown("factor", name, self.factor_names()))
     }
     fn renumber(mut self) -> Self {
         for (i, c) in self.cases.iter_mut().enumerate() {
@@ -127,18 +93,9 @@ impl Design {
     }
     /// Appends `n` centre points (midpoint of each range; geometric for log factors).
     pub fn with_center_points(mut self, n: usize) -> Result<Self> {
-        let c: Vec<f64> = self
-            .factors
-            .iter()
-            .map(Factor::center)
-            .collect::<Result<_>>()?;
+        let c: Vec<f64> = self.factors.iter().map(Factor::center).collect::<Result<_>>()?;
         for _ in 0..n {
-            self.cases.push(Case {
-                index: 0,
-                values: c.clone(),
-                kind: CaseKind::Center,
-                replicate: 0,
-            });
+            self.cases.push(Case { index: 0, values: c.clone(), kind: CaseKind::Center, replicate: 0 });
         }
         Ok(self.renumber())
     }
@@ -146,10 +103,7 @@ impl Design {
     pub fn replicated(mut self, r: usize) -> Self {
         let base = std::mem::take(&mut self.cases);
         for rep in 0..r.max(1) {
-            self.cases.extend(base.iter().map(|c| Case {
-                replicate: rep,
-                ..c.clone()
-            }));
+            self.cases.extend(base.iter().map(|c| Case { replicate: rep, ..c.clone() }));
         }
         self.renumber()
     }
@@ -161,16 +115,10 @@ fn check_names(factors: &[Factor]) -> Result<()> {
     }
     for (i, f) in factors.iter().enumerate() {
         if f.name.is_empty() || f.name.contains(['*', ',', ' ', '=']) {
-            return Err(CalibError::invalid(format!(
-                "factor name `{}` must be a non-empty word without `*`, `,`, `=` or spaces",
-                f.name
-            )));
+            return Err(CalibError::invalid(format!("factor name `{}` must be a non-empty word without `*`, `,`, `=` or spaces", f.name)));
         }
         if factors[..i].iter().any(|g| g.name == f.name) {
-            return Err(CalibError::invalid(format!(
-                "factor `{}` is listed twice",
-                f.name
-            )));
+            return Err(CalibError::invalid(format!("factor `{}` is listed twice", f.name)));
         }
     }
     Ok(())
@@ -181,36 +129,22 @@ pub fn full_factorial(factors: &[Factor]) -> Result<Design> {
     check_names(factors)?;
     for f in factors {
         if f.levels.is_empty() {
-            return Err(CalibError::invalid(format!(
-                "factor `{}` has no levels; a factorial design needs `levels = [...]`",
-                f.name
-            )));
+            return Err(CalibError::invalid(format!("factor `{}` has no levels; a factorial design needs `levels = [...]`", f.name)));
         }
         let mut l = f.levels.clone();
         l.sort_by(|a, b| a.partial_cmp(b).unwrap());
         if l.windows(2).any(|w| w[0] == w[1]) || l.iter().any(|v| !v.is_finite()) {
-            return Err(CalibError::invalid(format!(
-                "factor `{}`: levels must be distinct finite numbers",
-                f.name
-            )));
+            return Err(CalibError::invalid(format!("factor `{}`: levels must be distinct finite numbers", f.name)));
         }
     }
     let mut cases = Vec::new();
     let mut idx = vec![0usize; factors.len()];
     loop {
-        cases.push(Case {
-            index: cases.len(),
-            values: idx.iter().zip(factors).map(|(&i, f)| f.levels[i]).collect(),
-            kind: CaseKind::Factorial,
-            replicate: 0,
-        });
+        cases.push(Case { index: cases.len(), values: idx.iter().zip(factors).map(|(&i, f)| f.levels[i]).collect(), kind: CaseKind::Factorial, replicate: 0 });
         let mut k = factors.len();
         loop {
             if k == 0 {
-                return Ok(Design {
-                    factors: factors.to_vec(),
-                    cases,
-                });
+                return Ok(Design { factors: factors.to_vec(), cases });
             }
             k -= 1;
             idx[k] += 1;
@@ -228,10 +162,7 @@ pub fn two_level(factors: &[Factor]) -> Result<Design> {
         .iter()
         .map(|f| {
             let (l, h) = f.bounds()?;
-            Ok(Factor {
-                levels: vec![l, h],
-                ..f.clone()
-            })
+            Ok(Factor { levels: vec![l, h], ..f.clone() })
         })
         .collect::<Result<_>>()?;
     full_factorial(&f2)
@@ -239,23 +170,13 @@ pub fn two_level(factors: &[Factor]) -> Result<Design> {
 
 /// A generator `"D = A*B*C"` (or `"D = -A*B"`): the coded column of D is the product.
 fn parse_generator(g: &str, names: &[String]) -> Result<(String, f64, Vec<usize>)> {
-    let bad = || {
-        CalibError::invalid(format!("generator `{g}` must read `NEW = A*B*...` (optionally `-A*B`) with base factors from: {}", names.join(", ")))
-    };
+    let bad = || CalibError::invalid(format!("generator `{g}` must read `NEW = A*B*...` (optionally `-A*B`) with base factors from: {}", names.join(", ")));
     let (lhs, rhs) = g.split_once('=').ok_or_else(bad)?;
     let rhs = rhs.trim();
-    let (sign, rhs) = if let Some(r) = rhs.strip_prefix('-') {
-        (-1.0, r)
-    } else {
-        (1.0, rhs)
-    };
+    let (sign, rhs) = if let Some(r) = rhs.strip_prefix('-') { (-1.0, r) } else { (1.0, rhs) };
     let cols = rhs
         .split('*')
-        .map(|n| {
-            names.iter().position(|m| m == n.trim()).ok_or_else(|| {
-                CalibError::unknown("base factor in generator", n.trim(), names.to_vec())
-            })
-        })
+        .map(|n| names.iter().position(|m| m == n.trim()).ok_or_else(|| CalibError::unknown("base factor in generator", n.trim(), names.to_vec())))
         .collect::<Result<Vec<_>>>()?;
     if cols.is_empty() || lhs.trim().is_empty() {
         return Err(bad());
@@ -265,11 +186,7 @@ fn parse_generator(g: &str, names: &[String]) -> Result<(String, f64, Vec<usize>
 
 /// Two-level fractional factorial: the full 2^k design of the base factors plus generated
 /// factors (each a product of base columns in coded -1/+1 units).
-pub fn fractional_factorial(
-    base: &[Factor],
-    generated: &[Factor],
-    generators: &[String],
-) -> Result<Design> {
+pub fn fractional_factorial(base: &[Factor], generated: &[Factor], generators: &[String]) -> Result<Design> {
     let full = two_level(base)?;
     let names: Vec<String> = base.iter().map(|f| f.name.clone()).collect();
     let mut gens = Vec::new();
@@ -280,30 +197,18 @@ pub fn fractional_factorial(
             .collect::<Result<Vec<_>>>()?
             .into_iter()
             .find(|(n, _, _)| *n == f.name)
-            .ok_or_else(|| {
-                CalibError::invalid(format!(
-                    "generated factor `{}` has no generator; add `\"{} = A*B\"` to `generators`",
-                    f.name, f.name
-                ))
-            })?;
+            .ok_or_else(|| CalibError::invalid(format!("generated factor `{}` has no generator; add `\"{} = A*B\"` to `generators`", f.name, f.name)))?;
         gens.push((f.bounds()?, g));
     }
     for g in generators {
         let (n, _, _) = parse_generator(g, &names)?;
         if !generated.iter().any(|f| f.name == n) {
-            return Err(CalibError::unknown(
-                "generated factor",
-                &n,
-                generated.iter().map(|f| f.name.clone()),
-            ));
+            return Err(CalibError::unknown("generated factor", &n, generated.iter().map(|f| f.name.clone())));
         }
     }
     let mut factors: Vec<Factor> = full.factors.clone();
     for (f, ((l, h), _)) in generated.iter().zip(&gens) {
-        factors.push(Factor {
-            levels: vec![*l, *h],
-            ..f.clone()
-        });
+        factors.push(Factor { levels: vec![*l, *h], ..f.clone() });
     }
     check_names(&factors)?;
     let coded = |f: &Factor, v: f64| if v == f.levels[0] { -1.0 } else { 1.0 };
@@ -313,17 +218,10 @@ pub fn fractional_factorial(
         .map(|c| {
             let mut v = c.values.clone();
             for ((l, h), (_, sign, cols)) in &gens {
-                let s: f64 = sign
-                    * cols
-                        .iter()
-                        .map(|&k| coded(&full.factors[k], c.values[k]))
-                        .product::<f64>();
+                let s: f64 = sign * cols.iter().map(|&k| coded(&full.factors[k], c.values[k])).product::<f64>();
                 v.push(if s < 0.0 { *l } else { *h });
             }
-            Case {
-                values: v,
-                ..c.clone()
-            }
+            Case { values: v, ..c.clone() }
         })
         .collect();
     Ok(Design { factors, cases })
@@ -334,9 +232,7 @@ pub fn fractional_factorial(
 pub fn latin_hypercube(factors: &[Factor], n: usize, seed: u64) -> Result<Design> {
     check_names(factors)?;
     if n == 0 {
-        return Err(CalibError::invalid(
-            "a Latin hypercube needs `samples` >= 1",
-        ));
+        return Err(CalibError::invalid("a Latin hypercube needs `samples` >= 1"));
     }
     let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(seed);
     let mut cols = Vec::new();
@@ -357,18 +253,8 @@ pub fn latin_hypercube(factors: &[Factor], n: usize, seed: u64) -> Result<Design
             .collect();
         cols.push(col);
     }
-    let cases = (0..n)
-        .map(|i| Case {
-            index: i,
-            values: cols.iter().map(|c| c[i]).collect(),
-            kind: CaseKind::Sample,
-            replicate: 0,
-        })
-        .collect();
-    Ok(Design {
-        factors: factors.to_vec(),
-        cases,
-    })
+    let cases = (0..n).map(|i| Case { index: i, values: cols.iter().map(|c| c[i]).collect(), kind: CaseKind::Sample, replicate: 0 }).collect();
+    Ok(Design { factors: factors.to_vec(), cases })
 }
 
 /// A design file (`schema = "demcal-design/1"`).
@@ -401,14 +287,10 @@ pub const DESIGN_SCHEMA: &str = "demcal-design/1";
 
 impl DesignSpec {
     pub fn parse(text: &str, origin: &str) -> Result<Self> {
-        let spec: DesignSpec = toml::from_str(text)
-            .map_err(|e| CalibError::file(origin, format!("not a valid design file: {e}")))?;
+        let spec: DesignSpec = toml::from_str(text).map_err(|e| CalibError::file(origin, format!("not a valid design file: {e}")))?;
         if let Some(s) = &spec.schema {
             if s != DESIGN_SCHEMA {
-                return Err(CalibError::file(
-                    origin,
-                    format!("schema `{s}` is not `{DESIGN_SCHEMA}`"),
-                ));
+                return Err(CalibError::file(origin, format!("schema `{s}` is not `{DESIGN_SCHEMA}`")));
             }
         }
         Ok(spec)
@@ -418,44 +300,20 @@ impl DesignSpec {
             "full_factorial" => full_factorial(&self.factors)?,
             "two_level" => two_level(&self.factors)?,
             "fractional_factorial" => {
-                let gen_names: Vec<String> = self
-                    .generators
-                    .iter()
-                    .filter_map(|g| g.split_once('=').map(|(l, _)| l.trim().to_string()))
-                    .collect();
-                let (generated, base): (Vec<Factor>, Vec<Factor>) = self
-                    .factors
-                    .iter()
-                    .cloned()
-                    .partition(|f| gen_names.contains(&f.name));
+                let gen_names: Vec<String> = self.generators.iter().filter_map(|g| g.split_once('=').map(|(l, _)| l.trim().to_string())).collect();
+                let (generated, base): (Vec<Factor>, Vec<Factor>) = self.factors.iter().cloned().partition(|f| gen_names.contains(&f.name));
                 fractional_factorial(&base, &generated, &self.generators)?
             }
             "latin_hypercube" => latin_hypercube(
                 &self.factors,
-                self.samples.ok_or_else(|| {
-                    CalibError::invalid("a latin_hypercube design needs `samples = N`")
-                })?,
-                self.seed.ok_or_else(|| {
-                    CalibError::invalid(
-                        "a latin_hypercube design needs `seed = N` (designs are reproducible)",
-                    )
-                })?,
+                self.samples.ok_or_else(|| CalibError::invalid("a latin_hypercube design needs `samples = N`"))?,
+                self.seed.ok_or_else(|| CalibError::invalid("a latin_hypercube design needs `seed = N` (designs are reproducible)"))?,
             )?,
             other => {
-                return Err(CalibError::unknown(
-                    "design kind",
-                    other,
-                    [
-                        "full_factorial",
-                        "two_level",
-                        "fractional_factorial",
-                        "latin_hypercube",
-                    ],
-                ));
+                return Err(CalibError::unknown("design kind", other, ["full_factorial", "two_level", "fractional_factorial", "latin_hypercube"]));
             }
         };
-        Ok(d.with_center_points(self.center_points)?
-            .replicated(self.replicates.unwrap_or(1)))
+        Ok(d.with_center_points(self.center_points)?.replicated(self.replicates.unwrap_or(1)))
     }
 }
 
@@ -477,11 +335,7 @@ mod tests {
     fn thesis_design_has_36_distinct_runs() {
         let d = full_factorial(&thesis()).unwrap();
         assert_eq!(d.cases.len(), 36);
-        let mut seen: Vec<Vec<u64>> = d
-            .cases
-            .iter()
-            .map(|c| c.values.iter().map(|v| v.to_bits()).collect())
-            .collect();
+        let mut seen: Vec<Vec<u64>> = d.cases.iter().map(|c| c.values.iter().map(|v| v.to_bits()).collect()).collect();
         seen.sort();
         seen.dedup();
         assert_eq!(seen.len(), 36);
@@ -494,50 +348,32 @@ mod tests {
 
     #[test]
     fn fractional_factorial_follows_its_generator() {
-        let base: Vec<Factor> = ["a", "b", "c"]
-            .iter()
-            .map(|n| Factor::range(n, 0.0, 1.0, false))
-            .collect();
+        let base: Vec<Factor> = ["a", "b", "c"].iter().map(|n| Factor::range(n, 0.0, 1.0, false)).collect();
         let gen = vec![Factor::range("d", 10.0, 20.0, false)];
         let d = fractional_factorial(&base, &gen, &["d = a*b*c".into()]).unwrap();
         assert_eq!(d.cases.len(), 8);
         for c in &d.cases {
-            let s: f64 = c.values[..3]
-                .iter()
-                .map(|v| if *v == 0.0 { -1.0 } else { 1.0 })
-                .product();
+            let s: f64 = c.values[..3].iter().map(|v| if *v == 0.0 { -1.0 } else { 1.0 }).product();
             assert_eq!(c.values[3], if s < 0.0 { 10.0 } else { 20.0 });
         }
-        let e = fractional_factorial(&base, &gen, &["d = a*x".into()])
-            .unwrap_err()
-            .to_string();
+        let e = fractional_factorial(&base, &gen, &["d = a*x".into()]).unwrap_err().to_string();
         assert!(e.contains("`x`") && e.contains("a, b, c"), "{e}");
     }
 
     #[test]
     fn latin_hypercube_is_stratified_and_seeded() {
-        let f = vec![
-            Factor::range("mu", 0.1, 0.9, false),
-            Factor::range("gamma_star", 1e-7, 1e-4, true),
-        ];
+        let f = vec![Factor::range("mu", 0.1, 0.9, false), Factor::range("gamma_star", 1e-7, 1e-4, true)];
         let n = 20;
         let d = latin_hypercube(&f, n, 7).unwrap();
         assert_eq!(d, latin_hypercube(&f, n, 7).unwrap());
         assert_ne!(d, latin_hypercube(&f, n, 8).unwrap());
         // Every stratum of every factor holds exactly one sample.
-        for (k, (lo, hi, log)) in [(0.1f64, 0.9f64, false), (1e-7, 1e-4, true)]
-            .iter()
-            .enumerate()
-        {
+        for (k, (lo, hi, log)) in [(0.1f64, 0.9f64, false), (1e-7, 1e-4, true)].iter().enumerate() {
             let mut strata: Vec<usize> = d
                 .cases
                 .iter()
                 .map(|c| {
-                    let u = if *log {
-                        (c.values[k].ln() - lo.ln()) / (hi.ln() - lo.ln())
-                    } else {
-                        (c.values[k] - lo) / (hi - lo)
-                    };
+                    let u = if *log { (c.values[k].ln() - lo.ln()) / (hi.ln() - lo.ln()) } else { (c.values[k] - lo) / (hi - lo) };
                     (u * n as f64).floor() as usize
                 })
                 .collect();
@@ -548,30 +384,11 @@ mod tests {
 
     #[test]
     fn design_files_parse_and_bad_input_is_named() {
-        let spec = DesignSpec::parse(
-            include_str!("../../examples/calibration/thesis-table-5.4.toml"),
-            "thesis",
-        )
-        .unwrap();
+        let spec = DesignSpec::parse(include_str!("../../examples/calibration/thesis-table-5.4.toml"), "thesis").unwrap();
         assert_eq!(spec.build().unwrap().cases.len(), 36);
-        let e = DesignSpec::parse(
-            "kind = \"full_factorial\"\n[[factor]]\nname = \"mu\"\nlevles = [1]",
-            "x.toml",
-        )
-        .unwrap_err()
-        .to_string();
+        let e = DesignSpec::parse("kind = \"full_factorial\"\n[[factor]]\nname = \"mu\"\nlevles = [1]", "x.toml").unwrap_err().to_string();
         assert!(e.contains("levles"), "{e}");
-        let e = DesignSpec::parse(
-            "kind = \"nope\"\n[[factor]]\nname = \"mu\"\nlevels = [1, 2]",
-            "x",
-        )
-        .unwrap()
-        .build()
-        .unwrap_err()
-        .to_string();
-        assert!(
-            e.contains("design kind `nope`") && e.contains("latin_hypercube"),
-            "{e}"
-        );
+        let e = DesignSpec::parse("kind = \"nope\"\n[[factor]]\nname = \"mu\"\nlevels = [1, 2]", "x").unwrap().build().unwrap_err().to_string();
+        assert!(e.contains("design kind `nope`") && e.contains("latin_hypercube"), "{e}");
     }
 }

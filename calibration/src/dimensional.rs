@@ -19,10 +19,7 @@ pub struct Quantity {
 
 impl Quantity {
     pub fn new(name: &str, m: i32, l: i32, t: i32) -> Self {
-        Quantity {
-            name: name.into(),
-            dims: [m, l, t],
-        }
+        Quantity { name: name.into(), dims: [m, l, t] }
     }
 }
 
@@ -36,11 +33,7 @@ pub struct PiGroup {
 impl PiGroup {
     /// The group's value for parameter values `x` (same order as its exponents).
     pub fn value(&self, x: &[f64]) -> f64 {
-        self.exponents
-            .iter()
-            .zip(x)
-            .map(|(e, v)| v.powi(*e))
-            .product()
+        self.exponents.iter().zip(x).map(|(e, v)| v.powi(*e)).product()
     }
     /// `a b / (c d^2)` from the names.
     pub fn formula(&self, names: &[String]) -> String {
@@ -50,22 +43,12 @@ impl PiGroup {
                 .iter()
                 .zip(names)
                 .filter(|(e, _)| if pos { **e > 0 } else { **e < 0 })
-                .map(|(e, n)| {
-                    if e.abs() == 1 {
-                        n.clone()
-                    } else {
-                        format!("{n}^{}", e.abs())
-                    }
-                })
+                .map(|(e, n)| if e.abs() == 1 { n.clone() } else { format!("{n}^{}", e.abs()) })
                 .collect();
             v
         };
         let (num, den) = (part(true), part(false));
-        let num = if num.is_empty() {
-            "1".to_string()
-        } else {
-            num.join(" ")
-        };
+        let num = if num.is_empty() { "1".to_string() } else { num.join(" ") };
         match den.len() {
             0 => num,
             1 => format!("{num} / {}", den[0]),
@@ -91,10 +74,7 @@ pub fn thesis_table_5_1() -> Vec<Quantity> {
 
 /// Table 5.2's groups over Table 5.1's parameters.
 pub fn thesis_table_5_2() -> Vec<PiGroup> {
-    let g = |name: &str, e: [i32; 9]| PiGroup {
-        name: name.into(),
-        exponents: e.to_vec(),
-    };
+    let g = |name: &str, e: [i32; 9]| PiGroup { name: name.into(), exponents: e.to_vec() };
     vec![
         g("psd", [-1, 1, 0, 0, 0, 0, 0, 0, 0]),
         g("sigma_star", [0, 0, 0, -1, 0, 0, 0, 1, 0]),
@@ -115,10 +95,7 @@ fn gcd(a: i64, b: i64) -> i64 {
 
 /// Exact rank of an integer matrix (fraction-free Gaussian elimination, i128).
 pub fn int_rank(rows: &[Vec<i64>]) -> usize {
-    let mut m: Vec<Vec<i128>> = rows
-        .iter()
-        .map(|r| r.iter().map(|&v| v as i128).collect())
-        .collect();
+    let mut m: Vec<Vec<i128>> = rows.iter().map(|r| r.iter().map(|&v| v as i128).collect()).collect();
     let ncols = m.first().map_or(0, |r| r.len());
     let mut rank = 0;
     for c in 0..ncols {
@@ -150,9 +127,7 @@ pub fn int_rank(rows: &[Vec<i64>]) -> usize {
 }
 
 fn dim_rows(params: &[Quantity]) -> Vec<Vec<i64>> {
-    (0..3)
-        .map(|d| params.iter().map(|p| p.dims[d] as i64).collect())
-        .collect()
+    (0..3).map(|d| params.iter().map(|p| p.dims[d] as i64).collect()).collect()
 }
 
 /// Eq. 5.2: the number of Pi groups, parameters minus the rank of the dimension matrix.
@@ -166,10 +141,7 @@ pub fn pi_count(params: &[Quantity]) -> usize {
 pub fn pi_basis(params: &[Quantity]) -> Vec<PiGroup> {
     let n = params.len();
     // Reduced row echelon form over the rationals, as (numerator, denominator) with i64.
-    let mut m: Vec<Vec<(i64, i64)>> = dim_rows(params)
-        .into_iter()
-        .map(|r| r.into_iter().map(|v| (v, 1)).collect())
-        .collect();
+    let mut m: Vec<Vec<(i64, i64)>> = dim_rows(params).into_iter().map(|r| r.into_iter().map(|v| (v, 1)).collect()).collect();
     let norm = |(a, b): (i64, i64)| {
         let g = gcd(a, b).max(1);
         let s = if b < 0 { -1 } else { 1 };
@@ -215,10 +187,7 @@ pub fn pi_basis(params: &[Quantity]) -> Vec<PiGroup> {
         let g = e.iter().fold(0, |g, &x| gcd(g, x)).max(1);
         e.iter_mut().for_each(|x| *x /= g);
         let names: Vec<String> = params.iter().map(|p| p.name.clone()).collect();
-        let mut grp = PiGroup {
-            name: String::new(),
-            exponents: e.iter().map(|&x| x as i32).collect(),
-        };
+        let mut grp = PiGroup { name: String::new(), exponents: e.iter().map(|&x| x as i32).collect() };
         grp.name = grp.formula(&names);
         out.push(grp);
     }
@@ -238,15 +207,7 @@ pub fn check_groups(params: &[Quantity], groups: &[PiGroup]) -> Result<()> {
                 names.join(", ")
             )));
         }
-        let d: Vec<i64> = (0..3)
-            .map(|k| {
-                params
-                    .iter()
-                    .zip(&g.exponents)
-                    .map(|(p, e)| (p.dims[k] * e) as i64)
-                    .sum()
-            })
-            .collect();
+        let d: Vec<i64> = (0..3).map(|k| params.iter().zip(&g.exponents).map(|(p, e)| (p.dims[k] * e) as i64).sum()).collect();
         if d.iter().any(|&v| v != 0) {
             return Err(CalibError::invalid(format!(
                 "group `{}` = {} is not dimensionless: it has dimensions M^{} L^{} T^{}",
@@ -258,17 +219,19 @@ pub fn check_groups(params: &[Quantity], groups: &[PiGroup]) -> Result<()> {
             )));
         }
     }
-    let rows: Vec<Vec<i64>> = groups
-        .iter()
-        .map(|g| g.exponents.iter().map(|&e| e as i64).collect())
-        .collect();
+    let rows: Vec<Vec<i64>> = groups.iter().map(|g| g.exponents.iter().map(|&e| e as i64).collect()).collect();
     let r = int_rank(&rows);
     if r < groups.len() {
         return Err(CalibError::invalid(format!("the {} groups are not independent (rank {r}); one is a product of powers of the others", groups.len())));
     }
     let need = pi_count(params);
     if r != need {
-        return Err(CalibError::invalid(format!("{} independent groups given but the parameters need {need} (Eq. 5.2: {} parameters minus rank {}); add the missing groups", groups.len(), params.len(), params.len() - need)));
+        return Err(CalibError::invalid(format!(
+            "{} independent groups given but the parameters need {need} (Eq. 5.2: {} parameters minus rank {}); add the missing groups",
+            groups.len(),
+            params.len(),
+            params.len() - need
+        )));
     }
     Ok(())
 }
@@ -284,42 +247,24 @@ pub struct Scaled {
 /// (in logs: G_u dlog x_u = -G_k dlog x_k). Under-determined (a free direction among the
 /// solved parameters) and over-determined (the requested change alters a group) are errors
 /// naming the parameters.
-pub fn scale(
-    params: &[Quantity],
-    groups: &[PiGroup],
-    values: &[f64],
-    change: &[(&str, f64)],
-    hold: &[&str],
-) -> Result<Scaled> {
+pub fn scale(params: &[Quantity], groups: &[PiGroup], values: &[f64], change: &[(&str, f64)], hold: &[&str]) -> Result<Scaled> {
     let names: Vec<String> = params.iter().map(|p| p.name.clone()).collect();
-    let idx = |n: &str| {
-        names
-            .iter()
-            .position(|m| m == n)
-            .ok_or_else(|| CalibError::unknown("parameter", n, names.clone()))
-    };
+    let idx = |n: &str| names.iter().position(|m| m == n).ok_or_else(|| CalibError::unknown("parameter", n, names.clone()));
     if values.len() != params.len() || values.iter().any(|v| !(*v > 0.0)) {
-        return Err(CalibError::invalid(format!(
-            "scaling needs one positive value per parameter ({})",
-            names.join(", ")
-        )));
+        return Err(CalibError::invalid(format!("scaling needs one positive value per parameter ({})", names.join(", "))));
     }
     let mut known: Vec<Option<f64>> = vec![None; params.len()];
     for (n, v) in change {
         let i = idx(n)?;
         if !(*v > 0.0) {
-            return Err(CalibError::invalid(format!(
-                "scaling: new value of `{n}` must be positive, got {v}"
-            )));
+            return Err(CalibError::invalid(format!("scaling: new value of `{n}` must be positive, got {v}")));
         }
         known[i] = Some((v / values[i]).ln());
     }
     for n in hold {
         let i = idx(n)?;
         if known[i].is_some() {
-            return Err(CalibError::invalid(format!(
-                "scaling: `{n}` is both changed and held fixed; name it once"
-            )));
+            return Err(CalibError::invalid(format!("scaling: `{n}` is both changed and held fixed; name it once")));
         }
         known[i] = Some(0.0);
     }
@@ -327,18 +272,10 @@ pub fn scale(
     let m = groups.len();
     // Zero rows pad A to at least square, so the SVD shows every null direction.
     let rows = m.max(unknown.len());
-    let a = nalgebra::DMatrix::from_fn(rows, unknown.len(), |r, c| {
-        if r < m {
-            groups[r].exponents[unknown[c]] as f64
-        } else {
-            0.0
-        }
-    });
+    let a = nalgebra::DMatrix::from_fn(rows, unknown.len(), |r, c| if r < m { groups[r].exponents[unknown[c]] as f64 } else { 0.0 });
     let rhs = nalgebra::DVector::from_fn(rows, |r, _| {
         if r < m {
-            -(0..params.len())
-                .filter_map(|i| known[i].map(|k| groups[r].exponents[i] as f64 * k))
-                .sum::<f64>()
+            -(0..params.len()).filter_map(|i| known[i].map(|k| groups[r].exponents[i] as f64 * k)).sum::<f64>()
         } else {
             0.0
         }
@@ -351,13 +288,8 @@ pub fn scale(
             // A null direction of A: the solved parameters that move together.
             let vt = svd.v_t.as_ref().unwrap();
             let sv = &svd.singular_values;
-            let k = (0..unknown.len())
-                .min_by(|&i, &j| sv[i].partial_cmp(&sv[j]).unwrap())
-                .unwrap();
-            let free: Vec<String> = (0..unknown.len())
-                .filter(|&c| vt[(k, c)].abs() > 1e-9)
-                .map(|c| names[unknown[c]].clone())
-                .collect();
+            let k = (0..unknown.len()).min_by(|&i, &j| sv[i].partial_cmp(&sv[j]).unwrap()).unwrap();
+            let free: Vec<String> = (0..unknown.len()).filter(|&c| vt[(k, c)].abs() > 1e-9).map(|c| names[unknown[c]].clone()).collect();
             return Err(CalibError::UnderDetermined(format!(
                 "{} can change together without changing any group; give one of them a new value or hold it fixed",
                 free.join(", ")
@@ -421,21 +353,11 @@ mod tests {
         check_groups(&p, &basis).unwrap();
         check_groups(&p, &thesis_table_5_2()).unwrap();
         // Same span: stacking both keeps rank 6.
-        let rows: Vec<Vec<i64>> = basis
-            .iter()
-            .chain(thesis_table_5_2().iter())
-            .map(|g| g.exponents.iter().map(|&e| e as i64).collect())
-            .collect();
+        let rows: Vec<Vec<i64>> = basis.iter().chain(thesis_table_5_2().iter()).map(|g| g.exponents.iter().map(|&e| e as i64).collect()).collect();
         assert_eq!(int_rank(&rows), 6);
         let names: Vec<String> = basis.iter().map(|g| g.name.clone()).collect();
-        assert!(
-            names.contains(&"gamma / (d E')".to_string())
-                && names.contains(&"sigma_d / d".to_string()),
-            "{names:?}"
-        );
-        assert!(basis
-            .iter()
-            .all(|g| g.exponents.iter().all(|e| e.abs() <= 2)));
+        assert!(names.contains(&"gamma / (d E')".to_string()) && names.contains(&"sigma_d / d".to_string()), "{names:?}");
+        assert!(basis.iter().all(|g| g.exponents.iter().all(|e| e.abs() <= 2)));
     }
 
     #[test]
@@ -444,21 +366,12 @@ mod tests {
         let mut g = thesis_table_5_2();
         g[0].exponents = vec![1, 0, 0, 0, 0, 0, 0, 0, 0];
         let e = check_groups(&p, &g).unwrap_err().to_string();
-        assert!(
-            e.contains("`psd`") && e.contains("not dimensionless"),
-            "{e}"
-        );
+        assert!(e.contains("`psd`") && e.contains("not dimensionless"), "{e}");
         let mut g = thesis_table_5_2();
         g[1] = g[0].clone();
-        assert!(check_groups(&p, &g)
-            .unwrap_err()
-            .to_string()
-            .contains("not independent"));
+        assert!(check_groups(&p, &g).unwrap_err().to_string().contains("not independent"));
         let g = &thesis_table_5_2()[..5];
-        assert!(check_groups(&p, g)
-            .unwrap_err()
-            .to_string()
-            .contains("need 6"));
+        assert!(check_groups(&p, g).unwrap_err().to_string().contains("need 6"));
     }
 
     #[test]
@@ -468,35 +381,17 @@ mod tests {
         // Table 5.3 baseline with E' = 5.76 MPa.
         let x = [2e-3, 2e-4, 1000.0, 5.76e6, 0.4, 0.9, 0.1, 2000.0, 3e-3];
         // Halve d (the thesis's example), hold E', rho, mu, e, sigma_end fixed.
-        let s = scale(
-            &p,
-            &g,
-            &x,
-            &[("d", 1e-3)],
-            &["E'", "rho", "mu", "e", "sigma_end"],
-        )
-        .unwrap();
+        let s = scale(&p, &g, &x, &[("d", 1e-3)], &["E'", "rho", "mu", "e", "sigma_end"]).unwrap();
         for grp in &g {
             let (a, b) = (grp.value(&x), grp.value(&s.values));
-            assert!(
-                (a - b).abs() <= 1e-12 * a.abs(),
-                "{} changed: {a} -> {b}",
-                grp.name
-            );
+            assert!((a - b).abs() <= 1e-12 * a.abs(), "{} changed: {a} -> {b}", grp.name);
         }
         assert!((s.values[1] - 1e-4).abs() < 1e-16 && (s.values[6] - 0.05).abs() < 1e-14);
         // Nothing held: E', rho, V (and more) can move together.
         let e = scale(&p, &g, &x, &[("d", 1e-3)], &[]).unwrap_err();
         assert!(matches!(e, CalibError::UnderDetermined(_)), "{e}");
         // Everything held but d changed: sigma_d / d must change.
-        let e = scale(
-            &p,
-            &g,
-            &x,
-            &[("d", 1e-3)],
-            &["sigma_d", "rho", "E'", "mu", "e", "gamma", "sigma_end", "V"],
-        )
-        .unwrap_err();
+        let e = scale(&p, &g, &x, &[("d", 1e-3)], &["sigma_d", "rho", "E'", "mu", "e", "gamma", "sigma_end", "V"]).unwrap_err();
         assert!(matches!(e, CalibError::OverDetermined(_)), "{e}");
         assert!(e.to_string().contains("psd"), "{e}");
     }
@@ -509,10 +404,7 @@ mod tests {
         let bo = bond_number_granular(gamma, d, sigma);
         // = (3 pi / 8) (W / (E' d)) / (sigma / E') with W = 2 gamma (contact-models.md).
         let e = 5.76e6;
-        assert!(
-            (bo - 3.0 * std::f64::consts::PI / 8.0 * (2.0 * gamma / (e * d)) / (sigma / e)).abs()
-                < 1e-12 * bo
-        );
+        assert!((bo - 3.0 * std::f64::consts::PI / 8.0 * (2.0 * gamma / (e * d)) / (sigma / e)).abs() < 1e-12 * bo);
         assert!((bond_number_flodex(1000.0, 9.81, 2e-3, 0.05) - 0.7848).abs() < 1e-12);
     }
 }

@@ -5,11 +5,7 @@ use std::path::PathBuf;
 #[derive(Debug, thiserror::Error)]
 pub enum CalibError {
     #[error("unknown {what} `{name}`; known: {}", known.join(", "))]
-    Unknown {
-        what: String,
-        name: String,
-        known: Vec<String>,
-    },
+    Unknown { what: String, name: String, known: Vec<String> },
     #[error("{0}")]
     Invalid(String),
     #[error("scaling is under-determined: {0}")]
@@ -27,11 +23,7 @@ pub enum CalibError {
     #[error(transparent)]
     Core(#[from] demcal_core::CoreError),
     #[error("the design matrix is rank deficient (rank {rank} of {cols} columns); {hint}")]
-    RankDeficient {
-        rank: usize,
-        cols: usize,
-        hint: String,
-    },
+    RankDeficient { rank: usize, cols: usize, hint: String },
 }
 
 pub type Result<T, E = CalibError> = std::result::Result<T, E>;
@@ -41,26 +33,12 @@ impl CalibError {
         CalibError::Invalid(msg.into())
     }
     pub fn io(context: impl Into<String>, source: std::io::Error) -> Self {
-        CalibError::Io {
-            context: context.into(),
-            source,
-        }
+        CalibError::Io { context: context.into(), source }
     }
     pub fn file(path: impl Into<PathBuf>, message: impl Into<String>) -> Self {
-        CalibError::File {
-            path: path.into(),
-            message: message.into(),
-        }
+        CalibError::File { path: path.into(), message: message.into() }
     }
-    pub fn unknown(
-        what: &str,
-        name: &str,
-        known: impl IntoIterator<Item = impl Into<String>>,
-    ) -> Self {
-        CalibError::Unknown {
-            what: what.into(),
-            name: name.into(),
-            known: known.into_iter().map(Into::into).collect(),
-        }
+    pub fn unknown(what: &str, name: &str, known: impl IntoIterator<Item = impl Into<String>>) -> Self {
+        CalibError::Unknown { what: what.into(), name: name.into(), known: known.into_iter().map(Into::into).collect() }
     }
 }

@@ -32,16 +32,10 @@ pub struct Dataset {
 
 impl Dataset {
     pub fn factor_index(&self, name: &str) -> Result<usize> {
-        self.factors
-            .iter()
-            .position(|f| f == name)
-            .ok_or_else(|| CalibError::unknown("factor", name, self.factors.clone()))
+        self.factors.iter().position(|f| f == name).ok_or_else(|| CalibError::unknown("factor", name, self.factors.clone()))
     }
     pub fn response(&self, name: &str) -> Result<&[f64]> {
-        self.responses
-            .get(name)
-            .map(|v| v.as_slice())
-            .ok_or_else(|| CalibError::unknown("response", name, self.responses.keys().cloned()))
+        self.responses.get(name).map(|v| v.as_slice()).ok_or_else(|| CalibError::unknown("response", name, self.responses.keys().cloned()))
     }
     /// The distinct values of a factor, sorted.
     pub fn levels(&self, k: usize) -> Vec<f64> {
@@ -51,34 +45,18 @@ impl Dataset {
         l
     }
     fn level_of(&self, k: usize, v: f64, levels: &[f64]) -> usize {
-        levels
-            .iter()
-            .position(|l| (v - l).abs() <= 1e-12 * l.abs().max(1e-300))
-            .unwrap_or_else(|| {
-                // Nearest, for values equal up to rounding.
-                (0..levels.len())
-                    .min_by(|&a, &b| {
-                        (levels[a] - v)
-                            .abs()
-                            .partial_cmp(&(levels[b] - v).abs())
-                            .unwrap()
-                    })
-                    .unwrap_or(k * 0)
-            })
+        levels.iter().position(|l| (v - l).abs() <= 1e-12 * l.abs().max(1e-300)).unwrap_or_else(|| {
+            // Nearest, for values equal up to rounding.
+            (0..levels.len()).min_by(|&a, &b| (levels[a] - v).abs().partial_cmp(&(levels[b] - v).abs()).unwrap()).unwrap_or(k * 0)
+        })
     }
     /// The rows whose factor `k` equals `value` (relative tolerance 1e-6).
     pub fn subset(&self, k: usize, value: f64) -> Dataset {
-        let keep: Vec<usize> = (0..self.rows.len())
-            .filter(|&i| (self.rows[i][k] - value).abs() <= 1e-6 * value.abs().max(1e-300))
-            .collect();
+        let keep: Vec<usize> = (0..self.rows.len()).filter(|&i| (self.rows[i][k] - value).abs() <= 1e-6 * value.abs().max(1e-300)).collect();
         Dataset {
             factors: self.factors.clone(),
             rows: keep.iter().map(|&i| self.rows[i].clone()).collect(),
-            responses: self
-                .responses
-                .iter()
-                .map(|(n, v)| (n.clone(), keep.iter().map(|&i| v[i]).collect()))
-                .collect(),
+            responses: self.responses.iter().map(|(n, v)| (n.clone(), keep.iter().map(|&i| v[i]).collect())).collect(),
         }
     }
 }
@@ -90,8 +68,7 @@ pub fn poly_contrasts(k: usize) -> Vec<Vec<f64>> {
     for p in 1..k {
         let mut v: Vec<f64> = x.iter().map(|xi| xi.powi(p as i32)).collect();
         for b in &basis {
-            let dot: f64 = v.iter().zip(b).map(|(a, c)| a * c).sum::<f64>()
-                / b.iter().map(|c| c * c).sum::<f64>();
+            let dot: f64 = v.iter().zip(b).map(|(a, c)| a * c).sum::<f64>() / b.iter().map(|c| c * c).sum::<f64>();
             v.iter_mut().zip(b).for_each(|(a, c)| *a -= dot * c);
         }
         let m = v.iter().fold(0.0f64, |m, a| m.max(a.abs()));
@@ -145,37 +122,18 @@ pub fn code_model(data: &Dataset, interactions: bool) -> Result<CodedModel> {
     for k in 0..nf {
         let levels = data.levels(k);
         if levels.len() < 2 {
-            return Err(CalibError::invalid(format!(
-                "factor `{}` takes a single value in the data; drop it from the analysis",
-                data.factors[k]
-            )));
+            return Err(CalibError::invalid(format!("factor `{}` takes a single value in the data; drop it from the analysis", data.factors[k])));
         }
         let c = poly_contrasts(levels.len());
-        let idx: Vec<usize> = data
-            .rows
-            .iter()
-            .map(|r| data.level_of(k, r[k], &levels))
-            .collect();
-        cols.push(
-            c.iter()
-                .map(|cc| idx.iter().map(|&i| cc[i]).collect())
-                .collect(),
-        );
-        suffixes.push(
-            (0..c.len())
-                .map(|p| contrast_suffix(levels.len(), p))
-                .collect(),
-        );
+        let idx: Vec<usize> = data.rows.iter().map(|r| data.level_of(k, r[k], &levels)).collect();
+        cols.push(c.iter().map(|cc| idx.iter().map(|&i| cc[i]).collect()).collect());
+        suffixes.push((0..c.len()).map(|p| contrast_suffix(levels.len(), p)).collect());
     }
     let mut terms = Vec::new();
     let mut columns: Vec<Vec<f64>> = vec![vec![1.0; n]];
     let mut names = vec!["const".to_string()];
     let mut term_cols = Vec::new();
-    let mut push_term = |name: String,
-                         factors: Vec<usize>,
-                         new: Vec<(String, Vec<f64>)>,
-                         columns: &mut Vec<Vec<f64>>,
-                         names: &mut Vec<String>| {
+    let mut push_term = |name: String, factors: Vec<usize>, new: Vec<(String, Vec<f64>)>, columns: &mut Vec<Vec<f64>>, names: &mut Vec<String>| {
         let start = columns.len();
         let mut cn = Vec::new();
         for (nm, c) in new {
@@ -184,25 +142,11 @@ pub fn code_model(data: &Dataset, interactions: bool) -> Result<CodedModel> {
             columns.push(c);
         }
         term_cols.push((start..columns.len()).collect());
-        terms.push(ModelTerm {
-            name,
-            factors,
-            columns: cn,
-        });
+        terms.push(ModelTerm { name, factors, columns: cn });
     };
     for k in 0..nf {
-        let new = cols[k]
-            .iter()
-            .zip(&suffixes[k])
-            .map(|(c, s)| (format!("{}{s}", data.factors[k]), c.clone()))
-            .collect();
-        push_term(
-            data.factors[k].clone(),
-            vec![k],
-            new,
-            &mut columns,
-            &mut names,
-        );
+        let new = cols[k].iter().zip(&suffixes[k]).map(|(c, s)| (format!("{}{s}", data.factors[k]), c.clone())).collect();
+        push_term(data.factors[k].clone(), vec![k], new, &mut columns, &mut names);
     }
     if interactions {
         for a in 0..nf {
@@ -210,29 +154,15 @@ pub fn code_model(data: &Dataset, interactions: bool) -> Result<CodedModel> {
                 let mut new = Vec::new();
                 for (ca, sa) in cols[a].iter().zip(&suffixes[a]) {
                     for (cb, sb) in cols[b].iter().zip(&suffixes[b]) {
-                        new.push((
-                            format!("{}{sa}*{}{sb}", data.factors[a], data.factors[b]),
-                            ca.iter().zip(cb).map(|(x, y)| x * y).collect(),
-                        ));
+                        new.push((format!("{}{sa}*{}{sb}", data.factors[a], data.factors[b]), ca.iter().zip(cb).map(|(x, y)| x * y).collect()));
                     }
                 }
-                push_term(
-                    format!("{}*{}", data.factors[a], data.factors[b]),
-                    vec![a, b],
-                    new,
-                    &mut columns,
-                    &mut names,
-                );
+                push_term(format!("{}*{}", data.factors[a], data.factors[b]), vec![a, b], new, &mut columns, &mut names);
             }
         }
     }
     let x = DMatrix::from_fn(n, columns.len(), |i, j| columns[j][i]);
-    Ok(CodedModel {
-        terms,
-        column_names: names,
-        x,
-        term_cols,
-    })
+    Ok(CodedModel { terms, column_names: names, x, term_cols })
 }
 
 /// The test of one term.
@@ -280,11 +210,7 @@ pub struct Anova {
 impl Anova {
     /// The names of the significant terms, in model order.
     pub fn selected(&self) -> Vec<String> {
-        self.terms
-            .iter()
-            .filter(|t| t.significant)
-            .map(|t| t.name.clone())
-            .collect()
+        self.terms.iter().filter(|t| t.significant).map(|t| t.name.clone()).collect()
     }
     pub fn term(&self, name: &str) -> Option<&TermTest> {
         self.terms.iter().find(|t| t.name == name)
@@ -300,11 +226,7 @@ pub struct AnovaOptions {
 
 impl Default for AnovaOptions {
     fn default() -> Self {
-        AnovaOptions {
-            alpha: 0.05,
-            holm: false,
-            interactions: true,
-        }
+        AnovaOptions { alpha: 0.05, holm: false, interactions: true }
     }
 }
 
@@ -312,9 +234,7 @@ impl Default for AnovaOptions {
 pub fn anova(data: &Dataset, response: &str, opts: &AnovaOptions) -> Result<Anova> {
     let y = data.response(response)?.to_vec();
     if y.iter().any(|v| !v.is_finite()) {
-        return Err(CalibError::invalid(format!(
-            "response `{response}` has non-finite values; drop failed cases before the analysis"
-        )));
+        return Err(CalibError::invalid(format!("response `{response}` has non-finite values; drop failed cases before the analysis")));
     }
     let m = code_model(data, opts.interactions)?;
     let full = ols(&m.column_names, &m.x, &y, true)?;
@@ -329,15 +249,7 @@ pub fn anova(data: &Dataset, response: &str, opts: &AnovaOptions) -> Result<Anov
         let ss = (red.rss - full.rss).max(0.0);
         let f = ss / cols.len() as f64 / mse;
         let p = crate::stats::f_sf(f, cols.len() as f64, df as f64);
-        terms.push(TermTest {
-            name: t.name.clone(),
-            df: cols.len(),
-            ss,
-            f,
-            p,
-            p_holm: None,
-            significant: false,
-        });
+        terms.push(TermTest { name: t.name.clone(), df: cols.len(), ss, f, p, p_holm: None, significant: false });
     }
     if opts.holm {
         let adj = holm(&terms.iter().map(|t| t.p).collect::<Vec<_>>());
@@ -351,14 +263,7 @@ pub fn anova(data: &Dataset, response: &str, opts: &AnovaOptions) -> Result<Anov
     let mut pareto: Vec<Effect> = Vec::new();
     for (t, cols) in m.terms.iter().zip(&m.term_cols) {
         for &c in cols {
-            pareto.push(Effect {
-                name: m.column_names[c].clone(),
-                term: t.name.clone(),
-                coef: full.coef[c],
-                se: full.se[c],
-                t: full.t[c],
-                p: full.p[c],
-            });
+            pareto.push(Effect { name: m.column_names[c].clone(), term: t.name.clone(), coef: full.coef[c], se: full.se[c], t: full.t[c], p: full.p[c] });
         }
     }
     pareto.sort_by(|a, b| b.t.abs().partial_cmp(&a.t.abs()).unwrap());
@@ -404,19 +309,11 @@ pub fn box_summary(values: &[f64]) -> Result<BoxSummary> {
     }
     let mut s = values.to_vec();
     s.sort_by(|a, b| a.partial_cmp(b).unwrap());
-    let (q1, median, q3) = (
-        quantile_sorted(&s, 0.25),
-        quantile_sorted(&s, 0.5),
-        quantile_sorted(&s, 0.75),
-    );
+    let (q1, median, q3) = (quantile_sorted(&s, 0.25), quantile_sorted(&s, 0.5), quantile_sorted(&s, 0.75));
     let iqr = q3 - q1;
     let inner = (q1 - 1.5 * iqr, q3 + 1.5 * iqr);
     let outer = (q1 - 3.0 * iqr, q3 + 3.0 * iqr);
-    let inside: Vec<f64> = s
-        .iter()
-        .copied()
-        .filter(|v| *v >= inner.0 && *v <= inner.1)
-        .collect();
+    let inside: Vec<f64> = s.iter().copied().filter(|v| *v >= inner.0 && *v <= inner.1).collect();
     Ok(BoxSummary {
         n: s.len(),
         min: s[0],
@@ -428,20 +325,9 @@ pub fn box_summary(values: &[f64]) -> Result<BoxSummary> {
         iqr,
         inner_fences: inner,
         outer_fences: outer,
-        whiskers: (
-            inside.first().copied().unwrap_or(q1),
-            inside.last().copied().unwrap_or(q3),
-        ),
-        mild_outliers: s
-            .iter()
-            .copied()
-            .filter(|v| (*v < inner.0 && *v >= outer.0) || (*v > inner.1 && *v <= outer.1))
-            .collect(),
-        extreme_outliers: s
-            .iter()
-            .copied()
-            .filter(|v| *v < outer.0 || *v > outer.1)
-            .collect(),
+        whiskers: (inside.first().copied().unwrap_or(q1), inside.last().copied().unwrap_or(q3)),
+        mild_outliers: s.iter().copied().filter(|v| (*v < inner.0 && *v >= outer.0) || (*v > inner.1 && *v <= outer.1)).collect(),
+        extreme_outliers: s.iter().copied().filter(|v| *v < outer.0 || *v > outer.1).collect(),
     })
 }
 
@@ -461,26 +347,9 @@ pub fn main_effects(data: &Dataset, response: &str) -> Result<Vec<MainEffect>> {
             let levels = data.levels(k);
             let values: Vec<Vec<f64>> = levels
                 .iter()
-                .map(|l| {
-                    data.rows
-                        .iter()
-                        .zip(y)
-                        .filter(|(r, _)| {
-                            data.level_of(k, r[k], &levels) == data.level_of(k, *l, &levels)
-                        })
-                        .map(|(_, v)| *v)
-                        .collect()
-                })
+                .map(|l| data.rows.iter().zip(y).filter(|(r, _)| data.level_of(k, r[k], &levels) == data.level_of(k, *l, &levels)).map(|(_, v)| *v).collect())
                 .collect();
-            Ok(MainEffect {
-                factor: data.factors[k].clone(),
-                boxes: values
-                    .iter()
-                    .map(|v| box_summary(v))
-                    .collect::<Result<_>>()?,
-                levels,
-                values,
-            })
+            Ok(MainEffect { factor: data.factors[k].clone(), boxes: values.iter().map(|v| box_summary(v)).collect::<Result<_>>()?, levels, values })
         })
         .collect()
 }
@@ -495,12 +364,7 @@ pub struct InteractionMeans {
     pub means: Vec<Vec<f64>>,
 }
 
-pub fn interaction_means(
-    data: &Dataset,
-    response: &str,
-    a: usize,
-    b: usize,
-) -> Result<InteractionMeans> {
+pub fn interaction_means(data: &Dataset, response: &str, a: usize, b: usize) -> Result<InteractionMeans> {
     let y = data.response(response)?;
     let (la, lb) = (data.levels(a), data.levels(b));
     let mut sum = vec![vec![0.0; lb.len()]; la.len()];
@@ -510,23 +374,8 @@ pub fn interaction_means(
         sum[i][j] += v;
         cnt[i][j] += 1;
     }
-    let means = sum
-        .iter()
-        .zip(&cnt)
-        .map(|(s, c)| {
-            s.iter()
-                .zip(c)
-                .map(|(s, c)| if *c > 0 { s / *c as f64 } else { f64::NAN })
-                .collect()
-        })
-        .collect();
-    Ok(InteractionMeans {
-        a: data.factors[a].clone(),
-        b: data.factors[b].clone(),
-        a_levels: la,
-        b_levels: lb,
-        means,
-    })
+    let means = sum.iter().zip(&cnt).map(|(s, c)| s.iter().zip(c).map(|(s, c)| if *c > 0 { s / *c as f64 } else { f64::NAN }).collect()).collect();
+    Ok(InteractionMeans { a: data.factors[a].clone(), b: data.factors[b].clone(), a_levels: la, b_levels: lb, means })
 }
 
 #[cfg(test)]
@@ -544,45 +393,26 @@ mod tests {
         .unwrap();
         let rows: Vec<Vec<f64>> = d.cases.iter().map(|c| c.values.clone()).collect();
         let ys = rows.iter().map(|r| y(r)).collect();
-        Dataset {
-            factors: d.factor_names(),
-            rows,
-            responses: [("y".to_string(), ys)].into(),
-        }
+        Dataset { factors: d.factor_names(), rows, responses: [("y".to_string(), ys)].into() }
     }
 
     #[test]
     fn contrasts_are_orthogonal() {
         assert_eq!(poly_contrasts(2), vec![vec![-1.0, 1.0]]);
-        assert_eq!(
-            poly_contrasts(3),
-            vec![vec![-1.0, 0.0, 1.0], vec![0.5, -1.0, 0.5]]
-        );
+        assert_eq!(poly_contrasts(3), vec![vec![-1.0, 0.0, 1.0], vec![0.5, -1.0, 0.5]]);
         let c = poly_contrasts(5);
         for i in 0..4 {
             assert!(c[i].iter().sum::<f64>().abs() < 1e-12);
             for j in 0..i {
-                assert!(
-                    c[i].iter()
-                        .zip(&c[j])
-                        .map(|(a, b)| a * b)
-                        .sum::<f64>()
-                        .abs()
-                        < 1e-9
-                );
+                assert!(c[i].iter().zip(&c[j]).map(|(a, b)| a * b).sum::<f64>().abs() < 1e-9);
             }
         }
     }
 
     #[test]
     fn thesis_design_anova_has_16_residual_dof_and_t_2_120() {
-        let data = thesis_data(|r| {
-            20.0 + 30.0 * r[3]
-                + (r[0] * 1e3).sin()
-                + (r[1] * 1e4).cos()
-                + r[2].sqrt() * 100.0 * (1.0 + r[3])
-                + (r[0] * r[1] * 1e7).sin()
-        });
+        let data =
+            thesis_data(|r| 20.0 + 30.0 * r[3] + (r[0] * 1e3).sin() + (r[1] * 1e4).cos() + r[2].sqrt() * 100.0 * (1.0 + r[3]) + (r[0] * r[1] * 1e7).sin());
         let a = anova(&data, "y", &AnovaOptions::default()).unwrap();
         assert_eq!(a.n, 36);
         assert_eq!(a.df_resid, 16);
@@ -617,12 +447,7 @@ mod tests {
         assert!((me[3].boxes[0].mean - (3.0 + 0.5)).abs() < 1e-12);
         let im = interaction_means(&data, "y", 2, 3).unwrap();
         assert!((im.means[2][1] - 7.5).abs() < 1e-12 && (im.means[0][1] - 5.0).abs() < 1e-12);
-        let e = anova(&data, "nope", &AnovaOptions::default())
-            .unwrap_err()
-            .to_string();
-        assert!(
-            e.contains("unknown response `nope`") && e.contains("y"),
-            "{e}"
-        );
+        let e = anova(&data, "nope", &AnovaOptions::default()).unwrap_err().to_string();
+        assert!(e.contains("unknown response `nope`") && e.contains("y"), "{e}");
     }
 }

@@ -30,15 +30,8 @@ pub struct LocusPoint {
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(untagged)]
 pub enum YieldLocusRow {
-    Grouped {
-        sigma_end_kpa: f64,
-        points: Vec<LocusPoint>,
-    },
-    Flat {
-        sigma_end_kpa: f64,
-        sigma_kpa: f64,
-        tau_kpa: f64,
-    },
+    Grouped { sigma_end_kpa: f64, points: Vec<LocusPoint> },
+    Flat { sigma_end_kpa: f64, sigma_kpa: f64, tau_kpa: f64 },
 }
 
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
@@ -72,31 +65,27 @@ pub struct MeasuredFile {
 
 impl MeasuredFile {
     pub fn parse(text: &str, origin: &Path) -> Result<Self> {
-        let f: MeasuredFile = toml::from_str(text).map_err(|e| {
-            CalibError::file(origin, format!("not a valid `{MEASURED_SCHEMA}` file: {e}"))
-        })?;
+        let f: MeasuredFile = toml::from_str(text).map_err(|e| CalibError::file(origin, format!("not a valid `{MEASURED_SCHEMA}` file: {e}")))?;
         if f.schema != MEASURED_SCHEMA {
-            return Err(CalibError::file(
-                origin,
-                format!("schema `{}` is not `{MEASURED_SCHEMA}`", f.schema),
-            ));
+            return Err(CalibError::file(origin, format!("schema `{}` is not `{MEASURED_SCHEMA}`", f.schema)));
         }
         for m in &f.materials {
             for r in &m.shear_cell {
-                if !(r.sigma_end_kpa > 0.0)
-                    || !(r.phi_inc_deg > 0.0 && r.phi_inc_deg < 90.0)
-                    || r.cohesion_kpa < 0.0
-                {
-                    return Err(CalibError::file(origin, format!("material `{}`: shear-cell row at {} kPa is out of range (sigma_end > 0, 0 < phi < 90 deg, cohesion >= 0)", m.name, r.sigma_end_kpa)));
+                if !(r.sigma_end_kpa > 0.0) || !(r.phi_inc_deg > 0.0 && r.phi_inc_deg < 90.0) || r.cohesion_kpa < 0.0 {
+                    return Err(CalibError::file(
+                        origin,
+                        format!(
+                            "material `{}`: shear-cell row at {} kPa is out of range (sigma_end > 0, 0 < phi < 90 deg, cohesion >= 0)",
+                            m.name, r.sigma_end_kpa
+                        ),
+                    ));
                 }
             }
         }
         Ok(f)
     }
     pub fn load(path: &Path) -> Result<Self> {
-        let text = std::fs::read_to_string(path).map_err(|e| {
-            CalibError::io(format!("reading measured powders {}", path.display()), e)
-        })?;
+        let text = std::fs::read_to_string(path).map_err(|e| CalibError::io(format!("reading measured powders {}", path.display()), e))?;
         Self::parse(&text, path)
     }
     /// The material named `name` (case-insensitive).
@@ -104,13 +93,7 @@ impl MeasuredFile {
         self.materials
             .iter()
             .find(|m| m.name.eq_ignore_ascii_case(name))
-            .ok_or_else(|| {
-                CalibError::unknown(
-                    "material",
-                    name,
-                    self.materials.iter().map(|m| m.name.clone()),
-                )
-            })
+            .ok_or_else(|| CalibError::unknown("material", name, self.materials.iter().map(|m| m.name.clone())))
     }
 }
 
@@ -120,10 +103,7 @@ mod tests {
 
     #[test]
     fn reads_the_shared_thesis_file_when_present() {
-        let p = Path::new(concat!(
-            env!("CARGO_MANIFEST_DIR"),
-            "/../../shared/data/thesis-powders.toml"
-        ));
+        let p = Path::new(concat!(env!("CARGO_MANIFEST_DIR"), "/../../shared/data/thesis-powders.toml"));
         if !p.exists() {
             eprintln!("skipped: {} is not here", p.display());
             return;
@@ -133,36 +113,20 @@ mod tests {
         let l = f.material("lactose").unwrap();
         assert_eq!(l.shear_cell.len(), 3);
         assert_eq!(l.shear_cell[1].cohesion_kpa, 0.461);
-        assert_eq!(
-            f.material("ABT-089").unwrap().shear_cell[2].phi_crit_deg,
-            Some(45.0)
-        );
+        assert_eq!(f.material("ABT-089").unwrap().shear_cell[2].phi_crit_deg, Some(45.0));
     }
 
     #[test]
     fn reads_the_thesis_powders_and_optional_keys() {
         let text = "schema = \"measured-powders/1\"\n[[material]]\nname = \"lactose\"\nmean_diameter_um = 19.1\nshear_cell = [ { sigma_end_kpa = 2.0, phi_inc_deg = 34.7, cohesion_kpa = 0.461, phi_crit_deg = 40.8 } ]\n\n[[material]]\nname = \"x\"\naspect_ratio = 2\nshear_cell = [ { sigma_end_kpa = 2.0, phi_inc_deg = 30, cohesion_kpa = 0.1 } ]\nyield_locus = [ { sigma_end_kpa = 2.0, sigma_kpa = 1.0, tau_kpa = 0.8 }, { sigma_end_kpa = 4.0, points = [ { sigma_kpa = 1.0, tau_kpa = 0.9 } ] } ]\n";
         let f = MeasuredFile::parse(text, Path::new("t.toml")).unwrap();
-        assert_eq!(
-            f.material("LACTOSE").unwrap().shear_cell[0].phi_crit_deg,
-            Some(40.8)
-        );
+        assert_eq!(f.material("LACTOSE").unwrap().shear_cell[0].phi_crit_deg, Some(40.8));
         assert_eq!(f.material("x").unwrap().yield_locus.len(), 2);
         let e = f.material("sugar").unwrap_err().to_string();
         assert!(e.contains("lactose"), "{e}");
-        let e = MeasuredFile::parse(
-            &text.replace("mean_diameter_um", "mean_diamter_um"),
-            Path::new("t.toml"),
-        )
-        .unwrap_err()
-        .to_string();
+        let e = MeasuredFile::parse(&text.replace("mean_diameter_um", "mean_diamter_um"), Path::new("t.toml")).unwrap_err().to_string();
         assert!(e.contains("mean_diamter_um"), "{e}");
-        let e = MeasuredFile::parse(
-            &text.replace("measured-powders/1", "other/2"),
-            Path::new("t.toml"),
-        )
-        .unwrap_err()
-        .to_string();
+        let e = MeasuredFile::parse(&text.replace("measured-powders/1", "other/2"), Path::new("t.toml")).unwrap_err().to_string();
         assert!(e.contains("schema"), "{e}");
     }
 }

@@ -72,10 +72,7 @@ pub struct Counted<P> {
 
 impl<P> Counted<P> {
     pub fn new(inner: P) -> Self {
-        Counted {
-            inner,
-            count: AtomicUsize::new(0),
-        }
+        Counted { inner, count: AtomicUsize::new(0) }
     }
     pub fn count(&self) -> usize {
         self.count.load(Ordering::Relaxed)
@@ -124,16 +121,7 @@ pub struct Nsga2 {
 
 impl Default for Nsga2 {
     fn default() -> Self {
-        Nsga2 {
-            pop_size: 100,
-            generations: 200,
-            eta_c: 15.0,
-            eta_m: 20.0,
-            p_crossover: 0.9,
-            p_mutation: None,
-            seed: 1,
-            stop_below: None,
-        }
+        Nsga2 { pop_size: 100, generations: 200, eta_c: 15.0, eta_m: 20.0, p_crossover: 0.9, p_mutation: None, seed: 1, stop_below: None }
     }
 }
 
@@ -195,11 +183,7 @@ fn crowding(pop: &mut [Individual], idx: &[usize]) {
     let m = pop[idx[0]].f.len();
     for k in 0..m {
         let mut s = idx.to_vec();
-        s.sort_by(|&a, &b| {
-            pop[a].f[k]
-                .partial_cmp(&pop[b].f[k])
-                .unwrap_or(std::cmp::Ordering::Equal)
-        });
+        s.sort_by(|&a, &b| pop[a].f[k].partial_cmp(&pop[b].f[k]).unwrap_or(std::cmp::Ordering::Equal));
         let (lo, hi) = (pop[s[0]].f[k], pop[s[s.len() - 1]].f[k]);
         pop[s[0]].crowding = f64::INFINITY;
         pop[s[s.len() - 1]].crowding = f64::INFINITY;
@@ -218,24 +202,14 @@ fn better(a: &Individual, b: &Individual) -> bool {
 
 /// SBX crossover of two parents on bounded variables (Deb and Agrawal 1995; pymoo's form,
 /// each variable crossed with probability 0.5).
-fn sbx(
-    rng: &mut ChaCha8Rng,
-    p1: &[f64],
-    p2: &[f64],
-    bounds: &[(f64, f64)],
-    eta: f64,
-) -> (Vec<f64>, Vec<f64>) {
+fn sbx(rng: &mut ChaCha8Rng, p1: &[f64], p2: &[f64], bounds: &[(f64, f64)], eta: f64) -> (Vec<f64>, Vec<f64>) {
     let (mut c1, mut c2) = (p1.to_vec(), p2.to_vec());
     for i in 0..p1.len() {
         let (xl, xu) = bounds[i];
         if rng.gen::<f64>() > 0.5 || (p1[i] - p2[i]).abs() < 1e-14 {
             continue;
         }
-        let (y1, y2) = if p1[i] < p2[i] {
-            (p1[i], p2[i])
-        } else {
-            (p2[i], p1[i])
-        };
+        let (y1, y2) = if p1[i] < p2[i] { (p1[i], p2[i]) } else { (p2[i], p1[i]) };
         let u: f64 = rng.gen();
         let betaq = |beta: f64| {
             let alpha = 2.0 - beta.powf(-(eta + 1.0));
@@ -290,21 +264,9 @@ impl Nsga2 {
         let mut rng = ChaCha8Rng::seed_from_u64(self.seed);
         let mut pop: Vec<Individual> = (0..np)
             .map(|i| {
-                let x: Vec<f64> = if i < initial.len() {
-                    initial[i].clone()
-                } else {
-                    bounds
-                        .iter()
-                        .map(|(l, h)| l + rng.gen::<f64>() * (h - l))
-                        .collect()
-                };
+                let x: Vec<f64> = if i < initial.len() { initial[i].clone() } else { bounds.iter().map(|(l, h)| l + rng.gen::<f64>() * (h - l)).collect() };
                 let f = problem.evaluate(&x);
-                Individual {
-                    x,
-                    f,
-                    rank: 0,
-                    crowding: 0.0,
-                }
+                Individual { x, f, rank: 0, crowding: 0.0 }
             })
             .collect();
         let rank_all = |pop: &mut Vec<Individual>| {
@@ -350,12 +312,7 @@ impl Nsga2 {
             let mut all = pop.clone();
             for x in children {
                 let f = problem.evaluate(&x);
-                all.push(Individual {
-                    x,
-                    f,
-                    rank: 0,
-                    crowding: 0.0,
-                });
+                all.push(Individual { x, f, rank: 0, crowding: 0.0 });
             }
             let fronts = rank_all(&mut all);
             let mut next = Vec::with_capacity(np);
@@ -364,12 +321,7 @@ impl Nsga2 {
                     next.extend(fr.iter().map(|&i| all[i].clone()));
                 } else {
                     let mut fr = fr.clone();
-                    fr.sort_by(|&a, &b| {
-                        all[b]
-                            .crowding
-                            .partial_cmp(&all[a].crowding)
-                            .unwrap_or(std::cmp::Ordering::Equal)
-                    });
+                    fr.sort_by(|&a, &b| all[b].crowding.partial_cmp(&all[a].crowding).unwrap_or(std::cmp::Ordering::Equal));
                     next.extend(fr.iter().take(np - next.len()).map(|&i| all[i].clone()));
                     break;
                 }
@@ -378,11 +330,7 @@ impl Nsga2 {
             rank_all(&mut pop);
         }
         let front = pop.iter().filter(|i| i.rank == 0).cloned().collect();
-        Nsga2Result {
-            population: pop,
-            front,
-            generations: gen,
-        }
+        Nsga2Result { population: pop, front, generations: gen }
     }
 }
 
@@ -400,12 +348,7 @@ pub struct NelderMead {
 
 impl Default for NelderMead {
     fn default() -> Self {
-        NelderMead {
-            max_iter: 2000,
-            f_tol: 1e-16,
-            x_tol: 1e-10,
-            step: 0.05,
-        }
+        NelderMead { max_iter: 2000, f_tol: 1e-16, x_tol: 1e-10, step: 0.05 }
     }
 }
 
@@ -422,36 +365,21 @@ impl NelderMead {
         for i in 0..n {
             let mut x = x0.to_vec();
             let r = b[i].1 - b[i].0;
-            x[i] += if x[i] + self.step * r <= b[i].1 {
-                self.step * r
-            } else {
-                -self.step * r
-            };
+            x[i] += if x[i] + self.step * r <= b[i].1 { self.step * r } else { -self.step * r };
             clamp(&mut x);
             s.push(x);
         }
         let mut f: Vec<f64> = s.iter().map(|x| c.cost(x)).collect();
         for _ in 0..self.max_iter {
             let mut ord: Vec<usize> = (0..=n).collect();
-            ord.sort_by(|&a, &bb| {
-                f[a].partial_cmp(&f[bb])
-                    .unwrap_or(std::cmp::Ordering::Equal)
-            });
+            ord.sort_by(|&a, &bb| f[a].partial_cmp(&f[bb]).unwrap_or(std::cmp::Ordering::Equal));
             s = ord.iter().map(|&i| s[i].clone()).collect();
             f = ord.iter().map(|&i| f[i]).collect();
-            let size = (1..=n)
-                .map(|i| {
-                    (0..n)
-                        .map(|k| ((s[i][k] - s[0][k]) / (b[k].1 - b[k].0)).abs())
-                        .fold(0.0, f64::max)
-                })
-                .fold(0.0, f64::max);
+            let size = (1..=n).map(|i| (0..n).map(|k| ((s[i][k] - s[0][k]) / (b[k].1 - b[k].0)).abs()).fold(0.0, f64::max)).fold(0.0, f64::max);
             if (f[n] - f[0]).abs() <= self.f_tol || size <= self.x_tol {
                 break;
             }
-            let cen: Vec<f64> = (0..n)
-                .map(|k| s[..n].iter().map(|x| x[k]).sum::<f64>() / n as f64)
-                .collect();
+            let cen: Vec<f64> = (0..n).map(|k| s[..n].iter().map(|x| x[k]).sum::<f64>() / n as f64).collect();
             let at = |t: f64| {
                 let mut x: Vec<f64> = (0..n).map(|k| cen[k] + t * (s[n][k] - cen[k])).collect();
                 clamp(&mut x);
@@ -495,9 +423,7 @@ impl NelderMead {
                 }
             }
         }
-        let i = (0..=n)
-            .min_by(|&a, &bb| f[a].partial_cmp(&f[bb]).unwrap())
-            .unwrap();
+        let i = (0..=n).min_by(|&a, &bb| f[a].partial_cmp(&f[bb]).unwrap()).unwrap();
         (s[i].clone(), f[i])
     }
 }
@@ -527,19 +453,14 @@ mod tests {
     #[test]
     fn nsga2_finds_the_zdt1_front_and_is_seeded() {
         let p = Counted::new(Zdt1);
-        let s = Nsga2 {
-            pop_size: 40,
-            generations: 100,
-            ..Default::default()
-        };
+        let s = Nsga2 { pop_size: 40, generations: 100, ..Default::default() };
         let r = s.run(&p, &[]);
         assert_eq!(p.count(), 40 * 101);
         assert!(r.front.len() >= 20);
         for i in &r.front {
             assert!((i.f[1] - (1.0 - i.f[0].sqrt())).abs() < 0.05, "{:?}", i.f);
         }
-        let spread = r.front.iter().map(|i| i.f[0]).fold(0.0, f64::max)
-            - r.front.iter().map(|i| i.f[0]).fold(1.0, f64::min);
+        let spread = r.front.iter().map(|i| i.f[0]).fold(0.0, f64::max) - r.front.iter().map(|i| i.f[0]).fold(1.0, f64::min);
         assert!(spread > 0.9, "{spread}");
         let r2 = s.run(&Zdt1, &[]);
         assert_eq!(r.population, r2.population);
@@ -558,9 +479,6 @@ mod tests {
     #[test]
     fn nelder_mead_minimizes_rosenbrock() {
         let (x, f) = NelderMead::default().minimize(&Rosen, &[-1.2, 1.0]);
-        assert!(
-            (x[0] - 1.0).abs() < 1e-5 && (x[1] - 1.0).abs() < 1e-5 && f < 1e-10,
-            "{x:?} {f}"
-        );
+        assert!((x[0] - 1.0).abs() < 1e-5 && (x[1] - 1.0).abs() < 1e-5 && f < 1e-10, "{x:?} {f}");
     }
 }

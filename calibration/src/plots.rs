@@ -35,12 +35,7 @@ pub fn main_effects_svg(effects: &[MainEffect], response: &str) -> String {
                     whisker_lo: b.whiskers.0,
                     whisker_hi: b.whiskers.1,
                     mean: Some(b.mean),
-                    outliers: b
-                        .mild_outliers
-                        .iter()
-                        .chain(&b.extreme_outliers)
-                        .copied()
-                        .collect(),
+                    outliers: b.mild_outliers.iter().chain(&b.extreme_outliers).copied().collect(),
                     points: v.clone(),
                 })
                 .collect();
@@ -59,22 +54,13 @@ pub fn interactions_svg(data: &Dataset, response: &str) -> String {
             let Ok(im) = interaction_means(data, response, a, b) else {
                 continue;
             };
-            let mut p = Plot::new(
-                &format!("{} x {}", im.a, im.b),
-                &format!("{} (level)", im.a),
-                response,
-            );
+            let mut p = Plot::new(&format!("{} x {}", im.a, im.b), &format!("{} (level)", im.a), response);
             p.width = 360.0;
             p.height = 300.0;
             let xs: Vec<f64> = (0..im.a_levels.len()).map(|i| i as f64).collect();
             for (j, lv) in im.b_levels.iter().enumerate() {
                 let ys: Vec<f64> = (0..im.a_levels.len()).map(|i| im.means[i][j]).collect();
-                p.line(
-                    &xs,
-                    &ys,
-                    Style::color(j),
-                    Some(&format!("{} = {}", im.b, fmt_level(*lv))),
-                );
+                p.line(&xs, &ys, Style::color(j), Some(&format!("{} = {}", im.b, fmt_level(*lv))));
                 p.scatter(&xs, &ys, Style::color(j), None);
             }
             plots.push(p);
@@ -85,69 +71,31 @@ pub fn interactions_svg(data: &Dataset, response: &str) -> String {
 
 /// Figure 6.4 / 6.6 / 6.8: |t| of every effect, largest first, with the critical line.
 pub fn pareto_svg(anova: &Anova) -> String {
-    let mut p = Plot::new(
-        &format!("Pareto of standardized effects: {}", anova.response),
-        "|t| (standardized effect)",
-        "",
-    );
+    let mut p = Plot::new(&format!("Pareto of standardized effects: {}", anova.response), "|t| (standardized effect)", "");
     p.height = 60.0 + 22.0 * anova.pareto.len() as f64;
     let labels: Vec<String> = anova.pareto.iter().map(|e| e.name.clone()).collect();
     let values: Vec<f64> = anova.pareto.iter().map(|e| e.t.abs()).collect();
     p.bars(&labels, &values, Style::color(0));
-    p.vline(
-        anova.t_critical,
-        Style::named("red").dashed(),
-        Some(&format!(
-            "t crit = {:.3} ({} dof)",
-            anova.t_critical, anova.df_resid
-        )),
-    );
+    p.vline(anova.t_critical, Style::named("red").dashed(), Some(&format!("t crit = {:.3} ({} dof)", anova.t_critical, anova.df_resid)));
     p.to_svg()
 }
 
 /// The calibration's Pareto front (Eq. 6.5 against Eq. 6.6) and its solutions.
 pub fn calibration_front_svg(c: &Calibration, title: &str, names: &[String]) -> String {
-    let (x_name, y_name) = (
-        names.first().cloned().unwrap_or_default(),
-        names.get(1).cloned().unwrap_or_default(),
-    );
-    let mut p = Plot::new(
-        title,
-        &format!("relative error of {x_name} (%)"),
-        &format!("relative error of {y_name} (%)"),
-    );
+    let (x_name, y_name) = (names.first().cloned().unwrap_or_default(), names.get(1).cloned().unwrap_or_default());
+    let mut p = Plot::new(title, &format!("relative error of {x_name} (%)"), &format!("relative error of {y_name} (%)"));
     let fx: Vec<f64> = c.pareto.iter().map(|s| 100.0 * s.errors[0]).collect();
-    let fy: Vec<f64> = c
-        .pareto
-        .iter()
-        .map(|s| 100.0 * s.errors.get(1).copied().unwrap_or(0.0))
-        .collect();
+    let fy: Vec<f64> = c.pareto.iter().map(|s| 100.0 * s.errors.get(1).copied().unwrap_or(0.0)).collect();
     p.scatter(&fx, &fy, Style::color(0), Some("NSGA-II front"));
     let sx: Vec<f64> = c.solutions.iter().map(|s| 100.0 * s.errors[0]).collect();
-    let sy: Vec<f64> = c
-        .solutions
-        .iter()
-        .map(|s| 100.0 * s.errors.get(1).copied().unwrap_or(0.0))
-        .collect();
-    p.scatter(
-        &sx,
-        &sy,
-        Style {
-            radius: 5.0,
-            ..Style::color(1)
-        },
-        Some("polished solutions"),
-    );
+    let sy: Vec<f64> = c.solutions.iter().map(|s| 100.0 * s.errors.get(1).copied().unwrap_or(0.0)).collect();
+    p.scatter(&sx, &sy, Style { radius: 5.0, ..Style::color(1) }, Some("polished solutions"));
     p.to_svg()
 }
 
 /// A calibrated value against sigma_end (kPa), with its interpolation lines.
 pub fn over_sigma_svg(name: &str, points: &[(f64, f64)]) -> String {
-    let mut p = Plot::new(
-        &format!("calibrated {name} over sigma_end"),
-        "sigma_end (kPa)",
-        name,
-    );
+    let mut p = Plot::new(&format!("calibrated {name} over sigma_end"), "sigma_end (kPa)", name);
     let x: Vec<f64> = points.iter().map(|p| p.0).collect();
     let y: Vec<f64> = points.iter().map(|p| p.1).collect();
     p.line(&x, &y, Style::color(0), Some("linear interpolation"));

@@ -26,10 +26,7 @@ pub struct OlsFit {
 
 impl OlsFit {
     pub fn coef_of(&self, name: &str) -> Option<f64> {
-        self.names
-            .iter()
-            .position(|n| n == name)
-            .map(|i| self.coef[i])
+        self.names.iter().position(|n| n == name).map(|i| self.coef[i])
     }
 }
 
@@ -38,10 +35,7 @@ impl OlsFit {
 pub fn ols(names: &[String], x: &DMatrix<f64>, y: &[f64], has_intercept: bool) -> Result<OlsFit> {
     let (n, k) = x.shape();
     if y.len() != n {
-        return Err(CalibError::invalid(format!(
-            "regression: {n} rows of X but {} responses",
-            y.len()
-        )));
+        return Err(CalibError::invalid(format!("regression: {n} rows of X but {} responses", y.len())));
     }
     if n <= k {
         return Err(CalibError::invalid(format!(
@@ -59,10 +53,7 @@ pub fn ols(names: &[String], x: &DMatrix<f64>, y: &[f64], has_intercept: bool) -
         for j in 1..=k {
             let sub = x.columns(0, j).into_owned();
             let s = sub.svd(false, false).singular_values;
-            let r = s
-                .iter()
-                .filter(|v| **v > s.max() * 1e-10 * (n as f64))
-                .count();
+            let r = s.iter().filter(|v| **v > s.max() * 1e-10 * (n as f64)).count();
             if r < j {
                 alias = names[j - 1].clone();
                 break;
@@ -100,16 +91,11 @@ pub fn ols(names: &[String], x: &DMatrix<f64>, y: &[f64], has_intercept: bool) -
     let coef: Vec<f64> = b.iter().copied().collect();
     let t: Vec<f64> = coef.iter().zip(&se).map(|(c, s)| c / s).collect();
     let p: Vec<f64> = t.iter().map(|t| t_two_sided_p(*t, df as f64)).collect();
-    let ybar = if has_intercept {
-        y.iter().sum::<f64>() / n as f64
-    } else {
-        0.0
-    };
+    let ybar = if has_intercept { y.iter().sum::<f64>() / n as f64 } else { 0.0 };
     let tss: f64 = y.iter().map(|v| (v - ybar).powi(2)).sum();
     let r2 = if tss > 0.0 { 1.0 - rss / tss } else { 1.0 };
     let dfm = if has_intercept { k - 1 } else { k };
-    let adj_r2 =
-        1.0 - (1.0 - r2) * ((n - usize::from(has_intercept)) as f64) / (df as f64).max(1.0);
+    let adj_r2 = 1.0 - (1.0 - r2) * ((n - usize::from(has_intercept)) as f64) / (df as f64).max(1.0);
     let _ = dfm;
     Ok(OlsFit {
         names: names.to_vec(),
@@ -136,31 +122,12 @@ mod tests {
     #[test]
     fn matches_statsmodels() {
         let x = DMatrix::from_fn(7, 2, |i, j| if j == 0 { 1.0 } else { (i + 1) as f64 });
-        let fit = ols(
-            &["const".into(), "x".into()],
-            &x,
-            &[1.0, 3.0, 4.0, 5.0, 2.0, 3.0, 4.0],
-            true,
-        )
-        .unwrap();
-        assert!(
-            (fit.coef[0] - 2.142857).abs() < 1e-6 && (fit.coef[1] - 0.25).abs() < 1e-12,
-            "{:?}",
-            fit.coef
-        );
-        assert!(
-            (fit.t[0] - 1.878673).abs() < 1e-6 && (fit.t[1] - 0.980196).abs() < 1e-6,
-            "{:?}",
-            fit.t
-        );
+        let fit = ols(&["const".into(), "x".into()], &x, &[1.0, 3.0, 4.0, 5.0, 2.0, 3.0, 4.0], true).unwrap();
+        assert!((fit.coef[0] - 2.142857).abs() < 1e-6 && (fit.coef[1] - 0.25).abs() < 1e-12, "{:?}", fit.coef);
+        assert!((fit.t[0] - 1.878673).abs() < 1e-6 && (fit.t[1] - 0.980196).abs() < 1e-6, "{:?}", fit.t);
         assert_eq!(fit.df_resid, 5);
         // R^2 = 0.161, p(x) = 0.372 (statsmodels summary).
-        assert!(
-            (fit.r2 - 0.161).abs() < 1e-3 && (fit.p[1] - 0.372).abs() < 1e-3,
-            "{} {}",
-            fit.r2,
-            fit.p[1]
-        );
+        assert!((fit.r2 - 0.161).abs() < 1e-3 && (fit.p[1] - 0.372).abs() < 1e-3, "{} {}", fit.r2, fit.p[1]);
     }
 
     #[test]
@@ -170,14 +137,7 @@ mod tests {
             1 => i as f64,
             _ => 2.0 * i as f64,
         });
-        let e = ols(
-            &["const".into(), "a".into(), "b".into()],
-            &x,
-            &[1.0, 2.0, 3.0, 5.0, 4.0],
-            true,
-        )
-        .unwrap_err()
-        .to_string();
+        let e = ols(&["const".into(), "a".into(), "b".into()], &x, &[1.0, 2.0, 3.0, 5.0, 4.0], true).unwrap_err().to_string();
         assert!(e.contains("`b` is aliased"), "{e}");
     }
 }

@@ -37,11 +37,7 @@ pub fn parse_term(term: &str, known: &[String]) -> Result<Vec<String>> {
     let f: Vec<String> = term.split('*').map(|s| s.trim().to_string()).collect();
     for x in &f {
         if !known.contains(x) {
-            return Err(CalibError::Unknown {
-                what: format!("factor in term `{term}`"),
-                name: x.clone(),
-                known: known.to_vec(),
-            });
+            return Err(CalibError::Unknown { what: format!("factor in term `{term}`"), name: x.clone(), known: known.to_vec() });
         }
     }
     Ok(f)
@@ -51,10 +47,7 @@ fn term_value(factors: &[String], point: &BTreeMap<String, f64>, log10: &[String
     let mut v = 1.0;
     for f in factors {
         let x = *point.get(f).ok_or_else(|| {
-            CalibError::invalid(format!(
-                "the model needs a value of `{f}`; known here: {}",
-                point.keys().cloned().collect::<Vec<_>>().join(", ")
-            ))
+            CalibError::invalid(format!("the model needs a value of `{f}`; known here: {}", point.keys().cloned().collect::<Vec<_>>().join(", ")))
         })?;
         v *= if log10.contains(f) { x.log10() } else { x };
     }
@@ -77,17 +70,7 @@ impl ResponseModel {
     pub fn equation(&self) -> String {
         let mut s = format!("{} = {:.6e}", self.response, self.coefficients[0]);
         for (t, c) in self.terms.iter().zip(&self.coefficients[1..]) {
-            let t = t
-                .split('*')
-                .map(|f| {
-                    if self.log10.iter().any(|l| l == f) {
-                        format!("log10({f})")
-                    } else {
-                        f.to_string()
-                    }
-                })
-                .collect::<Vec<_>>()
-                .join("*");
+            let t = t.split('*').map(|f| if self.log10.iter().any(|l| l == f) { format!("log10({f})") } else { f.to_string() }).collect::<Vec<_>>().join("*");
             s += &format!(" {} {:.6e}*{t}", if *c < 0.0 { "-" } else { "+" }, c.abs());
         }
         s
@@ -96,13 +79,7 @@ impl ResponseModel {
 
 /// Fits `response` of `data` on a constant plus `terms`; factors in `fixed` are taken at that
 /// value (only runs at it are used) and folded; factors in `log10` enter as log10.
-pub fn fit_model(
-    data: &Dataset,
-    response: &str,
-    terms: &[String],
-    log10: &[String],
-    fixed: &BTreeMap<String, f64>,
-) -> Result<ResponseModel> {
+pub fn fit_model(data: &Dataset, response: &str, terms: &[String], log10: &[String], fixed: &BTreeMap<String, f64>) -> Result<ResponseModel> {
     let mut sub = data.clone();
     let mut notes = Vec::new();
     for (f, v) in fixed {
@@ -110,9 +87,7 @@ pub fn fit_model(
         sub = sub.subset(k, *v);
         if sub.rows.is_empty() {
             let levels = data.levels(k);
-            return Err(CalibError::invalid(format!(
-                "no runs have `{f}` = {v}; its values in the data are {levels:?}"
-            )));
+            return Err(CalibError::invalid(format!("no runs have `{f}` = {v}; its values in the data are {levels:?}")));
         }
     }
     for l in log10 {
@@ -124,35 +99,21 @@ pub fn fit_model(
     let mut folded_into_const = Vec::new();
     for t in terms {
         let f = parse_term(t, &data.factors)?;
-        let free: Vec<String> = f
-            .iter()
-            .filter(|x| !fixed.contains_key(*x))
-            .cloned()
-            .collect();
+        let free: Vec<String> = f.iter().filter(|x| !fixed.contains_key(*x)).cloned().collect();
         if free.is_empty() {
             folded_into_const.push(t.clone());
             continue;
         }
         let name = free.join("*");
         if free.len() < f.len() {
-            notes.push(format!(
-                "`{t}` at fixed {} folds into `{name}`",
-                f.iter()
-                    .filter(|x| fixed.contains_key(*x))
-                    .cloned()
-                    .collect::<Vec<_>>()
-                    .join(", ")
-            ));
+            notes.push(format!("`{t}` at fixed {} folds into `{name}`", f.iter().filter(|x| fixed.contains_key(*x)).cloned().collect::<Vec<_>>().join(", ")));
         }
         if !reduced.iter().any(|(_, n)| *n == name) {
             reduced.push((free, name));
         }
     }
     if !folded_into_const.is_empty() {
-        notes.push(format!(
-            "{} at fixed values fold into the intercept",
-            folded_into_const.join(", ")
-        ));
+        notes.push(format!("{} at fixed values fold into the intercept", folded_into_const.join(", ")));
     }
     if !log10.is_empty() {
         notes.push(format!("fitted in log10 of {}", log10.join(", ")));
@@ -160,12 +121,7 @@ pub fn fit_model(
     let n = y.len();
     let mut x = DMatrix::from_element(n, reduced.len() + 1, 1.0);
     for (i, row) in sub.rows.iter().enumerate() {
-        let point: BTreeMap<String, f64> = sub
-            .factors
-            .iter()
-            .cloned()
-            .zip(row.iter().copied())
-            .collect();
+        let point: BTreeMap<String, f64> = sub.factors.iter().cloned().zip(row.iter().copied()).collect();
         for (j, (f, _)) in reduced.iter().enumerate() {
             x[(i, j + 1)] = term_value(f, &point, log10)?;
         }
@@ -207,12 +163,7 @@ pub fn correlations(data: &Dataset) -> Vec<Correlation> {
     for i in 0..names.len() {
         for j in i + 1..names.len() {
             let (r, p) = pearson(&data.responses[names[i]], &data.responses[names[j]]);
-            out.push(Correlation {
-                a: names[i].clone(),
-                b: names[j].clone(),
-                r,
-                p,
-            });
+            out.push(Correlation { a: names[i].clone(), b: names[j].clone(), r, p });
         }
     }
     out
@@ -233,20 +184,13 @@ mod tests {
                 }
             }
         }
-        Dataset {
-            factors: vec!["sigma_star".into(), "gamma_star".into(), "mu".into()],
-            rows,
-            responses: [("c".to_string(), y)].into(),
-        }
+        Dataset { factors: vec!["sigma_star".into(), "gamma_star".into(), "mu".into()], rows, responses: [("c".to_string(), y)].into() }
     }
 
     #[test]
     fn recovers_coefficients_and_folds_fixed_terms() {
         let d = data();
-        let terms: Vec<String> = ["mu", "gamma_star", "sigma_star", "sigma_star*gamma_star"]
-            .iter()
-            .map(|s| s.to_string())
-            .collect();
+        let terms: Vec<String> = ["mu", "gamma_star", "sigma_star", "sigma_star*gamma_star"].iter().map(|s| s.to_string()).collect();
         let m = fit_model(&d, "c", &terms, &[], &BTreeMap::new()).unwrap();
         assert!((m.r2 - 1.0).abs() < 1e-12 && (m.coefficients[1] - 2.0).abs() < 1e-9);
         let fixed: BTreeMap<String, f64> = [("sigma_star".to_string(), 3e-4)].into();
@@ -254,20 +198,11 @@ mod tests {
         assert_eq!(m.terms, vec!["mu", "gamma_star"]);
         assert_eq!(m.n, 9);
         // Intercept 1 + 700 * 3e-4; gamma_star coefficient 3e4 + 5e3 * 3e-4.
-        assert!(
-            (m.coefficients[0] - 1.21).abs() < 1e-9 && (m.coefficients[2] - 30001.5).abs() < 1e-5,
-            "{:?}",
-            m.coefficients
-        );
+        assert!((m.coefficients[0] - 1.21).abs() < 1e-9 && (m.coefficients[2] - 30001.5).abs() < 1e-5, "{:?}", m.coefficients);
         assert!(m.notes.iter().any(|n| n.contains("intercept")));
-        let p: BTreeMap<String, f64> =
-            [("mu".to_string(), 0.4), ("gamma_star".into(), 2e-5)].into();
-        assert!(
-            (m.predict(&p).unwrap() - (1.0 + 0.8 + 0.6 + 5e3 * 3e-4 * 2e-5 + 0.21)).abs() < 1e-9
-        );
-        let e = fit_model(&d, "c", &["mu*gama".to_string()], &[], &BTreeMap::new())
-            .unwrap_err()
-            .to_string();
+        let p: BTreeMap<String, f64> = [("mu".to_string(), 0.4), ("gamma_star".into(), 2e-5)].into();
+        assert!((m.predict(&p).unwrap() - (1.0 + 0.8 + 0.6 + 5e3 * 3e-4 * 2e-5 + 0.21)).abs() < 1e-9);
+        let e = fit_model(&d, "c", &["mu*gama".to_string()], &[], &BTreeMap::new()).unwrap_err().to_string();
         assert!(e.contains("`gama`") && e.contains("gamma_star"), "{e}");
         let m = fit_model(&d, "c", &["mu".to_string()], &[], &BTreeMap::new()).unwrap();
         assert!(m.warnings.iter().any(|w| w.contains("R^2")));

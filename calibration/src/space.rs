@@ -55,28 +55,18 @@ pub fn get_path<'a>(table: &'a toml::Table, path: &str) -> Option<&'a toml::Valu
 pub fn set_path(table: &mut toml::Table, path: &str, value: f64) -> Result<()> {
     let parts: Vec<&str> = path.split('.').collect();
     if parts.iter().any(|p| p.is_empty()) {
-        return Err(CalibError::invalid(format!(
-            "path `{path}` has an empty part; write it like `material.powder.sliding_friction`"
-        )));
+        return Err(CalibError::invalid(format!("path `{path}` has an empty part; write it like `material.powder.sliding_friction`")));
     }
     let mut cur = table;
     for (i, p) in parts[..parts.len() - 1].iter().enumerate() {
-        let entry = cur
-            .entry(p.to_string())
-            .or_insert_with(|| toml::Value::Table(toml::Table::new()));
-        cur = entry.as_table_mut().ok_or_else(|| {
-            CalibError::invalid(format!(
-                "path `{path}`: `{}` is not a table in the rig config",
-                parts[..=i].join(".")
-            ))
-        })?;
+        let entry = cur.entry(p.to_string()).or_insert_with(|| toml::Value::Table(toml::Table::new()));
+        cur =
+            entry.as_table_mut().ok_or_else(|| CalibError::invalid(format!("path `{path}`: `{}` is not a table in the rig config", parts[..=i].join("."))))?;
     }
     let last = parts[parts.len() - 1];
     if let Some(old) = cur.get(last) {
         if !(old.is_float() || old.is_integer()) {
-            return Err(CalibError::invalid(format!(
-                "path `{path}` holds {old} in the rig config, not a number"
-            )));
+            return Err(CalibError::invalid(format!("path `{path}` holds {old} in the rig config, not a number")));
         }
     }
     cur.insert(last.to_string(), toml::Value::Float(value));
@@ -97,9 +87,9 @@ impl ParameterSpace {
         match self.references.get(name) {
             None => Err(CalibError::unknown("reference quantity", name, self.references.keys().cloned())),
             Some(Reference::Value(v)) => Ok(*v),
-            Some(Reference::Path(p)) => get_path(base, p)
-                .and_then(|v| v.as_float().or_else(|| v.as_integer().map(|i| i as f64)))
-                .ok_or_else(|| CalibError::invalid(format!("reference `{name}` points at `{p}`, which is not a number in the rig config; set it there or give a number"))),
+            Some(Reference::Path(p)) => get_path(base, p).and_then(|v| v.as_float().or_else(|| v.as_integer().map(|i| i as f64))).ok_or_else(|| {
+                CalibError::invalid(format!("reference `{name}` points at `{p}`, which is not a number in the rig config; set it there or give a number"))
+            }),
         }
     }
 
@@ -131,10 +121,7 @@ impl ParameterSpace {
     pub fn validate(&self, design: &Design, base: &toml::Table) -> Result<()> {
         for (i, e) in self.entries.iter().enumerate() {
             if self.entries[..i].iter().any(|f| f.factor == e.factor) {
-                return Err(CalibError::invalid(format!(
-                    "factor `{}` has two parameter-space entries; keep one",
-                    e.factor
-                )));
+                return Err(CalibError::invalid(format!("factor `{}` has two parameter-space entries; keep one", e.factor)));
             }
             if let Some([lo, hi]) = e.bounds {
                 if !(lo < hi) || (e.log && lo <= 0.0) {
@@ -163,12 +150,7 @@ impl ParameterSpace {
     }
 
     /// The rig config of one case and the inputs it set (path, value).
-    pub fn apply(
-        &self,
-        base: &toml::Table,
-        names: &[String],
-        values: &[f64],
-    ) -> Result<(toml::Table, Vec<(String, f64)>)> {
+    pub fn apply(&self, base: &toml::Table, names: &[String], values: &[f64]) -> Result<(toml::Table, Vec<(String, f64)>)> {
         let mut t = base.clone();
         let mut set = Vec::new();
         for (n, v) in names.iter().zip(values) {
@@ -187,10 +169,7 @@ mod tests {
 
     #[test]
     fn maps_gamma_star_through_references_and_nested_paths() {
-        let base: toml::Table =
-            "type = \"x\"\n[material]\nmodulus_pa = 5.76e6\n[material.powder]\nd_m = 2e-3"
-                .parse()
-                .unwrap();
+        let base: toml::Table = "type = \"x\"\n[material]\nmodulus_pa = 5.76e6\n[material.powder]\nd_m = 2e-3".parse().unwrap();
         let space: ParameterSpace = ParameterSpace {
             entries: vec![SpaceEntry {
                 factor: "gamma_star".into(),
@@ -200,37 +179,17 @@ mod tests {
                 bounds: Some([1e-7, 1e-4]),
                 log: true,
             }],
-            references: [
-                (
-                    "E".to_string(),
-                    Reference::Path("material.modulus_pa".into()),
-                ),
-                (
-                    "d".to_string(),
-                    Reference::Path("material.powder.d_m".into()),
-                ),
-            ]
-            .into(),
+            references: [("E".to_string(), Reference::Path("material.modulus_pa".into())), ("d".to_string(), Reference::Path("material.powder.d_m".into()))]
+                .into(),
         };
-        let (t, set) = space
-            .apply(&base, &["gamma_star".into()], &[4.34e-6])
-            .unwrap();
-        let g = get_path(&t, "contact.surface_energy_j_m2")
-            .unwrap()
-            .as_float()
-            .unwrap();
+        let (t, set) = space.apply(&base, &["gamma_star".into()], &[4.34e-6]).unwrap();
+        let g = get_path(&t, "contact.surface_energy_j_m2").unwrap().as_float().unwrap();
         assert!((g - 0.05).abs() < 1e-3, "{g}");
         assert_eq!(set[0].0, "contact.surface_energy_j_m2");
         assert!((space.to_pi("gamma_star", g, &base).unwrap() - 4.34e-6).abs() < 1e-18);
-        let e = space
-            .apply(&base, &["mu".into()], &[0.3])
-            .unwrap_err()
-            .to_string();
+        let e = space.apply(&base, &["mu".into()], &[0.3]).unwrap_err().to_string();
         assert!(e.contains("`mu` has no parameter-space entry"), "{e}");
         let mut bad = base.clone();
-        assert!(set_path(&mut bad, "type.x", 1.0)
-            .unwrap_err()
-            .to_string()
-            .contains("not a table"));
+        assert!(set_path(&mut bad, "type.x", 1.0).unwrap_err().to_string().contains("not a table"));
     }
 }

@@ -176,11 +176,7 @@ pub fn pearson(x: &[f64], y: &[f64]) -> (f64, f64) {
         return (r, f64::NAN);
     }
     let df = (n - 2) as f64;
-    let p = if r.abs() >= 1.0 {
-        0.0
-    } else {
-        t_two_sided_p(r * (df / (1.0 - r * r)).sqrt(), df)
-    };
+    let p = if r.abs() >= 1.0 { 0.0 } else { t_two_sided_p(r * (df / (1.0 - r * r)).sqrt(), df) };
     (r, p)
 }
 
@@ -225,9 +221,6 @@ mod tests {
         assert!((quantile_sorted(&x, 0.5) - 2.5).abs() < 1e-15);
         let (r, p) = pearson(&[1.0, 2.0, 3.0, 4.0, 5.0], &[2.0, 4.0, 5.0, 4.0, 5.0]);
         // r = 0.7745967, p = 0.1240 (scipy.stats.pearsonr)
-        assert!(
-            (r - 0.774_596_7).abs() < 1e-6 && (p - 0.1240).abs() < 1e-3,
-            "{r} {p}"
-        );
+        assert!((r - 0.774_596_7).abs() < 1e-6 && (p - 0.1240).abs() < 1e-3, "{r} {p}");
     }
 }

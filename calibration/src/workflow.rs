@@ -2,10 +2,7 @@
 //! a campaign's responses with plots, and the calibration of a measured material at each of its
 //! sigma_end (thesis sections 6.1 to 6.3, Table 6.3).
 
-use crate::calibrate::{
-    calibrate, interpolate, Calibration, CalibrationOptions, CalibrationProblem, Interpolated,
-    Target, Variable,
-};
+use crate::calibrate::{calibrate, interpolate, Calibration, CalibrationOptions, CalibrationProblem, Interpolated, Target, Variable};
 use crate::campaign::Campaign;
 use crate::dimensional::THESIS_PAIR_MODULUS_PA;
 use crate::error::{CalibError, Result};
@@ -35,54 +32,26 @@ pub struct Analysis {
 }
 
 /// ANOVA, term selection and a model per response; plots into `out_dir` when given.
-pub fn analyze(
-    data: &Dataset,
-    responses: &[String],
-    opts: &AnovaOptions,
-    out_dir: Option<&Path>,
-) -> Result<Analysis> {
+pub fn analyze(data: &Dataset, responses: &[String], opts: &AnovaOptions, out_dir: Option<&Path>) -> Result<Analysis> {
     let mut out = Vec::new();
     if let Some(d) = out_dir {
-        std::fs::create_dir_all(d)
-            .map_err(|e| CalibError::io(format!("creating {}", d.display()), e))?;
+        std::fs::create_dir_all(d).map_err(|e| CalibError::io(format!("creating {}", d.display()), e))?;
     }
     for r in responses {
         let a = anova(data, r, opts)?;
         let selected = a.selected();
         let model = fit_model(data, r, &selected, &[], &BTreeMap::new())?;
         if let Some(d) = out_dir {
-            let w = |name: String, svg: String| {
-                crate::campaign::write_atomic(&d.join(name), svg.as_bytes())
-            };
-            w(
-                format!("main-effects-{r}.svg"),
-                crate::plots::main_effects_svg(&main_effects(data, r)?, r),
-            )?;
-            w(
-                format!("interactions-{r}.svg"),
-                crate::plots::interactions_svg(data, r),
-            )?;
+            let w = |name: String, svg: String| crate::campaign::write_atomic(&d.join(name), svg.as_bytes());
+            w(format!("main-effects-{r}.svg"), crate::plots::main_effects_svg(&main_effects(data, r)?, r))?;
+            w(format!("interactions-{r}.svg"), crate::plots::interactions_svg(data, r))?;
             w(format!("pareto-{r}.svg"), crate::plots::pareto_svg(&a))?;
         }
-        out.push(ResponseAnalysis {
-            anova: a,
-            selected,
-            model,
-        });
+        out.push(ResponseAnalysis { anova: a, selected, model });
     }
-    let sub = Dataset {
-        responses: data
-            .responses
-            .iter()
-            .filter(|(k, _)| responses.contains(k))
-            .map(|(k, v)| (k.clone(), v.clone()))
-            .collect(),
-        ..data.clone()
-    };
-    Ok(Analysis {
-        responses: out,
-        correlations: correlations(&sub),
-    })
+    let sub =
+        Dataset { responses: data.responses.iter().filter(|(k, _)| responses.contains(k)).map(|(k, v)| (k.clone(), v.clone())).collect(), ..data.clone() };
+    Ok(Analysis { responses: out, correlations: correlations(&sub) })
 }
 
 /// A target: a campaign response against a measured quantity (`phi_inc_deg`,
@@ -127,19 +96,10 @@ impl Default for CalibrationSettings {
             stress_factor: "sigma_star".into(),
             fixed: BTreeMap::new(),
             targets: vec![
-                TargetSpec {
-                    response: "phi_inc_deg".into(),
-                    measured: "phi_inc_deg".into(),
-                },
-                TargetSpec {
-                    response: "cohesion_star".into(),
-                    measured: "cohesion_star".into(),
-                },
+                TargetSpec { response: "phi_inc_deg".into(), measured: "phi_inc_deg".into() },
+                TargetSpec { response: "cohesion_star".into(), measured: "cohesion_star".into() },
             ],
-            validation: Some(TargetSpec {
-                response: "phi_crit_deg".into(),
-                measured: "phi_crit_deg".into(),
-            }),
+            validation: Some(TargetSpec { response: "phi_crit_deg".into(), measured: "phi_crit_deg".into() }),
             models: BTreeMap::new(),
             log10: vec![],
             tolerance: 0.05,
@@ -156,9 +116,7 @@ impl CalibrationSettings {
     pub fn from_plan(plan: &crate::campaign::Plan) -> Result<Self> {
         match &plan.calibration {
             None => Ok(Self::default()),
-            Some(t) => t.clone().try_into().map_err(|e| {
-                CalibError::invalid(format!("[calibration] of the campaign config: {e}"))
-            }),
+            Some(t) => t.clone().try_into().map_err(|e| CalibError::invalid(format!("[calibration] of the campaign config: {e}"))),
         }
     }
 }
@@ -167,28 +125,14 @@ impl CalibrationSettings {
 pub fn measured_value(row: &ShearCellRow, name: &str, pair_modulus_pa: f64) -> Result<f64> {
     match name {
         "phi_inc_deg" => Ok(row.phi_inc_deg),
-        "phi_crit_deg" => row.phi_crit_deg.ok_or_else(|| {
-            CalibError::invalid(format!(
-                "the row at {} kPa has no phi_crit_deg",
-                row.sigma_end_kpa
-            ))
-        }),
+        "phi_crit_deg" => row.phi_crit_deg.ok_or_else(|| CalibError::invalid(format!("the row at {} kPa has no phi_crit_deg", row.sigma_end_kpa))),
         "cohesion_kpa" => Ok(row.cohesion_kpa),
         "cohesion_pa" => Ok(row.cohesion_kpa * 1e3),
         "cohesion_star" => Ok(row.cohesion_kpa * 1e3 / pair_modulus_pa),
         "sigma_star" => Ok(row.sigma_end_kpa * 1e3 / pair_modulus_pa),
-        other => Err(CalibError::unknown(
-            "measured quantity",
-            other,
-            [
-                "phi_inc_deg",
-                "phi_crit_deg",
-                "cohesion_kpa",
-                "cohesion_pa",
-                "cohesion_star",
-                "sigma_star",
-            ],
-        )),
+        other => {
+            Err(CalibError::unknown("measured quantity", other, ["phi_inc_deg", "phi_crit_deg", "cohesion_kpa", "cohesion_pa", "cohesion_star", "sigma_star"]))
+        }
     }
 }
 
@@ -231,11 +175,7 @@ pub fn calibrate_material(
     let space = plan.parameter_space();
     let sk = data.factor_index(&settings.stress_factor)?;
     let levels = data.levels(sk);
-    let mut responses: Vec<String> = settings
-        .targets
-        .iter()
-        .map(|t| t.response.clone())
-        .collect();
+    let mut responses: Vec<String> = settings.targets.iter().map(|t| t.response.clone()).collect();
     if let Some(v) = &settings.validation {
         responses.push(v.response.clone());
     }
@@ -245,16 +185,7 @@ pub fn calibrate_material(
         data.response(r)?;
         let t = match settings.models.get(r) {
             Some(t) => t.clone(),
-            None => anova(
-                &data,
-                r,
-                &AnovaOptions {
-                    alpha: settings.alpha,
-                    holm: settings.holm,
-                    interactions: true,
-                },
-            )?
-            .selected(),
+            None => anova(&data, r, &AnovaOptions { alpha: settings.alpha, holm: settings.holm, interactions: true })?.selected(),
         };
         terms.insert(r.clone(), t);
     }
@@ -263,17 +194,8 @@ pub fn calibrate_material(
     for v in &settings.variables {
         let k = data.factor_index(v)?;
         let e = space.entry(v)?;
-        let [lo, hi] = e.bounds.ok_or_else(|| {
-            CalibError::invalid(format!(
-                "calibrated variable `{v}` needs `bounds = [low, high]` in its [[space]] entry"
-            ))
-        })?;
-        variables.push(Variable {
-            name: v.clone(),
-            low: lo,
-            high: hi,
-            log: e.log,
-        });
+        let [lo, hi] = e.bounds.ok_or_else(|| CalibError::invalid(format!("calibrated variable `{v}` needs `bounds = [low, high]` in its [[space]] entry")))?;
+        variables.push(Variable { name: v.clone(), low: lo, high: hi, log: e.log });
         let l = data.levels(k);
         design_range.insert(v.clone(), (l[0], l[l.len() - 1]));
     }
@@ -284,11 +206,7 @@ pub fn calibrate_material(
         if settings.variables.contains(f) || *f == settings.stress_factor || held.contains_key(f) {
             continue;
         }
-        let users: Vec<&String> = terms
-            .iter()
-            .filter(|(_, t)| t.iter().any(|t| t.split('*').any(|x| x == f)))
-            .map(|(r, _)| r)
-            .collect();
+        let users: Vec<&String> = terms.iter().filter(|(_, t)| t.iter().any(|t| t.split('*').any(|x| x == f))).map(|(r, _)| r).collect();
         if !users.is_empty() {
             let l = data.levels(k);
             let c = 0.5 * (l[0] + l[l.len() - 1]);
@@ -302,10 +220,7 @@ pub fn calibrate_material(
     let mut rows = Vec::new();
     for row in &material.shear_cell {
         let s = measured_value(row, "sigma_star", settings.pair_modulus_pa)?;
-        let level = levels
-            .iter()
-            .copied()
-            .find(|l| (l - s).abs() <= 0.01 * l.abs());
+        let level = levels.iter().copied().find(|l| (l - s).abs() <= 0.01 * l.abs());
         let mut warnings = held_notes.clone();
         let mut fixed = held.clone();
         let fit_fixed: BTreeMap<String, f64> = match level {
@@ -326,22 +241,12 @@ pub fn calibrate_material(
             .targets
             .iter()
             .zip(&models)
-            .map(|(t, m)| {
-                Ok(Target {
-                    model: m.clone(),
-                    measured: measured_value(row, &t.measured, settings.pair_modulus_pa)?,
-                })
-            })
+            .map(|(t, m)| Ok(Target { model: m.clone(), measured: measured_value(row, &t.measured, settings.pair_modulus_pa)? }))
             .collect::<Result<_>>()?;
         let problem = CalibrationProblem::new(variables.clone(), fixed.clone(), targets)?;
         let opts = CalibrationOptions {
             tolerance: settings.tolerance,
-            nsga: Nsga2 {
-                pop_size: settings.population,
-                generations: settings.generations,
-                seed: settings.seed,
-                ..Default::default()
-            },
+            nsga: Nsga2 { pop_size: settings.population, generations: settings.generations, seed: settings.seed, ..Default::default() },
             ..Default::default()
         };
         let cal = calibrate(&problem, &design_range, &opts)?;
@@ -376,21 +281,13 @@ pub fn calibrate_material(
         let mut verified = Vec::new();
         if let Some(reg) = verify {
             let rig = reg.build_rig(&cfg)?;
-            let out = rig.run(&RigContext {
-                registry: reg,
-                output_dir: None,
-                threads: 1,
-                progress: None,
-            })?;
+            let out = rig.run(&RigContext { registry: reg, output_dir: None, threads: 1, progress: None })?;
             let mut checks: Vec<&TargetSpec> = settings.targets.iter().collect();
             if let Some(v) = &settings.validation {
                 checks.push(v);
             }
             for t in checks {
-                if let (Some(y), Ok(meas)) = (
-                    out.response(&t.response),
-                    measured_value(row, &t.measured, settings.pair_modulus_pa),
-                ) {
+                if let (Some(y), Ok(meas)) = (out.response(&t.response), measured_value(row, &t.measured, settings.pair_modulus_pa)) {
                     verified.push((t.response.clone(), y, meas, ((y - meas) / meas).abs()));
                 }
             }
@@ -409,17 +306,10 @@ pub fn calibrate_material(
     }
     let mut interpolations = Vec::new();
     for v in &settings.variables {
-        let pts: Vec<(f64, f64)> = rows
-            .iter()
-            .map(|r| (r.sigma_end_kpa, r.calibration.best().values[v]))
-            .collect();
+        let pts: Vec<(f64, f64)> = rows.iter().map(|r| (r.sigma_end_kpa, r.calibration.best().values[v])).collect();
         for &at in interpolate_kpa {
             interpolations.push((v.clone(), interpolate(&pts, at)?));
         }
     }
-    Ok(MaterialReport {
-        material: material.name.clone(),
-        rows,
-        interpolations,
-    })
+    Ok(MaterialReport { material: material.name.clone(), rows, interpolations })
 }

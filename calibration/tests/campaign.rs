@@ -15,19 +15,12 @@ struct Line {
 
 impl Rig for Line {
     fn response_specs(&self) -> Vec<ResponseSpec> {
-        vec![ResponseSpec {
-            name: "y".into(),
-            unit: "-".into(),
-            description: "2x + z".into(),
-        }]
+        vec![ResponseSpec { name: "y".into(), unit: "-".into(), description: "2x + z".into() }]
     }
     fn run(&self, ctx: &RigContext<'_>) -> demcal_core::Result<RigOutput> {
         assert_eq!(ctx.threads, 1, "campaign cases run single-threaded");
         if self.x > 0.75 {
-            return Err(demcal_core::CoreError::Rig {
-                rig: "line".into(),
-                message: format!("x = {} is too large", self.x),
-            });
+            return Err(demcal_core::CoreError::Rig { rig: "line".into(), message: format!("x = {} is too large", self.x) });
         }
         if self.x < 0.05 {
             panic!("x = {} is too small", self.x);
@@ -41,25 +34,11 @@ impl Rig for Line {
 fn registry() -> Registry {
     let mut r = Registry::empty();
     let build = |t: &toml::Table, _: &Registry| -> demcal_core::Result<Box<dyn Rig>> {
-        let num = |k: &str| {
-            t.get("model")
-                .and_then(|m| m.get(k))
-                .and_then(|v| v.as_float())
-                .unwrap_or(0.0)
-        };
-        Ok(Box::new(Line {
-            x: num("x"),
-            z: num("z"),
-        }))
+        let num = |k: &str| t.get("model").and_then(|m| m.get(k)).and_then(|v| v.as_float()).unwrap_or(0.0);
+        Ok(Box::new(Line { x: num("x"), z: num("z") }))
     };
     r.insert(Entry {
-        info: PluginInfo {
-            kind: PluginKind::Rig,
-            name: "line".into(),
-            description: "test".into(),
-            params: vec![],
-            origin: Origin::Builtin,
-        },
+        info: PluginInfo { kind: PluginKind::Rig, name: "line".into(), description: "test".into(), params: vec![], origin: Origin::Builtin },
         builder: Builder::Rig(Arc::new(build)),
     })
     .unwrap();
@@ -85,50 +64,18 @@ fn failures_are_recorded_and_the_rest_complete() {
     let plan = Campaign::plan_from_config(&cfg, &reg).unwrap();
     let c = Campaign::create(&d.join("camp"), &plan, false).unwrap();
     // x = x_star / L: 0.01 panics, 0.9 fails, 0.1 and 0.5 run.
-    let s = c
-        .run(
-            &reg,
-            &RunOptions {
-                jobs: Some(2),
-                ..Default::default()
-            },
-        )
-        .unwrap();
+    let s = c.run(&reg, &RunOptions { jobs: Some(2), ..Default::default() }).unwrap();
     assert_eq!((s.ran, s.failed, s.skipped), (8, 4, 0));
     let st = c.status().unwrap();
     assert_eq!((st.ok, st.failed.len(), st.pending.len()), (4, 4, 0));
-    assert!(
-        st.failed
-            .iter()
-            .any(|(_, e)| e.contains("panicked") && e.contains("too small")),
-        "{:?}",
-        st.failed
-    );
-    assert!(
-        st.failed.iter().any(|(_, e)| e.contains("too large")),
-        "{:?}",
-        st.failed
-    );
+    assert!(st.failed.iter().any(|(_, e)| e.contains("panicked") && e.contains("too small")), "{:?}", st.failed);
+    assert!(st.failed.iter().any(|(_, e)| e.contains("too large")), "{:?}", st.failed);
     let r = c.load_result(5).unwrap().unwrap();
     assert_eq!(r.status, CaseStatus::Ok);
-    assert!(
-        (r.responses["y"].value - (2.0 * 0.5 + 1.0)).abs() < 1e-12
-            && (r.inputs["model.x"] - 0.5).abs() < 1e-12
-    );
+    assert!((r.responses["y"].value - (2.0 * 0.5 + 1.0)).abs() < 1e-12 && (r.inputs["model.x"] - 0.5).abs() < 1e-12);
     // A second run has nothing to do; retry_failed reruns exactly the failed cases.
     assert_eq!(c.run(&reg, &RunOptions::default()).unwrap().ran, 0);
-    assert_eq!(
-        c.run(
-            &reg,
-            &RunOptions {
-                retry_failed: true,
-                ..Default::default()
-            }
-        )
-        .unwrap()
-        .ran,
-        4
-    );
+    assert_eq!(c.run(&reg, &RunOptions { retry_failed: true, ..Default::default() }).unwrap().ran, 4);
     assert_eq!(c.run_case(&reg, 5, false).unwrap(), CaseOutcome::Skipped);
     let data = c.dataset().unwrap();
     assert_eq!(data.rows.len(), 4);
@@ -152,10 +99,7 @@ fn results_of_another_plan_are_rejected() {
     // A changed plan needs --force, which removes the old results.
     let mut other = plan.clone();
     other.design.cases[0].values[0] = 2.0;
-    let e = Campaign::create(&dir, &other, false)
-        .err()
-        .unwrap()
-        .to_string();
+    let e = Campaign::create(&dir, &other, false).err().unwrap().to_string();
     assert!(e.contains("different plan") && e.contains("--force"), "{e}");
     // A result copied in from another plan is named, with the fix.
     let c2 = Campaign::create(&d.join("camp2"), &other, false).unwrap();
@@ -163,9 +107,6 @@ fn results_of_another_plan_are_rejected() {
     let e = c2.load_result(0).unwrap_err().to_string();
     assert!(e.contains("another plan") && e.contains("delete"), "{e}");
     // Atomic writes leave no temp files behind.
-    assert!(std::fs::read_dir(dir.join("cases"))
-        .unwrap()
-        .flatten()
-        .all(|e| !e.file_name().to_string_lossy().contains(".tmp-")));
+    assert!(std::fs::read_dir(dir.join("cases")).unwrap().flatten().all(|e| !e.file_name().to_string_lossy().contains(".tmp-")));
     let _ = std::fs::remove_dir_all(&d);
 }

@@ -19,10 +19,7 @@ fn design() -> (Vec<String>, Vec<Vec<f64>>) {
         Factor::with_levels("mu", &[0.3, 0.5]),
     ])
     .unwrap();
-    (
-        d.factor_names(),
-        d.cases.iter().map(|c| c.values.clone()).collect(),
-    )
+    (d.factor_names(), d.cases.iter().map(|c| c.values.clone()).collect())
 }
 
 fn selection_rates(holm: bool, seed: u64) -> (BTreeMap<String, usize>, usize, usize) {
@@ -48,30 +45,13 @@ fn selection_rates(holm: bool, seed: u64) -> (BTreeMap<String, usize>, usize, us
                 10.0 + 1.5 * m + 1.5 * g + 1.5 * m * g + noise.sample(&mut rng)
             })
             .collect();
-        let data = Dataset {
-            factors: factors.clone(),
-            rows: rows.clone(),
-            responses: [("y".to_string(), y)].into(),
-        };
-        let a = anova(
-            &data,
-            "y",
-            &AnovaOptions {
-                alpha: 0.05,
-                holm,
-                interactions: true,
-            },
-        )
-        .unwrap();
+        let data = Dataset { factors: factors.clone(), rows: rows.clone(), responses: [("y".to_string(), y)].into() };
+        let a = anova(&data, "y", &AnovaOptions { alpha: 0.05, holm, interactions: true }).unwrap();
         assert_eq!(a.df_resid, 16);
         for t in &a.terms {
             *counts.entry(t.name.clone()).or_default() += usize::from(t.significant);
         }
-        any_null += usize::from(
-            a.terms
-                .iter()
-                .any(|t| t.significant && !PLANTED.contains(&t.name.as_str())),
-        );
+        any_null += usize::from(a.terms.iter().any(|t| t.significant && !PLANTED.contains(&t.name.as_str())));
     }
     (counts, n_sets, any_null)
 }
@@ -90,17 +70,9 @@ fn planted_terms_are_found_and_null_terms_keep_their_size() {
     for (term, c) in &counts {
         let rate = *c as f64 / n as f64;
         if planted.contains(&term.as_str()) {
-            assert!(
-                rate >= 0.95,
-                "planted term {term} selected in only {:.1}%\n{report}",
-                100.0 * rate
-            );
+            assert!(rate >= 0.95, "planted term {term} selected in only {:.1}%\n{report}", 100.0 * rate);
         } else {
-            assert!(
-                (0.02..=0.09).contains(&rate),
-                "null term {term} selected in {:.1}%\n{report}",
-                100.0 * rate
-            );
+            assert!((0.02..=0.09).contains(&rate), "null term {term} selected in {:.1}%\n{report}", 100.0 * rate);
         }
     }
 }
@@ -114,8 +86,5 @@ fn holm_controls_the_family_wise_error() {
     // correction; Holm keeps the family-wise rate near 5%.
     assert!(plain as f64 / n as f64 > 0.15, "{plain}");
     assert!((with_holm as f64) / (n as f64) <= 0.08, "{with_holm}");
-    assert!(
-        PLANTED.iter().all(|t| holm[*t] as f64 / n as f64 >= 0.95),
-        "{holm:?}"
-    );
+    assert!(PLANTED.iter().all(|t| holm[*t] as f64 / n as f64 >= 0.95), "{holm:?}");
 }

@@ -284,13 +284,25 @@ impl WallConfig {
                 if !(*radius_m > 0.0 && *half_length_m > 0.0) {
                     return Err(CoreError::config("cylinder radius_m and half_length_m must be positive"));
                 }
-                (WallShape::CylinderInner { axis: normalize(*axis, "cylinder axis")?, radius: *radius_m, half_length: *half_length_m }, v3(*origin_m), material, *velocity_m_s, servo.as_ref())
+                (
+                    WallShape::CylinderInner { axis: normalize(*axis, "cylinder axis")?, radius: *radius_m, half_length: *half_length_m },
+                    v3(*origin_m),
+                    material,
+                    *velocity_m_s,
+                    servo.as_ref(),
+                )
             }
             WallConfig::OrificePlate { material, origin_m, normal, hole_radius_m, outer_radius_m, velocity_m_s, servo, .. } => {
                 if !(*hole_radius_m >= 0.0 && outer_radius_m > hole_radius_m) {
                     return Err(CoreError::config("orifice plate needs 0 <= hole_radius_m < outer_radius_m"));
                 }
-                (WallShape::OrificePlate { normal: normalize(*normal, "orifice normal")?, hole_radius: *hole_radius_m, outer_radius: *outer_radius_m }, v3(*origin_m), material, *velocity_m_s, servo.as_ref())
+                (
+                    WallShape::OrificePlate { normal: normalize(*normal, "orifice normal")?, hole_radius: *hole_radius_m, outer_radius: *outer_radius_m },
+                    v3(*origin_m),
+                    material,
+                    *velocity_m_s,
+                    servo.as_ref(),
+                )
             }
         })
     }
@@ -386,10 +398,14 @@ pub fn build_scene(cfg: &SceneConfig, text: &str, registry: &Registry) -> Result
     let mut rng = seeded_rng(s.seed);
     for ins in &cfg.inserts {
         let material = sim.state.materials.index_of(&ins.material)? as u16;
-        let spec = InsertSpec { region: ins.region.clone(), sizes: ins.sizes.clone(), material, rotation_locked: ins.rotation_locked, velocity: v3(ins.velocity_m_s) };
+        let spec =
+            InsertSpec { region: ins.region.clone(), sizes: ins.sizes.clone(), material, rotation_locked: ins.rotation_locked, velocity: v3(ins.velocity_m_s) };
         let n = insert_random(&mut sim, &spec, ins.count, &mut rng, 1000)?;
         if n < ins.count {
-            return Err(CoreError::config(format!("could insert only {n} of {} particles of `{}` into {:?}; enlarge the region or lower the count", ins.count, ins.material, ins.region)));
+            return Err(CoreError::config(format!(
+                "could insert only {n} of {} particles of `{}` into {:?}; enlarge the region or lower the count",
+                ins.count, ins.material, ins.region
+            )));
         }
     }
     if sim.particles().is_empty() {

@@ -38,7 +38,11 @@ pub enum CoreError {
     Plugin { path: PathBuf, reason: String },
 
     #[error("{context}: {source}")]
-    Io { context: String, #[source] source: std::io::Error },
+    Io {
+        context: String,
+        #[source]
+        source: std::io::Error,
+    },
 
     #[error("rig `{rig}`: {message}")]
     Rig { rig: String, message: String },

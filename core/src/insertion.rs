@@ -21,11 +21,21 @@ pub fn seeded_rng(seed: u64) -> SeededRng {
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(tag = "type", rename_all = "snake_case", deny_unknown_fields)]
 pub enum SizeDistribution {
-    Constant { diameter: f64 },
+    Constant {
+        diameter: f64,
+    },
     /// Normal, truncated at `truncate_sigmas` standard deviations (resampled outside).
-    Normal { mean: f64, std: f64, #[serde(default = "default_truncation")] truncate_sigmas: f64 },
+    Normal {
+        mean: f64,
+        std: f64,
+        #[serde(default = "default_truncation")]
+        truncate_sigmas: f64,
+    },
     /// Log-normal with the given mean and standard deviation of the diameter itself.
-    LogNormal { mean: f64, std: f64 },
+    LogNormal {
+        mean: f64,
+        std: f64,
+    },
 }
 
 fn default_truncation() -> f64 {
@@ -36,7 +46,9 @@ impl SizeDistribution {
     pub fn validate(&self) -> Result<()> {
         let ok = match self {
             SizeDistribution::Constant { diameter } => *diameter > 0.0,
-            SizeDistribution::Normal { mean, std, truncate_sigmas } => *mean > 0.0 && *std >= 0.0 && *truncate_sigmas > 0.0 && mean - truncate_sigmas * std > 0.0,
+            SizeDistribution::Normal { mean, std, truncate_sigmas } => {
+                *mean > 0.0 && *std >= 0.0 && *truncate_sigmas > 0.0 && mean - truncate_sigmas * std > 0.0
+            }
             SizeDistribution::LogNormal { mean, std } => *mean > 0.0 && *std >= 0.0,
         };
         if ok {
@@ -92,9 +104,16 @@ impl SizeDistribution {
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(tag = "type", rename_all = "snake_case", deny_unknown_fields)]
 pub enum Region {
-    Box { lo: [f64; 3], hi: [f64; 3] },
+    Box {
+        lo: [f64; 3],
+        hi: [f64; 3],
+    },
     /// A vertical cylinder (axis z) from `base` up by `height`.
-    Cylinder { base: [f64; 3], radius: f64, height: f64 },
+    Cylinder {
+        base: [f64; 3],
+        radius: f64,
+        height: f64,
+    },
 }
 
 impl Region {
@@ -212,7 +231,14 @@ pub fn insert_random(sim: &mut Simulation, spec: &InsertSpec, count: usize, rng:
             if !free {
                 continue;
             }
-            let i = sim.particles_mut().push(SphereSpec { position: x, velocity: spec.velocity, radius: r, material: spec.material, density, rotation_locked: spec.rotation_locked });
+            let i = sim.particles_mut().push(SphereSpec {
+                position: x,
+                velocity: spec.velocity,
+                radius: r,
+                material: spec.material,
+                density,
+                rotation_locked: spec.rotation_locked,
+            });
             grid.entry(k).or_default().push(i);
             inserted += 1;
             continue 'outer;

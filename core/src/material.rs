@@ -137,9 +137,10 @@ impl MaterialTable {
         self.pairs = (0..n * n)
             .map(|k| {
                 let (a, b) = (&self.materials[k / n], &self.materials[k % n]);
-                let over = self.overrides.iter().find(|o| {
-                    (o.materials[0] == a.name && o.materials[1] == b.name) || (o.materials[0] == b.name && o.materials[1] == a.name)
-                });
+                let over = self
+                    .overrides
+                    .iter()
+                    .find(|o| (o.materials[0] == a.name && o.materials[1] == b.name) || (o.materials[0] == b.name && o.materials[1] == a.name));
                 PairProperties::combine(a, b, over)
             })
             .collect();

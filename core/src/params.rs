@@ -16,7 +16,12 @@ pub type Name = Cow<'static, str>;
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub enum ParamKind {
     /// A real number in a range; the bounds may be open or closed, infinite for none.
-    Number { min: f64, max: f64, min_inclusive: bool, max_inclusive: bool },
+    Number {
+        min: f64,
+        max: f64,
+        min_inclusive: bool,
+        max_inclusive: bool,
+    },
     Bool,
     /// One of a fixed list of words.
     Choice(Vec<Name>),
@@ -110,7 +115,11 @@ impl ParamSpec {
                 let hi = if *max_inclusive { ']' } else { ')' };
                 let fmt_bound = |x: f64| {
                     if x.is_infinite() {
-                        if x > 0.0 { "inf".to_string() } else { "-inf".to_string() }
+                        if x > 0.0 {
+                            "inf".to_string()
+                        } else {
+                            "-inf".to_string()
+                        }
                     } else {
                         format!("{x}")
                     }
@@ -125,12 +134,8 @@ impl ParamSpec {
     }
 
     fn check(&self, owner: &str, value: &ParamValue) -> Result<()> {
-        let out_of_range = || CoreError::OutOfRange {
-            owner: owner.to_string(),
-            param: self.name.to_string(),
-            value: value.to_string(),
-            spec: self.describe_range(),
-        };
+        let out_of_range =
+            || CoreError::OutOfRange { owner: owner.to_string(), param: self.name.to_string(), value: value.to_string(), spec: self.describe_range() };
         let wrong_type = || CoreError::WrongType {
             owner: owner.to_string(),
             param: self.name.to_string(),
@@ -179,11 +184,7 @@ impl Params {
                 return Err(CoreError::UnknownParameter {
                     owner: owner.to_string(),
                     param: key.clone(),
-                    known: if specs.is_empty() {
-                        vec!["(none)".to_string()]
-                    } else {
-                        specs.iter().map(|s| s.name.to_string()).collect()
-                    },
+                    known: if specs.is_empty() { vec!["(none)".to_string()] } else { specs.iter().map(|s| s.name.to_string()).collect() },
                 });
             };
             let value = match raw {

@@ -14,9 +14,7 @@ use std::fmt::Write as _;
 use std::path::Path;
 
 /// A colour palette (colour-blind friendly, Okabe-Ito).
-pub const PALETTE: [&str; 8] = [
-    "#0072B2", "#D55E00", "#009E73", "#CC79A7", "#E69F00", "#56B4E9", "#F0E442", "#000000",
-];
+pub const PALETTE: [&str; 8] = ["#0072B2", "#D55E00", "#009E73", "#CC79A7", "#E69F00", "#56B4E9", "#F0E442", "#000000"];
 
 /// How an item is drawn.
 #[derive(Clone, Debug, PartialEq)]
@@ -31,20 +29,10 @@ pub struct Style {
 impl Style {
     /// The `i`-th palette colour, solid, 1.5 px wide.
     pub fn color(i: usize) -> Self {
-        Style {
-            color: PALETTE[i % PALETTE.len()].to_string(),
-            width: 1.5,
-            dashed: false,
-            radius: 3.0,
-        }
+        Style { color: PALETTE[i % PALETTE.len()].to_string(), width: 1.5, dashed: false, radius: 3.0 }
     }
     pub fn named(color: &str) -> Self {
-        Style {
-            color: color.to_string(),
-            width: 1.5,
-            dashed: false,
-            radius: 3.0,
-        }
+        Style { color: color.to_string(), width: 1.5, dashed: false, radius: 3.0 }
     }
     pub fn dashed(mut self) -> Self {
         self.dashed = true;
@@ -71,44 +59,14 @@ pub struct BoxStats {
 
 #[derive(Clone, Debug)]
 enum Item {
-    Line {
-        x: Vec<f64>,
-        y: Vec<f64>,
-        style: Style,
-    },
-    Scatter {
-        x: Vec<f64>,
-        y: Vec<f64>,
-        style: Style,
-    },
-    Circle {
-        cx: f64,
-        cy: f64,
-        r: f64,
-        style: Style,
-    },
-    VLine {
-        x: f64,
-        style: Style,
-    },
-    HLine {
-        y: f64,
-        style: Style,
-    },
-    Boxes {
-        boxes: Vec<BoxStats>,
-        style: Style,
-    },
-    Bars {
-        labels: Vec<String>,
-        values: Vec<f64>,
-        style: Style,
-    },
-    Text {
-        x: f64,
-        y: f64,
-        text: String,
-    },
+    Line { x: Vec<f64>, y: Vec<f64>, style: Style },
+    Scatter { x: Vec<f64>, y: Vec<f64>, style: Style },
+    Circle { cx: f64, cy: f64, r: f64, style: Style },
+    VLine { x: f64, style: Style },
+    HLine { y: f64, style: Style },
+    Boxes { boxes: Vec<BoxStats>, style: Style },
+    Bars { labels: Vec<String>, values: Vec<f64>, style: Style },
+    Text { x: f64, y: f64, text: String },
 }
 
 /// One chart.
@@ -162,36 +120,15 @@ impl Plot {
     }
     pub fn line(&mut self, x: &[f64], y: &[f64], style: Style, label: Option<&str>) -> &mut Self {
         self.add_legend(label, &style);
-        self.items.push(Item::Line {
-            x: x.to_vec(),
-            y: y.to_vec(),
-            style,
-        });
+        self.items.push(Item::Line { x: x.to_vec(), y: y.to_vec(), style });
         self
     }
-    pub fn scatter(
-        &mut self,
-        x: &[f64],
-        y: &[f64],
-        style: Style,
-        label: Option<&str>,
-    ) -> &mut Self {
+    pub fn scatter(&mut self, x: &[f64], y: &[f64], style: Style, label: Option<&str>) -> &mut Self {
         self.add_legend(label, &style);
-        self.items.push(Item::Scatter {
-            x: x.to_vec(),
-            y: y.to_vec(),
-            style,
-        });
+        self.items.push(Item::Scatter { x: x.to_vec(), y: y.to_vec(), style });
         self
     }
-    pub fn circle(
-        &mut self,
-        cx: f64,
-        cy: f64,
-        r: f64,
-        style: Style,
-        label: Option<&str>,
-    ) -> &mut Self {
+    pub fn circle(&mut self, cx: f64, cy: f64, r: f64, style: Style, label: Option<&str>) -> &mut Self {
         self.add_legend(label, &style);
         self.items.push(Item::Circle { cx, cy, r, style });
         self
@@ -213,29 +150,16 @@ impl Plot {
     }
     /// Horizontal bars, first label at the top (Pareto chart); x is the value.
     pub fn bars(&mut self, labels: &[String], values: &[f64], style: Style) -> &mut Self {
-        self.items.push(Item::Bars {
-            labels: labels.to_vec(),
-            values: values.to_vec(),
-            style,
-        });
+        self.items.push(Item::Bars { labels: labels.to_vec(), values: values.to_vec(), style });
         self
     }
     pub fn text(&mut self, x: f64, y: f64, text: &str) -> &mut Self {
-        self.items.push(Item::Text {
-            x,
-            y,
-            text: text.into(),
-        });
+        self.items.push(Item::Text { x, y, text: text.into() });
         self
     }
 
     fn data_bounds(&self) -> ((f64, f64), (f64, f64)) {
-        let (mut x0, mut x1, mut y0, mut y1) = (
-            f64::INFINITY,
-            f64::NEG_INFINITY,
-            f64::INFINITY,
-            f64::NEG_INFINITY,
-        );
+        let (mut x0, mut x1, mut y0, mut y1) = (f64::INFINITY, f64::NEG_INFINITY, f64::INFINITY, f64::NEG_INFINITY);
         let ex = |v: f64, lo: &mut f64, hi: &mut f64| {
             if v.is_finite() {
                 *lo = lo.min(v);
@@ -264,11 +188,7 @@ impl Plot {
                     ex(-0.5, &mut x0, &mut x1);
                     ex(boxes.len() as f64 - 0.5, &mut x0, &mut x1);
                     for b in boxes {
-                        for v in [b.whisker_lo, b.whisker_hi, b.q1, b.q3]
-                            .iter()
-                            .chain(b.outliers.iter())
-                            .chain(b.points.iter())
-                        {
+                        for v in [b.whisker_lo, b.whisker_hi, b.q1, b.q3].iter().chain(b.outliers.iter()).chain(b.points.iter()) {
                             ex(*v, &mut y0, &mut y1);
                         }
                     }
@@ -333,96 +253,41 @@ impl Plot {
             title = esc(&self.title)
         );
         // Frame.
-        let _ = writeln!(
-            s,
-            r#"<rect x="{margin_l}" y="{MARGIN_T}" width="{pw}" height="{ph}" fill="none" stroke="black"/>"#
-        );
+        let _ = writeln!(s, r#"<rect x="{margin_l}" y="{MARGIN_T}" width="{pw}" height="{ph}" fill="none" stroke="black"/>"#);
         // Ticks.
         let box_labels: Vec<String> = self
             .items
             .iter()
-            .find_map(|i| {
-                if let Item::Boxes { boxes, .. } = i {
-                    Some(boxes.iter().map(|b| b.label.clone()).collect())
-                } else {
-                    None
-                }
-            })
+            .find_map(|i| if let Item::Boxes { boxes, .. } = i { Some(boxes.iter().map(|b| b.label.clone()).collect()) } else { None })
             .unwrap_or_default();
         if has_boxes {
             for (i, l) in box_labels.iter().enumerate() {
                 let x = px(i as f64);
-                let _ = writeln!(
-                    s,
-                    r#"<text x="{x:.1}" y="{:.1}" text-anchor="middle">{}</text>"#,
-                    MARGIN_T + ph + 16.0,
-                    esc(l)
-                );
+                let _ = writeln!(s, r#"<text x="{x:.1}" y="{:.1}" text-anchor="middle">{}</text>"#, MARGIN_T + ph + 16.0, esc(l));
             }
         } else {
             for t in ticks(x0, x1) {
                 let x = px(t);
-                let _ = writeln!(
-                    s,
-                    r#"<line x1="{x:.1}" y1="{:.1}" x2="{x:.1}" y2="{:.1}" stroke="black"/>"#,
-                    MARGIN_T + ph,
-                    MARGIN_T + ph + 5.0
-                );
-                let _ = writeln!(
-                    s,
-                    r#"<text x="{x:.1}" y="{:.1}" text-anchor="middle">{}</text>"#,
-                    MARGIN_T + ph + 18.0,
-                    fmt_tick(t)
-                );
+                let _ = writeln!(s, r#"<line x1="{x:.1}" y1="{:.1}" x2="{x:.1}" y2="{:.1}" stroke="black"/>"#, MARGIN_T + ph, MARGIN_T + ph + 5.0);
+                let _ = writeln!(s, r#"<text x="{x:.1}" y="{:.1}" text-anchor="middle">{}</text>"#, MARGIN_T + ph + 18.0, fmt_tick(t));
             }
         }
-        let bar_labels: Vec<String> = self
-            .items
-            .iter()
-            .find_map(|i| {
-                if let Item::Bars { labels, .. } = i {
-                    Some(labels.clone())
-                } else {
-                    None
-                }
-            })
-            .unwrap_or_default();
+        let bar_labels: Vec<String> =
+            self.items.iter().find_map(|i| if let Item::Bars { labels, .. } = i { Some(labels.clone()) } else { None }).unwrap_or_default();
         if has_bars {
             let n = bar_labels.len();
             for (i, l) in bar_labels.iter().enumerate() {
                 let y = py((n - 1 - i) as f64);
-                let _ = writeln!(
-                    s,
-                    r#"<text x="{:.1}" y="{:.1}" text-anchor="end">{}</text>"#,
-                    margin_l - 6.0,
-                    y + 4.0,
-                    esc(l)
-                );
+                let _ = writeln!(s, r#"<text x="{:.1}" y="{:.1}" text-anchor="end">{}</text>"#, margin_l - 6.0, y + 4.0, esc(l));
             }
         } else {
             for t in ticks(y0, y1) {
                 let y = py(t);
-                let _ = writeln!(
-                    s,
-                    r#"<line x1="{:.1}" y1="{y:.1}" x2="{margin_l}" y2="{y:.1}" stroke="black"/>"#,
-                    margin_l - 5.0
-                );
-                let _ = writeln!(
-                    s,
-                    r#"<text x="{:.1}" y="{:.1}" text-anchor="end">{}</text>"#,
-                    margin_l - 8.0,
-                    y + 4.0,
-                    fmt_tick(t)
-                );
+                let _ = writeln!(s, r#"<line x1="{:.1}" y1="{y:.1}" x2="{margin_l}" y2="{y:.1}" stroke="black"/>"#, margin_l - 5.0);
+                let _ = writeln!(s, r#"<text x="{:.1}" y="{:.1}" text-anchor="end">{}</text>"#, margin_l - 8.0, y + 4.0, fmt_tick(t));
             }
         }
-        let _ = writeln!(
-            s,
-            r#"<text x="{:.1}" y="{:.1}" text-anchor="middle">{}</text>"#,
-            margin_l + pw / 2.0,
-            self.height - 12.0,
-            esc(&self.x_label)
-        );
+        let _ = writeln!(s, r#"<text x="{:.1}" y="{:.1}" text-anchor="middle">{}</text>"#, margin_l + pw / 2.0, self.height - 12.0, esc(&self.x_label));
         let _ = writeln!(
             s,
             r#"<text x="16" y="{:.1}" text-anchor="middle" transform="rotate(-90 16 {:.1})">{}</text>"#,
@@ -437,85 +302,34 @@ impl Plot {
             s,
             r#"<clipPath id="plotarea{clip}"><rect x="{margin_l}" y="{MARGIN_T}" width="{pw}" height="{ph}"/></clipPath><g clip-path="url(#plotarea{clip})">"#
         );
-        let stroke = |st: &Style| {
-            format!(
-                r#"stroke="{}" stroke-width="{}"{}"#,
-                st.color,
-                st.width,
-                if st.dashed {
-                    r#" stroke-dasharray="6,4""#
-                } else {
-                    ""
-                }
-            )
-        };
+        let stroke = |st: &Style| format!(r#"stroke="{}" stroke-width="{}"{}"#, st.color, st.width, if st.dashed { r#" stroke-dasharray="6,4""# } else { "" });
         for it in &self.items {
             match it {
                 Item::Line { x, y, style } => {
-                    let pts: Vec<String> = x
-                        .iter()
-                        .zip(y)
-                        .filter(|(a, b)| a.is_finite() && b.is_finite())
-                        .map(|(&a, &b)| format!("{:.2},{:.2}", px(a), py(b)))
-                        .collect();
-                    let _ = writeln!(
-                        s,
-                        r#"<polyline points="{}" fill="none" {}/>"#,
-                        pts.join(" "),
-                        stroke(style)
-                    );
+                    let pts: Vec<String> =
+                        x.iter().zip(y).filter(|(a, b)| a.is_finite() && b.is_finite()).map(|(&a, &b)| format!("{:.2},{:.2}", px(a), py(b))).collect();
+                    let _ = writeln!(s, r#"<polyline points="{}" fill="none" {}/>"#, pts.join(" "), stroke(style));
                 }
                 Item::Scatter { x, y, style } => {
                     for (&a, &b) in x.iter().zip(y) {
                         if a.is_finite() && b.is_finite() {
-                            let _ = writeln!(
-                                s,
-                                r#"<circle cx="{:.2}" cy="{:.2}" r="{}" fill="{}"/>"#,
-                                px(a),
-                                py(b),
-                                style.radius,
-                                style.color
-                            );
+                            let _ = writeln!(s, r#"<circle cx="{:.2}" cy="{:.2}" r="{}" fill="{}"/>"#, px(a), py(b), style.radius, style.color);
                         }
                     }
                 }
                 Item::Circle { cx, cy, r, style } => {
                     let rx = (px(cx + r) - px(*cx)).abs();
                     let ry = (py(cy + r) - py(*cy)).abs();
-                    let _ = writeln!(
-                        s,
-                        r#"<ellipse cx="{:.2}" cy="{:.2}" rx="{rx:.2}" ry="{ry:.2}" fill="none" {}/>"#,
-                        px(*cx),
-                        py(*cy),
-                        stroke(style)
-                    );
+                    let _ = writeln!(s, r#"<ellipse cx="{:.2}" cy="{:.2}" rx="{rx:.2}" ry="{ry:.2}" fill="none" {}/>"#, px(*cx), py(*cy), stroke(style));
                 }
                 Item::VLine { x, style } => {
-                    let _ = writeln!(
-                        s,
-                        r#"<line x1="{0:.2}" y1="{MARGIN_T}" x2="{0:.2}" y2="{1:.2}" {2}/>"#,
-                        px(*x),
-                        MARGIN_T + ph,
-                        stroke(style)
-                    );
+                    let _ = writeln!(s, r#"<line x1="{0:.2}" y1="{MARGIN_T}" x2="{0:.2}" y2="{1:.2}" {2}/>"#, px(*x), MARGIN_T + ph, stroke(style));
                 }
                 Item::HLine { y, style } => {
-                    let _ = writeln!(
-                        s,
-                        r#"<line x1="{margin_l}" y1="{0:.2}" x2="{1:.2}" y2="{0:.2}" {2}/>"#,
-                        py(*y),
-                        margin_l + pw,
-                        stroke(style)
-                    );
+                    let _ = writeln!(s, r#"<line x1="{margin_l}" y1="{0:.2}" x2="{1:.2}" y2="{0:.2}" {2}/>"#, py(*y), margin_l + pw, stroke(style));
                 }
                 Item::Text { x, y, text } => {
-                    let _ = writeln!(
-                        s,
-                        r#"<text x="{:.2}" y="{:.2}">{}</text>"#,
-                        px(*x),
-                        py(*y),
-                        esc(text)
-                    );
+                    let _ = writeln!(s, r#"<text x="{:.2}" y="{:.2}">{}</text>"#, px(*x), py(*y), esc(text));
                 }
                 Item::Boxes { boxes, style } => {
                     let half = 0.25 * pw / boxes.len().max(1) as f64;
@@ -531,48 +345,17 @@ impl Plot {
                             (py(b.q1) - py(b.q3)).max(0.5),
                             style.color
                         );
-                        let _ = writeln!(
-                            s,
-                            r#"<line x1="{:.2}" y1="{2:.2}" x2="{:.2}" y2="{2:.2}" {st}/>"#,
-                            cx - half,
-                            cx + half,
-                            py(b.median)
-                        );
-                        let _ = writeln!(
-                            s,
-                            r#"<line x1="{cx:.2}" y1="{:.2}" x2="{cx:.2}" y2="{:.2}" {st}/>"#,
-                            py(b.q3),
-                            py(b.whisker_hi)
-                        );
-                        let _ = writeln!(
-                            s,
-                            r#"<line x1="{cx:.2}" y1="{:.2}" x2="{cx:.2}" y2="{:.2}" {st}/>"#,
-                            py(b.q1),
-                            py(b.whisker_lo)
-                        );
+                        let _ = writeln!(s, r#"<line x1="{:.2}" y1="{2:.2}" x2="{:.2}" y2="{2:.2}" {st}/>"#, cx - half, cx + half, py(b.median));
+                        let _ = writeln!(s, r#"<line x1="{cx:.2}" y1="{:.2}" x2="{cx:.2}" y2="{:.2}" {st}/>"#, py(b.q3), py(b.whisker_hi));
+                        let _ = writeln!(s, r#"<line x1="{cx:.2}" y1="{:.2}" x2="{cx:.2}" y2="{:.2}" {st}/>"#, py(b.q1), py(b.whisker_lo));
                         for w in [b.whisker_lo, b.whisker_hi] {
-                            let _ = writeln!(
-                                s,
-                                r#"<line x1="{:.2}" y1="{2:.2}" x2="{:.2}" y2="{2:.2}" {st}/>"#,
-                                cx - half / 2.0,
-                                cx + half / 2.0,
-                                py(w)
-                            );
+                            let _ = writeln!(s, r#"<line x1="{:.2}" y1="{2:.2}" x2="{:.2}" y2="{2:.2}" {st}/>"#, cx - half / 2.0, cx + half / 2.0, py(w));
                         }
                         for &p in &b.points {
-                            let _ = writeln!(
-                                s,
-                                r#"<circle cx="{:.2}" cy="{:.2}" r="2" fill="gray" fill-opacity="0.6"/>"#,
-                                cx + half * 1.3,
-                                py(p)
-                            );
+                            let _ = writeln!(s, r#"<circle cx="{:.2}" cy="{:.2}" r="2" fill="gray" fill-opacity="0.6"/>"#, cx + half * 1.3, py(p));
                         }
                         for &o in &b.outliers {
-                            let _ = writeln!(
-                                s,
-                                r#"<circle cx="{cx:.2}" cy="{:.2}" r="3.5" fill="none" stroke="black"/>"#,
-                                py(o)
-                            );
+                            let _ = writeln!(s, r#"<circle cx="{cx:.2}" cy="{:.2}" r="3.5" fill="none" stroke="black"/>"#, py(o));
                         }
                         if let Some(m) = b.mean {
                             let (mx, my) = (cx, py(m));
@@ -591,11 +374,7 @@ impl Plot {
                         }
                     }
                 }
-                Item::Bars {
-                    labels,
-                    values,
-                    style,
-                } => {
+                Item::Bars { labels, values, style } => {
                     let n = labels.len();
                     let h = 0.35 * ph / n.max(1) as f64;
                     for (i, v) in values.iter().enumerate() {
@@ -626,20 +405,8 @@ impl Plot {
                 18.0 * self.legend.len() as f64 + 4.0
             );
             for (label, st) in &self.legend {
-                let _ = writeln!(
-                    s,
-                    r#"<line x1="{lx:.1}" y1="{0:.1}" x2="{1:.1}" y2="{0:.1}" {2}/>"#,
-                    ly + 4.0,
-                    lx + 20.0,
-                    stroke(st)
-                );
-                let _ = writeln!(
-                    s,
-                    r#"<text x="{:.1}" y="{:.1}">{}</text>"#,
-                    lx + 26.0,
-                    ly + 8.0,
-                    esc(label)
-                );
+                let _ = writeln!(s, r#"<line x1="{lx:.1}" y1="{0:.1}" x2="{1:.1}" y2="{0:.1}" {2}/>"#, ly + 4.0, lx + 20.0, stroke(st));
+                let _ = writeln!(s, r#"<text x="{:.1}" y="{:.1}">{}</text>"#, lx + 26.0, ly + 8.0, esc(label));
                 ly += 18.0;
             }
         }
@@ -661,21 +428,11 @@ pub fn grid_svg(plots: &[Plot], columns: usize) -> String {
     let w = plots.iter().map(|p| p.width).fold(0.0, f64::max);
     let h = plots.iter().map(|p| p.height).fold(0.0, f64::max);
     let rows = plots.len().div_ceil(columns);
-    let mut s = format!(
-        r#"<svg xmlns="http://www.w3.org/2000/svg" width="{}" height="{}">"#,
-        w * columns.min(plots.len().max(1)) as f64,
-        h * rows as f64
-    );
+    let mut s = format!(r#"<svg xmlns="http://www.w3.org/2000/svg" width="{}" height="{}">"#, w * columns.min(plots.len().max(1)) as f64, h * rows as f64);
     for (i, p) in plots.iter().enumerate() {
         let (c, r) = (i % columns, i / columns);
         let inner = p.to_svg();
-        let _ = write!(
-            s,
-            r#"<g transform="translate({},{})">{}</g>"#,
-            c as f64 * w,
-            r as f64 * h,
-            inner
-        );
+        let _ = write!(s, r#"<g transform="translate({},{})">{}</g>"#, c as f64 * w, r as f64 * h, inner);
     }
     s.push_str("</svg>\n");
     s
@@ -688,15 +445,8 @@ pub fn ticks(lo: f64, hi: f64) -> Vec<f64> {
     }
     let raw = (hi - lo) / 6.0;
     let mag = 10f64.powf(raw.log10().floor());
-    let step = [1.0, 2.0, 5.0, 10.0]
-        .iter()
-        .map(|m| m * mag)
-        .find(|s| *s >= raw)
-        .unwrap_or(10.0 * mag);
-    let (k0, k1) = (
-        (lo / step - 1e-9).ceil() as i64,
-        (hi / step + 1e-9).floor() as i64,
-    );
+    let step = [1.0, 2.0, 5.0, 10.0].iter().map(|m| m * mag).find(|s| *s >= raw).unwrap_or(10.0 * mag);
+    let (k0, k1) = ((lo / step - 1e-9).ceil() as i64, (hi / step + 1e-9).floor() as i64);
     (k0..=k1).map(|k| k as f64 * step).collect()
 }
 
@@ -716,10 +466,7 @@ fn fmt_tick(t: f64) -> String {
 }
 
 fn esc(s: &str) -> String {
-    s.replace('&', "&amp;")
-        .replace('<', "&lt;")
-        .replace('>', "&gt;")
-        .replace('"', "&quot;")
+    s.replace('&', "&amp;").replace('<', "&lt;").replace('>', "&gt;").replace('"', "&quot;")
 }
 
 #[cfg(test)]
@@ -730,12 +477,7 @@ mod tests {
     fn ticks_are_nice_and_cover_the_range() {
         let t = ticks(0.0, 1.0);
         assert_eq!(t.len(), 6);
-        assert!(
-            t.iter()
-                .zip([0.0, 0.2, 0.4, 0.6, 0.8, 1.0])
-                .all(|(a, b)| (a - b).abs() < 1e-12),
-            "{t:?}"
-        );
+        assert!(t.iter().zip([0.0, 0.2, 0.4, 0.6, 0.8, 1.0]).all(|(a, b)| (a - b).abs() < 1e-12), "{t:?}");
         let t = ticks(-3.0, 17.0);
         assert!(t.first().unwrap() >= &-3.0 && t.last().unwrap() <= &17.0 && t.len() >= 4);
     }
@@ -749,11 +491,6 @@ mod tests {
         p.vline(2.12, Style::named("red").dashed(), Some("t crit"));
         let s = p.to_svg();
         assert_eq!(s.matches("<circle").count(), 2);
-        assert!(
-            s.contains("<ellipse")
-                && s.contains("a&lt;b")
-                && s.contains("t crit")
-                && s.contains("stroke-dasharray")
-        );
+        assert!(s.contains("<ellipse") && s.contains("a&lt;b") && s.contains("t crit") && s.contains("stroke-dasharray"));
     }
 }

@@ -40,14 +40,8 @@ impl PluginKind {
             PluginKind::Rig => "rig",
         }
     }
-    pub const ALL: [PluginKind; 6] = [
-        PluginKind::ContactPreset,
-        PluginKind::Normal,
-        PluginKind::Damping,
-        PluginKind::Tangential,
-        PluginKind::Rolling,
-        PluginKind::Rig,
-    ];
+    pub const ALL: [PluginKind; 6] =
+        [PluginKind::ContactPreset, PluginKind::Normal, PluginKind::Damping, PluginKind::Tangential, PluginKind::Rolling, PluginKind::Rig];
 }
 
 impl fmt::Display for PluginKind {
@@ -154,12 +148,8 @@ pub struct Registry {
 }
 
 /// The parts a contact table may name, in the fixed order.
-const PART_KEYS: [(&str, PluginKind); 4] = [
-    ("normal", PluginKind::Normal),
-    ("damping", PluginKind::Damping),
-    ("tangential", PluginKind::Tangential),
-    ("rolling", PluginKind::Rolling),
-];
+const PART_KEYS: [(&str, PluginKind); 4] =
+    [("normal", PluginKind::Normal), ("damping", PluginKind::Damping), ("tangential", PluginKind::Tangential), ("rolling", PluginKind::Rolling)];
 
 impl Registry {
     /// An empty registry.
@@ -249,13 +239,15 @@ impl Registry {
     /// A part that is not registered (a law of a plugin library not loaded again before a
     /// checkpoint is restored, for instance) is an error naming it and the fix.
     pub fn build_contact(&self, spec: &ContactSpec) -> Result<ContactModel> {
-        let missing = |e: CoreError| match e {
+        let missing = |e: CoreError| {
+            match e {
             CoreError::UnknownName { kind, name, known } => CoreError::config(format!(
                 "contact model `{}` needs the {kind} `{name}`, which is not registered (registered {kind}s: {}); if `{name}` comes from a plugin library, load that library first (`--plugin PATH`)",
                 spec.label(),
                 known.join(", ")
             )),
             e => e,
+        }
         };
         let normal = self.build_normal(&spec.normal).map_err(missing)?;
         let damping = self.build_damping(&spec.damping).map_err(missing)?;

@@ -360,7 +360,13 @@ impl Simulation {
         let (ri, rj) = (p.radius[i], p.radius[j]);
         let overlap = ri + rj - dist;
         let (mi, mj) = (effective_mass(p, i), effective_mass(p, j));
-        let m_star = if mj.is_infinite() { mi } else if mi.is_infinite() { mj } else { mi * mj / (mi + mj) };
+        let m_star = if mj.is_infinite() {
+            mi
+        } else if mi.is_infinite() {
+            mj
+        } else {
+            mi * mj / (mi + mj)
+        };
         let lever_i = ri - 0.5 * overlap;
         let lever_j = rj - 0.5 * overlap;
         let (wi, wj) = (p.angular_velocity[i], p.angular_velocity[j]);
@@ -573,9 +579,12 @@ impl Simulation {
     pub fn check_health(&self) -> Result<()> {
         let s = &self.state;
         let p = &s.particles;
-        let blow = |particle: usize, reason: String| CoreError::BlowUp { step: s.step, time: s.time, particle, reason, checkpoint: self.last_checkpoint.clone() };
+        let blow =
+            |particle: usize, reason: String| CoreError::BlowUp { step: s.step, time: s.time, particle, reason, checkpoint: self.last_checkpoint.clone() };
         for i in 0..p.len() {
-            let ok = p.position[i].iter().all(|x| x.is_finite()) && p.velocity[i].iter().all(|x| x.is_finite()) && p.angular_velocity[i].iter().all(|x| x.is_finite());
+            let ok = p.position[i].iter().all(|x| x.is_finite())
+                && p.velocity[i].iter().all(|x| x.is_finite())
+                && p.angular_velocity[i].iter().all(|x| x.is_finite());
             if !ok {
                 return Err(blow(i, "non-finite position or velocity".into()));
             }
@@ -611,7 +620,10 @@ impl Simulation {
         let p = &self.state.particles;
         let mut e: f64 = (0..p.len())
             .filter(|&i| p.clump[i] == crate::particles::NO_CLUMP)
-            .map(|i| 0.5 * p.mass[i] * p.velocity[i].norm_squared() + if p.rotation_locked[i] { 0.0 } else { 0.5 * p.inertia[i] * p.angular_velocity[i].norm_squared() })
+            .map(|i| {
+                0.5 * p.mass[i] * p.velocity[i].norm_squared()
+                    + if p.rotation_locked[i] { 0.0 } else { 0.5 * p.inertia[i] * p.angular_velocity[i].norm_squared() }
+            })
             .sum();
         e += self.state.clumps.kinetic_energy();
         e

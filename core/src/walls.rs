@@ -53,7 +53,13 @@ impl WallShape {
                 let d = r - u * su - v * sv;
                 let dist = d.norm();
                 let sn = r.dot(normal);
-                let n = if dist > 1e-300 { d / dist } else if sn >= 0.0 { *normal } else { -normal };
+                let n = if dist > 1e-300 {
+                    d / dist
+                } else if sn >= 0.0 {
+                    *normal
+                } else {
+                    -normal
+                };
                 Some(SurfacePoint { distance: dist, normal: n })
             }
             WallShape::Box { half } => {
@@ -93,7 +99,13 @@ impl WallShape {
                 let q = dir * rho.clamp(*hole_radius, *outer_radius);
                 let d = r - q;
                 let dist = d.norm();
-                let n = if dist > 1e-300 { d / dist } else if sn >= 0.0 { *normal } else { -normal };
+                let n = if dist > 1e-300 {
+                    d / dist
+                } else if sn >= 0.0 {
+                    *normal
+                } else {
+                    -normal
+                };
                 Some(SurfacePoint { distance: dist, normal: n })
             }
         }

@@ -30,7 +30,15 @@ fn main() {
     let spacing = 2.5e-3;
     let l = side as f64 * spacing;
     let domain = Domain::new(Vec3::zeros(), Vec3::new(l, l, layers as f64 * spacing + 0.01), [true, true, false]);
-    let m = Material { name: "m".into(), density_kg_m3: 1000.0, youngs_modulus_pa: 1.82e7, poisson_ratio: 0.3, restitution: 0.9, sliding_friction: 0.4, rolling_friction: 0.1 };
+    let m = Material {
+        name: "m".into(),
+        density_kg_m3: 1000.0,
+        youngs_modulus_pa: 1.82e7,
+        poisson_ratio: 0.3,
+        restitution: 0.9,
+        sliding_friction: 0.4,
+        rolling_friction: 0.1,
+    };
     let spec = reg.resolve_contact(&contact.parse().unwrap()).unwrap();
     let settings = Settings { dt: 8e-6, skin: 4e-4, gravity: Vec3::new(0.0, 0.0, -9.81), max_overlap_fraction: 0.3, check_every: 1000, threads };
     let mut sim = SceneBuilder::new(domain)
@@ -50,7 +58,14 @@ fn main() {
                     break 'fill;
                 }
                 let pos = Vec3::new((x as f64 + 0.5) * spacing, (y as f64 + 0.5) * spacing, (z as f64 + 0.5) * spacing + 1.2e-3);
-                sim.particles_mut().push(SphereSpec { position: pos, velocity: Vec3::zeros(), radius: 0.5 * sizes.sample(&mut rng), material: 0, density: 1000.0, rotation_locked: false });
+                sim.particles_mut().push(SphereSpec {
+                    position: pos,
+                    velocity: Vec3::zeros(),
+                    radius: 0.5 * sizes.sample(&mut rng),
+                    material: 0,
+                    density: 1000.0,
+                    rotation_locked: false,
+                });
                 k += 1;
             }
         }

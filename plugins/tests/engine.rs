@@ -28,9 +28,20 @@ fn elastic_frictionless_gas_conserves_energy_without_drift() {
     // dt is a fiftieth of the Hertz contact time at twice the largest speed (head-on).
     let tc = hertz_contact_time(mass(R) / 2.0, R / 2.0, E_STAR, 2.0 * vmax * 3f64.sqrt());
     let spec = contact(&reg, "normal = \"hertz\"\ndamping = \"none\"\ntangential = \"none\"");
-    let mut sim = SceneBuilder::new(domain).material(material("m", E_STAR, 1.0, 0.0)).contact(spec).settings(settings(tc / 50.0, 2e-4, Vec3::zeros())).build(&reg).unwrap();
+    let mut sim = SceneBuilder::new(domain)
+        .material(material("m", E_STAR, 1.0, 0.0))
+        .contact(spec)
+        .settings(settings(tc / 50.0, 2e-4, Vec3::zeros()))
+        .build(&reg)
+        .unwrap();
     let mut rng = seeded_rng(7);
-    let spec = InsertSpec { region: Region::Box { lo: [0.0; 3], hi: [l; 3] }, sizes: SizeDistribution::Constant { diameter: 2.0 * R }, material: 0, rotation_locked: false, velocity: Vec3::zeros() };
+    let spec = InsertSpec {
+        region: Region::Box { lo: [0.0; 3], hi: [l; 3] },
+        sizes: SizeDistribution::Constant { diameter: 2.0 * R },
+        material: 0,
+        rotation_locked: false,
+        velocity: Vec3::zeros(),
+    };
     let n = insert_random(&mut sim, &spec, 40, &mut rng, 1000).unwrap();
     assert_eq!(n, 40);
     for v in sim.particles_mut().velocity.iter_mut() {
@@ -71,7 +82,12 @@ fn sheared_pair(straddle: bool) -> (Vec<f64>, u64) {
     let l = 0.02;
     let domain = Domain::new(Vec3::zeros(), Vec3::new(l, l, l), [true, true, true]);
     let spec = contact(&reg, "type = \"hertz_mindlin\"");
-    let mut sim = SceneBuilder::new(domain).material(material("m", E_STAR, 0.5, 0.5)).contact(spec).settings(settings(1e-6, 1e-6, Vec3::new(9.81, 0.0, 0.0))).build(&reg).unwrap();
+    let mut sim = SceneBuilder::new(domain)
+        .material(material("m", E_STAR, 0.5, 0.5))
+        .contact(spec)
+        .settings(settings(1e-6, 1e-6, Vec3::new(9.81, 0.0, 0.0)))
+        .build(&reg)
+        .unwrap();
     let cx = if straddle { 0.3 * R } else { 0.5 * l };
     let overlap = 1e-6;
     let a = domain.wrap(Vec3::new(cx - 2.0 * R + overlap, 0.01, 0.01));
@@ -160,7 +176,10 @@ fn bed(threads: usize) -> Simulation {
         .contact(spec)
         .settings(s)
         .wall(WallBody::new("floor", WallMotion::Fixed), vec![(WallShape::infinite_plane(Vec3::z()), Vec3::zeros(), "m")])
-        .wall(WallBody::new("lid", WallMotion::Servo(Servo::new(-Vec3::z(), 0.05, 0.5, 0.0, 0.2, 200))), vec![(WallShape::infinite_plane(-Vec3::z()), Vec3::new(0.0, 0.0, 0.025), "m")])
+        .wall(
+            WallBody::new("lid", WallMotion::Servo(Servo::new(-Vec3::z(), 0.05, 0.5, 0.0, 0.2, 200))),
+            vec![(WallShape::infinite_plane(-Vec3::z()), Vec3::new(0.0, 0.0, 0.025), "m")],
+        )
         .build(&reg)
         .unwrap();
     let mut rng = seeded_rng(3);

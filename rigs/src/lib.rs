@@ -3,5 +3,6 @@
 /// Referenced by the facade so that this crate (and its registrations) is linked.
 pub fn link() {}
 
-pub mod synthetic;
+pub mod flodex;
 pub mod ring_shear;
+pub mod synthetic;

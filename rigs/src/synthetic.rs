@@ -21,66 +21,17 @@ use demcal_core::rig::{ResponseSpec, Rig, RigContext, RigOutput};
 use std::io::Write;
 
 const PARAMS: &[ParamSpec] = &[
-    ParamSpec::number_or(
-        "sliding_friction",
-        "-",
-        "particle-particle sliding friction mu",
-        0.0,
-        10.0,
-        0.4,
-    ),
-    ParamSpec::range(
-        "surface_energy_j_m2",
-        "J/m^2",
-        "surface energy gamma",
-        0.0,
-        f64::INFINITY,
-        true,
-        false,
-        Some(0.05),
-    ),
-    ParamSpec::positive_or(
-        "effective_modulus_pa",
-        "Pa",
-        "pair modulus E' (Eq. 4.3)",
-        5.76e6,
-    ),
+    ParamSpec::number_or("sliding_friction", "-", "particle-particle sliding friction mu", 0.0, 10.0, 0.4),
+    ParamSpec::range("surface_energy_j_m2", "J/m^2", "surface energy gamma", 0.0, f64::INFINITY, true, false, Some(0.05)),
+    ParamSpec::positive_or("effective_modulus_pa", "Pa", "pair modulus E' (Eq. 4.3)", 5.76e6),
     ParamSpec::positive_or("mean_diameter_m", "m", "mean particle diameter d", 2e-3),
-    ParamSpec::number_or(
-        "psd_relative_std",
-        "-",
-        "relative standard deviation of the size distribution",
-        0.0,
-        1.0,
-        0.1,
-    ),
+    ParamSpec::number_or("psd_relative_std", "-", "relative standard deviation of the size distribution", 0.0, 1.0, 0.1),
     ParamSpec::positive_or("sigma_end_pa", "Pa", "end consolidation stress", 2000.0),
-    ParamSpec::number_or(
-        "noise_std_deg",
-        "deg",
-        "standard deviation of the noise on the angles",
-        0.0,
-        90.0,
-        0.0,
-    ),
-    ParamSpec::number_or(
-        "noise_rel_cohesion",
-        "-",
-        "relative standard deviation of the noise on the cohesion",
-        0.0,
-        10.0,
-        0.0,
-    ),
+    ParamSpec::number_or("noise_std_deg", "deg", "standard deviation of the noise on the angles", 0.0, 90.0, 0.0),
+    ParamSpec::number_or("noise_rel_cohesion", "-", "relative standard deviation of the noise on the cohesion", 0.0, 10.0, 0.0),
     ParamSpec::number_or("seed", "-", "noise seed", 0.0, 1e15, 0.0),
     ParamSpec::number_or("delay_ms", "ms", "sleep before answering", 0.0, 3.6e6, 0.0),
-    ParamSpec::number_or(
-        "case_index",
-        "-",
-        "case index for log lines and fail_if (set by a campaign)",
-        -1.0,
-        1e12,
-        -1.0,
-    ),
+    ParamSpec::number_or("case_index", "-", "case index for log lines and fail_if (set by a campaign)", -1.0, 1e12, -1.0),
 ];
 
 /// A condition `name op value` of `fail_if`.
@@ -97,21 +48,13 @@ impl Condition {
             CoreError::config(format!("synthetic rig: fail_if `{s}` must read `NAME OP NUMBER` with OP one of < <= > >= == != and NAME one of mu, gamma_star, sigma_star, psd, case_index"))
         };
         let ops = ["<=", ">=", "==", "!=", "<", ">"];
-        let (pos, op) = ops
-            .iter()
-            .filter_map(|op| s.find(op).map(|p| (p, *op)))
-            .min_by_key(|(p, op)| (*p, usize::MAX - op.len()))
-            .ok_or_else(bad)?;
+        let (pos, op) = ops.iter().filter_map(|op| s.find(op).map(|p| (p, *op))).min_by_key(|(p, op)| (*p, usize::MAX - op.len())).ok_or_else(bad)?;
         let name = s[..pos].trim().to_string();
         let value: f64 = s[pos + op.len()..].trim().parse().map_err(|_| bad())?;
         if !["mu", "gamma_star", "sigma_star", "psd", "case_index"].contains(&name.as_str()) {
             return Err(bad());
         }
-        Ok(Condition {
-            name,
-            op: op.to_string(),
-            value,
-        })
+        Ok(Condition { name, op: op.to_string(), value })
     }
     fn holds(&self, x: f64) -> bool {
         match self.op.as_str() {
@@ -147,12 +90,7 @@ pub fn synthetic_responses(x: &SyntheticInputs) -> (f64, f64, f64) {
     let g = x.gamma_star / 1e-5;
     let phi_inc = 18.0 + 35.0 * x.mu + 8.0 * x.mu * g;
     let phi_crit = 22.0 + 38.0 * x.mu - 3000.0 * x.sigma_star + 0.8 * g + 6.0 * x.mu * g;
-    let c_star = 2e-6
-        + 1.2 * x.gamma_star
-        + 0.02 * x.sigma_star
-        + 1e-6 * x.mu
-        + 1.0 * x.mu * x.gamma_star
-        + 600.0 * x.sigma_star * x.gamma_star;
+    let c_star = 2e-6 + 1.2 * x.gamma_star + 0.02 * x.sigma_star + 1e-6 * x.mu + 1.0 * x.mu * x.gamma_star + 600.0 * x.sigma_star * x.gamma_star;
     (phi_inc, phi_crit, c_star)
 }
 
@@ -164,30 +102,14 @@ impl SyntheticRig {
             Some(toml::Value::String(s)) => vec![Condition::parse(&s)?],
             Some(toml::Value::Array(a)) => a
                 .iter()
-                .map(|v| {
-                    v.as_str()
-                        .ok_or_else(|| {
-                            CoreError::config(
-                                "synthetic rig: fail_if must be a string or a list of strings",
-                            )
-                        })
-                        .and_then(Condition::parse)
-                })
+                .map(|v| v.as_str().ok_or_else(|| CoreError::config("synthetic rig: fail_if must be a string or a list of strings")).and_then(Condition::parse))
                 .collect::<Result<_>>()?,
-            Some(_) => {
-                return Err(CoreError::config(
-                    "synthetic rig: fail_if must be a string or a list of strings",
-                ))
-            }
+            Some(_) => return Err(CoreError::config("synthetic rig: fail_if must be a string or a list of strings")),
         };
         let log_file = match t.remove("log_file") {
             None => None,
             Some(toml::Value::String(s)) => Some(s.into()),
-            Some(_) => {
-                return Err(CoreError::config(
-                    "synthetic rig: log_file must be a path string",
-                ))
-            }
+            Some(_) => return Err(CoreError::config("synthetic rig: log_file must be a path string")),
         };
         let fail_kind = match t.remove("fail_kind") {
             None => "error".to_string(),
@@ -195,12 +117,7 @@ impl SyntheticRig {
             Some(other) => return Err(CoreError::config(format!("synthetic rig: fail_kind = {other}; expected one of \"error\", \"blowup\", \"panic\""))),
         };
         let params = Params::from_table("rig `synthetic`", PARAMS, &t)?;
-        Ok(SyntheticRig {
-            params,
-            fail_if,
-            fail_kind,
-            log_file,
-        })
+        Ok(SyntheticRig { params, fail_if, fail_kind, log_file })
     }
 
     pub fn inputs(&self) -> SyntheticInputs {
@@ -248,22 +165,10 @@ fn gauss(state: &mut u64) -> f64 {
 
 impl Rig for SyntheticRig {
     fn response_specs(&self) -> Vec<ResponseSpec> {
-        let r = |n: &str, u: &str, d: &str| ResponseSpec {
-            name: n.into(),
-            unit: u.into(),
-            description: d.into(),
-        };
+        let r = |n: &str, u: &str, d: &str| ResponseSpec { name: n.into(), unit: u.into(), description: d.into() };
         vec![
-            r(
-                "phi_inc_deg",
-                "deg",
-                "incipient yield internal friction angle",
-            ),
-            r(
-                "phi_crit_deg",
-                "deg",
-                "critical state internal friction angle",
-            ),
+            r("phi_inc_deg", "deg", "incipient yield internal friction angle"),
+            r("phi_crit_deg", "deg", "critical state internal friction angle"),
             r("cohesion_pa", "Pa", "bulk cohesion"),
             r("cohesion_star", "-", "dimensionless bulk cohesion c / E'"),
         ]
@@ -287,32 +192,19 @@ impl Rig for SyntheticRig {
                 _ => case_index,
             };
             if c.holds(v) {
-                let msg = format!(
-                    "fail_if `{} {} {}` holds ({} = {v})",
-                    c.name, c.op, c.value, c.name
-                );
+                let msg = format!("fail_if `{} {} {}` holds ({} = {v})", c.name, c.op, c.value, c.name);
                 self.log("fail")?;
                 return match self.fail_kind.as_str() {
                     "panic" => panic!("synthetic rig: {msg}"),
-                    "blowup" => Err(CoreError::BlowUp {
-                        step: 42,
-                        time: 4.2e-5,
-                        particle: 7,
-                        reason: format!("non-finite velocity ({msg})"),
-                        checkpoint: None,
-                    }),
-                    _ => Err(CoreError::Rig {
-                        rig: "synthetic".into(),
-                        message: msg,
-                    }),
+                    "blowup" => {
+                        Err(CoreError::BlowUp { step: 42, time: 4.2e-5, particle: 7, reason: format!("non-finite velocity ({msg})"), checkpoint: None })
+                    }
+                    _ => Err(CoreError::Rig { rig: "synthetic".into(), message: msg }),
                 };
             }
         }
         let (mut phi_inc, mut phi_crit, mut c_star) = synthetic_responses(&x);
-        let (sd, rel) = (
-            self.params.number("noise_std_deg"),
-            self.params.number("noise_rel_cohesion"),
-        );
+        let (sd, rel) = (self.params.number("noise_std_deg"), self.params.number("noise_rel_cohesion"));
         if sd > 0.0 || rel > 0.0 {
             // Seeded by the seed and the inputs: the same case gives the same noise.
             let mut state = self.params.number("seed") as u64
@@ -327,11 +219,7 @@ impl Rig for SyntheticRig {
         let mut out = RigOutput::default();
         out.push("phi_inc_deg", "deg", phi_inc);
         out.push("phi_crit_deg", "deg", phi_crit);
-        out.push(
-            "cohesion_pa",
-            "Pa",
-            c_star * self.params.number("effective_modulus_pa"),
-        );
+        out.push("cohesion_pa", "Pa", c_star * self.params.number("effective_modulus_pa"));
         out.push("cohesion_star", "-", c_star);
         out.details = serde_json::json!({ "mu": x.mu, "gamma_star": x.gamma_star, "sigma_star": x.sigma_star, "psd": x.psd });
         ctx.report(1.0, "synthetic");
@@ -374,16 +262,11 @@ mod tests {
 
     #[test]
     fn fail_if_and_bad_options_are_reported() {
-        let e = run("sliding_friction = 0.5\nfail_if = \"mu > 0.45\"")
-            .unwrap_err()
-            .to_string();
+        let e = run("sliding_friction = 0.5\nfail_if = \"mu > 0.45\"").unwrap_err().to_string();
         assert!(e.contains("fail_if") && e.contains("mu"), "{e}");
-        let e = run("sliding_friction = 0.5\nfail_if = \"mu > 0.45\"\nfail_kind = \"blowup\"")
-            .unwrap_err();
+        let e = run("sliding_friction = 0.5\nfail_if = \"mu > 0.45\"\nfail_kind = \"blowup\"").unwrap_err();
         assert!(matches!(e, CoreError::BlowUp { .. }));
-        assert!(
-            run("sliding_friction = 0.3\nfail_if = [\"mu > 0.45\", \"case_index == 2\"]").is_ok()
-        );
+        assert!(run("sliding_friction = 0.3\nfail_if = [\"mu > 0.45\", \"case_index == 2\"]").is_ok());
         assert!(run("case_index = 2\nfail_if = [\"mu > 0.45\", \"case_index == 2\"]").is_err());
         let e = run("fail_if = \"banana ~ 3\"").unwrap_err().to_string();
         assert!(e.contains("NAME OP NUMBER"), "{e}");

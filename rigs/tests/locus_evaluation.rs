@@ -8,20 +8,13 @@ fn rel(a: f64, b: f64) -> f64 {
 }
 
 fn assert_rel(what: &str, got: f64, want: f64, tol: f64) {
-    assert!(
-        rel(got, want) <= tol,
-        "{what}: got {got:.17e}, want {want:.17e} (relative {:.3e} > {tol:.0e})",
-        rel(got, want)
-    );
+    assert!(rel(got, want) <= tol, "{what}: got {got:.17e}, want {want:.17e} (relative {:.3e} > {tol:.0e})", rel(got, want));
 }
 
 /// Shear points exactly on `tau = c + sigma tan(phi)` at 40, 60 and 80% of sigma_pre.
 fn locus_points(phi_deg: f64, c: f64, sigma_pre: f64) -> Vec<StressPoint> {
     let t = phi_deg.to_radians().tan();
-    [0.4, 0.6, 0.8]
-        .iter()
-        .map(|f| StressPoint::new(f * sigma_pre, c + f * sigma_pre * t))
-        .collect()
+    [0.4, 0.6, 0.8].iter().map(|f| StressPoint::new(f * sigma_pre, c + f * sigma_pre * t)).collect()
 }
 
 /// The consolidation circle by geometry, independent of the closed form: parameterize the circle
@@ -99,36 +92,16 @@ fn known_locus_matches_independent_geometry() {
         let f_c = unconfined_by_bisection(phi, c);
         let p = phi.to_radians();
         assert_rel("f_c (bisection)", e.f_c_pa, f_c, 1e-9);
-        assert_rel(
-            "f_c (2c cos/(1-sin))",
-            e.f_c_pa,
-            2.0 * c * p.cos() / (1.0 - p.sin()),
-            1e-12,
-        );
+        assert_rel("f_c (2c cos/(1-sin))", e.f_c_pa, 2.0 * c * p.cos() / (1.0 - p.sin()), 1e-12);
         let (centre, radius) = tangent_circle_by_bisection(phi, c, pre);
         // The bisected circle does pass through P and touch the locus.
-        assert_rel(
-            "through P",
-            (pre.sigma_pa - centre).hypot(pre.tau_pa),
-            radius,
-            1e-12,
-        );
+        assert_rel("through P", (pre.sigma_pa - centre).hypot(pre.tau_pa), radius, 1e-12);
         assert_rel("tangent", (c + centre * p.tan()) * p.cos(), radius, 1e-12);
         assert_rel("sigma_1", e.sigma_1_pa, centre + radius, 1e-9);
         assert_rel("sigma_2", e.sigma_2_pa, centre - radius, 1e-9);
         assert_rel("ff_c", e.ff_c, (centre + radius) / f_c, 1e-9);
-        assert_rel(
-            "phi_e",
-            e.phi_e_deg,
-            (radius / centre).asin().to_degrees(),
-            1e-9,
-        );
-        assert_rel(
-            "phi_sf",
-            e.phi_sf_deg,
-            (tau_pre / sigma_pre).atan().to_degrees(),
-            1e-14,
-        );
+        assert_rel("phi_e", e.phi_e_deg, (radius / centre).asin().to_degrees(), 1e-9);
+        assert_rel("phi_sf", e.phi_sf_deg, (tau_pre / sigma_pre).atan().to_degrees(), 1e-14);
         assert_rel("ff_rho", e.ff_rho.unwrap(), e.ff_c * 0.6, 1e-15);
         assert!(!e.discriminant_clamped);
         assert_eq!(e.flow_class, FlowClass::from_ff_c(e.ff_c));
@@ -136,26 +109,12 @@ fn known_locus_matches_independent_geometry() {
         let s = sigma_pre + c / p.tan();
         let c2 = p.cos().powi(2);
         let cp = (s - (s * s - c2 * (s * s + tau_pre * tau_pre)).sqrt()) / c2;
-        assert_rel(
-            "sigma_1 (closed form)",
-            e.sigma_1_pa,
-            cp * (1.0 + p.sin()) - c / p.tan(),
-            1e-9,
-        );
+        assert_rel("sigma_1 (closed form)", e.sigma_1_pa, cp * (1.0 + p.sin()) - c / p.tan(), 1e-9);
     }
     // Lactose at 2 kPa: a cohesive powder, sigma_1 about 4.27 kPa, f_c about 1.76 kPa.
     let pre = StressPoint::new(2000.0, 2000.0 * 40.8f64.to_radians().tan());
-    let e = evaluate_locus(
-        pre,
-        &locus_points(34.7, 461.0, 2000.0),
-        LocusFit::default(),
-        None,
-    )
-    .unwrap();
-    assert!(
-        (e.sigma_1_pa - 4274.0).abs() < 5.0 && (e.f_c_pa - 1760.0).abs() < 5.0,
-        "{e:?}"
-    );
+    let e = evaluate_locus(pre, &locus_points(34.7, 461.0, 2000.0), LocusFit::default(), None).unwrap();
+    assert!((e.sigma_1_pa - 4274.0).abs() < 5.0 && (e.f_c_pa - 1760.0).abs() < 5.0, "{e:?}");
     assert_eq!(e.flow_class, FlowClass::Cohesive);
     assert_eq!(e.ff_rho, None);
 }
@@ -172,10 +131,7 @@ fn the_fit_through_the_pre_shear_point_uses_it() {
     assert_rel("slope", e.phi_lin_deg, line.phi_deg, 1e-14);
     assert_rel("intercept", e.cohesion_pa, line.intercept_pa, 1e-14);
     assert!(e.r_squared < 1.0 && e.r_squared > 0.9);
-    assert!(
-        e.phi_lin_deg < 34.7,
-        "the point below the line lowers the slope"
-    );
+    assert!(e.phi_lin_deg < 34.7, "the point below the line lowers the slope");
     let (centre, radius) = tangent_circle_by_bisection(e.phi_lin_deg, e.cohesion_pa, pre);
     assert_rel("sigma_1", e.sigma_1_pa, centre + radius, 1e-9);
 }
@@ -187,12 +143,7 @@ fn pre_shear_point_above_the_locus_is_a_named_error() {
     let pre = StressPoint::new(2000.0, tau_l * 1.01);
     let err = evaluate_locus(pre, &pts, LocusFit::ShearPointsOnly, None).unwrap_err();
     match &err {
-        LocusError::PreShearAboveLocus {
-            tau_locus_pa,
-            phi_lin_deg,
-            cohesion_pa,
-            ..
-        } => {
+        LocusError::PreShearAboveLocus { tau_locus_pa, phi_lin_deg, cohesion_pa, .. } => {
             assert_rel("tau_locus", *tau_locus_pa, tau_l, 1e-12);
             assert_rel("phi", *phi_lin_deg, 30.0, 1e-12);
             assert_rel("c", *cohesion_pa, 300.0, 1e-11);
@@ -200,38 +151,17 @@ fn pre_shear_point_above_the_locus_is_a_named_error() {
         other => panic!("wrong error {other:?}"),
     }
     let msg = err.to_string();
-    assert!(
-        msg.contains("above the extended yield locus") && msg.contains("steady-state"),
-        "{msg}"
-    );
+    assert!(msg.contains("above the extended yield locus") && msg.contains("steady-state"), "{msg}");
     assert!(!msg.contains("--with-preshear"), "{msg}");
     // A point just above the line beyond rounding (1e-9 relative) is refused too.
     let pre = StressPoint::new(2000.0, tau_l * (1.0 + 1e-9));
-    assert!(matches!(
-        evaluate_locus(pre, &pts, LocusFit::ShearPointsOnly, None),
-        Err(LocusError::PreShearAboveLocus { .. })
-    ));
+    assert!(matches!(evaluate_locus(pre, &pts, LocusFit::ShearPointsOnly, None), Err(LocusError::PreShearAboveLocus { .. })));
     // With the thesis's fit the message names the Schulze fit as the fix.
-    let curved = [
-        StressPoint::new(800.0, 900.0),
-        StressPoint::new(1200.0, 1100.0),
-        StressPoint::new(1600.0, 1250.0),
-    ];
-    let err = evaluate_locus(
-        StressPoint::new(2000.0, 1500.0),
-        &curved,
-        LocusFit::WithPreShear,
-        None,
-    )
-    .unwrap_err();
+    let curved = [StressPoint::new(800.0, 900.0), StressPoint::new(1200.0, 1100.0), StressPoint::new(1600.0, 1250.0)];
+    let err = evaluate_locus(StressPoint::new(2000.0, 1500.0), &curved, LocusFit::WithPreShear, None).unwrap_err();
     assert!(err.to_string().contains("--with-preshear"), "{err}");
     // The line alone is still available for the caller.
-    let line = fit_locus(
-        StressPoint::new(2000.0, 1500.0),
-        &curved,
-        LocusFit::WithPreShear,
-    )
-    .unwrap();
+    let line = fit_locus(StressPoint::new(2000.0, 1500.0), &curved, LocusFit::WithPreShear).unwrap();
     assert_eq!(line.n, 4);
 }
 
@@ -251,20 +181,9 @@ fn rounding_level_negative_discriminant_is_clamped() {
     let radius = tau_l / p.cos();
     assert_rel("sigma_1", e.sigma_1_pa, centre + radius, 1e-9);
     assert_rel("sigma_2", e.sigma_2_pa, centre - radius, 1e-9);
-    assert_rel(
-        "phi_e",
-        e.phi_e_deg,
-        (radius / centre).asin().to_degrees(),
-        1e-9,
-    );
+    assert_rel("phi_e", e.phi_e_deg, (radius / centre).asin().to_degrees(), 1e-9);
     // Exactly on the line is not clamped (D >= 0) and gives the same circle.
-    let on = evaluate_locus(
-        StressPoint::new(sp, tau_l),
-        &pts,
-        LocusFit::ShearPointsOnly,
-        None,
-    )
-    .unwrap();
+    let on = evaluate_locus(StressPoint::new(sp, tau_l), &pts, LocusFit::ShearPointsOnly, None).unwrap();
     assert_rel("sigma_1 on the line", on.sigma_1_pa, centre + radius, 1e-9);
     // The public circle helper agrees and flags the clamp.
     let (circle, clamped) = consolidation_circle(pre, phi, c).unwrap();
@@ -276,75 +195,30 @@ fn rounding_level_negative_discriminant_is_clamped() {
 fn bad_inputs_are_named_errors() {
     let pre = StressPoint::new(2000.0, 1700.0);
     let pts = locus_points(34.7, 461.0, 2000.0);
-    let e = |pre, pts: &[StressPoint]| {
-        evaluate_locus(pre, pts, LocusFit::ShearPointsOnly, None).unwrap_err()
-    };
-    assert!(matches!(
-        e(pre, &pts[..1]),
-        LocusError::TooFewShearPoints { n: 1 }
-    ));
-    assert!(matches!(
-        e(pre, &[]),
-        LocusError::TooFewShearPoints { n: 0 }
-    ));
+    let e = |pre, pts: &[StressPoint]| evaluate_locus(pre, pts, LocusFit::ShearPointsOnly, None).unwrap_err();
+    assert!(matches!(e(pre, &pts[..1]), LocusError::TooFewShearPoints { n: 1 }));
+    assert!(matches!(e(pre, &[]), LocusError::TooFewShearPoints { n: 0 }));
     let mut nan = pts.clone();
     nan[1].tau_pa = f64::NAN;
     assert!(matches!(e(pre, &nan), LocusError::NonFinite { .. }));
-    assert!(matches!(
-        e(StressPoint::new(f64::INFINITY, 1.0), &pts),
-        LocusError::NonFinite { .. }
-    ));
-    assert!(matches!(
-        e(StressPoint::new(-2000.0, 1700.0), &pts),
-        LocusError::NonPositive { .. }
-    ));
-    let falling = [
-        StressPoint::new(800.0, 1200.0),
-        StressPoint::new(1600.0, 1000.0),
-    ];
+    assert!(matches!(e(StressPoint::new(f64::INFINITY, 1.0), &pts), LocusError::NonFinite { .. }));
+    assert!(matches!(e(StressPoint::new(-2000.0, 1700.0), &pts), LocusError::NonPositive { .. }));
+    let falling = [StressPoint::new(800.0, 1200.0), StressPoint::new(1600.0, 1000.0)];
     let err = e(pre, &falling);
-    assert!(
-        matches!(err, LocusError::NegativeSlope { .. }) && err.to_string().contains("swapped"),
-        "{err}"
-    );
-    let same = [
-        StressPoint::new(800.0, 900.0),
-        StressPoint::new(800.0, 950.0),
-    ];
-    assert!(matches!(
-        e(pre, &same),
-        LocusError::DegenerateNormalStresses { .. }
-    ));
-    let beyond = [
-        StressPoint::new(800.0, 900.0),
-        StressPoint::new(2500.0, 2000.0),
-    ];
-    assert!(matches!(
-        e(pre, &beyond),
-        LocusError::ShearNotBelowPreShear { index: 1, .. }
-    ));
-    assert!(matches!(
-        evaluate_locus(pre, &pts, LocusFit::ShearPointsOnly, Some(-1.0)),
-        Err(LocusError::NonPositive { .. })
-    ));
+    assert!(matches!(err, LocusError::NegativeSlope { .. }) && err.to_string().contains("swapped"), "{err}");
+    let same = [StressPoint::new(800.0, 900.0), StressPoint::new(800.0, 950.0)];
+    assert!(matches!(e(pre, &same), LocusError::DegenerateNormalStresses { .. }));
+    let beyond = [StressPoint::new(800.0, 900.0), StressPoint::new(2500.0, 2000.0)];
+    assert!(matches!(e(pre, &beyond), LocusError::ShearNotBelowPreShear { index: 1, .. }));
+    assert!(matches!(evaluate_locus(pre, &pts, LocusFit::ShearPointsOnly, Some(-1.0)), Err(LocusError::NonPositive { .. })));
     // Huge cohesion against the pre-shear stress: the circle reaches into tension.
     let big_c = locus_points(30.0, 5000.0, 1000.0);
     assert!(matches!(
-        evaluate_locus(
-            StressPoint::new(1000.0, 1000.0),
-            &big_c,
-            LocusFit::ShearPointsOnly,
-            None
-        ),
+        evaluate_locus(StressPoint::new(1000.0, 1000.0), &big_c, LocusFit::ShearPointsOnly, None),
         Err(LocusError::MinorStressNotCompressive { .. })
     ));
     // Every message is non-empty and names a fix-like hint.
-    for err in [
-        e(pre, &pts[..1]),
-        e(pre, &nan),
-        e(pre, &same),
-        e(pre, &beyond),
-    ] {
+    for err in [e(pre, &pts[..1]), e(pre, &nan), e(pre, &same), e(pre, &beyond)] {
         assert!(err.to_string().len() > 30, "{err}");
     }
 }
@@ -391,22 +265,13 @@ fn jenike_class_boundaries() {
     assert_eq!(FreeFlowing.to_string(), "free-flowing");
     assert_eq!(NotFlowing.to_string(), "not flowing");
     assert_eq!(Cohesive.to_string(), "cohesive");
-    assert_eq!(
-        serde_json::to_string(&VeryCohesive).unwrap(),
-        "\"very_cohesive\""
-    );
+    assert_eq!(serde_json::to_string(&VeryCohesive).unwrap(), "\"very_cohesive\"");
 }
 
 #[test]
 fn serialized_keys_carry_units() {
     let pre = StressPoint::new(2000.0, 1726.0);
-    let e = evaluate_locus(
-        pre,
-        &locus_points(34.7, 461.0, 2000.0),
-        LocusFit::ShearPointsOnly,
-        Some(600.0),
-    )
-    .unwrap();
+    let e = evaluate_locus(pre, &locus_points(34.7, 461.0, 2000.0), LocusFit::ShearPointsOnly, Some(600.0)).unwrap();
     let v = serde_json::to_value(&e).unwrap();
     for key in [
         "phi_lin_deg",
@@ -432,12 +297,7 @@ fn serialized_keys_carry_units() {
 
 #[test]
 fn critical_state_angle_is_eq_2_1() {
-    assert_rel(
-        "phi_crit",
-        critical_state_angle_deg(2000.0 * 40.8f64.to_radians().tan(), 2000.0),
-        40.8,
-        1e-13,
-    );
+    assert_rel("phi_crit", critical_state_angle_deg(2000.0 * 40.8f64.to_radians().tan(), 2000.0), 40.8, 1e-13);
     assert_rel("45", critical_state_angle_deg(1.0, 1.0), 45.0, 1e-15);
     assert!(critical_state_angle_deg(1.0, 0.0).is_nan());
 }
@@ -482,27 +342,15 @@ fn window_mean_is_a_trailing_travel_weighted_mean() {
         assert!((m[i] - want).abs() < 1e-12, "{i}: {} vs {want}", m[i]);
     }
     // Uneven sampling (the wall speed changes) gives the same values where the samples coincide.
-    let xu: Vec<f64> = (0..=100)
-        .map(|i| i as f64 * 0.1)
-        .chain((1..=100).map(|i| 10.0 + i as f64 * 0.025))
-        .collect();
+    let xu: Vec<f64> = (0..=100).map(|i| i as f64 * 0.1).chain((1..=100).map(|i| 10.0 + i as f64 * 0.025)).collect();
     let mu = window_mean(&xu, &xu, 2.0);
     for (xi, mi) in xu.iter().zip(&mu) {
         let want = if *xi >= 2.0 { xi - 1.0 } else { 0.5 * xi };
         assert!((mi - want).abs() < 1e-12);
     }
-    assert!(matches!(
-        try_window_mean(&[0.0, 1.0], &[1.0], 1.0),
-        Err(SeriesError::LengthMismatch { .. })
-    ));
-    assert!(matches!(
-        try_window_mean(&[0.0, 1.0, 0.5], &[1.0; 3], 1.0),
-        Err(SeriesError::TravelDecreasing { index: 2, .. })
-    ));
-    assert!(matches!(
-        try_window_mean(&[0.0, 1.0], &[1.0; 2], 0.0),
-        Err(SeriesError::BadParameter { .. })
-    ));
+    assert!(matches!(try_window_mean(&[0.0, 1.0], &[1.0], 1.0), Err(SeriesError::LengthMismatch { .. })));
+    assert!(matches!(try_window_mean(&[0.0, 1.0, 0.5], &[1.0; 3], 1.0), Err(SeriesError::TravelDecreasing { index: 2, .. })));
+    assert!(matches!(try_window_mean(&[0.0, 1.0], &[1.0; 2], 0.0), Err(SeriesError::BadParameter { .. })));
 }
 
 #[test]
@@ -510,52 +358,25 @@ fn steady_plateau_is_found_and_converged() {
     // A rise to a plateau of 1500 Pa with a +-3% triangle "noise", 30 mm of travel.
     let f = |x: f64| 1500.0 * (1.0 - (-x / 2.0).exp()) + triangle(x, 45.0);
     let (x, y) = sampled(f, 30.0, 3.0);
-    let s = steady_state(
-        &x,
-        &y,
-        DEFAULT_WINDOW_TRAVEL_M,
-        DEFAULT_STEADY_TRAVEL_M,
-        DEFAULT_STEADY_TOLERANCE,
-    )
-    .unwrap();
+    let s = steady_state(&x, &y, DEFAULT_WINDOW_TRAVEL_M, DEFAULT_STEADY_TRAVEL_M, DEFAULT_STEADY_TOLERANCE).unwrap();
     assert!(s.converged, "{s:?}");
     assert!((s.mean - 1500.0).abs() < 1.0, "{s:?}");
     assert!((s.start_travel - 0.024).abs() < 1e-12 && (s.end_travel - 0.030).abs() < 1e-12);
     assert!((200..=202).contains(&s.samples), "{s:?}");
     // A strongly drifting series does not converge within 5%.
     let (x2, y2) = sampled(|x| 100.0 + 40.0 * x, 30.0, 3.0);
-    let s2 = steady_state(
-        &x2,
-        &y2,
-        DEFAULT_WINDOW_TRAVEL_M,
-        DEFAULT_STEADY_TRAVEL_M,
-        0.05,
-    )
-    .unwrap();
+    let s2 = steady_state(&x2, &y2, DEFAULT_WINDOW_TRAVEL_M, DEFAULT_STEADY_TRAVEL_M, 0.05).unwrap();
     assert!(!s2.converged && s2.relative_drift > 0.1, "{s2:?}");
     // Less travel than the span is an error.
     let (x3, y3) = sampled(f, 4.0, 3.0);
-    assert!(matches!(
-        steady_state(
-            &x3,
-            &y3,
-            DEFAULT_WINDOW_TRAVEL_M,
-            DEFAULT_STEADY_TRAVEL_M,
-            0.05
-        ),
-        Err(SeriesError::TooShort { .. })
-    ));
+    assert!(matches!(steady_state(&x3, &y3, DEFAULT_WINDOW_TRAVEL_M, DEFAULT_STEADY_TRAVEL_M, 0.05), Err(SeriesError::TooShort { .. })));
 }
 
 #[test]
 fn peak_followed_by_a_drop() {
     // Rise to 1200 Pa at 5 mm, then soften to 1000 Pa; small triangle noise.
     let f = |x: f64| {
-        let base = if x < 5.0 {
-            1200.0 * x / 5.0
-        } else {
-            1000.0 + 200.0 * (-(x - 5.0) / 1.5).exp()
-        };
+        let base = if x < 5.0 { 1200.0 * x / 5.0 } else { 1000.0 + 200.0 * (-(x - 5.0) / 1.5).exp() };
         base + triangle(x, 5.0)
     };
     let (x, y) = sampled(f, 20.0, 3.0);
@@ -567,11 +388,7 @@ fn peak_followed_by_a_drop() {
     let smooth = window_mean(&x, &y, DEFAULT_WINDOW_TRAVEL_M);
     assert_eq!(smooth[p.index], p.tau_pa);
     // The peak is the running maximum before the first 2% drop.
-    let after = smooth[p.index..]
-        .iter()
-        .position(|s| *s <= p.tau_pa * 0.98)
-        .unwrap()
-        + p.index;
+    let after = smooth[p.index..].iter().position(|s| *s <= p.tau_pa * 0.98).unwrap() + p.index;
     assert!(smooth[..after].iter().all(|s| *s <= p.tau_pa));
 }
 
@@ -589,10 +406,7 @@ fn first_drop_decides_even_if_the_stress_rises_again_later() {
     };
     let (x, y) = sampled(f, 20.0, 3.0);
     let p = failure_peak(&x, &y, 1e-3, 0.02).unwrap();
-    assert!(
-        p.dropped && p.tau_pa < 1000.0 && p.tau_pa > 950.0 && p.travel_m < 0.0065,
-        "{p:?}"
-    );
+    assert!(p.dropped && p.tau_pa < 1000.0 && p.tau_pa > 950.0 && p.travel_m < 0.0065, "{p:?}");
 }
 
 #[test]
@@ -639,24 +453,15 @@ fn results_do_not_depend_on_the_wall_speed() {
     let m1 = window_mean(&x1, &y1, w);
     let m2 = window_mean(&x2, &y2, w);
     for (k, v) in m2.iter().enumerate() {
-        assert!(
-            (m1[2 * k] - v).abs() < 1e-9,
-            "sample {k}: {} vs {v}",
-            m1[2 * k]
-        );
+        assert!((m1[2 * k] - v).abs() < 1e-9, "sample {k}: {} vs {v}", m1[2 * k]);
     }
     let p1 = failure_peak(&x1, &y1, w, 0.02).unwrap();
     let p2 = failure_peak(&x2, &y2, w, 0.02).unwrap();
     assert!(p1.dropped && p2.dropped);
     assert_rel("peak", p1.tau_pa, p2.tau_pa, 1e-4);
-    assert!(
-        (p1.travel_m - p2.travel_m).abs() <= 0.05e-3 + 1e-12,
-        "{p1:?} {p2:?}"
-    );
-    let psi1 =
-        dilatancy_angle_deg(&x1, &y1.iter().map(|v| v * 1e-8).collect::<Vec<_>>(), 1e-3).unwrap();
-    let psi2 =
-        dilatancy_angle_deg(&x2, &y2.iter().map(|v| v * 1e-8).collect::<Vec<_>>(), 1e-3).unwrap();
+    assert!((p1.travel_m - p2.travel_m).abs() <= 0.05e-3 + 1e-12, "{p1:?} {p2:?}");
+    let psi1 = dilatancy_angle_deg(&x1, &y1.iter().map(|v| v * 1e-8).collect::<Vec<_>>(), 1e-3).unwrap();
+    let psi2 = dilatancy_angle_deg(&x2, &y2.iter().map(|v| v * 1e-8).collect::<Vec<_>>(), 1e-3).unwrap();
     assert_rel("psi", psi1, psi2, 1e-9);
 }
 
@@ -676,29 +481,18 @@ fn dilatancy_angle_from_the_top_plate_rise() {
     };
     let (x, rise) = sampled(|x| rise_mm(x) * 1e-3, 10.0, 3.0);
     let psi = dilatancy_angle_deg(&x, &rise, 1e-3).unwrap();
-    assert!(
-        (psi - 0.1f64.atan().to_degrees()).abs() < 0.3,
-        "psi = {psi}"
-    );
+    assert!((psi - 0.1f64.atan().to_degrees()).abs() < 0.3, "psi = {psi}");
     let d = dilatancy(&x, &rise, 1e-3).unwrap();
     assert!(d.travel_m > 0.002 && d.travel_m < 0.006, "{d:?}");
     // An exactly linear rise gives its angle to rounding, whatever the window.
     let lin: Vec<f64> = x.iter().map(|t| 0.05 * t).collect();
     for w in [0.3e-3, 1e-3, 3e-3] {
-        assert_rel(
-            "linear psi",
-            dilatancy_angle_deg(&x, &lin, w).unwrap(),
-            0.05f64.atan().to_degrees(),
-            1e-9,
-        );
+        assert_rel("linear psi", dilatancy_angle_deg(&x, &lin, w).unwrap(), 0.05f64.atan().to_degrees(), 1e-9);
     }
     // A contracting bed has a negative psi_max.
     let down: Vec<f64> = x.iter().map(|t| -0.02 * t).collect();
     assert!(dilatancy_angle_deg(&x, &down, 1e-3).unwrap() < 0.0);
-    assert!(matches!(
-        dilatancy_angle_deg(&x[..3], &rise[..3], 1e-3),
-        Err(SeriesError::TooShort { .. })
-    ));
+    assert!(matches!(dilatancy_angle_deg(&x[..3], &rise[..3], 1e-3), Err(SeriesError::TooShort { .. })));
 }
 
 #[test]
@@ -712,20 +506,13 @@ fn locus_plot_is_written_atomically() {
     write_locus_svg(&path, pre, &pts, &e).unwrap();
     let svg = std::fs::read_to_string(&path).unwrap();
     assert!(svg.starts_with("<svg") && svg.trim_end().ends_with("</svg>"));
-    assert!(
-        svg.contains("kPa") && svg.contains("sigma_1 = ") && svg.contains("f_c = "),
-        "{svg}"
-    );
+    assert!(svg.contains("kPa") && svg.contains("sigma_1 = ") && svg.contains("f_c = "), "{svg}");
     assert!(svg.contains("unconfined") && svg.contains("consolidation"));
     // Two half circles and the locus (two segments).
     assert!(svg.matches("<polyline").count() >= 4);
     // Four data markers (3 shear points, 1 pre-shear) at least.
     assert!(svg.matches("<circle").count() >= 4);
-    let leftovers: Vec<_> = std::fs::read_dir(&dir)
-        .unwrap()
-        .filter_map(|e| e.ok())
-        .filter(|e| e.file_name().to_string_lossy().contains("tmp"))
-        .collect();
+    let leftovers: Vec<_> = std::fs::read_dir(&dir).unwrap().filter_map(|e| e.ok()).filter(|e| e.file_name().to_string_lossy().contains("tmp")).collect();
     assert!(leftovers.is_empty());
     // DEMCAL_KEEP_SVG=path keeps a copy to look at.
     if let Ok(keep) = std::env::var("DEMCAL_KEEP_SVG") {

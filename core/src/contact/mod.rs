@@ -30,9 +30,9 @@ mod model;
 
 pub use model::{ContactModel, ContactOutput, ContactSpec, PartSpec};
 
+use crate::error::Result;
 use crate::material::PairProperties;
 use crate::math::Vec3;
-use crate::error::Result;
 
 /// What a slot of per-contact history is, so the engine can transform it.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]

@@ -244,7 +244,13 @@ fn fill_capsules(
     use demcal_core::clump_insertion::{capsules_by_volume_equivalent_diameter, insert_random_clumps, ClumpInsertSpec};
     let p = &cfg.particles;
     let mut shapes = capsules_by_volume_equivalent_diameter(p.spheres_per_capsule, p.aspect_ratio, spec.sizes.clone())?;
-    let clump_spec = ClumpInsertSpec { region: spec.region.clone(), material: spec.material, rotation_locked: spec.rotation_locked, random_orientation: true, velocity: Vec3::zeros() };
+    let clump_spec = ClumpInsertSpec {
+        region: spec.region.clone(),
+        material: spec.material,
+        rotation_locked: spec.rotation_locked,
+        random_orientation: true,
+        velocity: Vec3::zeros(),
+    };
     let mean_volume = std::f64::consts::PI / 6.0 * spec.sizes.mean().powi(3);
     for _ in 0..8 {
         let count = ((spec.region.volume() * 0.25 / mean_volume).ceil() as usize).max(1);

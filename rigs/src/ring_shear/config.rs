@@ -281,7 +281,8 @@ pub struct Resolved {
 impl RingShearConfig {
     pub fn from_table(table: &toml::Table) -> Result<Self> {
         let text = toml::to_string(table).map_err(|e| CoreError::config(e.to_string()))?;
-        let cfg: RingShearConfig = toml::from_str(&text).map_err(|e| CoreError::Rig { rig: "ring_shear".into(), message: e.to_string().trim_end().to_string() })?;
+        let cfg: RingShearConfig =
+            toml::from_str(&text).map_err(|e| CoreError::Rig { rig: "ring_shear".into(), message: e.to_string().trim_end().to_string() })?;
         cfg.validate()?;
         Ok(cfg)
     }

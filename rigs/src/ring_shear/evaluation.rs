@@ -173,17 +173,11 @@ pub struct LocusEvaluation {
 impl LocusEvaluation {
     /// The Mohr circle of the major consolidation stress.
     pub fn consolidation_circle(&self) -> MohrCircle {
-        MohrCircle {
-            centre_pa: 0.5 * (self.sigma_1_pa + self.sigma_2_pa),
-            radius_pa: 0.5 * (self.sigma_1_pa - self.sigma_2_pa),
-        }
+        MohrCircle { centre_pa: 0.5 * (self.sigma_1_pa + self.sigma_2_pa), radius_pa: 0.5 * (self.sigma_1_pa - self.sigma_2_pa) }
     }
     /// The Mohr circle of the unconfined yield strength (through the origin).
     pub fn unconfined_circle(&self) -> MohrCircle {
-        MohrCircle {
-            centre_pa: 0.5 * self.f_c_pa,
-            radius_pa: 0.5 * self.f_c_pa,
-        }
+        MohrCircle { centre_pa: 0.5 * self.f_c_pa, radius_pa: 0.5 * self.f_c_pa }
     }
 }
 
@@ -213,11 +207,7 @@ pub enum LocusError {
     /// A stress or density that must be positive is not.
     NonPositive { what: String, value: f64 },
     /// A shear point at a normal stress not below the pre-shear normal stress.
-    ShearNotBelowPreShear {
-        index: usize,
-        sigma_pa: f64,
-        sigma_pre_pa: f64,
-    },
+    ShearNotBelowPreShear { index: usize, sigma_pa: f64, sigma_pre_pa: f64 },
     /// Every point of the fit at the same normal stress: no line.
     DegenerateNormalStresses { sigma_pa: f64 },
     /// The fitted locus slopes downwards.
@@ -269,14 +259,7 @@ impl fmt::Display for LocusError {
                  {cohesion_pa:.4} Pa): check that the sigma and tau columns are not swapped and that \
                  the shear values are failure peaks, or add shear points"
             ),
-            LocusError::PreShearAboveLocus {
-                sigma_pre_pa,
-                tau_pre_pa,
-                tau_locus_pa,
-                phi_lin_deg,
-                cohesion_pa,
-                fit,
-            } => {
+            LocusError::PreShearAboveLocus { sigma_pre_pa, tau_pre_pa, tau_locus_pa, phi_lin_deg, cohesion_pa, fit } => {
                 write!(
                     f,
                     "the pre-shear point (sigma = {sigma_pre_pa} Pa, tau = {tau_pre_pa} Pa) lies \
@@ -323,10 +306,7 @@ fn check_finite(what: impl Fn() -> String, value: f64) -> Result<(), LocusError>
     if value.is_finite() {
         Ok(())
     } else {
-        Err(LocusError::NonFinite {
-            what: what(),
-            value,
-        })
+        Err(LocusError::NonFinite { what: what(), value })
     }
 }
 
@@ -335,10 +315,7 @@ fn check_positive(what: impl Fn() -> String, value: f64) -> Result<(), LocusErro
     if value > 0.0 {
         Ok(())
     } else {
-        Err(LocusError::NonPositive {
-            what: what(),
-            value,
-        })
+        Err(LocusError::NonPositive { what: what(), value })
     }
 }
 
@@ -374,13 +351,7 @@ pub fn fit_line(points: &[StressPoint]) -> Result<LineFit, LocusError> {
         })
         .sum();
     let r_squared = if syy > 0.0 { 1.0 - ss_res / syy } else { 1.0 };
-    Ok(LineFit {
-        slope,
-        intercept_pa: intercept,
-        phi_deg: slope.atan().to_degrees(),
-        r_squared,
-        n: points.len(),
-    })
+    Ok(LineFit { slope, intercept_pa: intercept, phi_deg: slope.atan().to_degrees(), r_squared, n: points.len() })
 }
 
 /// Unconfined yield strength `f_c = 2 tau_c (1 + sin phi) / cos phi` of a linear locus.
@@ -391,11 +362,7 @@ pub fn unconfined_yield_strength_pa(phi_lin_deg: f64, cohesion_pa: f64) -> f64 {
 
 /// The Mohr circle through `pre_shear` tangent to the locus `tau = cohesion + slope sigma`
 /// (the smaller of the two), and whether a rounding-level negative discriminant was clamped.
-fn consolidation_circle_slope(
-    pre: StressPoint,
-    slope: f64,
-    cohesion_pa: f64,
-) -> Result<(MohrCircle, bool), LocusError> {
+fn consolidation_circle_slope(pre: StressPoint, slope: f64, cohesion_pa: f64) -> Result<(MohrCircle, bool), LocusError> {
     let cos = 1.0 / (1.0 + slope * slope).sqrt();
     let sin = slope * cos;
     let cos2 = cos * cos;
@@ -423,23 +390,13 @@ fn consolidation_circle_slope(
     let b = sp + c * sin * cos;
     let centre = (b - disc.max(0.0).sqrt()) / cos2;
     let radius = centre * sin + c * cos;
-    Ok((
-        MohrCircle {
-            centre_pa: centre,
-            radius_pa: radius,
-        },
-        clamped,
-    ))
+    Ok((MohrCircle { centre_pa: centre, radius_pa: radius }, clamped))
 }
 
 /// The Mohr circle of the major consolidation stress: through `pre_shear`, tangent to the locus
 /// `tau = cohesion_pa + sigma tan(phi_lin_deg)`, the smaller of the two such circles.
 /// Returns the circle and whether a rounding-level negative discriminant was clamped.
-pub fn consolidation_circle(
-    pre_shear: StressPoint,
-    phi_lin_deg: f64,
-    cohesion_pa: f64,
-) -> Result<(MohrCircle, bool), LocusError> {
+pub fn consolidation_circle(pre_shear: StressPoint, phi_lin_deg: f64, cohesion_pa: f64) -> Result<(MohrCircle, bool), LocusError> {
     check_positive(|| "the pre-shear sigma".into(), pre_shear.sigma_pa)?;
     check_positive(|| "the pre-shear tau".into(), pre_shear.tau_pa)?;
     check_finite(|| "phi_lin".into(), phi_lin_deg)?;
@@ -454,27 +411,17 @@ pub fn consolidation_circle(
 ///
 /// Errors: fewer than 2 shear points, a non-finite value, a non-positive stress, a shear point at
 /// or above the pre-shear normal stress, all fit points at one normal stress, a negative slope.
-pub fn fit_locus(
-    pre_shear: StressPoint,
-    shear_points: &[StressPoint],
-    fit: LocusFit,
-) -> Result<LineFit, LocusError> {
+pub fn fit_locus(pre_shear: StressPoint, shear_points: &[StressPoint], fit: LocusFit) -> Result<LineFit, LocusError> {
     check_positive(|| "the pre-shear sigma".into(), pre_shear.sigma_pa)?;
     check_positive(|| "the pre-shear tau".into(), pre_shear.tau_pa)?;
     if shear_points.len() < 2 {
-        return Err(LocusError::TooFewShearPoints {
-            n: shear_points.len(),
-        });
+        return Err(LocusError::TooFewShearPoints { n: shear_points.len() });
     }
     for (i, p) in shear_points.iter().enumerate() {
         check_positive(|| format!("sigma of shear point {}", i + 1), p.sigma_pa)?;
         check_positive(|| format!("tau of shear point {}", i + 1), p.tau_pa)?;
         if p.sigma_pa >= pre_shear.sigma_pa {
-            return Err(LocusError::ShearNotBelowPreShear {
-                index: i,
-                sigma_pa: p.sigma_pa,
-                sigma_pre_pa: pre_shear.sigma_pa,
-            });
+            return Err(LocusError::ShearNotBelowPreShear { index: i, sigma_pa: p.sigma_pa, sigma_pre_pa: pre_shear.sigma_pa });
         }
     }
     let line = match fit {
@@ -486,10 +433,7 @@ pub fn fit_locus(
         }
     };
     if line.slope < 0.0 {
-        return Err(LocusError::NegativeSlope {
-            phi_lin_deg: line.phi_deg,
-            cohesion_pa: line.intercept_pa,
-        });
+        return Err(LocusError::NegativeSlope { phi_lin_deg: line.phi_deg, cohesion_pa: line.intercept_pa });
     }
     Ok(line)
 }
@@ -511,31 +455,15 @@ pub fn evaluate_locus(
         check_positive(|| "the bulk density".into(), rho)?;
     }
     let c = line.intercept_pa;
-    let (circle, clamped) =
-        consolidation_circle_slope(pre_shear, line.slope, c).map_err(|e| match e {
-            LocusError::PreShearAboveLocus {
-                sigma_pre_pa,
-                tau_pre_pa,
-                tau_locus_pa,
-                phi_lin_deg,
-                cohesion_pa,
-                ..
-            } => LocusError::PreShearAboveLocus {
-                sigma_pre_pa,
-                tau_pre_pa,
-                tau_locus_pa,
-                phi_lin_deg,
-                cohesion_pa,
-                fit,
-            },
-            other => other,
-        })?;
+    let (circle, clamped) = consolidation_circle_slope(pre_shear, line.slope, c).map_err(|e| match e {
+        LocusError::PreShearAboveLocus { sigma_pre_pa, tau_pre_pa, tau_locus_pa, phi_lin_deg, cohesion_pa, .. } => {
+            LocusError::PreShearAboveLocus { sigma_pre_pa, tau_pre_pa, tau_locus_pa, phi_lin_deg, cohesion_pa, fit }
+        }
+        other => other,
+    })?;
     let (s1, s2) = (circle.sigma_1_pa(), circle.sigma_2_pa());
     if s2.is_nan() || s2 < 0.0 {
-        return Err(LocusError::MinorStressNotCompressive {
-            sigma_1_pa: s1,
-            sigma_2_pa: s2,
-        });
+        return Err(LocusError::MinorStressNotCompressive { sigma_1_pa: s1, sigma_2_pa: s2 });
     }
     let cos = 1.0 / (1.0 + line.slope * line.slope).sqrt();
     let sin = line.slope * cos;
@@ -585,38 +513,19 @@ pub enum SeriesError {
     /// No samples.
     Empty,
     /// A NaN or infinite sample.
-    NonFinite {
-        what: &'static str,
-        index: usize,
-        value: f64,
-    },
+    NonFinite { what: &'static str, index: usize, value: f64 },
     /// The travel goes backwards (it must be non-decreasing: the accumulated wall travel).
-    TravelDecreasing {
-        index: usize,
-        previous: f64,
-        value: f64,
-    },
+    TravelDecreasing { index: usize, previous: f64, value: f64 },
     /// A window, span, tolerance or fraction out of its range.
-    BadParameter {
-        name: &'static str,
-        value: f64,
-        expected: &'static str,
-    },
+    BadParameter { name: &'static str, value: f64, expected: &'static str },
     /// The series covers less travel than the evaluation needs.
-    TooShort {
-        what: &'static str,
-        travel: f64,
-        needed: f64,
-    },
+    TooShort { what: &'static str, travel: f64, needed: f64 },
 }
 
 impl fmt::Display for SeriesError {
     fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
         match self {
-            SeriesError::LengthMismatch { travel, values } => write!(
-                f,
-                "{travel} travel samples but {values} values: pass one travel per sample"
-            ),
+            SeriesError::LengthMismatch { travel, values } => write!(f, "{travel} travel samples but {values} values: pass one travel per sample"),
             SeriesError::Empty => {
                 write!(f, "the series is empty: record samples before evaluating")
             }
@@ -625,27 +534,15 @@ impl fmt::Display for SeriesError {
                 "{what} sample {index} is {value}: the simulation produced a non-finite value \
                  (check for a blow-up) or the series is corrupt"
             ),
-            SeriesError::TravelDecreasing {
-                index,
-                previous,
-                value,
-            } => write!(
+            SeriesError::TravelDecreasing { index, previous, value } => write!(
                 f,
                 "travel decreases at sample {index} ({previous} -> {value}): pass the accumulated \
                  wall travel (non-decreasing), not the periodic position"
             ),
-            SeriesError::BadParameter {
-                name,
-                value,
-                expected,
-            } => {
+            SeriesError::BadParameter { name, value, expected } => {
                 write!(f, "{name} = {value}: expected {expected}")
             }
-            SeriesError::TooShort {
-                what,
-                travel,
-                needed,
-            } => write!(
+            SeriesError::TooShort { what, travel, needed } => write!(
                 f,
                 "the series covers {travel} of travel but {what} needs {needed}: shear for longer \
                  or shorten the window"
@@ -658,35 +555,20 @@ impl std::error::Error for SeriesError {}
 
 fn check_series(x: &[f64], y: &[f64], y_name: &'static str) -> Result<(), SeriesError> {
     if x.len() != y.len() {
-        return Err(SeriesError::LengthMismatch {
-            travel: x.len(),
-            values: y.len(),
-        });
+        return Err(SeriesError::LengthMismatch { travel: x.len(), values: y.len() });
     }
     if x.is_empty() {
         return Err(SeriesError::Empty);
     }
     for i in 0..x.len() {
         if !x[i].is_finite() {
-            return Err(SeriesError::NonFinite {
-                what: "travel",
-                index: i,
-                value: x[i],
-            });
+            return Err(SeriesError::NonFinite { what: "travel", index: i, value: x[i] });
         }
         if !y[i].is_finite() {
-            return Err(SeriesError::NonFinite {
-                what: y_name,
-                index: i,
-                value: y[i],
-            });
+            return Err(SeriesError::NonFinite { what: y_name, index: i, value: y[i] });
         }
         if i > 0 && x[i] < x[i - 1] {
-            return Err(SeriesError::TravelDecreasing {
-                index: i,
-                previous: x[i - 1],
-                value: x[i],
-            });
+            return Err(SeriesError::TravelDecreasing { index: i, previous: x[i - 1], value: x[i] });
         }
     }
     Ok(())
@@ -696,11 +578,7 @@ fn check_positive_param(name: &'static str, value: f64) -> Result<(), SeriesErro
     if value.is_finite() && value > 0.0 {
         Ok(())
     } else {
-        Err(SeriesError::BadParameter {
-            name,
-            value,
-            expected: "a positive finite travel",
-        })
+        Err(SeriesError::BadParameter { name, value, expected: "a positive finite travel" })
     }
 }
 
@@ -727,11 +605,7 @@ fn integral_to(x: &[f64], y: &[f64], cum: &[f64], j: usize, a: f64) -> f64 {
 }
 
 /// [`window_mean`] with the input checks as an error instead of a panic.
-pub fn try_window_mean(
-    x_travel: &[f64],
-    y: &[f64],
-    window_travel: f64,
-) -> Result<Vec<f64>, SeriesError> {
+pub fn try_window_mean(x_travel: &[f64], y: &[f64], window_travel: f64) -> Result<Vec<f64>, SeriesError> {
     check_series(x_travel, y, "value")?;
     check_positive_param("window_travel", window_travel)?;
     let (x, n) = (x_travel, x_travel.len());
@@ -800,22 +674,12 @@ pub struct SteadyState {
 /// `tolerance` (relative, e.g. 0.05) of that mean. Errors if the series covers less than
 /// `last_travel` (the smoothing windows at the span's start are full when it covers at least
 /// `last_travel + window_travel`).
-pub fn steady_state(
-    x_travel: &[f64],
-    y: &[f64],
-    window_travel: f64,
-    last_travel: f64,
-    tolerance: f64,
-) -> Result<SteadyState, SeriesError> {
+pub fn steady_state(x_travel: &[f64], y: &[f64], window_travel: f64, last_travel: f64, tolerance: f64) -> Result<SteadyState, SeriesError> {
     check_series(x_travel, y, "value")?;
     check_positive_param("window_travel", window_travel)?;
     check_positive_param("last_travel", last_travel)?;
     if !(tolerance.is_finite() && tolerance > 0.0) {
-        return Err(SeriesError::BadParameter {
-            name: "tolerance",
-            value: tolerance,
-            expected: "a positive relative tolerance (e.g. 0.05)",
-        });
+        return Err(SeriesError::BadParameter { name: "tolerance", value: tolerance, expected: "a positive relative tolerance (e.g. 0.05)" });
     }
     let x = x_travel;
     let n = x.len();
@@ -823,11 +687,7 @@ pub fn steady_state(
     let covered = xe - x0;
     // Tolerate rounding in accumulated travel.
     if covered < last_travel * (1.0 - 1e-9) {
-        return Err(SeriesError::TooShort {
-            what: "the steady-state span",
-            travel: covered,
-            needed: last_travel,
-        });
+        return Err(SeriesError::TooShort { what: "the steady-state span", travel: covered, needed: last_travel });
     }
     let a = (xe - last_travel).max(x0);
     let smooth = try_window_mean(x, y, window_travel)?;
@@ -838,11 +698,7 @@ pub fn steady_state(
         p => p - 1,
     };
     let len = xe - a;
-    let mean = if len > 0.0 {
-        (cum[n - 1] - integral_to(x, y, &cum, j, a)) / len
-    } else {
-        y[n - 1]
-    };
+    let mean = if len > 0.0 { (cum[n - 1] - integral_to(x, y, &cum, j, a)) / len } else { y[n - 1] };
     let first = x.partition_point(|&v| v < a);
     let span = &smooth[first..];
     let scale = mean.abs();
@@ -862,11 +718,7 @@ pub fn steady_state(
         mean,
         converged: max_relative_deviation <= tolerance,
         max_relative_deviation,
-        relative_drift: if scale > 0.0 {
-            drift / scale
-        } else {
-            rel(drift.abs())
-        },
+        relative_drift: if scale > 0.0 { drift / scale } else { rel(drift.abs()) },
         start_travel: a,
         end_travel: xe,
         samples: span.len(),
@@ -895,30 +747,17 @@ pub struct Peak {
 /// running maximum is the failure peak (`dropped = true`), as Schulze's tester stops at the drop.
 /// If no such drop occurs, the maximum of the considered samples is returned with
 /// `dropped = false`. Errors if the series covers less than one window.
-pub fn failure_peak(
-    x_travel: &[f64],
-    y: &[f64],
-    window_travel: f64,
-    drop_fraction: f64,
-) -> Result<Peak, SeriesError> {
+pub fn failure_peak(x_travel: &[f64], y: &[f64], window_travel: f64, drop_fraction: f64) -> Result<Peak, SeriesError> {
     check_series(x_travel, y, "value")?;
     check_positive_param("window_travel", window_travel)?;
     if !(drop_fraction > 0.0 && drop_fraction < 1.0) {
-        return Err(SeriesError::BadParameter {
-            name: "drop_fraction",
-            value: drop_fraction,
-            expected: "a fraction in (0, 1), e.g. 0.02",
-        });
+        return Err(SeriesError::BadParameter { name: "drop_fraction", value: drop_fraction, expected: "a fraction in (0, 1), e.g. 0.02" });
     }
     let x = x_travel;
     let x0 = x[0];
     let full = window_travel * (1.0 - 1e-9);
     let Some(first) = x.iter().position(|&v| v - x0 >= full) else {
-        return Err(SeriesError::TooShort {
-            what: "one full smoothing window",
-            travel: x[x.len() - 1] - x0,
-            needed: window_travel,
-        });
+        return Err(SeriesError::TooShort { what: "one full smoothing window", travel: x[x.len() - 1] - x0, needed: window_travel });
     };
     let smooth = try_window_mean(x, y, window_travel)?;
     let mut best = first;
@@ -926,20 +765,10 @@ pub fn failure_peak(
         if smooth[i] > smooth[best] {
             best = i;
         } else if smooth[best] - smooth[i] >= drop_fraction * smooth[best].abs() {
-            return Ok(Peak {
-                tau_pa: smooth[best],
-                travel_m: x[best],
-                index: best,
-                dropped: true,
-            });
+            return Ok(Peak { tau_pa: smooth[best], travel_m: x[best], index: best, dropped: true });
         }
     }
-    Ok(Peak {
-        tau_pa: smooth[best],
-        travel_m: x[best],
-        index: best,
-        dropped: false,
-    })
+    Ok(Peak { tau_pa: smooth[best], travel_m: x[best], index: best, dropped: false })
 }
 
 /// The maximum dilatancy of a shear series (see [`dilatancy_angle_deg`]).
@@ -954,11 +783,7 @@ pub struct Dilatancy {
 }
 
 /// [`dilatancy_angle_deg`] with the slope and the travel where it occurs.
-pub fn dilatancy(
-    travel: &[f64],
-    rise: &[f64],
-    window_travel: f64,
-) -> Result<Dilatancy, SeriesError> {
+pub fn dilatancy(travel: &[f64], rise: &[f64], window_travel: f64) -> Result<Dilatancy, SeriesError> {
     check_series(travel, rise, "rise")?;
     check_positive_param("window_travel", window_travel)?;
     let (x, y, n) = (travel, rise, travel.len());
@@ -983,18 +808,10 @@ pub fn dilatancy(
         // The difference of the two half-window means, over the distance of their centres.
         let slope = (cum[i] - 2.0 * integral(m) + integral(a)) / (h * h);
         if !matches!(best, Some(d) if d.max_slope >= slope) {
-            best = Some(Dilatancy {
-                psi_max_deg: slope.atan().to_degrees(),
-                max_slope: slope,
-                travel_m: m,
-            });
+            best = Some(Dilatancy { psi_max_deg: slope.atan().to_degrees(), max_slope: slope, travel_m: m });
         }
     }
-    best.ok_or(SeriesError::TooShort {
-        what: "one full slope window",
-        travel: x[n - 1] - x0,
-        needed: window_travel,
-    })
+    best.ok_or(SeriesError::TooShort { what: "one full slope window", travel: x[n - 1] - x0, needed: window_travel })
 }
 
 /// The maximum dilatancy angle psi_max (Bolton 1986; thesis Eq. 6.4) in degrees, from the top
@@ -1004,11 +821,7 @@ pub fn dilatancy(
 /// only windows inside the series): the derivative of the rise smoothed with a triangular kernel
 /// of width `w`, exact for a linear rise and independent of the sample density. `psi_max =
 /// atan(max slope)`.
-pub fn dilatancy_angle_deg(
-    travel: &[f64],
-    rise: &[f64],
-    window_travel: f64,
-) -> Result<f64, SeriesError> {
+pub fn dilatancy_angle_deg(travel: &[f64], rise: &[f64], window_travel: f64) -> Result<f64, SeriesError> {
     dilatancy(travel, rise, window_travel).map(|d| d.psi_max_deg)
 }
 
@@ -1021,10 +834,7 @@ fn half_circle_kpa(circle: MohrCircle) -> (Vec<f64>, Vec<f64>) {
     (0..=k)
         .map(|i| {
             let t = std::f64::consts::PI * i as f64 / k as f64;
-            (
-                (circle.centre_pa + circle.radius_pa * t.cos()) / 1000.0,
-                circle.radius_pa * t.sin() / 1000.0,
-            )
+            ((circle.centre_pa + circle.radius_pa * t.cos()) / 1000.0, circle.radius_pa * t.sin() / 1000.0)
         })
         .unzip()
 }
@@ -1033,105 +843,53 @@ fn half_circle_kpa(circle: MohrCircle) -> (Vec<f64>, Vec<f64>) {
 /// the linearized locus (solid up to the consolidation circle's tangent point, dashed beyond), the
 /// unconfined yield strength circle (through 0) and the major consolidation circle (through the
 /// pre-shear point).
-pub fn locus_svg(
-    pre_shear: StressPoint,
-    shear_points: &[StressPoint],
-    eval: &LocusEvaluation,
-) -> String {
+pub fn locus_svg(pre_shear: StressPoint, shear_points: &[StressPoint], eval: &LocusEvaluation) -> String {
     use demcal_core::plot::{Plot, Style};
-    let title = format!(
-        "Yield locus: phi_lin = {:.1} deg, c = {:.3} kPa, ff_c = {:.2} ({})",
-        eval.phi_lin_deg,
-        eval.cohesion_pa / 1000.0,
-        eval.ff_c,
-        eval.flow_class
-    );
-    let mut p = Plot::new(
-        &title,
-        "normal stress sigma (kPa)",
-        "shear stress tau (kPa)",
-    );
+    let title =
+        format!("Yield locus: phi_lin = {:.1} deg, c = {:.3} kPa, ff_c = {:.2} ({})", eval.phi_lin_deg, eval.cohesion_pa / 1000.0, eval.ff_c, eval.flow_class);
+    let mut p = Plot::new(&title, "normal stress sigma (kPa)", "shear stress tau (kPa)");
     let slope = eval.phi_lin_deg.to_radians().tan();
     let big = eval.consolidation_circle();
     let small = eval.unconfined_circle();
     let sin = eval.phi_lin_deg.to_radians().sin();
     let sigma_tangent = big.centre_pa - big.radius_pa * sin;
-    let x_hi_pa = [eval.sigma_1_pa, pre_shear.sigma_pa]
-        .into_iter()
-        .chain(shear_points.iter().map(|q| q.sigma_pa))
-        .fold(0.0, f64::max)
-        * 1.08;
+    let x_hi_pa = [eval.sigma_1_pa, pre_shear.sigma_pa].into_iter().chain(shear_points.iter().map(|q| q.sigma_pa)).fold(0.0, f64::max) * 1.08;
     let x_hi = x_hi_pa / 1000.0;
     let tau_at = |s_pa: f64| (eval.cohesion_pa + slope * s_pa) / 1000.0;
     let solid_end = sigma_tangent.max(shear_points.iter().map(|q| q.sigma_pa).fold(0.0, f64::max));
     // Equal scales on both axes (circles look round): the plot area is 550 x 352 px by default.
-    let y_data = [
-        tau_at(solid_end),
-        pre_shear.tau_pa / 1000.0,
-        big.radius_pa / 1000.0,
-    ]
-    .into_iter()
-    .chain(shear_points.iter().map(|q| q.tau_pa / 1000.0))
-    .fold(0.0, f64::max)
+    let y_data = [tau_at(solid_end), pre_shear.tau_pa / 1000.0, big.radius_pa / 1000.0]
+        .into_iter()
+        .chain(shear_points.iter().map(|q| q.tau_pa / 1000.0))
+        .fold(0.0, f64::max)
         * 1.08;
     let y_hi = (x_hi * 352.0 / 550.0).max(y_data);
     p.equal_aspect = true;
     p.x_range(0.0, x_hi).y_range(0.0, y_hi);
-    p.line(
-        &[0.0, solid_end / 1000.0],
-        &[tau_at(0.0), tau_at(solid_end)],
-        Style::color(0),
-        Some("linearized yield locus"),
-    );
-    p.line(
-        &[solid_end / 1000.0, x_hi],
-        &[tau_at(solid_end), tau_at(x_hi_pa)],
-        Style::color(0).dashed(),
-        None,
-    );
+    p.line(&[0.0, solid_end / 1000.0], &[tau_at(0.0), tau_at(solid_end)], Style::color(0), Some("linearized yield locus"));
+    p.line(&[solid_end / 1000.0, x_hi], &[tau_at(solid_end), tau_at(x_hi_pa)], Style::color(0).dashed(), None);
     if eval.f_c_pa > 0.0 {
         let (x, y) = half_circle_kpa(small);
         p.line(&x, &y, Style::color(2), Some("unconfined (f_c)"));
         // Labels inside the circles, above the sigma axis (text is left-anchored and clipped).
-        p.text(
-            (small.centre_pa - 0.35 * small.radius_pa) / 1000.0,
-            0.03 * y_hi,
-            &format!("f_c = {:.3}", eval.f_c_pa / 1000.0),
-        );
+        p.text((small.centre_pa - 0.35 * small.radius_pa) / 1000.0, 0.03 * y_hi, &format!("f_c = {:.3}", eval.f_c_pa / 1000.0));
     }
     let (x, y) = half_circle_kpa(big);
     p.line(&x, &y, Style::color(1), Some("consolidation (sigma_1)"));
-    p.text(
-        (big.centre_pa + 0.1 * big.radius_pa) / 1000.0,
-        0.03 * y_hi,
-        &format!("sigma_1 = {:.3}", eval.sigma_1_pa / 1000.0),
-    );
+    p.text((big.centre_pa + 0.1 * big.radius_pa) / 1000.0, 0.03 * y_hi, &format!("sigma_1 = {:.3}", eval.sigma_1_pa / 1000.0));
     let sx: Vec<f64> = shear_points.iter().map(|q| q.sigma_pa / 1000.0).collect();
     let sy: Vec<f64> = shear_points.iter().map(|q| q.tau_pa / 1000.0).collect();
     p.scatter(&sx, &sy, Style::color(7), Some("shear points"));
     let mut pre_style = Style::color(1);
     pre_style.radius = 4.5;
-    p.scatter(
-        &[pre_shear.sigma_pa / 1000.0],
-        &[pre_shear.tau_pa / 1000.0],
-        pre_style,
-        Some("pre-shear point"),
-    );
+    p.scatter(&[pre_shear.sigma_pa / 1000.0], &[pre_shear.tau_pa / 1000.0], pre_style, Some("pre-shear point"));
     p.to_svg()
 }
 
 /// Writes [`locus_svg`] to `path` atomically (a temporary file in the same folder, then a rename).
-pub fn write_locus_svg(
-    path: &Path,
-    pre_shear: StressPoint,
-    shear_points: &[StressPoint],
-    eval: &LocusEvaluation,
-) -> std::io::Result<()> {
+pub fn write_locus_svg(path: &Path, pre_shear: StressPoint, shear_points: &[StressPoint], eval: &LocusEvaluation) -> std::io::Result<()> {
     let svg = locus_svg(pre_shear, shear_points, eval);
-    let name = path
-        .file_name()
-        .map(|n| n.to_string_lossy().into_owned())
-        .unwrap_or_else(|| "locus.svg".into());
+    let name = path.file_name().map(|n| n.to_string_lossy().into_owned()).unwrap_or_else(|| "locus.svg".into());
     let tmp = path.with_file_name(format!(".{name}.tmp-{}", std::process::id()));
     std::fs::write(&tmp, svg)?;
     std::fs::rename(&tmp, path).inspect_err(|_| {

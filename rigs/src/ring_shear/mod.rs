@@ -133,7 +133,8 @@ impl Rig for RingShearRig {
             out.push("particle_count", "-", cell.sim.particles().len() as f64);
             out.push("preshear_converged", "-", if steady.converged { 1.0 } else { 0.0 });
             out.series = series;
-            out.details = serde_json::json!({ "profile": cfg.profile, "dimensions_m": dims, "stress_measured_on": "top plate", "effective_modulus_pa": e_star });
+            out.details =
+                serde_json::json!({ "profile": cfg.profile, "dimensions_m": dims, "stress_measured_on": "top plate", "effective_modulus_pa": e_star });
             ctx.report(1.0, "done");
             return Ok(out);
         }
