@@ -28,7 +28,7 @@ fn unknown_law_name_lists_the_registered_ones_and_the_line() {
 #[test]
 fn negative_modulus_is_refused_naming_the_parameter() {
     let (ok, err) = run_config("modulus", &example().replace("youngs_modulus_pa = 1.82e7", "youngs_modulus_pa = -1.82e7"));
-    assert!(!ok && err.contains("material `glass`") && err.contains("youngs_modulus_pa"), "{err}");
+    assert!(!ok && err.contains("material `glass`") && err.contains("youngs_modulus_pa") && err.contains("line 15"), "{err}");
 }
 
 #[test]

@@ -63,7 +63,7 @@ pub struct SceneConfig {
     pub simulation: SimulationConfig,
     pub domain: DomainConfig,
     #[serde(rename = "material")]
-    pub materials: Vec<Material>,
+    pub materials: Vec<Spanned<Material>>,
     #[serde(default, rename = "interaction")]
     pub interactions: Vec<InteractionOverride>,
     pub contact: Spanned<toml::Table>,
@@ -334,7 +334,8 @@ pub fn build_scene(cfg: &SceneConfig, text: &str, registry: &Registry) -> Result
         threads: s.threads.max(1),
     });
     for m in &cfg.materials {
-        b = b.material(m.clone());
+        m.get_ref().validate().map_err(|e| at(m.span(), e))?;
+        b = b.material(m.get_ref().clone());
     }
     for o in &cfg.interactions {
         b = b.interaction(o.clone());
