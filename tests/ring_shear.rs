@@ -178,8 +178,11 @@ fn scaling_that_holds_every_pi_group_leaves_the_responses_unchanged() {
         eprintln!("{response}: base {a:?}, scaled {b:?}, control {c:?}; |diff| {diff:.3e}, standard error {:.3e}", se(&a, &b));
         assert!(diff <= t_crit * se(&a, &b), "{response}: the scaled arm differs by {diff:.3e}, beyond the seed scatter (t {t_crit} x {:.3e})", se(&a, &b));
     }
-    // The negative control doubles gamma / (E' d): its cohesion must differ.
+    // The negative control doubles gamma / (E' d): its cohesion must be larger (a directional
+    // hypothesis: one-sided Student t at 1% with 4 degrees of freedom).
+    let t_one_sided = 3.747;
     let (a, c) = (arm("base", "cohesion_star"), arm("control", "cohesion_star"));
     let diff = mean(&c) - mean(&a);
-    assert!(diff > t_crit * se(&a, &c), "negative control: c/E' differs by only {diff:.3e} (standard error {:.3e})", se(&a, &c));
+    eprintln!("negative control: c/E' larger by {diff:.3e}, {:.2} standard errors", diff / se(&a, &c));
+    assert!(diff > t_one_sided * se(&a, &c), "negative control: c/E' larger by only {diff:.3e} (standard error {:.3e})", se(&a, &c));
 }
