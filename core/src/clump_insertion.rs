@@ -12,7 +12,7 @@
 
 use crate::clump::{ClumpShape, ClumpSpec};
 use crate::error::{CoreError, Result};
-use crate::insertion::{Region, SeededRng, SizeDistribution};
+use crate::insertion::{sphere_is_free, Region, SeededRng, SizeDistribution};
 use crate::math::{Quat, Vec3};
 use crate::simulation::Simulation;
 use rand::Rng;
@@ -150,43 +150,4 @@ pub fn insert_random_clumps(
         break;
     }
     Ok(inserted)
-}
-
-/// Whether a sphere at `x` (radius `r`) overlaps no particle of the grid and no enabled wall.
-fn sphere_is_free(sim: &Simulation, grid: &HashMap<[i64; 3], Vec<usize>>, index: &impl Fn(&Vec3) -> [i64; 3], ncell: &[i64; 3], x: &Vec3, r: f64) -> bool {
-    let domain = sim.state.domain;
-    let k = index(x);
-    for dz in -1..=1i64 {
-        for dy in -1..=1i64 {
-            for dx in -1..=1i64 {
-                let mut c = [k[0] + dx, k[1] + dy, k[2] + dz];
-                for a in 0..3 {
-                    if domain.periodic[a] {
-                        c[a] = c[a].rem_euclid(ncell[a]);
-                    }
-                }
-                if let Some(list) = grid.get(&c) {
-                    for &j in list {
-                        let p = sim.particles();
-                        if domain.minimum_image(x - p.position[j]).norm() < r + p.radius[j] {
-                            return false;
-                        }
-                    }
-                }
-            }
-        }
-    }
-    for prim in &sim.state.primitives {
-        let body = &sim.state.bodies[prim.body];
-        if !body.enabled {
-            continue;
-        }
-        let origin = prim.origin + body.displacement;
-        if let Some(sp) = prim.shape.closest(&domain.minimum_image(x - origin)) {
-            if sp.distance < r {
-                return false;
-            }
-        }
-    }
-    true
 }

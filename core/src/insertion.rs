@@ -189,48 +189,10 @@ pub fn insert_random(sim: &mut Simulation, spec: &InsertSpec, count: usize, rng:
         let r = 0.5 * d;
         for _ in 0..attempts_per_particle {
             let x = domain.wrap(spec.region.sample(rng, r));
+            if !sphere_is_free(sim, &grid, &index, &ncell, &x, r) {
+                continue;
+            }
             let k = index(&x);
-            let mut free = true;
-            'search: for dz in -1..=1i64 {
-                for dy in -1..=1i64 {
-                    for dx in -1..=1i64 {
-                        let mut c = [k[0] + dx, k[1] + dy, k[2] + dz];
-                        for a in 0..3 {
-                            if domain.periodic[a] {
-                                c[a] = c[a].rem_euclid(ncell[a]);
-                            }
-                        }
-                        if let Some(list) = grid.get(&c) {
-                            for &j in list {
-                                let pj = sim.particles().position[j];
-                                let rj = sim.particles().radius[j];
-                                if domain.minimum_image(x - pj).norm() < r + rj {
-                                    free = false;
-                                    break 'search;
-                                }
-                            }
-                        }
-                    }
-                }
-            }
-            if !free {
-                continue;
-            }
-            for prim in &sim.state.primitives {
-                if !sim.state.bodies[prim.body].enabled {
-                    continue;
-                }
-                let origin = prim.origin + sim.state.bodies[prim.body].displacement;
-                if let Some(sp) = prim.shape.closest(&domain.minimum_image(x - origin)) {
-                    if sp.distance < r {
-                        free = false;
-                        break;
-                    }
-                }
-            }
-            if !free {
-                continue;
-            }
             let i = sim.particles_mut().push(SphereSpec {
                 position: x,
                 velocity: spec.velocity,
@@ -271,4 +233,50 @@ pub fn fill_to_height(
         }
     }
     Ok(sim.bed_height(2, 0.97) + spec.sizes.mean())
+}
+
+/// Whether a sphere at `x` (radius `r`) overlaps no particle of the grid and no enabled wall.
+pub(crate) fn sphere_is_free(
+    sim: &Simulation,
+    grid: &HashMap<[i64; 3], Vec<usize>>,
+    index: &impl Fn(&Vec3) -> [i64; 3],
+    ncell: &[i64; 3],
+    x: &Vec3,
+    r: f64,
+) -> bool {
+    let domain = sim.state.domain;
+    let k = index(x);
+    for dz in -1..=1i64 {
+        for dy in -1..=1i64 {
+            for dx in -1..=1i64 {
+                let mut c = [k[0] + dx, k[1] + dy, k[2] + dz];
+                for a in 0..3 {
+                    if domain.periodic[a] {
+                        c[a] = c[a].rem_euclid(ncell[a]);
+                    }
+                }
+                if let Some(list) = grid.get(&c) {
+                    for &j in list {
+                        let p = sim.particles();
+                        if domain.minimum_image(x - p.position[j]).norm() < r + p.radius[j] {
+                            return false;
+                        }
+                    }
+                }
+            }
+        }
+    }
+    for prim in &sim.state.primitives {
+        let body = &sim.state.bodies[prim.body];
+        if !body.enabled {
+            continue;
+        }
+        let origin = prim.origin + body.displacement;
+        if let Some(sp) = prim.shape.closest(&domain.minimum_image(x - origin)) {
+            if sp.distance < r {
+                return false;
+            }
+        }
+    }
+    true
 }

@@ -49,6 +49,28 @@ impl Material {
         Ok(())
     }
 
+    /// A material given by the pair modulus `e_star` two of its particles make (Eq. 4.3
+    /// inverted), as rigs take it from their Pi groups.
+    pub fn from_pair_modulus(
+        name: &str,
+        density_kg_m3: f64,
+        e_star: f64,
+        poisson_ratio: f64,
+        restitution: f64,
+        sliding_friction: f64,
+        rolling_friction: f64,
+    ) -> Self {
+        Material {
+            name: name.into(),
+            density_kg_m3,
+            youngs_modulus_pa: Self::youngs_modulus_for_pair_modulus(e_star, poisson_ratio),
+            poisson_ratio,
+            restitution,
+            sliding_friction,
+            rolling_friction,
+        }
+    }
+
     /// A material with the given Young's modulus such that two of them make the pair modulus
     /// `e_star` (Eq. 4.3 with equal materials: E' = E / (2 (1 - nu^2))).
     pub fn youngs_modulus_for_pair_modulus(e_star: f64, poisson_ratio: f64) -> f64 {

@@ -88,15 +88,7 @@ pub struct RunOptions<'a> {
 
 fn particle_material(cfg: &FlodexConfig) -> Material {
     let p = &cfg.particles;
-    Material {
-        name: "powder".into(),
-        density_kg_m3: p.density_kg_m3,
-        youngs_modulus_pa: Material::youngs_modulus_for_pair_modulus(p.effective_modulus_pa, p.poisson_ratio),
-        poisson_ratio: p.poisson_ratio,
-        restitution: p.restitution,
-        sliding_friction: p.sliding_friction,
-        rolling_friction: p.rolling_friction,
-    }
+    Material::from_pair_modulus("powder", p.density_kg_m3, p.effective_modulus_pa, p.poisson_ratio, p.restitution, p.sliding_friction, p.rolling_friction)
 }
 
 /// Builds the empty device: the cylinder (inner surface), the orifice plate at z = 0 and the
