@@ -8,7 +8,7 @@
 //! Note: inventory registers nothing from a crate that nothing links. The `demcal` facade crate
 //! references every plugin crate, and a test checks the expected names are present.
 
-use crate::contact::{ContactModel, ContactSpec, DampingModel, NormalModel, PartSpec, RollingModel, TangentialModel};
+use crate::contact::{ContactLaw, ContactModel, ContactSpec, DampingModel, FusedKernel, NormalModel, PartSpec, RollingModel, TangentialModel};
 use crate::error::{CoreError, Result};
 use crate::params::{ParamSpec, Params};
 use crate::rig::Rig;
@@ -145,6 +145,8 @@ pub struct Entry {
 #[derive(Clone, Default)]
 pub struct Registry {
     entries: BTreeMap<(PluginKind, String), Entry>,
+    /// Never pick a fused kernel (for tests and benchmarks of the composed path).
+    composed_only: bool,
 }
 
 /// The parts a contact table may name, in the fixed order.
@@ -238,6 +240,55 @@ impl Registry {
     /// Rebuilds a composed model from names and validated parameters (checkpoint restore).
     /// A part that is not registered (a law of a plugin library not loaded again before a
     /// checkpoint is restored, for instance) is an error naming it and the fix.
+    /// The law of a spec as the engine runs it: the fused kernel registered for exactly these
+    /// parts when there is one (same numbers, fewer virtual calls), else the parts composed
+    /// through their trait objects.
+    pub fn build_law(&self, spec: &ContactSpec) -> Result<Arc<dyn ContactLaw>> {
+        let composed = self.build_contact(spec)?; // validates every part and its parameters
+        if let Some(kernel) = self.fused_kernel(spec) {
+            return (kernel.build)(spec);
+        }
+        Ok(Arc::new(composed))
+    }
+
+    /// With `false`, [`Registry::build_law`] composes the parts through their trait objects
+    /// even where a fused kernel exists (to test and benchmark the two against each other).
+    pub fn set_fused_kernels(&mut self, enabled: bool) {
+        self.composed_only = !enabled;
+    }
+
+    /// Every fused kernel linked in.
+    pub fn fused_kernels() -> impl Iterator<Item = &'static FusedKernel> {
+        inventory::iter::<FusedKernel>.into_iter()
+    }
+
+    /// The fused kernel for the parts of `spec`, if one is registered and every part is the
+    /// built-in one of that name.
+    pub fn fused_kernel(&self, spec: &ContactSpec) -> Option<&'static FusedKernel> {
+        if self.composed_only {
+            return None;
+        }
+        let builtin = |kind: PluginKind, name: &str| self.get(kind, name).map(|e| e.info.origin == Origin::Builtin).unwrap_or(false);
+        if !(builtin(PluginKind::Normal, &spec.normal.name)
+            && builtin(PluginKind::Damping, &spec.damping.name)
+            && builtin(PluginKind::Tangential, &spec.tangential.name))
+        {
+            return None;
+        }
+        if let Some(r) = &spec.rolling {
+            if !builtin(PluginKind::Rolling, &r.name) {
+                return None;
+            }
+        }
+        inventory::iter::<FusedKernel>.into_iter().find(|k| {
+            k.normal == spec.normal.name
+                && k.damping == spec.damping.name
+                && k.tangential == spec.tangential.name
+                && k.rolling == spec.rolling.as_ref().map(|r| r.name.as_str())
+        })
+    }
+
+    /// The parts of a spec composed through their trait objects (validates every part).
     pub fn build_contact(&self, spec: &ContactSpec) -> Result<ContactModel> {
         let missing = |e: CoreError| {
             match e {

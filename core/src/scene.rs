@@ -110,6 +110,7 @@ impl SceneBuilder {
             reference_wall_displacements: Vec::new(),
             rebuilds: 0,
             pair_outputs: Vec::new(),
+            pair_active: Vec::new(),
             wall_outputs: Vec::new(),
             clumps: Default::default(),
         };

@@ -5,7 +5,7 @@
 //! particle in contact order through a compressed per-particle index, so the result does not
 //! depend on the thread count: runs with the same seed and config are bit-reproducible.
 
-use crate::contact::{ContactKinematics, ContactModel, ContactOutput, ContactSpec};
+use crate::contact::{ContactKinematics, ContactLaw, ContactOutput, ContactSpec};
 use crate::domain::Domain;
 use crate::error::{CoreError, Result};
 use crate::material::MaterialTable;
@@ -70,14 +70,44 @@ pub struct State {
     pub reference_positions: Vec<Vec3>,
     pub reference_wall_displacements: Vec<Vec3>,
     pub rebuilds: u64,
-    pub pair_outputs: Vec<Option<ContactOutput>>,
+    /// The output of every listed pair, zero where the pair is not in contact (so the
+    /// per-particle sums need no branch); `pair_active` says which are.
+    pub pair_outputs: Vec<ContactOutput>,
+    pub pair_active: Vec<bool>,
     pub wall_outputs: Vec<Option<ContactOutput>>,
     pub clumps: crate::clump::Clumps,
 }
 
+/// Wall-clock seconds spent in each phase of the step since the last reset: LAMMPS's timing
+/// breakdown (Pair, Neigh, Modify, ...), for the throughput benchmark and for users.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Serialize)]
+pub struct StepTimings {
+    /// Velocity-Verlet kicks and drift, wall motion, servos.
+    pub integrate_s: f64,
+    /// Rebuild checks and neighbor-list rebuilds (pairs and walls).
+    pub neighbor_s: f64,
+    /// Pair contact evaluation.
+    pub pair_s: f64,
+    /// Particle-wall contact evaluation and wall body totals.
+    pub wall_s: f64,
+    /// Per-particle force and torque sums.
+    pub sum_s: f64,
+    pub steps: u64,
+}
+
+impl StepTimings {
+    pub fn total_s(&self) -> f64 {
+        self.integrate_s + self.neighbor_s + self.pair_s + self.wall_s + self.sum_s
+    }
+}
+
 pub struct Simulation {
     pub state: State,
-    models: Vec<Arc<ContactModel>>,
+    /// Time per phase since [`Simulation::reset_timings`].
+    pub timings: StepTimings,
+    /// Scratch: the particles' kinematic state packed per particle for the pair loop.
+    bodies: Vec<PairBody>,
+    models: Vec<Arc<dyn ContactLaw>>,
     /// Per material pair: a gap beyond which no model acts (quick reject).
     gap_bound: Vec<f64>,
     pool: Arc<rayon::ThreadPool>,
@@ -87,7 +117,15 @@ pub struct Simulation {
 
 impl Clone for Simulation {
     fn clone(&self) -> Self {
-        Simulation { state: self.state.clone(), models: self.models.clone(), gap_bound: self.gap_bound.clone(), pool: self.pool.clone(), last_checkpoint: None }
+        Simulation {
+            state: self.state.clone(),
+            timings: StepTimings::default(),
+            bodies: Vec::new(),
+            models: self.models.clone(),
+            gap_bound: self.gap_bound.clone(),
+            pool: self.pool.clone(),
+            last_checkpoint: None,
+        }
     }
 }
 
@@ -106,17 +144,17 @@ impl Simulation {
         if state.contact_specs.len() != n * n {
             return Err(CoreError::config(format!("{} contact models for {} materials; expected {}", state.contact_specs.len(), n, n * n)));
         }
-        let mut models: Vec<Arc<ContactModel>> = Vec::with_capacity(n * n);
+        let mut models: Vec<Arc<dyn ContactLaw>> = Vec::with_capacity(n * n);
         for spec in &state.contact_specs {
             // Share one model between identical specs.
             if let Some(m) = models.iter().find(|m| m.spec() == spec) {
                 models.push(m.clone());
             } else {
-                models.push(Arc::new(registry.build_contact(spec)?));
+                models.push(registry.build_law(spec)?);
             }
         }
         let pool = make_pool(state.settings.threads)?;
-        let mut sim = Simulation { state, models, gap_bound: Vec::new(), pool, last_checkpoint: None };
+        let mut sim = Simulation { state, timings: StepTimings::default(), bodies: Vec::new(), models, gap_bound: Vec::new(), pool, last_checkpoint: None };
         sim.update_gap_bounds();
         Ok(sim)
     }
@@ -142,8 +180,8 @@ impl Simulation {
         Ok(())
     }
 
-    pub fn model(&self, mat_a: usize, mat_b: usize) -> &ContactModel {
-        &self.models[mat_a * self.state.materials.len() + mat_b]
+    pub fn model(&self, mat_a: usize, mat_b: usize) -> &dyn ContactLaw {
+        &*self.models[mat_a * self.state.materials.len() + mat_b]
     }
 
     pub fn particles(&self) -> &Particles {
@@ -212,6 +250,7 @@ impl Simulation {
         self.state.pairs = PairList::default();
         self.state.wall_contacts = WallContactList::default();
         self.state.pair_outputs.clear();
+        self.state.pair_active.clear();
         self.state.wall_outputs.clear();
         self.after_particles_changed();
     }
@@ -282,17 +321,24 @@ impl Simulation {
             self.state.pairs.history = h;
             self.state.wall_contacts.history = w;
         }
+        let t0 = std::time::Instant::now();
         self.half_kick(dt);
         self.drift(dt);
         for b in &mut self.state.bodies {
             b.displacement += b.velocity * dt;
         }
+        let t1 = std::time::Instant::now();
         if self.needs_rebuild() {
             self.rebuild();
         }
+        self.timings.integrate_s += (t1 - t0).as_secs_f64();
+        self.timings.neighbor_s += t1.elapsed().as_secs_f64();
         self.compute_forces();
+        let t2 = std::time::Instant::now();
         self.half_kick(dt);
         self.update_servos(dt);
+        self.timings.integrate_s += t2.elapsed().as_secs_f64();
+        self.timings.steps += 1;
         self.state.time += dt;
         self.state.step += 1;
         if self.state.step % self.state.settings.check_every.max(1) == 0 {
@@ -355,11 +401,18 @@ impl Simulation {
     fn pair_kinematics(s: &State, i: usize, j: usize) -> (ContactKinematics, Vec3) {
         let p = &s.particles;
         let d = s.domain.minimum_image(p.position[i] - p.position[j]);
-        let dist = d.norm();
+        (Self::pair_kinematics_from(&PairBody::of(p, i), &PairBody::of(p, j), d, d.norm_squared(), s.settings.dt), d)
+    }
+
+    /// Kinematics of a pair from the two bodies and their minimum-image separation
+    /// `d = x_i - x_j` with `dist2 = |d|^2`.
+    #[inline(always)]
+    fn pair_kinematics_from(bi: &PairBody, bj: &PairBody, d: Vec3, dist2: f64, dt: f64) -> ContactKinematics {
+        let dist = dist2.sqrt();
         let n = if dist > 0.0 { d / dist } else { Vec3::z() };
-        let (ri, rj) = (p.radius[i], p.radius[j]);
+        let (ri, rj) = (bi.radius, bj.radius);
         let overlap = ri + rj - dist;
-        let (mi, mj) = (effective_mass(p, i), effective_mass(p, j));
+        let (mi, mj) = (bi.mass, bj.mass);
         let m_star = if mj.is_infinite() {
             mi
         } else if mi.is_infinite() {
@@ -369,30 +422,27 @@ impl Simulation {
         };
         let lever_i = ri - 0.5 * overlap;
         let lever_j = rj - 0.5 * overlap;
-        let (wi, wj) = (p.angular_velocity[i], p.angular_velocity[j]);
-        let v_rel = p.velocity[i] - p.velocity[j];
+        let (wi, wj) = (bi.angular_velocity, bj.angular_velocity);
+        let v_rel = bi.velocity - bj.velocity;
         let v_n = v_rel.dot(&n);
         let v_t = v_rel - n * v_n - (wi * lever_i + wj * lever_j).cross(&n);
-        (
-            ContactKinematics {
-                normal: n,
-                overlap,
-                r_star: ri * rj / (ri + rj),
-                m_star,
-                radius_i: ri,
-                radius_j: rj,
-                lever_i,
-                lever_j,
-                v_n,
-                v_t,
-                omega_i: wi,
-                omega_j: wj,
-                mass_i: mi,
-                mass_j: mj,
-                dt: s.settings.dt,
-            },
-            d,
-        )
+        ContactKinematics {
+            normal: n,
+            overlap,
+            r_star: ri * rj / (ri + rj),
+            m_star,
+            radius_i: ri,
+            radius_j: rj,
+            lever_i,
+            lever_j,
+            v_n,
+            v_t,
+            omega_i: wi,
+            omega_j: wj,
+            mass_i: mi,
+            mass_j: mj,
+            dt,
+        }
     }
 
     /// Kinematics of the wall contact of particle `i` with primitive `k`; `None` if the
@@ -437,8 +487,14 @@ impl Simulation {
         ))
     }
 
+    /// Clears [`Simulation::timings`].
+    pub fn reset_timings(&mut self) {
+        self.timings = StepTimings::default();
+    }
+
     /// Evaluates every contact and sums forces and torques on particles and walls.
     pub fn compute_forces(&mut self) {
+        let t_pair = std::time::Instant::now();
         let nmat = self.state.materials.len();
         let models = &self.models;
         let gap_bound = &self.gap_bound;
@@ -450,29 +506,49 @@ impl Simulation {
         }
         let mut history = std::mem::take(&mut s.pairs.history);
         let mut outputs = std::mem::take(&mut s.pair_outputs);
-        outputs.resize(s.pairs.pairs.len(), None);
+        let mut active = std::mem::take(&mut s.pair_active);
+        outputs.resize(s.pairs.pairs.len(), ContactOutput::default());
+        active.resize(s.pairs.pairs.len(), false);
+        let mut bodies = std::mem::take(&mut self.bodies);
+        {
+            let p = &s.particles;
+            bodies.resize(p.len(), PairBody::default());
+            bodies.par_iter_mut().enumerate().with_min_len(2048).for_each(|(i, b)| *b = PairBody::of(p, i));
+        }
         {
             let st: &State = s;
-            let p = &st.particles;
-            st.pairs.pairs.par_iter().zip(history.par_chunks_mut(stride)).zip(outputs.par_iter_mut()).with_min_len(512).for_each(|((pair, h), out)| {
-                let (i, j) = (pair[0] as usize, pair[1] as usize);
-                let (mi, mj) = (p.material[i] as usize, p.material[j] as usize);
-                let k = mi * nmat + mj;
-                // Cheap reject on the distance before the full kinematics.
-                let reach = p.radius[i] + p.radius[j] + gap_bound[k];
-                if st.domain.minimum_image(p.position[i] - p.position[j]).norm_squared() > reach * reach {
-                    if h.iter().any(|x| *x != 0.0) {
-                        h.iter_mut().for_each(|x| *x = 0.0);
-                    }
-                    *out = None;
-                    return;
-                }
-                let (kin, _) = Self::pair_kinematics(st, i, j);
-                *out = models[k].evaluate(&kin, st.materials.pair(mi, mj), h);
-            });
+            let bodies = &bodies[..];
+            let images = PeriodicImages::new(&st.domain);
+            let dt = st.settings.dt;
+            st.pairs.pairs.par_iter().zip(history.par_chunks_mut(stride)).zip(outputs.par_iter_mut().zip(active.par_iter_mut())).with_min_len(512).for_each(
+                |((pair, h), (out, act))| {
+                    let (bi, bj) = (&bodies[pair[0] as usize], &bodies[pair[1] as usize]);
+                    let (mi, mj) = (bi.material as usize, bj.material as usize);
+                    let k = mi * nmat + mj;
+                    // Cheap reject on the distance before the full kinematics.
+                    let d = images.minimum_image(bi.position - bj.position);
+                    let dist2 = d.norm_squared();
+                    let reach = bi.radius + bj.radius + gap_bound[k];
+                    let result = if dist2 > reach * reach {
+                        if h.iter().any(|x| *x != 0.0) {
+                            h.iter_mut().for_each(|x| *x = 0.0);
+                        }
+                        None
+                    } else {
+                        let kin = Self::pair_kinematics_from(bi, bj, d, dist2, dt);
+                        models[k].evaluate(&kin, st.materials.pair(mi, mj), h)
+                    };
+                    *act = result.is_some();
+                    *out = result.unwrap_or_default();
+                },
+            );
         }
+        self.bodies = bodies;
         s.pairs.history = history;
         s.pair_outputs = outputs;
+        s.pair_active = active;
+        let t_wall = std::time::Instant::now();
+        self.timings.pair_s += (t_wall - t_pair).as_secs_f64();
 
         // Wall contacts.
         let wstride = s.wall_contacts.stride.max(1);
@@ -514,6 +590,7 @@ impl Simulation {
         s.wall_contacts.history = whistory;
         s.wall_outputs = woutputs;
 
+        let t_sum = std::time::Instant::now();
         // Per-particle sums in a fixed order.
         let gravity = s.settings.gravity;
         let (mut force, mut torque) = (std::mem::take(&mut s.particles.force), std::mem::take(&mut s.particles.torque));
@@ -524,15 +601,15 @@ impl Simulation {
                 let mut ti = Vec3::zeros();
                 let pl = &st.pairs;
                 if i + 1 < pl.offsets.len() {
+                    // Inactive pairs hold zeros: adding them changes nothing (x + 0 = x).
                     for &e in &pl.entries[pl.offsets[i] as usize..pl.offsets[i + 1] as usize] {
-                        if let Some(o) = &st.pair_outputs[(e >> 1) as usize] {
-                            if e & 1 == 0 {
-                                fi += o.force_i;
-                                ti += o.torque_i;
-                            } else {
-                                fi -= o.force_i;
-                                ti += o.torque_j;
-                            }
+                        let o = &st.pair_outputs[(e >> 1) as usize];
+                        if e & 1 == 0 {
+                            fi += o.force_i;
+                            ti += o.torque_i;
+                        } else {
+                            fi -= o.force_i;
+                            ti += o.torque_j;
                         }
                     }
                 }
@@ -551,6 +628,8 @@ impl Simulation {
         }
         s.particles.force = force;
         s.particles.torque = torque;
+        let t_bodies = std::time::Instant::now();
+        self.timings.sum_s += (t_bodies - t_sum).as_secs_f64();
 
         // Wall body totals, sequentially in contact order.
         for b in &mut s.bodies {
@@ -573,6 +652,7 @@ impl Simulation {
         if !s.clumps.is_empty() {
             crate::clump::gather_forces(s);
         }
+        self.timings.wall_s += (t_sum - t_wall).as_secs_f64() + t_bodies.elapsed().as_secs_f64();
     }
 
     /// Stops the run with a named error on a non-finite value or an excessive overlap.
@@ -591,7 +671,7 @@ impl Simulation {
         }
         let limit = s.settings.max_overlap_fraction;
         for (n, pair) in s.pairs.pairs.iter().enumerate() {
-            if s.pair_outputs.get(n).map(|o| o.is_some()).unwrap_or(false) {
+            if s.pair_active.get(n).copied().unwrap_or(false) {
                 let (i, j) = (pair[0] as usize, pair[1] as usize);
                 let d = s.domain.minimum_image(p.position[i] - p.position[j]).norm();
                 let overlap = p.radius[i] + p.radius[j] - d;
@@ -635,7 +715,7 @@ impl Simulation {
         let nmat = s.materials.len();
         let mut e = 0.0;
         for (n, pair) in s.pairs.pairs.iter().enumerate() {
-            if s.pair_outputs.get(n).map(|o| o.is_some()).unwrap_or(false) {
+            if s.pair_active.get(n).copied().unwrap_or(false) {
                 let (i, j) = (pair[0] as usize, pair[1] as usize);
                 let (mi, mj) = (s.particles.material[i] as usize, s.particles.material[j] as usize);
                 let (kin, _) = Self::pair_kinematics(s, i, j);
@@ -662,7 +742,7 @@ impl Simulation {
         let mut per = vec![0u32; s.particles.len()];
         let mut active = 0;
         for (n, pair) in s.pairs.pairs.iter().enumerate() {
-            if s.pair_outputs.get(n).map(|o| o.is_some()).unwrap_or(false) {
+            if s.pair_active.get(n).copied().unwrap_or(false) {
                 active += 1;
                 per[pair[0] as usize] += 1;
                 per[pair[1] as usize] += 1;
@@ -679,12 +759,18 @@ impl Simulation {
     /// Each active pair contact: particle ids, branch vector `x_i - x_j` and force on i.
     pub fn pair_contacts(&self) -> impl Iterator<Item = (usize, usize, Vec3, &ContactOutput)> + '_ {
         let s = &self.state;
-        s.pairs.pairs.iter().zip(s.pair_outputs.iter()).filter_map(move |(pair, o)| {
-            o.as_ref().map(|o| {
+        s.pairs.pairs.iter().zip(s.pair_outputs.iter().zip(&s.pair_active)).filter_map(move |(pair, (o, active))| {
+            active.then(|| {
                 let (i, j) = (pair[0] as usize, pair[1] as usize);
                 (i, j, s.domain.minimum_image(s.particles.position[i] - s.particles.position[j]), o)
             })
         })
+    }
+
+    /// The output of the `n`-th listed pair, `None` when it is not in contact.
+    pub fn pair_output(&self, n: usize) -> Option<ContactOutput> {
+        let s = &self.state;
+        s.pair_active.get(n).copied().unwrap_or(false).then(|| s.pair_outputs[n])
     }
 
     /// The history of the pair `(i, j)` (for tests and diagnostics).
@@ -695,6 +781,68 @@ impl Simulation {
     /// The contact model specs by material pair (for reports).
     pub fn contact_specs(&self) -> &[ContactSpec] {
         &self.state.contact_specs
+    }
+}
+
+/// What the pair loop reads of a particle, packed so one contact touches two records.
+#[derive(Clone, Copy, Debug, Default)]
+struct PairBody {
+    position: Vec3,
+    velocity: Vec3,
+    angular_velocity: Vec3,
+    radius: f64,
+    /// Infinite for a fixed particle.
+    mass: f64,
+    material: u32,
+}
+
+impl PairBody {
+    #[inline(always)]
+    fn of(p: &Particles, i: usize) -> Self {
+        PairBody {
+            position: p.position[i],
+            velocity: p.velocity[i],
+            angular_velocity: p.angular_velocity[i],
+            radius: p.radius[i],
+            mass: effective_mass(p, i),
+            material: p.material[i] as u32,
+        }
+    }
+}
+
+/// The minimum image for separations of two wrapped positions (|d| < L on a periodic axis):
+/// one compare per side, the same numbers as [`Domain::minimum_image`] there.
+#[derive(Clone, Copy)]
+struct PeriodicImages {
+    length: [f64; 3],
+    half: [f64; 3],
+    periodic: [bool; 3],
+    fallback: Domain,
+}
+
+impl PeriodicImages {
+    fn new(domain: &Domain) -> Self {
+        let l = domain.hi - domain.lo;
+        PeriodicImages { length: [l.x, l.y, l.z], half: [0.5 * l.x, 0.5 * l.y, 0.5 * l.z], periodic: domain.periodic, fallback: *domain }
+    }
+    #[inline(always)]
+    fn minimum_image(&self, mut d: Vec3) -> Vec3 {
+        for a in 0..3 {
+            if self.periodic[a] {
+                if d[a] > self.half[a] {
+                    if d[a] > 3.0 * self.half[a] {
+                        return self.fallback.minimum_image(d);
+                    }
+                    d[a] -= self.length[a];
+                } else if d[a] < -self.half[a] {
+                    if d[a] < -3.0 * self.half[a] {
+                        return self.fallback.minimum_image(d);
+                    }
+                    d[a] += self.length[a];
+                }
+            }
+        }
+        d
     }
 }
 

@@ -16,11 +16,11 @@ const TSUJI_FACTOR: f64 = 1.825_741_858_350_553_8;
 pub struct Tsuji;
 
 impl DampingModel for Tsuji {
-    #[inline]
+    #[inline(always)]
     fn normal_force(&self, kin: &ContactKinematics, pair: &PairProperties, normal: &NormalState) -> f64 {
         -TSUJI_FACTOR * pair.beta * (normal.stiffness.max(0.0) * kin.m_star).sqrt() * kin.v_n
     }
-    #[inline]
+    #[inline(always)]
     fn tangential_coefficient(&self, kin: &ContactKinematics, pair: &PairProperties, _normal: &NormalState, stiffness_t: f64) -> f64 {
         TSUJI_FACTOR * pair.beta * (stiffness_t.max(0.0) * kin.m_star).sqrt()
     }
@@ -31,11 +31,11 @@ impl DampingModel for Tsuji {
 pub struct LinearViscous;
 
 impl DampingModel for LinearViscous {
-    #[inline]
+    #[inline(always)]
     fn normal_force(&self, kin: &ContactKinematics, pair: &PairProperties, normal: &NormalState) -> f64 {
         -2.0 * pair.beta * (normal.stiffness.max(0.0) * kin.m_star).sqrt() * kin.v_n
     }
-    #[inline]
+    #[inline(always)]
     fn tangential_coefficient(&self, kin: &ContactKinematics, pair: &PairProperties, _normal: &NormalState, stiffness_t: f64) -> f64 {
         2.0 * pair.beta * (stiffness_t.max(0.0) * kin.m_star).sqrt()
     }

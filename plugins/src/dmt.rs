@@ -61,8 +61,11 @@ const PARAMS: &[ParamSpec] = &[
     ParamSpec::range("cutoff_gap_m", "m", "gap out to which the constant DMT attraction acts", 0.0, f64::INFINITY, true, false, Some(1e-9)),
 ];
 
+pub(crate) fn make(p: &Params) -> Result<Dmt> {
+    Ok(Dmt { gamma: p.number("surface_energy_j_m2"), cutoff: p.number("cutoff_gap_m") })
+}
 fn build(p: &Params) -> Result<Arc<dyn NormalModel>> {
-    Ok(Arc::new(Dmt { gamma: p.number("surface_energy_j_m2"), cutoff: p.number("cutoff_gap_m") }))
+    Ok(Arc::new(make(p)?))
 }
 
 inventory::submit! {

@@ -331,19 +331,22 @@ const LINEAR_PARAMS: &[ParamSpec] = &[ParamSpec::range(
 const SCALED_PARAMS: &[ParamSpec] =
     &[ParamSpec::range("stiffness_multiplier", "-", "multiplier on the Mindlin stiffness 8 G* a (EEPA: 0.3 to 1)", 0.0, 10.0, false, true, Some(1.0))];
 
-fn build(p: &Params) -> Result<Arc<dyn NormalModel>> {
+pub(crate) fn make(p: &Params) -> Result<Eepa> {
     let exponent = p.number("exponent");
     if exponent != 1.0 && exponent != 1.5 {
         return Err(CoreError::config(format!("normal `eepa`: exponent must be 1.5 or 1, not {exponent}")));
     }
-    Ok(Arc::new(Eepa {
+    Ok(Eepa {
         surface_energy: p.number("surface_energy_j_m2"),
         plasticity_ratio: p.number("plasticity_ratio"),
         exponent,
         adhesion_exponent: p.number("adhesion_exponent"),
         constant_pull_off: p.number("constant_pull_off_n"),
         coulomb_includes_adhesion: p.flag("coulomb_includes_adhesion"),
-    }))
+    })
+}
+fn build(p: &Params) -> Result<Arc<dyn NormalModel>> {
+    Ok(Arc::new(make(p)?))
 }
 
 /// Walton and Braun's linear hysteretic spring: `eepa` with n = 1 and no adhesion.
@@ -351,12 +354,18 @@ pub fn linear_hysteretic(plasticity_ratio: f64) -> Eepa {
     Eepa { surface_energy: 0.0, plasticity_ratio, exponent: 1.0, adhesion_exponent: 1.5, constant_pull_off: 0.0, coulomb_includes_adhesion: false }
 }
 
+pub(crate) fn make_linear(p: &Params) -> Result<Eepa> {
+    Ok(linear_hysteretic(p.number("plasticity_ratio")))
+}
 fn build_linear(p: &Params) -> Result<Arc<dyn NormalModel>> {
-    Ok(Arc::new(linear_hysteretic(p.number("plasticity_ratio"))))
+    Ok(Arc::new(make_linear(p)?))
 }
 
+pub(crate) fn make_scaled(p: &Params) -> Result<MindlinScaled> {
+    Ok(MindlinScaled { multiplier: p.number("stiffness_multiplier") })
+}
 fn build_scaled(p: &Params) -> Result<Arc<dyn TangentialModel>> {
-    Ok(Arc::new(MindlinScaled { multiplier: p.number("stiffness_multiplier") }))
+    Ok(Arc::new(make_scaled(p)?))
 }
 
 inventory::submit! {

@@ -31,8 +31,11 @@ impl NormalModel for Hertz {
     }
 }
 
-fn build(_: &Params) -> Result<Arc<dyn NormalModel>> {
-    Ok(Arc::new(Hertz))
+pub(crate) fn make(_: &Params) -> Result<Hertz> {
+    Ok(Hertz)
+}
+fn build(p: &Params) -> Result<Arc<dyn NormalModel>> {
+    Ok(Arc::new(make(p)?))
 }
 
 inventory::submit! {

@@ -182,8 +182,11 @@ const PARAMS: &[ParamSpec] = &[
     ParamSpec::flag("hysteretic", "bond forms only at first touch (otherwise pairs within delta_c attract, as in EDEM)", false),
 ];
 
+pub(crate) fn make(p: &Params) -> Result<Jkr> {
+    Ok(Jkr { gamma: p.number("surface_energy_j_m2"), hysteretic: p.flag("hysteretic") })
+}
 fn build(p: &Params) -> Result<Arc<dyn NormalModel>> {
-    Ok(Arc::new(Jkr { gamma: p.number("surface_energy_j_m2"), hysteretic: p.flag("hysteretic") }))
+    Ok(Arc::new(make(p)?))
 }
 
 inventory::submit! {

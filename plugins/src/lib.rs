@@ -31,6 +31,7 @@
 pub mod damping;
 pub mod dmt;
 pub mod eepa;
+pub mod fused;
 pub mod hertz;
 pub mod jkr;
 pub mod linear;

@@ -32,8 +32,11 @@ impl NormalModel for LinearSpring {
 
 const PARAMS: &[ParamSpec] = &[ParamSpec::positive("stiffness_n_m", "N/m", "normal spring stiffness k_n")];
 
+pub(crate) fn make(p: &Params) -> Result<LinearSpring> {
+    Ok(LinearSpring { stiffness: p.number("stiffness_n_m") })
+}
 fn build(p: &Params) -> Result<Arc<dyn NormalModel>> {
-    Ok(Arc::new(LinearSpring { stiffness: p.number("stiffness_n_m") }))
+    Ok(Arc::new(make(p)?))
 }
 
 inventory::submit! {

@@ -98,11 +98,17 @@ const A_PARAMS: &[ParamSpec] =
 
 const C_PARAMS: &[ParamSpec] = &[ParamSpec::number_or("damping_ratio", "-", "eta_r, damping ratio of the rolling dashpot (Ai et al. 2011)", 0.0, 1.0, 0.3)];
 
+pub(crate) fn make_a(p: &Params) -> Result<ConstantTorque> {
+    Ok(ConstantTorque { relative: p.flag("relative") })
+}
+pub(crate) fn make_c(p: &Params) -> Result<Epsd> {
+    Ok(Epsd { damping_ratio: p.number("damping_ratio") })
+}
 fn build_a(p: &Params) -> Result<Arc<dyn RollingModel>> {
-    Ok(Arc::new(ConstantTorque { relative: p.flag("relative") }))
+    Ok(Arc::new(make_a(p)?))
 }
 fn build_c(p: &Params) -> Result<Arc<dyn RollingModel>> {
-    Ok(Arc::new(Epsd { damping_ratio: p.number("damping_ratio") }))
+    Ok(Arc::new(make_c(p)?))
 }
 
 inventory::submit! {

@@ -13,7 +13,7 @@ const SPRING: &[HistoryKind] = &[HistoryKind::TangentVector];
 /// the engine): `F_t = -S_t delta_t - eta_t v_t`, capped at the Coulomb limit. When capped, the
 /// stored spring is rescaled so that spring plus dashpot equal the limit (contact-models.md;
 /// Eq. 4.11 as printed caps the dashpot only).
-#[inline]
+#[inline(always)]
 pub(crate) fn spring_dashpot(input: &TangentialInput<'_>, stiffness: f64, history: &mut [f64]) -> Vec3 {
     let kin = input.kin;
     let mut delta = Vec3::new(history[0], history[1], history[2]) + kin.v_t * kin.dt;
@@ -89,8 +89,11 @@ const LINEAR_PARAMS: &[ParamSpec] =
 fn build_mindlin(_: &Params) -> Result<Arc<dyn TangentialModel>> {
     Ok(Arc::new(Mindlin))
 }
+pub(crate) fn make_linear(p: &Params) -> Result<LinearHistory> {
+    Ok(LinearHistory { ratio: p.number("stiffness_ratio") })
+}
 fn build_linear(p: &Params) -> Result<Arc<dyn TangentialModel>> {
-    Ok(Arc::new(LinearHistory { ratio: p.number("stiffness_ratio") }))
+    Ok(Arc::new(make_linear(p)?))
 }
 fn build_none(_: &Params) -> Result<Arc<dyn TangentialModel>> {
     Ok(Arc::new(NoTangential))

@@ -112,8 +112,8 @@ fn loaded_dmt_is_listed_chosen_and_bit_identical_to_the_builtin() {
         a.step().unwrap();
         b.step().unwrap();
         assert_eq!(bits(&a), bits(&b), "built-in and loaded DMT differ at step {step}");
-        let oa = a.state.pair_outputs.first().copied().flatten();
-        let ob = b.state.pair_outputs.first().copied().flatten();
+        let oa = a.pair_output(0);
+        let ob = b.pair_output(0);
         assert_eq!(oa.map(|o| o.normal_force.to_bits()), ob.map(|o| o.normal_force.to_bits()));
         if let Some(o) = oa {
             min_force = min_force.min(o.normal_force);

@@ -285,7 +285,7 @@ fn head_on(normal: &str, damping: &str, v: f64, dt: f64, steps: usize) -> (Simul
     let mut rec = Vec::new();
     for _ in 0..steps {
         sim.step().unwrap();
-        if let Some(o) = sim.state.pair_outputs.first().copied().flatten() {
+        if let Some(o) = sim.pair_output(0) {
             let p = sim.particles();
             let overlap = 2.0 * r - (p.position[1] - p.position[0]).norm();
             rec.push((overlap, o.normal_force));
@@ -315,7 +315,7 @@ fn two_particle_runs() {
         dt,
         60_000,
     );
-    assert!(sim.state.pair_outputs.first().copied().flatten().is_none(), "separated by the end of the run");
+    assert!(sim.pair_output(0).is_none(), "separated by the end of the run");
     let model = law(gamma, lambda_p, 1e-7);
     let mut h = [0.0; 3];
     let mut worst: f64 = 0.0;

@@ -115,7 +115,7 @@ fn a_cohesion_law_built_outside_the_workspace_is_loaded_and_pulls() {
         sim.step().unwrap();
         let p = sim.particles();
         let overlap = 2.0 * R - (p.position[1] - p.position[0]).norm();
-        match sim.state.pair_outputs.first().copied().flatten() {
+        match sim.pair_output(0) {
             Some(o) if overlap <= 0.0 => {
                 // Inside the well the law applies exactly -F_w (no dashpot, no friction).
                 assert_eq!(o.normal_force, -F_W, "the well's force at gap {:e}", -overlap);
@@ -149,7 +149,7 @@ fn a_cohesion_law_built_outside_the_workspace_is_loaded_and_pulls() {
         sim.step().unwrap();
         let p = sim.particles();
         widest = widest.max((p.position[1] - p.position[0]).norm() - 2.0 * R);
-        assert!(sim.state.pair_outputs.first().copied().flatten().is_some(), "the bond must hold");
+        assert!(sim.pair_output(0).is_some(), "the bond must hold");
     }
     // It climbs out of the Hertz overlap (F_w delta0 minus the Hertz energy), then F_w per unit gap.
     let hertz_energy = 8.0 / 15.0 * E * r_star.sqrt() * delta0.powf(2.5);

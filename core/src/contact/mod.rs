@@ -28,7 +28,7 @@
 
 mod model;
 
-pub use model::{ContactModel, ContactOutput, ContactSpec, PartSpec};
+pub use model::{AsDamping, AsNormal, Composed, ContactLaw, ContactModel, ContactOutput, ContactSpec, FusedKernel, NoRolling, PartSpec};
 
 use crate::error::Result;
 use crate::material::PairProperties;

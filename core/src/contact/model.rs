@@ -45,24 +45,83 @@ pub struct ContactOutput {
     pub contact_radius: f64,
 }
 
-/// Parts composed in the fixed order normal, damping, tangential, rolling.
-#[derive(Clone)]
-pub struct ContactModel {
+/// A complete pair law as the engine calls it, once per listed contact.
+///
+/// The engine holds `Arc<dyn ContactLaw>`: either [`ContactModel`] (parts chosen by name,
+/// each called through its trait object) or a [`Composed`] of concrete part types that a
+/// plugin crate registers as a [`FusedKernel`] for a common combination, where the parts are
+/// inlined into one function (one virtual call per contact instead of five). Both compute the
+/// same numbers in the same order, bit for bit.
+pub trait ContactLaw: Send + Sync {
+    fn spec(&self) -> &ContactSpec;
+    /// History slots per contact.
+    fn history_len(&self) -> usize;
+    /// The largest gap at which the law may act (see [`NormalModel::max_gap`]).
+    fn max_gap(&self, pair: &PairProperties, r_star: f64) -> f64;
+    /// Evaluates the contact. Returns `None` (and zeroes the history) when not in contact.
+    fn evaluate(&self, kin: &ContactKinematics, pair: &PairProperties, history: &mut [f64]) -> Option<ContactOutput>;
+    /// Elastic energy stored in the contact (normal plus tangential spring).
+    fn elastic_energy(&self, kin: &ContactKinematics, pair: &PairProperties, history: &[f64]) -> f64;
+    /// Transforms the history for the same contact seen with i and j exchanged.
+    fn flip_history(&self, history: &mut [f64]);
+    /// Whether this is a fused kernel (for reports and benchmarks).
+    fn is_fused(&self) -> bool {
+        false
+    }
+}
+
+/// A rolling part that never runs: the rolling type of a [`Composed`] without rolling.
+#[derive(Debug, Default)]
+pub struct NoRolling;
+
+impl RollingModel for NoRolling {
+    fn compute(&self, _: &RollingInput<'_>, _: &mut [f64]) -> (Vec3, Vec3) {
+        (Vec3::zeros(), Vec3::zeros())
+    }
+}
+
+/// Parts composed in the fixed order normal, damping, tangential, rolling. The part types are
+/// trait objects ([`ContactModel`]) or concrete types (a fused kernel).
+pub struct Composed<N: ?Sized, D: ?Sized, T: ?Sized, R: ?Sized> {
     spec: ContactSpec,
-    normal: Arc<dyn NormalModel>,
-    damping: Arc<dyn DampingModel>,
-    tangential: Arc<dyn TangentialModel>,
-    rolling: Option<Arc<dyn RollingModel>>,
+    normal: Arc<N>,
+    damping: Arc<D>,
+    tangential: Arc<T>,
+    rolling: Option<Arc<R>>,
+    /// Offsets of the tangent-vector history slots, across parts.
+    tangent_vectors: Vec<usize>,
     /// (offset, kind) of every history slot group, across parts.
     layout: Vec<(usize, HistoryKind)>,
     tangential_offset: usize,
     rolling_offset: usize,
     history_len: usize,
+    fused: bool,
 }
 
-impl std::fmt::Debug for ContactModel {
+/// Parts chosen by name, each called through its trait object.
+pub type ContactModel = Composed<dyn NormalModel, dyn DampingModel, dyn TangentialModel, dyn RollingModel>;
+
+impl<N: ?Sized, D: ?Sized, T: ?Sized, R: ?Sized> Clone for Composed<N, D, T, R> {
+    fn clone(&self) -> Self {
+        Composed {
+            spec: self.spec.clone(),
+            normal: self.normal.clone(),
+            damping: self.damping.clone(),
+            tangential: self.tangential.clone(),
+            rolling: self.rolling.clone(),
+            tangent_vectors: self.tangent_vectors.clone(),
+            layout: self.layout.clone(),
+            tangential_offset: self.tangential_offset,
+            rolling_offset: self.rolling_offset,
+            history_len: self.history_len,
+            fused: self.fused,
+        }
+    }
+}
+
+impl<N: ?Sized, D: ?Sized, T: ?Sized, R: ?Sized> std::fmt::Debug for Composed<N, D, T, R> {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        f.debug_struct("ContactModel").field("spec", &self.spec.label()).field("history_len", &self.history_len).finish()
+        f.debug_struct("ContactModel").field("spec", &self.spec.label()).field("history_len", &self.history_len).field("fused", &self.fused).finish()
     }
 }
 
@@ -75,7 +134,27 @@ impl ContactModel {
         tangential: Arc<dyn TangentialModel>,
         rolling: Option<Arc<dyn RollingModel>>,
     ) -> Result<Self> {
-        damping.check_compatible(normal.as_ref())?;
+        Composed::compose(spec, normal, damping, tangential, rolling, false)
+    }
+}
+
+impl<N, D, T, R> Composed<N, D, T, R>
+where
+    N: NormalModel + AsNormal + ?Sized,
+    D: DampingModel + AsDamping + ?Sized,
+    T: TangentialModel + ?Sized,
+    R: RollingModel + ?Sized,
+{
+    /// A fused kernel of concrete parts (see [`FusedKernel`]).
+    pub fn fused(spec: ContactSpec, normal: Arc<N>, damping: Arc<D>, tangential: Arc<T>, rolling: Option<Arc<R>>) -> Result<Self>
+    where
+        N: Sized,
+    {
+        Composed::compose(spec, normal, damping, tangential, rolling, true)
+    }
+
+    fn compose(spec: ContactSpec, normal: Arc<N>, damping: Arc<D>, tangential: Arc<T>, rolling: Option<Arc<R>>, fused: bool) -> Result<Self> {
+        damping.check_compatible(AsNormal::as_dyn(normal.as_ref()))?;
         let mut layout = Vec::new();
         let mut offset = 0;
         let mut push = |kinds: &[HistoryKind], layout: &mut Vec<(usize, HistoryKind)>| {
@@ -92,57 +171,66 @@ impl ContactModel {
             Some(r) => push(r.history_layout(), &mut layout),
             None => offset,
         };
-        Ok(ContactModel { spec, normal, damping, tangential, rolling, layout, tangential_offset, rolling_offset, history_len: offset })
+        let tangent_vectors = layout.iter().filter(|(_, k)| *k == HistoryKind::TangentVector).map(|(o, _)| *o).collect();
+        Ok(Composed { spec, normal, damping, tangential, rolling, tangent_vectors, layout, tangential_offset, rolling_offset, history_len: offset, fused })
     }
+}
 
-    pub fn spec(&self) -> &ContactSpec {
-        &self.spec
-    }
-    pub fn history_len(&self) -> usize {
-        self.history_len
-    }
-    pub fn normal(&self) -> &dyn NormalModel {
+impl<N: ?Sized, D: ?Sized, T: ?Sized, R: ?Sized> Composed<N, D, T, R> {
+    pub fn normal(&self) -> &N {
         self.normal.as_ref()
-    }
-    pub fn max_gap(&self, pair: &PairProperties, r_star: f64) -> f64 {
-        self.normal.max_gap(pair, r_star).max(0.0)
     }
 
     /// Projects every tangent-vector history slot into the plane normal to `n`, keeping its
     /// magnitude (the contact has rotated since the last step).
-    #[inline]
+    #[inline(always)]
     fn rotate_history(&self, n: &Vec3, history: &mut [f64]) {
-        for &(off, kind) in &self.layout {
-            if kind == HistoryKind::TangentVector {
-                let v = Vec3::new(history[off], history[off + 1], history[off + 2]);
-                let mag2 = v.norm_squared();
-                if mag2 == 0.0 {
-                    continue;
-                }
-                let p = v - n * n.dot(&v);
-                let pm2 = p.norm_squared();
-                let w = if pm2 > 0.0 { p * (mag2 / pm2).sqrt() } else { Vec3::zeros() };
-                history[off] = w.x;
-                history[off + 1] = w.y;
-                history[off + 2] = w.z;
+        for &off in &self.tangent_vectors {
+            let v = Vec3::new(history[off], history[off + 1], history[off + 2]);
+            let mag2 = v.norm_squared();
+            if mag2 == 0.0 {
+                continue;
+            }
+            let p = v - n * n.dot(&v);
+            let pm2 = p.norm_squared();
+            let w = if pm2 > 0.0 { p * (mag2 / pm2).sqrt() } else { Vec3::zeros() };
+            history[off] = w.x;
+            history[off + 1] = w.y;
+            history[off + 2] = w.z;
+        }
+    }
+}
+
+impl<N, D, T, R> ContactLaw for Composed<N, D, T, R>
+where
+    N: NormalModel + ?Sized,
+    D: DampingModel + AsDamping + ?Sized,
+    T: TangentialModel + ?Sized,
+    R: RollingModel + ?Sized,
+{
+    fn spec(&self) -> &ContactSpec {
+        &self.spec
+    }
+    fn history_len(&self) -> usize {
+        self.history_len
+    }
+    fn max_gap(&self, pair: &PairProperties, r_star: f64) -> f64 {
+        self.normal.max_gap(pair, r_star).max(0.0)
+    }
+    fn is_fused(&self) -> bool {
+        self.fused
+    }
+
+    fn flip_history(&self, history: &mut [f64]) {
+        for &off in &self.tangent_vectors {
+            for h in &mut history[off..off + 3] {
+                *h = -*h;
             }
         }
     }
 
-    /// Transforms the history for the same contact seen with i and j exchanged.
-    pub fn flip_history(&self, history: &mut [f64]) {
-        for &(off, kind) in &self.layout {
-            if kind == HistoryKind::TangentVector {
-                for h in &mut history[off..off + 3] {
-                    *h = -*h;
-                }
-            }
-        }
-    }
-
-    /// Evaluates the contact. Returns `None` (and zeroes the history) when not in contact.
     #[inline]
-    pub fn evaluate(&self, kin: &ContactKinematics, pair: &PairProperties, history: &mut [f64]) -> Option<ContactOutput> {
+    fn evaluate(&self, kin: &ContactKinematics, pair: &PairProperties, history: &mut [f64]) -> Option<ContactOutput> {
         debug_assert!(history.len() >= self.history_len);
         self.rotate_history(&kin.normal, history);
         let (h_normal, rest) = history.split_at_mut(self.tangential_offset);
@@ -159,7 +247,7 @@ impl ContactModel {
             normal: &normal,
             normal_force,
             coulomb_limit: pair.sliding_friction * limit_normal_force,
-            damping: self.damping.as_ref(),
+            damping: damping_object(&self.damping),
         };
         let f_t = self.tangential.compute(&input, h_tan);
         let n_cross_ft = kin.normal.cross(&f_t);
@@ -179,8 +267,7 @@ impl ContactModel {
         Some(out)
     }
 
-    /// Elastic energy stored in the contact (normal plus tangential spring).
-    pub fn elastic_energy(&self, kin: &ContactKinematics, pair: &PairProperties, history: &[f64]) -> f64 {
+    fn elastic_energy(&self, kin: &ContactKinematics, pair: &PairProperties, history: &[f64]) -> f64 {
         let (h_normal, rest) = history.split_at(self.tangential_offset);
         let mut h_copy = h_normal.to_vec();
         let Some(normal) = self.normal.compute(kin, pair, &mut h_copy) else { return 0.0 };
@@ -191,8 +278,58 @@ impl ContactModel {
             normal: &normal,
             normal_force,
             coulomb_limit: pair.sliding_friction * (normal_force + 2.0 * normal.pull_off).abs(),
-            damping: self.damping.as_ref(),
+            damping: damping_object(&self.damping),
         };
         self.normal.elastic_energy(kin, pair, h_normal) + self.tangential.elastic_energy(&input, &rest[..self.rolling_offset - self.tangential_offset])
     }
 }
+
+/// The damping part as the `&dyn DampingModel` the tangential part reads (for a concrete
+/// part the vtable is a constant the compiler sees through).
+#[inline(always)]
+fn damping_object<D: DampingModel + AsDamping + ?Sized>(d: &Arc<D>) -> &dyn DampingModel {
+    AsDamping::as_dyn(d.as_ref())
+}
+
+pub trait AsDamping {
+    fn as_dyn(&self) -> &dyn DampingModel;
+}
+impl<D: DampingModel> AsDamping for D {
+    #[inline(always)]
+    fn as_dyn(&self) -> &dyn DampingModel {
+        self
+    }
+}
+impl AsDamping for dyn DampingModel {
+    #[inline(always)]
+    fn as_dyn(&self) -> &dyn DampingModel {
+        self
+    }
+}
+
+pub trait AsNormal {
+    fn as_dyn(&self) -> &dyn NormalModel;
+}
+impl<N: NormalModel> AsNormal for N {
+    fn as_dyn(&self) -> &dyn NormalModel {
+        self
+    }
+}
+impl AsNormal for dyn NormalModel {
+    fn as_dyn(&self) -> &dyn NormalModel {
+        self
+    }
+}
+
+/// A fused kernel for one combination of parts, registered by the plugin crate that owns the
+/// concrete types with `inventory::submit!`. [`crate::registry::Registry::build_contact`] uses
+/// it whenever a contact spec names exactly these parts.
+pub struct FusedKernel {
+    pub normal: &'static str,
+    pub damping: &'static str,
+    pub tangential: &'static str,
+    pub rolling: Option<&'static str>,
+    pub build: fn(&ContactSpec) -> Result<Arc<dyn ContactLaw>>,
+}
+
+inventory::collect!(FusedKernel);

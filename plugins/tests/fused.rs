@@ -1,0 +1,93 @@
+//! Fused kernels against the parts composed through their trait objects: for every registered
+//! fused kernel, a cohesive, rolling, sliding bed gives bit-identical trajectories both ways.
+
+mod common;
+use common::*;
+use demcal_core::domain::Domain;
+use demcal_core::insertion::{insert_random, seeded_rng, InsertSpec, Region, SizeDistribution};
+use demcal_core::material::Material;
+use demcal_core::math::Vec3;
+use demcal_core::registry::Registry;
+use demcal_core::scene::SceneBuilder;
+use demcal_core::simulation::Simulation;
+use demcal_core::walls::{WallBody, WallMotion, WallShape};
+
+const E_STAR: f64 = 1e7;
+
+/// The contact table naming exactly the parts of a kernel, with parameters that make every
+/// branch work (cohesion, plasticity, a linear spring stiff enough for the time step).
+fn contact_table(k: &demcal_core::contact::FusedKernel) -> String {
+    let part = |name: &str| -> String {
+        match name {
+            "jkr" | "dmt" => format!("{{ type = \"{name}\", surface_energy_j_m2 = 0.05 }}"),
+            "eepa" => format!("{{ type = \"{name}\", surface_energy_j_m2 = 0.05, plasticity_ratio = 0.5 }}"),
+            "linear_hysteretic" => format!("{{ type = \"{name}\", plasticity_ratio = 0.5 }}"),
+            "linear_spring" => format!("{{ type = \"{name}\", stiffness_n_m = 2e4 }}"),
+            _ => format!("\"{name}\""),
+        }
+    };
+    let mut t = format!("normal = {}\ndamping = {}\ntangential = {}\n", part(k.normal), part(k.damping), part(k.tangential));
+    t.push_str(&format!("rolling = {}\n", k.rolling.map(part).unwrap_or_else(|| "\"none\"".into())));
+    t
+}
+
+fn bed(reg: &Registry, table: &str) -> Simulation {
+    let l = 0.01;
+    let domain = Domain::new(Vec3::zeros(), Vec3::new(l, l, 0.03), [true, true, false]);
+    let spec = contact(reg, table);
+    let m = Material { rolling_friction: 0.2, ..material("m", E_STAR, 0.5, 0.5) };
+    let mut sim = SceneBuilder::new(domain)
+        .material(m)
+        .contact(spec)
+        .settings(settings(4e-6, 2e-4, Vec3::new(0.0, 0.0, -9.81)))
+        .wall(WallBody::new("floor", WallMotion::Fixed), vec![(WallShape::infinite_plane(Vec3::z()), Vec3::zeros(), "m")])
+        .build(reg)
+        .unwrap();
+    let insert = InsertSpec {
+        region: Region::Box { lo: [0.0, 0.0, 0.0], hi: [l, l, 0.024] },
+        sizes: SizeDistribution::Normal { mean: 2e-3, std: 2e-4, truncate_sigmas: 2.0 },
+        material: 0,
+        rotation_locked: false,
+        velocity: Vec3::new(0.3, 0.1, -0.5),
+    };
+    insert_random(&mut sim, &insert, 120, &mut seeded_rng(5), 1000).unwrap();
+    sim
+}
+
+fn bits(sim: &Simulation) -> Vec<u64> {
+    let p = sim.particles();
+    let mut v: Vec<u64> = Vec::new();
+    for i in 0..p.len() {
+        for x in p.position[i].iter().chain(p.velocity[i].iter()).chain(p.angular_velocity[i].iter()) {
+            v.push(x.to_bits());
+        }
+    }
+    v.extend(sim.state.pairs.history.iter().map(|x| x.to_bits()));
+    v
+}
+
+#[test]
+fn every_fused_kernel_matches_its_composed_parts_bit_for_bit() {
+    let fused_reg = registry();
+    let mut composed_reg = registry();
+    composed_reg.set_fused_kernels(false);
+    let kernels: Vec<_> = Registry::fused_kernels().collect();
+    assert!(kernels.len() >= 10, "the plugin crate registers its fused kernels ({} found)", kernels.len());
+    for k in kernels {
+        let table = contact_table(k);
+        let mut a = bed(&fused_reg, &table);
+        let mut b = bed(&composed_reg, &table);
+        assert!(a.model(0, 0).is_fused(), "{table}: the registry picks the fused kernel");
+        assert!(!b.model(0, 0).is_fused(), "{table}: composed on request");
+        let mut contacts = 0;
+        for step in 0..4000 {
+            a.step().unwrap();
+            b.step().unwrap();
+            if step % 100 == 99 {
+                assert_eq!(bits(&a), bits(&b), "{table}: fused and composed differ at step {step}");
+                contacts = contacts.max(a.contact_counts().0);
+            }
+        }
+        assert!(contacts > 10, "{table}: the bed must be in contact ({contacts} contacts)");
+    }
+}
