@@ -32,21 +32,23 @@ yield_locus = {locus}
     .unwrap()
 }
 
-/// The runs of the tests that CI runs: phi_crit over mu (3 seeds each; the mu = 0.3 seed-1 run
-/// carries the full locus and is the gamma = 0 cohesion run) and the cohesion over gamma.
-fn default_cases() -> Vec<(String, toml::Table)> {
+/// Every run of these tests, made once and shared: phi_crit over mu (3 seeds each; the mu = 0.3
+/// seed-1 run carries the full locus and is the gamma = 0 cohesion run), the cohesion over gamma
+/// (`base-s1` is the gamma = 0.1 run) and the dimensional-analysis study.
+fn cases() -> Vec<(String, toml::Table)> {
     let mut cases: Vec<(String, toml::Table)> = Vec::new();
     for mu in [0.1, 0.3, 0.5] {
         for seed in SEEDS {
             cases.push((format!("mu{mu}-s{seed}"), config(mu, 0.0, 2e-3, 9.81, seed, mu == 0.3 && seed == 1)));
         }
     }
-    cases.push(("gamma0.1-s1".into(), config(0.3, 0.1, 2e-3, 9.81, 1, true)));
     cases.push(("gamma0.5-s1".into(), config(0.3, 0.5, 2e-3, 9.81, 1, true)));
+    cases.extend(scaling_cases());
     cases
 }
 
-/// The dimensional-analysis study (thesis section 5.1), nine full runs: halve d and sigma_d
+/// The dimensional-analysis study (thesis section 5.1), nine full runs (the base arm's seed 1 is
+/// also the cohesion test's gamma = 0.1 run): halve d and sigma_d
 /// (psd ratio held), halve gamma (gamma / (E' d) held), keep E', sigma_end, rho and v_wall
 /// (sigma_end / E', E' / (rho v^2) held; the automatic wall speed keeps the inertial number),
 /// double g (bed weight ratio rho g H / sigma_end held), cell in d (geometry held). The
@@ -102,16 +104,11 @@ fn run_cases(cases: Vec<(String, toml::Table)>) -> BTreeMap<String, RigOutput> {
 
 fn runs() -> &'static BTreeMap<String, RigOutput> {
     static RUNS: OnceLock<BTreeMap<String, RigOutput>> = OnceLock::new();
-    RUNS.get_or_init(|| run_cases(default_cases()))
-}
-
-fn scaling_runs() -> &'static BTreeMap<String, RigOutput> {
-    static RUNS: OnceLock<BTreeMap<String, RigOutput>> = OnceLock::new();
-    RUNS.get_or_init(|| run_cases(scaling_cases()))
+    RUNS.get_or_init(|| run_cases(cases()))
 }
 
 fn get(name: &str, response: &str) -> f64 {
-    let r = runs().get(name).or_else(|| scaling_runs().get(name)).unwrap();
+    let r = runs().get(name).unwrap_or_else(|| panic!("no run {name}"));
     r.response(response).unwrap_or_else(|| panic!("{name} has no {response}"))
 }
 
@@ -146,7 +143,7 @@ fn critical_state_angle_rises_with_friction_beyond_the_seed_scatter() {
 fn cohesion_is_nil_without_surface_energy_and_rises_with_it() {
     let sigma_end = 2000.0;
     let c0 = get("mu0.3-s1", "cohesion_pa");
-    let c01 = get("gamma0.1-s1", "cohesion_pa");
+    let c01 = get("base-s1", "cohesion_pa");
     let c05 = get("gamma0.5-s1", "cohesion_pa");
     eprintln!("cohesion at gamma 0, 0.1, 0.5 J/m^2: {c0:.1}, {c01:.1}, {c05:.1} Pa");
     assert!(c0.abs() < 0.03 * sigma_end, "c = {c0} Pa at gamma = 0");
@@ -163,10 +160,9 @@ fn servo_holds_the_normal_stress_within_two_percent_while_shearing() {
     }
 }
 
-/// Nine full runs (about 5 core-minutes): an example-level study, run with
-/// `cargo test --release --test ring_shear -- --ignored`.
+/// Section 5.1: every Pi group of Table 5.2 and the bed weight ratio held, the responses agree
+/// within the seed scatter; the negative control (gamma / (E' d) doubled) does not.
 #[test]
-#[ignore = "nine full ring shear runs; run with --ignored"]
 fn scaling_that_holds_every_pi_group_leaves_the_responses_unchanged() {
     // Two-sided Student t at 1% with 4 degrees of freedom (3 seeds per arm): the difference of
     // two arm means is compared with t times its standard error, per response.
