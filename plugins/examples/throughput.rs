@@ -1,9 +1,30 @@
-//! Throughput of the reference problem of the benchmark issue: N spheres (d ~ N(2 mm, 0.2 mm)
-//! truncated at 2 sigma, rho = 1000, E' = 1e7 Pa, e = 0.9, mu = 0.4) from a lattice settled
-//! under gravity on a flat wall in a box periodic in x and y, then timed over a number of
-//! steps at dt = 8e-6 s with a 0.4 mm skin.
+//! Throughput of the peer-comparison reference problem (`bench/compare-peers`): N spheres
+//! (d ~ N(2 mm, 0.2 mm) truncated at 2 sigma, rho = 1000 kg/m^3, E = 1.82e7 Pa, nu = 0.3 so
+//! E' = 1e7 Pa for a pair, e = 0.9 with Tsuji damping, mu = 0.4) from a lattice (spacing
+//! 2.5 mm, 25 layers) settled under gravity on a flat wall of the same material in a box
+//! periodic in x and y, then timed over a number of steps at dt = 8e-6 s with a 0.4 mm skin.
 //!
-//! `cargo run --release -p demcal-plugins --example throughput -- [N] [steps] [threads] [contact]`
+//! Settling uses the same physics and dt as the timed run and stops at the first check (every
+//! `--settle-check` steps) where the kinetic energy per particle, translational plus rotational,
+//! is below `--settle-ke` J (default 1e-12 J), or at `--settle-max` steps. The peers' inputs
+//! written by `bench/compare-peers` apply the same protocol.
+//!
+//! ```text
+//! cargo run --release -p demcal-plugins --example throughput -- \
+//!     [--n 10000] [--steps 10000] [--threads 1,2] [--repeats 1] [--variant base|jkr|rolling]
+//!     [--contact TOML] [--settle-ke 1e-12] [--settle-check 1000] [--settle-max 300000]
+//!     [--write-lammps-data FILE] [--write-liggghts-data FILE] [--write-only]
+//!     [--write-settled FILE] [--json] [--verbose] [--jitter 5e-5]
+//! ```
+//!
+//! The lattice centres are shifted in x and y by a uniform offset in [-jitter, jitter] (default
+//! 0.05 mm, seed 2): on the exact lattice the spheres would fall in columns that never touch.
+//! Positional arguments `N steps threads contact` (the old form) are still accepted.
+//! `--write-lammps-data` / `--write-liggghts-data` write the initial particle list (ids, types,
+//! diameters, densities, positions) so that every code starts from the same lattice and the same
+//! diameters; `--write-only` exits after writing them. `--write-settled` writes the settled bed as
+//! a LAMMPS-style text dump (`ITEM: ATOMS id x y z radius`). `--json` prints one JSON object per
+//! line, one per timed run, on stdout.
 
 use demcal_core::domain::Domain;
 use demcal_core::insertion::{seeded_rng, SizeDistribution};
@@ -12,35 +33,246 @@ use demcal_core::math::Vec3;
 use demcal_core::particles::SphereSpec;
 use demcal_core::registry::Registry;
 use demcal_core::scene::SceneBuilder;
-use demcal_core::simulation::Settings;
+use demcal_core::simulation::{Settings, Simulation};
 use demcal_core::walls::{WallBody, WallMotion, WallShape};
+use rand::Rng as _;
+use std::fmt::Write as _;
 use std::time::Instant;
 
+const SPACING: f64 = 2.5e-3;
+const LAYERS_PER_10K: usize = 25;
+const DENSITY: f64 = 1000.0;
+/// Height of the lowest lattice centre above half a spacing (keeps the largest sphere clear of the floor).
+const LIFT: f64 = 1.2e-3;
+/// Head room above the top layer.
+const HEAD: f64 = 0.01;
+
+struct Options {
+    n: usize,
+    steps: u64,
+    threads: Vec<usize>,
+    repeats: usize,
+    variant: String,
+    contact: Option<String>,
+    settle_ke: f64,
+    settle_check: u64,
+    settle_max: u64,
+    lammps_data: Option<String>,
+    liggghts_data: Option<String>,
+    write_only: bool,
+    settled: Option<String>,
+    json: bool,
+    verbose: bool,
+    jitter: f64,
+}
+
+fn usage(msg: &str) -> ! {
+    eprintln!("throughput: {msg}");
+    eprintln!("usage: throughput [--n N] [--steps S] [--threads 1,2] [--repeats K] [--variant base|jkr|rolling] [--contact TOML] [--settle-ke J] [--settle-check S] [--settle-max S] [--write-lammps-data FILE] [--write-liggghts-data FILE] [--write-only] [--write-settled FILE] [--json]");
+    std::process::exit(2)
+}
+
+fn parse_args() -> Options {
+    let mut o = Options {
+        n: 10_000,
+        steps: 10_000,
+        threads: vec![1],
+        repeats: 1,
+        variant: "base".into(),
+        contact: None,
+        settle_ke: 1e-12,
+        settle_check: 1000,
+        settle_max: 300_000,
+        lammps_data: None,
+        liggghts_data: None,
+        write_only: false,
+        settled: None,
+        json: false,
+        verbose: false,
+        jitter: 5e-5,
+    };
+    let args: Vec<String> = std::env::args().skip(1).collect();
+    let mut positional = Vec::new();
+    let mut i = 0;
+    while i < args.len() {
+        let a = args[i].as_str();
+        let mut value = || -> String {
+            i += 1;
+            args.get(i).cloned().unwrap_or_else(|| usage(&format!("{a} needs a value")))
+        };
+        fn num<T: std::str::FromStr>(flag: &str, s: String) -> T {
+            s.parse().unwrap_or_else(|_| usage(&format!("bad value `{s}` for {flag}")))
+        }
+        match a {
+            "--n" => o.n = num(a, value()),
+            "--steps" => o.steps = num(a, value()),
+            "--threads" => o.threads = value().split(',').map(|t| num(a, t.trim().to_string())).collect(),
+            "--repeats" => o.repeats = num(a, value()),
+            "--variant" => o.variant = value(),
+            "--contact" => o.contact = Some(value()),
+            "--settle-ke" => o.settle_ke = num(a, value()),
+            "--settle-check" => o.settle_check = num(a, value()),
+            "--settle-max" => o.settle_max = num(a, value()),
+            "--write-lammps-data" => o.lammps_data = Some(value()),
+            "--write-liggghts-data" => o.liggghts_data = Some(value()),
+            "--write-only" => o.write_only = true,
+            "--write-settled" => o.settled = Some(value()),
+            "--json" => o.json = true,
+            "--verbose" => o.verbose = true,
+            "--jitter" => o.jitter = num(a, value()),
+            "-h" | "--help" => usage("help"),
+            s if s.starts_with("--") => usage(&format!("unknown flag {s}")),
+            _ => positional.push(args[i].clone()),
+        }
+        i += 1;
+    }
+    // The old positional form: N steps threads contact.
+    if let Some(s) = positional.first() {
+        o.n = num_pos(s);
+    }
+    if let Some(s) = positional.get(1) {
+        o.steps = num_pos(s);
+    }
+    if let Some(s) = positional.get(2) {
+        o.threads = vec![num_pos(s)];
+    }
+    if let Some(s) = positional.get(3) {
+        o.contact = Some(s.clone());
+    }
+    if o.threads.is_empty() || o.repeats == 0 || o.settle_check == 0 {
+        usage("threads, repeats and settle-check must be positive");
+    }
+    o
+}
+
+fn num_pos<T: std::str::FromStr>(s: &str) -> T {
+    s.parse().unwrap_or_else(|_| usage(&format!("bad positional argument `{s}`")))
+}
+
+/// The contact TOML fragment of a variant.
+fn variant_contact(variant: &str) -> String {
+    match variant {
+        "base" => "type = \"hertz_mindlin\"".into(),
+        // Hysteretic: the bond forms at first touch and breaks at -delta_c, as LAMMPS's jkr does.
+        "jkr" => "type = \"hertz_mindlin_jkr\"\nnormal = { type = \"jkr\", surface_energy_j_m2 = 0.05, hysteretic = true }".into(),
+        "rolling" => "type = \"hertz_mindlin\"\nrolling = { type = \"epsd\" }".into(),
+        other => usage(&format!("unknown variant `{other}` (base, jkr, rolling)")),
+    }
+}
+
+/// The reference lattice: (side, layers) for N spheres, 20 x 20 x 25 at N = 10,000; the box grows in x and y.
+fn lattice(n: usize) -> (usize, usize) {
+    let side = ((n as f64 / LAYERS_PER_10K as f64).sqrt()).ceil() as usize;
+    (side, n.div_ceil(side * side))
+}
+
+/// The initial particle list: positions and radii, lattice order, diameters from seed 1. Each
+/// centre is shifted in x and y by a uniform offset in [-jitter, jitter] (seed 2): on an exact
+/// lattice the spheres fall in vertical columns that never touch their neighbours (spacing
+/// 2.5 mm > the largest diameter 2.4 mm) and the "bed" stays 400 stacks. jitter <= 0.05 mm keeps
+/// every initial gap open.
+fn initial_particles(n: usize, jitter: f64) -> Vec<(Vec3, f64)> {
+    let (side, layers) = lattice(n);
+    let sizes = SizeDistribution::Normal { mean: 2e-3, std: 2e-4, truncate_sigmas: 2.0 };
+    let mut rng = seeded_rng(1);
+    let mut shifts = seeded_rng(2);
+    let uniform = rand::distributions::Uniform::new_inclusive(-jitter, jitter);
+    let mut out = Vec::with_capacity(n);
+    'fill: for z in 0..layers {
+        for y in 0..side {
+            for x in 0..side {
+                if out.len() == n {
+                    break 'fill;
+                }
+                let radius = 0.5 * sizes.sample(&mut rng);
+                let (dx, dy) = if jitter > 0.0 { (shifts.sample(uniform), shifts.sample(uniform)) } else { (0.0, 0.0) };
+                let pos = Vec3::new((x as f64 + 0.5) * SPACING + dx, (y as f64 + 0.5) * SPACING + dy, (z as f64 + 0.5) * SPACING + LIFT);
+                out.push((pos, radius));
+            }
+        }
+    }
+    out
+}
+
+fn box_size(n: usize) -> Vec3 {
+    let (side, layers) = lattice(n);
+    let l = side as f64 * SPACING;
+    Vec3::new(l, l, layers as f64 * SPACING + HEAD)
+}
+
+/// A LAMMPS data file for `atom_style sphere` (LAMMPS) / `granular` (LIGGGHTS): `id type diameter density x y z`.
+fn write_data(path: &str, particles: &[(Vec3, f64)], hi: Vec3, style_comment: bool) {
+    let mut s = String::new();
+    let _ = writeln!(s, "demcal throughput reference problem: {} spheres, lattice spacing {SPACING} m, seed 1\n", particles.len());
+    let _ = writeln!(s, "{} atoms", particles.len());
+    let _ = writeln!(s, "1 atom types\n");
+    let _ = writeln!(s, "0 {:.17e} xlo xhi", hi.x);
+    let _ = writeln!(s, "0 {:.17e} ylo yhi", hi.y);
+    let _ = writeln!(s, "0 {:.17e} zlo zhi\n", hi.z);
+    let _ = writeln!(s, "{}\n", if style_comment { "Atoms # sphere" } else { "Atoms" });
+    for (k, (p, r)) in particles.iter().enumerate() {
+        let _ = writeln!(s, "{} 1 {:.17e} {DENSITY} {:.17e} {:.17e} {:.17e}", k + 1, 2.0 * r, p.x, p.y, p.z);
+    }
+    write_atomic(path, &s);
+}
+
+fn write_settled(path: &str, sim: &Simulation, hi: Vec3) {
+    let p = sim.particles();
+    let mut s = String::new();
+    let _ = writeln!(s, "ITEM: TIMESTEP\n{}\nITEM: NUMBER OF ATOMS\n{}", sim.step_count(), p.len());
+    let _ = writeln!(s, "ITEM: BOX BOUNDS pp pp ff\n0 {:e}\n0 {:e}\n0 {:e}", hi.x, hi.y, hi.z);
+    let _ = writeln!(s, "ITEM: ATOMS id x y z radius");
+    for i in 0..p.len() {
+        let x = sim.state.domain.wrap(p.position[i]);
+        let _ = writeln!(s, "{} {:.12e} {:.12e} {:.12e} {:.12e}", i + 1, x.x, x.y, x.z, p.radius[i]);
+    }
+    write_atomic(path, &s);
+}
+
+fn write_atomic(path: &str, text: &str) {
+    let tmp = format!("{path}.tmp{}", std::process::id());
+    std::fs::write(&tmp, text).unwrap_or_else(|e| panic!("cannot write {tmp}: {e}"));
+    std::fs::rename(&tmp, path).unwrap_or_else(|e| panic!("cannot rename {tmp} to {path}: {e}"));
+}
+
 fn main() {
-    let args: Vec<String> = std::env::args().collect();
-    let n: usize = args.get(1).and_then(|s| s.parse().ok()).unwrap_or(10_000);
-    let steps: u64 = args.get(2).and_then(|s| s.parse().ok()).unwrap_or(2_000);
-    let threads: usize = args.get(3).and_then(|s| s.parse().ok()).unwrap_or(1);
-    let contact = args.get(4).cloned().unwrap_or_else(|| "type = \"hertz_mindlin\"".into());
+    let o = parse_args();
+    let n = o.n;
+    let hi = box_size(n);
+    let particles = initial_particles(n, o.jitter);
+    if let Some(path) = &o.lammps_data {
+        write_data(path, &particles, hi, true);
+    }
+    if let Some(path) = &o.liggghts_data {
+        write_data(path, &particles, hi, false);
+    }
+    if o.write_only {
+        return;
+    }
+    let contact = o.contact.clone().unwrap_or_else(|| variant_contact(&o.variant));
     demcal_plugins::link();
     let reg = Registry::from_inventory().unwrap();
-    // 20 x 20 x 25 lattice for 10,000; the box grows with N at the same height ratio.
-    let side = ((n as f64 / 25.0).sqrt()).ceil() as usize;
-    let layers = n.div_ceil(side * side);
-    let spacing = 2.5e-3;
-    let l = side as f64 * spacing;
-    let domain = Domain::new(Vec3::zeros(), Vec3::new(l, l, layers as f64 * spacing + 0.01), [true, true, false]);
+    let domain = Domain::new(Vec3::zeros(), hi, [true, true, false]);
     let m = Material {
         name: "m".into(),
-        density_kg_m3: 1000.0,
+        density_kg_m3: DENSITY,
         youngs_modulus_pa: 1.82e7,
         poisson_ratio: 0.3,
         restitution: 0.9,
         sliding_friction: 0.4,
         rolling_friction: 0.1,
     };
-    let spec = reg.resolve_contact(&contact.parse().unwrap()).unwrap();
-    let settings = Settings { dt: 8e-6, skin: 4e-4, gravity: Vec3::new(0.0, 0.0, -9.81), max_overlap_fraction: 0.3, check_every: 1000, threads };
+    let spec = reg.resolve_contact(&contact.parse().unwrap_or_else(|e| usage(&format!("bad contact TOML: {e}")))).unwrap();
+    let settle_threads = *o.threads.iter().max().unwrap();
+    let settings = Settings {
+        dt: 8e-6,
+        skin: 4e-4,
+        gravity: Vec3::new(0.0, 0.0, -9.81),
+        max_overlap_fraction: 0.3,
+        check_every: 1000,
+        threads: settle_threads,
+        ..Default::default()
+    };
     let mut sim = SceneBuilder::new(domain)
         .material(m)
         .contact(spec)
@@ -48,48 +280,71 @@ fn main() {
         .wall(WallBody::new("floor", WallMotion::Fixed), vec![(WallShape::infinite_plane(Vec3::z()), Vec3::zeros(), "m")])
         .build(&reg)
         .unwrap();
-    let sizes = SizeDistribution::Normal { mean: 2e-3, std: 2e-4, truncate_sigmas: 2.0 };
-    let mut rng = seeded_rng(1);
-    let mut k = 0;
-    'fill: for z in 0..layers {
-        for y in 0..side {
-            for x in 0..side {
-                if k == n {
-                    break 'fill;
-                }
-                let pos = Vec3::new((x as f64 + 0.5) * spacing, (y as f64 + 0.5) * spacing, (z as f64 + 0.5) * spacing + 1.2e-3);
-                sim.particles_mut().push(SphereSpec {
-                    position: pos,
-                    velocity: Vec3::zeros(),
-                    radius: 0.5 * sizes.sample(&mut rng),
-                    material: 0,
-                    density: 1000.0,
-                    rotation_locked: false,
+    for (pos, radius) in &particles {
+        sim.particles_mut().push(SphereSpec {
+            position: *pos,
+            velocity: Vec3::zeros(),
+            radius: *radius,
+            material: 0,
+            density: DENSITY,
+            rotation_locked: false,
+        });
+    }
+    sim.after_particles_changed();
+
+    let t = Instant::now();
+    let mut settle_steps = 0;
+    let mut ke;
+    let settled = loop {
+        sim.run_steps(o.settle_check).unwrap();
+        settle_steps += o.settle_check;
+        ke = sim.kinetic_energy() / n as f64;
+        if o.verbose {
+            eprintln!("settle step {settle_steps}: KE per particle {ke:.3e} J, rebuilds {}, {:.1} s", sim.state.rebuilds, t.elapsed().as_secs_f64());
+        }
+        if ke < o.settle_ke {
+            break true;
+        }
+        if settle_steps >= o.settle_max {
+            break false;
+        }
+    };
+    let settle_wall = t.elapsed().as_secs_f64();
+    eprintln!(
+        "demcal {}: {} in {settle_steps} steps ({settle_wall:.1} s, {settle_threads} threads), KE per particle {ke:.3e} J (bound {:.1e} J), coordination {:.3}",
+        o.variant,
+        if settled { "settled" } else { "NOT settled" },
+        o.settle_ke,
+        sim.coordination_number()
+    );
+    if let Some(path) = &o.settled {
+        write_settled(path, &sim, hi);
+    }
+    for &threads in &o.threads {
+        sim.set_threads(threads).unwrap();
+        for repeat in 0..o.repeats {
+            let rebuilds0 = sim.state.rebuilds;
+            let t = Instant::now();
+            sim.run_steps(o.steps).unwrap();
+            let wall = t.elapsed().as_secs_f64();
+            let rebuilds = sim.state.rebuilds - rebuilds0;
+            let rate = n as f64 * o.steps as f64 / wall;
+            if o.json {
+                let line = serde_json::json!({
+                    "code": "demcal", "variant": o.variant, "n": n, "steps": o.steps, "procs": threads,
+                    "repeat": repeat, "wall_s": wall, "particle_steps_per_s": rate,
+                    "settle_steps": settle_steps, "settle_ke_per_particle_j": ke, "settled": settled,
+                    "settle_wall_s": settle_wall, "rebuilds": rebuilds,
                 });
-                k += 1;
+                println!("{line}");
+            } else {
+                println!(
+                    "N = {n}, steps = {}, threads = {threads}, wall {wall:.3} s, {:.3} M particle-steps/s, coordination {:.2}, rebuilds {rebuilds}",
+                    o.steps,
+                    rate / 1e6,
+                    sim.coordination_number(),
+                );
             }
         }
     }
-    sim.after_particles_changed();
-    let t = Instant::now();
-    let mut settle_steps = 0;
-    loop {
-        sim.run_steps(2500).unwrap();
-        settle_steps += 2500;
-        let ke = sim.kinetic_energy() / n as f64;
-        if ke < 1e-9 || settle_steps >= 100_000 {
-            eprintln!("settled in {settle_steps} steps ({:.1} s), KE per particle {ke:.2e} J", t.elapsed().as_secs_f64());
-            break;
-        }
-    }
-    let rebuilds0 = sim.state.rebuilds;
-    let t = Instant::now();
-    sim.run_steps(steps).unwrap();
-    let wall = t.elapsed().as_secs_f64();
-    println!(
-        "N = {n}, steps = {steps}, threads = {threads}, wall {wall:.3} s, {:.3} M particle-steps/s, coordination {:.2}, rebuilds {}",
-        n as f64 * steps as f64 / wall / 1e6,
-        sim.coordination_number(),
-        sim.state.rebuilds - rebuilds0
-    );
 }
