@@ -64,6 +64,15 @@ impl Cell {
             Some(t) => registry.resolve_contact(t)?,
             None => registry.resolve_contact(&toml::toml! { type = "hertz_mindlin" })?,
         };
+        if cfg.particles.rolling_friction > 0.0 && contact.rolling.is_none() {
+            return Err(CoreError::Rig {
+                rig: "ring_shear".into(),
+                message: format!(
+                    "particles.rolling_friction = {} needs a rolling law in [contact]: rolling = \"epsd\" (type C) or \"constant_torque\" (type A)",
+                    cfg.particles.rolling_friction
+                ),
+            });
+        }
         let wm = &cfg.wall;
         let wall_material = Material {
             name: "wall".into(),

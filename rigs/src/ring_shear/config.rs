@@ -43,6 +43,12 @@ pub struct ParticlesConfig {
     pub restitution: f64,
     #[serde(default = "d_mu")]
     pub sliding_friction: f64,
+    /// Rolling friction coefficient mu_r, read by the contact model's rolling part, which is
+    /// chosen by name in `[contact]`: `rolling = "epsd"` (type C, elastic-plastic
+    /// spring-dashpot) or `rolling = "constant_torque"` (type A), for example
+    /// `[contact] type = "hertz_mindlin"` with `rolling = "epsd"`. A positive value without a
+    /// rolling part is an error (it would do nothing). Acts only on free rotation
+    /// (`rotation_locked = false`).
     #[serde(default)]
     pub rolling_friction: f64,
     /// Thesis section 4.1: rotation frozen to stand in for shape.
