@@ -102,10 +102,10 @@ fn passes_at_10d_and_jams_at_2d() {
 /// The discharged fraction through a fixed orifice (8 d in a 10 d x 12 d cylinder, about 700
 /// particles, 0.3 s after opening) falls as the JKR surface energy rises tenfold (0.01, 0.0316,
 /// 0.1 J/m^2: pull-off 3 pi gamma R* = 1.1 to 11 particle weights), on two fill seeds. The time
-/// step is 0.15 of the Rayleigh time and rotation is locked (thesis section 4.1): with free
-/// rotation, JKR runs blew up intermittently (overlaps of 0.33 r to 1.2 r, in the fill and in the
-/// discharge, at dt_fraction 0.2, 0.12 and 0.1 alike), which is not a time-step problem; it is
-/// reported as an open engine/law issue.
+/// step is 0.15 of the Rayleigh time and rotation is locked (thesis section 4.1). Free-rotation
+/// JKR runs used to blow up intermittently, at any dt_fraction: a sphere stuck under the plate
+/// rolled around its outer rim to the outside of the cylinder; the skirt below the plate closes
+/// that path (rigs/src/flodex/mod.rs).
 #[test]
 fn cohesion_reduces_discharge() {
     let reg = registry();
@@ -315,41 +315,8 @@ fn rig_registration_and_config() {
     assert!((d.cylinder_radius - 0.0285).abs() < 1e-12 && (d.cylinder_height - 0.070).abs() < 1e-12 && (d.orifice_diameter - 0.016).abs() < 1e-12);
 }
 
-/// Beverloo's law as an EXAMPLE (ignored; run with `cargo test --release --test flodex -- --ignored
-/// beverloo --nocapture`): steady discharge rates through orifices of 6, 7, 8 and 9 d in a
-/// cylinder of 24 d (at least 2.5 D), fitted to W = C rho_b sqrt(g) (D - k d)^(5/2) by a straight
-/// line through W^(2/5) against D. The literature expects C in 0.5-0.7 and k in 1-3.
-#[test]
-#[ignore]
-fn beverloo_example() {
-    let reg = registry();
-    let r = rig(
-        "[geometry]\ncylinder_diameter_d = 24.0\ncylinder_height_d = 12.0\nfactory_height_d = 8.0\n[protocol]\nflow_time_limit_s = 0.35\nstall_time_s = 0.2\n",
-    );
-    let ks = [6.0, 7.0, 8.0, 9.0];
-    let clock = std::time::Instant::now();
-    let runs: Vec<_> = pool().install(|| ks.par_iter().map(|&k| r.trial(&reg, k * D, 11, 1, true).unwrap()).collect());
-    let mut x = Vec::new();
-    let mut y = Vec::new();
-    let mut rho_b = 0.0;
-    for (k, t) in ks.iter().zip(&runs) {
-        // Steady rate: the slope of the discharged mass between 0.1 s and the end of the window.
-        let s: Vec<_> = t.discharge.iter().filter(|s| s.t_s >= 0.1).collect();
-        let (a, b) = (s.first().unwrap(), s.last().unwrap());
-        let w = (b.mass_kg - a.mass_kg) / (b.t_s - a.t_s);
-        rho_b += t.stress.bulk_density_kg_m3 / ks.len() as f64;
-        eprintln!("D = {k} d: W = {w:.4e} kg/s over {:.2}-{:.2} s, n {}", a.t_s, b.t_s, t.particle_count);
-        x.push(k * D);
-        y.push(w.powf(0.4));
-    }
-    let n = x.len() as f64;
-    let (mx, my) = (x.iter().sum::<f64>() / n, y.iter().sum::<f64>() / n);
-    let slope = x.iter().zip(&y).map(|(a, b)| (a - mx) * (b - my)).sum::<f64>() / x.iter().map(|a| (a - mx).powi(2)).sum::<f64>();
-    let intercept = my - slope * mx;
-    let k = -intercept / slope / D;
-    let c = slope.powf(2.5) / (rho_b * 9.81f64.sqrt());
-    eprintln!("Beverloo: C = {c:.3}, k = {k:.2} (rho_b {rho_b:.1} kg/m^3); {:.1} s", clock.elapsed().as_secs_f64());
-}
+// Beverloo's law is an example, not a test: `cargo run --release --example beverloo`
+// (examples/beverloo.rs; the result is stated in rigs/src/flodex/mod.rs).
 
 /// The rig through the registry in `curve` mode on a tiny cell (8 d x 8 d, about 300 particles):
 /// two trials at a 1.5 d and a 7 d orifice (d/4 per Hanson mm: disks 6 and 28), the responses,

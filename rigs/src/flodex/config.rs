@@ -166,6 +166,17 @@ pub struct ProtocolConfig {
     /// Particles falling this many d below the plate are removed (default 3).
     #[serde(default = "d_remove")]
     pub remove_below_d: f64,
+    /// Recycle instead of remove (default false): a particle that falls `remove_below_d` below
+    /// the plate is put back, at rest, at a random free position in a layer `recycle_layer_d`
+    /// thick just above the settled bed's highest sphere, so the head stays constant and the
+    /// discharge reaches a steady rate (Beverloo's law; `rigs/src/flodex/beverloo.rs`). Its mass
+    /// keeps counting in the discharged mass. Unlike removal, recycling keeps every contact's
+    /// history.
+    #[serde(default)]
+    pub recycle: bool,
+    /// Thickness of the recycling layer in d (default 3).
+    #[serde(default = "d_recycle_layer")]
+    pub recycle_layer_d: f64,
     /// A pass leaves less than this fraction of the orifice covered seen from above (default 0.1).
     #[serde(default = "d_cover")]
     pub coverage_threshold: f64,
@@ -204,6 +215,9 @@ fn d_sample() -> f64 {
     5e-3
 }
 fn d_remove() -> f64 {
+    3.0
+}
+fn d_recycle_layer() -> f64 {
     3.0
 }
 fn d_cover() -> f64 {
@@ -398,6 +412,9 @@ impl FlodexConfig {
         }
         if !(pr.settle_time_s >= 0.0 && pr.flow_time_limit_s > 0.0 && pr.sample_interval_s > 0.0 && pr.stall_time_s > 0.0 && pr.dt_fraction > 0.0) {
             return Err(rig_err("protocol: times and dt_fraction must be positive"));
+        }
+        if pr.recycle && !(pr.recycle_layer_d >= 1.0) {
+            return Err(rig_err("protocol: recycle_layer_d must be at least 1 (one particle diameter)"));
         }
         if self.curve.trials == 0 || !(self.curve.confidence > 0.0 && self.curve.confidence < 1.0) {
             return Err(rig_err("curve: trials must be at least 1 and confidence in (0, 1)"));

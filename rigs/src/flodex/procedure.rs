@@ -20,6 +20,7 @@ use std::path::PathBuf;
 pub const CYLINDER: &str = "cylinder";
 pub const PLATE: &str = "orifice_plate";
 pub const STOPPER: &str = "stopper";
+pub const SKIRT: &str = "skirt";
 
 /// The bottom stress of the settled bed (section 6.5).
 #[derive(Clone, Debug, Default, Serialize)]
@@ -70,6 +71,12 @@ pub struct Trial {
     pub mass_flow_rate_kg_s: f64,
     pub particle_count: usize,
     pub fill_height_ratio: f64,
+    /// Simulated time of the fill (insertion until the last batch has landed), s.
+    pub fill_time_s: f64,
+    /// Particles put back on top with `protocol.recycle` (0 without).
+    pub recycled_count: usize,
+    /// Bed surface height ([`bed_surface_height`]) at the end of the run.
+    pub end_bed_height_m: f64,
     pub stress: BottomStress,
     pub discharge: Vec<DischargeSample>,
     #[serde(skip)]
@@ -91,8 +98,15 @@ fn particle_material(cfg: &FlodexConfig) -> Material {
     Material::from_pair_modulus("powder", p.density_kg_m3, p.effective_modulus_pa, p.poisson_ratio, p.restitution, p.sliding_friction, p.rolling_friction)
 }
 
-/// Builds the empty device: the cylinder (inner surface), the orifice plate at z = 0 and the
-/// stopper (a square plate just below the orifice, covering it).
+/// Builds the empty device: the cylinder (inner surface), the orifice plate at z = 0, the
+/// stopper (a square plate just below the orifice, covering it) and a skirt (the cylinder's
+/// surface continued below the plate down to the removal level).
+///
+/// The skirt keeps particles that stick to the plate's underside (cohesive laws) inside the
+/// cylinder's radius: without it such a particle could roll out under the plate, around the
+/// plate's outer rim (at R + d) and up outside the cylinder, which the inner-surface cylinder then
+/// sees as an overlap of r + (rho - R) and expels at tens of m/s (the intermittent blow-ups of
+/// JKR runs with free rotation).
 pub fn build(cfg: &FlodexConfig, dims: &Dimensions, orifice: f64, registry: &Registry, threads: usize) -> Result<Simulation> {
     let d = dims.d;
     let r = dims.cylinder_radius;
@@ -132,6 +146,7 @@ pub fn build(cfg: &FlodexConfig, dims: &Dimensions, orifice: f64, registry: &Reg
     // The cylinder extends from the plate to the top of the factory (so a raised factory's
     // particles cannot miss it); its height for the fill is `dims.cylinder_height`.
     let cyl_half = 0.5 * top;
+    let skirt = (cfg.protocol.remove_below_d + 1.0) * d;
     let mut sim = SceneBuilder::new(domain)
         .material(pm)
         .material(wall)
@@ -141,6 +156,10 @@ pub fn build(cfg: &FlodexConfig, dims: &Dimensions, orifice: f64, registry: &Reg
         .wall(
             WallBody::new(CYLINDER, WallMotion::Fixed),
             vec![(WallShape::CylinderInner { axis: Vec3::z(), radius: r, half_length: cyl_half }, Vec3::new(0.0, 0.0, cyl_half), "wall")],
+        )
+        .wall(
+            WallBody::new(SKIRT, WallMotion::Fixed),
+            vec![(WallShape::CylinderInner { axis: Vec3::z(), radius: r, half_length: 0.5 * skirt }, Vec3::new(0.0, 0.0, -0.5 * skirt), "wall")],
         )
         .wall(
             WallBody::new(PLATE, WallMotion::Fixed),
@@ -405,6 +424,7 @@ pub fn run_trial(cfg: &FlodexConfig, orifice: f64, seed: u64, opts: &RunOptions<
     let pr = &cfg.protocol;
     let mut sim = build(cfg, &dims, orifice, opts.registry, opts.threads)?;
     fill(&mut sim, cfg, &dims, seed)?;
+    let fill_time_s = sim.time();
     let dt = sim.dt();
     sim.run_steps((pr.settle_time_s / dt).round() as u64)?;
     let stress = bottom_stress(&mut sim, cfg, &dims)?;
@@ -418,6 +438,13 @@ pub fn run_trial(cfg: &FlodexConfig, orifice: f64, seed: u64, opts: &RunOptions<
     let mut discharge = vec![DischargeSample { t_s: 0.0, mass_kg: 0.0 }];
     let (mut stopped, mut t) = (false, 0.0);
     let mut removed = 0.0;
+    let mut recycled_count = 0;
+    // The recycling layer sits just above the settled bed's highest sphere.
+    let layer_base = {
+        let p = sim.particles();
+        (0..p.len()).filter(|&i| p.position[i].z > 0.0).map(|i| p.position[i].z + p.radius[i]).fold(0.0, f64::max) + 0.1 * d
+    };
+    let mut rng = SplitMix(seed ^ 0x5EED_0F_FA11);
     if opts.open {
         sim.body_mut(STOPPER)?.enabled = false;
         sim.invalidate_neighbors();
@@ -428,11 +455,24 @@ pub fn run_trial(cfg: &FlodexConfig, orifice: f64, seed: u64, opts: &RunOptions<
         while t < pr.flow_time_limit_s {
             sim.run_steps(every)?;
             t += every as f64 * dt;
-            let keep: Vec<bool> = sim.particles().position.iter().map(|x| x.z > remove_z).collect();
+            let mut keep: Vec<bool> = sim.particles().position.iter().map(|x| x.z > remove_z).collect();
             if keep.iter().any(|k| !k) {
                 let p = sim.particles();
                 removed += (0..p.len()).filter(|&i| !keep[i]).map(|i| p.mass[i]).sum::<f64>();
-                sim.remove_particles(&keep);
+                if pr.recycle {
+                    let fallen: Vec<usize> = (0..keep.len()).filter(|&i| !keep[i]).collect();
+                    let layer = (layer_base, pr.recycle_layer_d * d);
+                    let placed = recycle(&mut sim, &fallen, layer, dims.cylinder_radius, &mut rng);
+                    recycled_count += placed.iter().filter(|&&ok| ok).count();
+                    for (&i, ok) in fallen.iter().zip(placed) {
+                        keep[i] = ok;
+                    }
+                }
+                // Removal drops every contact's history (the engine renumbers the particles);
+                // with recycling only the particles that found no room go.
+                if keep.iter().any(|k| !k) {
+                    sim.remove_particles(&keep);
+                }
             }
             let p = sim.particles();
             let below: f64 = (0..p.len()).filter(|&i| p.position[i].z < -p.radius[i]).map(|i| p.mass[i]).sum();
@@ -477,10 +517,62 @@ pub fn run_trial(cfg: &FlodexConfig, orifice: f64, seed: u64, opts: &RunOptions<
         mass_flow_rate_kg_s: rate,
         particle_count: count,
         fill_height_ratio,
+        fill_time_s,
+        recycled_count,
+        end_bed_height_m: bed_surface_height(&sim, &dims),
         stress,
         discharge,
         side_view_svg,
     })
+}
+
+/// A small deterministic generator for the recycling positions (SplitMix64).
+struct SplitMix(u64);
+
+impl SplitMix {
+    /// Uniform in [0, 1).
+    fn next(&mut self) -> f64 {
+        self.0 = self.0.wrapping_add(0x9E37_79B9_7F4A_7C15);
+        let mut z = self.0;
+        z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
+        z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
+        ((z ^ (z >> 31)) >> 11) as f64 / (1u64 << 53) as f64
+    }
+}
+
+/// Puts the `fallen` particles back, at rest, at random positions inside the cylinder (radius
+/// `radius`) in the layer `(base, thickness)` where they overlap no other sphere; returns for each
+/// whether it found room (200 tries each). Particle ids and the contact history are kept.
+fn recycle(sim: &mut Simulation, fallen: &[usize], (base, thickness): (f64, f64), radius: f64, rng: &mut SplitMix) -> Vec<bool> {
+    let p = sim.particles();
+    // Whatever reaches into the layer (the fallen ones are far below it).
+    let mut occupants: Vec<(Vec3, f64)> = (0..p.len()).filter(|&i| p.position[i].z + p.radius[i] > base).map(|i| (p.position[i], p.radius[i])).collect();
+    let mut placed = Vec::with_capacity(fallen.len());
+    for &i in fallen {
+        let r = sim.particles().radius[i];
+        let rr = (radius - r).max(0.0);
+        let spot = (0..200).find_map(|_| {
+            let (x, y) = loop {
+                let (x, y) = (2.0 * rng.next() - 1.0, 2.0 * rng.next() - 1.0);
+                if x * x + y * y <= 1.0 {
+                    break (x * rr, y * rr);
+                }
+            };
+            let z = base + r + rng.next() * (thickness - 2.0 * r).max(0.0);
+            let c = Vec3::new(x, y, z);
+            occupants.iter().all(|(o, ro)| (o - c).norm_squared() >= (r + ro).powi(2)).then_some(c)
+        });
+        if let Some(c) = spot {
+            let pm = sim.particles_mut();
+            pm.position[i] = c;
+            pm.velocity[i] = Vec3::zeros();
+            pm.angular_velocity[i] = Vec3::zeros();
+            occupants.push((c, r));
+        }
+        placed.push(spot.is_some());
+    }
+    sim.invalidate_neighbors();
+    placed
 }
 
 /// Mean mass flow rate between 20% and 80% of the final discharged mass (NaN when the discharge
