@@ -182,3 +182,56 @@ fn scaling_that_holds_every_pi_group_leaves_the_responses_unchanged() {
     eprintln!("negative control: c/E' larger by {diff:.3e}, {:.2} standard errors", diff / se(&a, &c));
     assert!(diff > t_one_sided * se(&a, &c), "negative control: c/E' larger by only {diff:.3e} (standard error {:.3e})", se(&a, &c));
 }
+
+/// The pre-shear goes on past its first travel until the steady state holds or the cap, and a
+/// shear point until its failure drop or the cap (the `standard` and `thesis` protocol; `quick`
+/// keeps fixed travels). A 6 x 6 x 6 d cell with short first travels, so that both extend.
+#[test]
+fn preshear_runs_to_steady_state_and_shear_points_to_failure_within_their_caps() {
+    demcal_plugins::link();
+    let registry = demcal::builtin_registry().unwrap();
+    let (first_pre, cap_pre, first_shear, cap_shear) = (0.6, 3.0, 0.4, 1.6);
+    let cfg: toml::Table = format!(
+        r#"type = "ring_shear"
+profile = "quick"
+seed = 1
+[particles]
+sliding_friction = 0.3
+[contact]
+type = "hertz_mindlin"
+[cell]
+length_d = 6.0
+width_d = 6.0
+separation_d = 6.0
+fin_count = 1
+[protocol]
+gravity_during_shear = false
+locus_fractions = [0.5, 0.8]
+preshear_travel_d = {first_pre}
+preshear_max_travel_d = {cap_pre}
+shear_travel_d = {first_shear}
+shear_max_travel_d = {cap_shear}
+steady_travel_d = 0.5
+"#
+    )
+    .parse()
+    .unwrap();
+    let out = registry.build_rig(&cfg).unwrap().run(&RigContext::new(&registry)).unwrap();
+    let travel = out.response("preshear_travel_d").unwrap();
+    let converged = out.response("preshear_converged").unwrap() == 1.0;
+    eprintln!("pre-shear travel {travel:.2} d, converged {converged}");
+    assert!(travel > first_pre + 0.5, "the pre-shear was not extended past its first {first_pre} d: {travel} d");
+    assert!(travel <= cap_pre + 1e-6, "the pre-shear ran past its cap {cap_pre} d: {travel} d");
+    assert!(converged || travel > cap_pre - 0.5, "stopped at {travel} d neither converged nor at the cap");
+    let d = 2e-3;
+    for p in out.details["shear_points"].as_array().unwrap() {
+        let (t, failed) = (p["travel_m"].as_f64().unwrap() / d, p["peak_followed_by_drop"].as_bool().unwrap());
+        eprintln!("shear point {}: travel {t:.2} d, failed {failed}", p["fraction"]);
+        assert!(t >= first_shear - 0.05 && t <= cap_shear + 1e-6, "shear point travel {t} d outside [{first_shear}, {cap_shear}]");
+        assert!(failed || t > cap_shear - 0.5, "a shear point stopped at {t} d neither failed nor at the cap");
+    }
+    assert_eq!(
+        out.response("shear_points_failed").unwrap() as usize,
+        out.details["shear_points"].as_array().unwrap().iter().filter(|p| p["peak_followed_by_drop"] == true).count()
+    );
+}

@@ -7,11 +7,12 @@ use serde::{Deserialize, Serialize};
 ///
 /// | profile | cell (l x w x H) | fins | particles | wall speed | pre-shear / shear travel |
 /// | --- | --- | --- | --- | --- | --- |
-/// | `quick` | 12 x 12 x 10 d | 2 per plate, 1.5 d high | about 1,400 | from inertial number 1.8e-3 at the lowest normal stress | 2.5 d / 1 d |
-/// | `standard` | 20 x 20 x 12 d | 3 per plate | about 4,600 | as quick | 6 d / 2 d |
-/// | `thesis` | 24 x 20 x 12 d | 4 per plate | about 5,500 | 3 mm/s (Table 5.3) | 15 mm / 6 mm at d = 2 mm |
+/// | `quick` | 12 x 12 x 10 d | 2 per plate, 1.5 d high | about 1,400 | from inertial number 1.8e-3 at the lowest normal stress | 2.5 d / 1 d, fixed |
+/// | `standard` | 20 x 20 x 12 d | 3 per plate | about 4,200 | as quick | at least 6 d / 2 d: to steady state (at most 40 d) / to failure (at most 10 d) |
+/// | `thesis` | 24 x 20 x 12 d | 4 per plate | about 5,500 | 3 mm/s (Table 5.3) | at least 15 mm / 6 mm at d = 2 mm, then as standard |
 ///
-/// `quick` is for tests and is exempt from the 20 d rule of contact-models.md.
+/// `quick` is for tests and is exempt from the 20 d rule of contact-models.md; its travels are
+/// fixed (the steady state and the failure drop are reported, not awaited).
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "snake_case")]
 pub enum Profile {
@@ -167,8 +168,19 @@ pub struct ProtocolConfig {
     /// shear plane's normal stress.
     #[serde(default = "d_true")]
     pub gravity_during_shear: bool,
+    /// Pre-shear travel before the first steady-state check.
     pub preshear_travel_d: Option<f64>,
+    /// The pre-shear goes on past `preshear_travel_d`, 1 d at a time, until the steady state
+    /// holds (the last `steady_travel_d` within `steady_tolerance`, section 5.2), up to this
+    /// travel; then it stops with `preshear_converged = 0`. Default: `preshear_travel_d` at
+    /// `quick` (fixed travel), 40 d at `standard` and `thesis`.
+    pub preshear_max_travel_d: Option<f64>,
+    /// Shear-point travel before the first failure check.
     pub shear_travel_d: Option<f64>,
+    /// A shear point goes on past `shear_travel_d`, 1 d at a time, until its smoothed series
+    /// has peaked and dropped by `peak_drop_fraction` (failure), up to this travel. Default:
+    /// `shear_travel_d` at `quick`, 10 d at `standard` and `thesis`.
+    pub shear_max_travel_d: Option<f64>,
     /// Window of the moving mean (the thesis's 1 s at 3 mm/s = 3 mm = 1.5 d; 0.3 d at `quick`).
     pub window_travel_d: Option<f64>,
     #[serde(default = "p_samples")]
@@ -278,7 +290,9 @@ pub struct Resolved {
     pub fin_count: usize,
     pub wall_speed: f64,
     pub preshear_travel: f64,
+    pub preshear_max_travel: f64,
     pub shear_travel: f64,
+    pub shear_max_travel: f64,
     pub window_travel: f64,
     pub steady_travel: f64,
     pub dt_fraction: f64,
@@ -309,6 +323,18 @@ impl RingShearConfig {
         if pr.locus_fractions.len() < 2 || pr.locus_fractions.iter().any(|f| !(*f > 0.0 && *f < 1.0)) {
             return bad("protocol.locus_fractions needs at least two fractions of sigma_end in (0, 1)".into());
         }
+        for (name, v) in [
+            ("preshear_travel_d", pr.preshear_travel_d),
+            ("preshear_max_travel_d", pr.preshear_max_travel_d),
+            ("shear_travel_d", pr.shear_travel_d),
+            ("shear_max_travel_d", pr.shear_max_travel_d),
+        ] {
+            if let Some(v) = v {
+                if !(v > 0.0 && v.is_finite()) {
+                    return bad(format!("protocol.{name} = {v}: a travel in mean diameters must be positive"));
+                }
+            }
+        }
         if !["shear_points", "with_preshear"].contains(&pr.locus_fit.as_str()) {
             return bad(format!("protocol.locus_fit = \"{}\": use \"shear_points\" or \"with_preshear\"", pr.locus_fit));
         }
@@ -333,6 +359,9 @@ impl RingShearConfig {
             Profile::Thesis => (24.0, 20.0, 12.0, 4, 7.5, 3.0),
         };
         let c = &self.cell;
+        let quick = self.profile == Profile::Quick;
+        let pre_travel = self.protocol.preshear_travel_d.unwrap_or(pre);
+        let shear_travel = self.protocol.shear_travel_d.unwrap_or(shear);
         let separation = c.separation_d.unwrap_or(h) * d;
         let lowest = self.protocol.locus_fractions.iter().cloned().fold(1.0, f64::min) * self.protocol.sigma_end_pa;
         // Inertial number I = (v / H) d / sqrt(sigma / rho).
@@ -350,8 +379,10 @@ impl RingShearConfig {
             fin_thickness: c.fin_thickness_d.unwrap_or(0.5) * d,
             fin_count: c.fin_count.unwrap_or(fins).max(1),
             wall_speed,
-            preshear_travel: self.protocol.preshear_travel_d.unwrap_or(pre) * d,
-            shear_travel: self.protocol.shear_travel_d.unwrap_or(shear) * d,
+            preshear_travel: pre_travel * d,
+            preshear_max_travel: self.protocol.preshear_max_travel_d.unwrap_or(if quick { pre_travel } else { 40.0 }).max(pre_travel) * d,
+            shear_travel: shear_travel * d,
+            shear_max_travel: self.protocol.shear_max_travel_d.unwrap_or(if quick { shear_travel } else { 10.0 }).max(shear_travel) * d,
             window_travel: self.protocol.window_travel_d.unwrap_or(match self.profile {
                 Profile::Quick => 0.3,
                 _ => 1.5,

@@ -6,10 +6,22 @@
 //!    energy is below a threshold;
 //! 2. lower the top plate under servo control to the end consolidation stress sigma_end;
 //! 3. pre-shear by moving the bottom plate at the wall speed to steady state (the critical
-//!    state point, phi_crit = atan(tau_ss / sigma_end), Eq. 2.1);
+//!    state point, phi_crit = atan(tau_ss / sigma_end), Eq. 2.1): after `preshear_travel_d`
+//!    the pre-shear goes on 1 d at a time until the last `steady_travel_d` is within
+//!    `steady_tolerance` (section 5.2's rule), at most `preshear_max_travel_d`;
 //! 4. for each normal stress of the yield locus (default 40, 60 and 80% of sigma_end): restart
-//!    from the saved pre-sheared state, reduce the normal stress and shear to failure. The
-//!    locus points run in parallel from the one saved state;
+//!    from the saved pre-sheared state, reduce the normal stress and shear to failure (after
+//!    `shear_travel_d`, 1 d at a time until the smoothed series peaks and drops, at most
+//!    `shear_max_travel_d`). The locus points run in parallel from the one saved state.
+//!    The `quick` profile keeps both travels fixed (its caps equal its first travels) and
+//!    reports `preshear_converged` and `shear_points_failed` instead.
+//!
+//!    Why the wait matters (measured, `standard`, JKR gamma 0.1 J/m^2, mu 0.4, 2 kPa, seeds 1
+//!    and 3, 24 d of pre-shear): the loose fill (solid fraction 0.47) compacts under shear and
+//!    tau rises from 1,850 Pa at 6 d to a plateau of 2,100-2,240 Pa, where section 5.2's rule
+//!    first holds at 11 and 10 d; phi_crit is 47.1 and 47.3 deg at 24 d against 42.7 and
+//!    43.3 deg after the fixed 6 d, and shear points started from the 6 d state had not
+//!    failed within their 2 d (no drop after the maximum).
 //! 5. evaluate the linearized yield locus ([`evaluation`]).
 //!
 //! Stresses are measured on the top plate: tau = F_x / A and sigma = F_z / A, with A the plate
@@ -64,6 +76,8 @@ const RESPONSES: &[(&str, &str, &str)] = &[
     ("inertial_number", "-", "(v / H) d / sqrt(sigma_min / rho) at the lowest locus stress"),
     ("particle_count", "-", "number of particles"),
     ("preshear_converged", "-", "1 if the pre-shear reached steady state within the tolerance"),
+    ("preshear_travel_d", "d", "wall travel of the pre-shear, in mean diameters"),
+    ("shear_points_failed", "-", "number of shear points whose smoothed series peaked and then dropped (failure)"),
 ];
 
 impl Rig for RingShearRig {
@@ -98,9 +112,21 @@ impl Rig for RingShearRig {
             }
         }
         // Pre-shear to steady state.
-        let pre = cell.shear(cfg, dims.preshear_travel, |f| ctx.report(0.2 + 0.4 * f, "pre-shear"))?;
-        let (x, tau): (Vec<f64>, Vec<f64>) = pre.iter().map(|s| (s.travel_m, s.tau_pa)).unzip();
-        let steady = evaluation::steady_state(&x, &tau, dims.window_travel, dims.steady_travel, cfg.protocol.steady_tolerance).map_err(rig_error)?;
+        let steady_of = |samples: &[Sample]| {
+            let (x, tau): (Vec<f64>, Vec<f64>) = samples.iter().map(|s| (s.travel_m, s.tau_pa)).unzip();
+            evaluation::steady_state(&x, &tau, dims.window_travel, dims.steady_travel, cfg.protocol.steady_tolerance).map_err(rig_error)
+        };
+        let pre = shear_until(
+            &mut cell,
+            cfg,
+            dims.preshear_travel,
+            dims.preshear_max_travel,
+            |s| Ok(steady_of(s)?.converged),
+            |f| ctx.report(0.2 + 0.4 * f, "pre-shear"),
+        )?;
+        let x: Vec<f64> = pre.iter().map(|s| s.travel_m).collect();
+        let preshear_travel_d = x.last().copied().unwrap_or(0.0) / dims.d;
+        let steady = steady_of(&pre)?;
         // The servo's held value: the window mean over the thesis's window (1 s at 3 mm/s,
         // 1.5 d of travel) over the pre-shear, after the first window.
         let servo_window = SERVO_WINDOW_D * dims.d;
@@ -132,6 +158,7 @@ impl Rig for RingShearRig {
             out.push("inertial_number", "-", inertial);
             out.push("particle_count", "-", cell.sim.particles().len() as f64);
             out.push("preshear_converged", "-", if steady.converged { 1.0 } else { 0.0 });
+            out.push("preshear_travel_d", "d", preshear_travel_d);
             out.series = series;
             out.details =
                 serde_json::json!({ "profile": cfg.profile, "dimensions_m": dims, "stress_measured_on": "top plate", "effective_modulus_pa": e_star });
@@ -147,7 +174,11 @@ impl Rig for RingShearRig {
             sim.set_threads(1)?;
             let mut c = Cell { sim, dims: dims.clone(), area: cell.area };
             c.consolidate(cfg, f * sigma_end)?;
-            let samples = c.shear(cfg, dims.shear_travel, |_| {})?;
+            let failed = |s: &[Sample]| -> Result<bool> {
+                let (x, tau): (Vec<f64>, Vec<f64>) = s.iter().map(|s| (s.travel_m, s.tau_pa)).unzip();
+                Ok(evaluation::failure_peak(&x, &tau, dims.window_travel, cfg.protocol.peak_drop_fraction).map_err(rig_error)?.dropped)
+            };
+            let samples = shear_until(&mut c, cfg, dims.shear_travel, dims.shear_max_travel, failed, |_| {})?;
             Ok((f, samples))
         };
         ctx.report(0.6, "shear points");
@@ -157,12 +188,14 @@ impl Rig for RingShearRig {
         let mut points = Vec::new();
         let mut point_details = Vec::new();
         let mut dilatancy = f64::NAN;
+        let mut failed_points = 0;
         for r in results {
             let (f, samples) = r?;
             let (x, tau): (Vec<f64>, Vec<f64>) = samples.iter().map(|s| (s.travel_m, s.tau_pa)).unzip();
             let peak = evaluation::failure_peak(&x, &tau, dims.window_travel, cfg.protocol.peak_drop_fraction).map_err(rig_error)?;
             let sigma = samples.iter().map(|s| s.sigma_pa).sum::<f64>() / samples.len().max(1) as f64;
             points.push(StressPoint { sigma_pa: sigma, tau_pa: peak.tau_pa });
+            failed_points += peak.dropped as usize;
             if dilatancy.is_nan() {
                 let rise: Vec<f64> = samples.iter().map(|s| s.top_z_m).collect();
                 dilatancy = evaluation::dilatancy_angle_deg(&x, &rise, dims.window_travel).unwrap_or(f64::NAN);
@@ -170,6 +203,7 @@ impl Rig for RingShearRig {
             point_details.push(serde_json::json!({
                 "fraction": f, "sigma_target_pa": f * sigma_end, "sigma_pa": sigma, "tau_peak_pa": peak.tau_pa,
                 "peak_travel_m": peak.travel_m, "peak_followed_by_drop": peak.dropped,
+                "travel_m": x.last().copied().unwrap_or(0.0),
             }));
             series.push(series_of(&format!("shear_{:.0}pct_tau", f * 100.0), &samples, |s| s.tau_pa));
         }
@@ -211,6 +245,8 @@ impl Rig for RingShearRig {
             inertial,
             cell.sim.particles().len() as f64,
             if steady.converged { 1.0 } else { 0.0 },
+            preshear_travel_d,
+            failed_points as f64,
         ];
         for ((name, unit, _), v) in RESPONSES.iter().zip(values) {
             out.push(name, unit, v);
@@ -224,6 +260,32 @@ impl Rig for RingShearRig {
         });
         ctx.report(1.0, "done");
         Ok(out)
+    }
+}
+
+/// Shears `first` travel, then 1 d at a time until `done` holds for the whole series or the
+/// travel reaches `max` (within d/2; the series' travel runs on across the pieces).
+fn shear_until(
+    cell: &mut Cell,
+    cfg: &RingShearConfig,
+    first: f64,
+    max: f64,
+    done: impl Fn(&[Sample]) -> Result<bool>,
+    mut progress: impl FnMut(f64),
+) -> Result<Vec<Sample>> {
+    let mut samples = cell.shear(cfg, first, |f| progress(f * first / max))?;
+    let step = cell.dims.d;
+    loop {
+        let travel = samples.last().map(|s| s.travel_m).unwrap_or(0.0);
+        if max - travel < 0.5 * step || done(&samples)? {
+            return Ok(samples);
+        }
+        let more = cell.shear(cfg, step.min(max - travel), |_| {})?;
+        samples.extend(more.into_iter().map(|mut s| {
+            s.travel_m += travel;
+            s
+        }));
+        progress(samples.last().map(|s| s.travel_m).unwrap_or(0.0) / max);
     }
 }
 
