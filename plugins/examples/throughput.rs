@@ -15,6 +15,7 @@
 //!     [--contact TOML] [--settle-ke 1e-12] [--settle-check 1000] [--settle-max 300000]
 //!     [--write-lammps-data FILE] [--write-liggghts-data FILE] [--write-only]
 //!     [--write-settled FILE] [--json] [--verbose] [--jitter 5e-5]
+//!     [--tile 2,4] [--resettle 2000]
 //! ```
 //!
 //! The lattice centres are shifted in x and y by a uniform offset in [-jitter, jitter] (default
@@ -25,7 +26,17 @@
 //! diameters; `--write-only` exits after writing them. `--write-settled` writes the settled bed as
 //! a LAMMPS-style text dump (`ITEM: ATOMS id x y z radius`). `--json` prints one JSON object per
 //! line, one per timed run, on stdout.
+//!
+//! `--tile 2,4` (the 40,000 and 160,000 sizes without settling them from their lattices): after
+//! the settled N-sphere bed is timed, it is copied K x K times in x and y into the box K times
+//! wider for each listed K (each factor tiling the previous stage's bed) and timed again, which is
+//! a settled bed of K^2 N spheres because the box is periodic in x and y (every contact across
+//! a periodic face becomes the same contact between neighbouring copies). Positions and
+//! velocities are copied; the tangential history starts at zero, so `--resettle` steps (default
+//! 2,000) let it build up before timing. Memory: each timed run reports the peak resident set
+//! (VmHWM) minus that at the start of the process (nothing allocated yet), per particle.
 
+use demcal_core::contact::ContactSpec;
 use demcal_core::domain::Domain;
 use demcal_core::insertion::{seeded_rng, SizeDistribution};
 use demcal_core::material::Material;
@@ -64,6 +75,8 @@ struct Options {
     json: bool,
     verbose: bool,
     jitter: f64,
+    tiles: Vec<usize>,
+    resettle: u64,
 }
 
 fn usage(msg: &str) -> ! {
@@ -90,6 +103,8 @@ fn parse_args() -> Options {
         json: false,
         verbose: false,
         jitter: 5e-5,
+        tiles: Vec::new(),
+        resettle: 2000,
     };
     let args: Vec<String> = std::env::args().skip(1).collect();
     let mut positional = Vec::new();
@@ -120,6 +135,8 @@ fn parse_args() -> Options {
             "--json" => o.json = true,
             "--verbose" => o.verbose = true,
             "--jitter" => o.jitter = num(a, value()),
+            "--tile" => o.tiles = value().split(',').map(|t| num(a, t.trim().to_string())).collect(),
+            "--resettle" => o.resettle = num(a, value()),
             "-h" | "--help" => usage("help"),
             s if s.starts_with("--") => usage(&format!("unknown flag {s}")),
             _ => positional.push(args[i].clone()),
@@ -139,8 +156,8 @@ fn parse_args() -> Options {
     if let Some(s) = positional.get(3) {
         o.contact = Some(s.clone());
     }
-    if o.threads.is_empty() || o.repeats == 0 || o.settle_check == 0 {
-        usage("threads, repeats and settle-check must be positive");
+    if o.threads.is_empty() || o.repeats == 0 || o.settle_check == 0 || o.tiles.contains(&0) {
+        usage("threads, repeats, settle-check and tile must be positive");
     }
     o
 }
@@ -235,7 +252,75 @@ fn write_atomic(path: &str, text: &str) {
     std::fs::rename(&tmp, path).unwrap_or_else(|e| panic!("cannot rename {tmp} to {path}: {e}"));
 }
 
+/// The reference scene: the box `hi` (periodic in x and y) over a floor, with these spheres at rest.
+fn build(reg: &Registry, spec: &ContactSpec, hi: Vec3, threads: usize, particles: &[(Vec3, f64)]) -> Simulation {
+    let domain = Domain::new(Vec3::zeros(), hi, [true, true, false]);
+    let m = Material {
+        name: "m".into(),
+        density_kg_m3: DENSITY,
+        youngs_modulus_pa: 1.82e7,
+        poisson_ratio: 0.3,
+        restitution: 0.9,
+        sliding_friction: 0.4,
+        rolling_friction: 0.1,
+    };
+    let settings =
+        Settings { dt: 8e-6, skin: 4e-4, gravity: Vec3::new(0.0, 0.0, -9.81), max_overlap_fraction: 0.3, check_every: 1000, threads, ..Default::default() };
+    let mut sim = SceneBuilder::new(domain)
+        .material(m)
+        .contact(spec.clone())
+        .settings(settings)
+        .wall(WallBody::new("floor", WallMotion::Fixed), vec![(WallShape::infinite_plane(Vec3::z()), Vec3::zeros(), "m")])
+        .build(reg)
+        .unwrap();
+    for (pos, radius) in particles {
+        sim.particles_mut().push(SphereSpec {
+            position: *pos,
+            velocity: Vec3::zeros(),
+            radius: *radius,
+            material: 0,
+            density: DENSITY,
+            rotation_locked: false,
+        });
+    }
+    sim.after_particles_changed();
+    sim
+}
+
+/// The settled bed copied `k x k` times in x and y into the box k times wider (see the module
+/// doc), with its velocities and angular velocities.
+fn tiled(reg: &Registry, spec: &ContactSpec, sim: &Simulation, hi: Vec3, k: usize, threads: usize) -> Simulation {
+    let p = sim.particles();
+    let mut list = Vec::with_capacity(p.len() * k * k);
+    let mut motion = Vec::with_capacity(p.len() * k * k);
+    for ty in 0..k {
+        for tx in 0..k {
+            let shift = Vec3::new(tx as f64 * hi.x, ty as f64 * hi.y, 0.0);
+            for i in 0..p.len() {
+                list.push((sim.state.domain.wrap(p.position[i]) + shift, p.radius[i]));
+                motion.push((p.velocity[i], p.angular_velocity[i]));
+            }
+        }
+    }
+    let mut big = build(reg, spec, Vec3::new(k as f64 * hi.x, k as f64 * hi.y, hi.z), threads, &list);
+    let q = big.particles_mut();
+    for (i, (v, w)) in motion.into_iter().enumerate() {
+        q.velocity[i] = v;
+        q.angular_velocity[i] = w;
+    }
+    big.after_particles_changed();
+    big
+}
+
+/// Peak resident set of this process (VmHWM), bytes; None where /proc is not available.
+fn peak_rss_bytes() -> Option<f64> {
+    let status = std::fs::read_to_string("/proc/self/status").ok()?;
+    let line = status.lines().find(|l| l.starts_with("VmHWM:"))?;
+    Some(line.split_whitespace().nth(1)?.parse::<f64>().ok()? * 1024.0)
+}
+
 fn main() {
+    let rss_empty = peak_rss_bytes();
     let o = parse_args();
     let n = o.n;
     let hi = box_size(n);
@@ -252,45 +337,9 @@ fn main() {
     let contact = o.contact.clone().unwrap_or_else(|| variant_contact(&o.variant));
     demcal_plugins::link();
     let reg = Registry::from_inventory().unwrap();
-    let domain = Domain::new(Vec3::zeros(), hi, [true, true, false]);
-    let m = Material {
-        name: "m".into(),
-        density_kg_m3: DENSITY,
-        youngs_modulus_pa: 1.82e7,
-        poisson_ratio: 0.3,
-        restitution: 0.9,
-        sliding_friction: 0.4,
-        rolling_friction: 0.1,
-    };
     let spec = reg.resolve_contact(&contact.parse().unwrap_or_else(|e| usage(&format!("bad contact TOML: {e}")))).unwrap();
     let settle_threads = *o.threads.iter().max().unwrap();
-    let settings = Settings {
-        dt: 8e-6,
-        skin: 4e-4,
-        gravity: Vec3::new(0.0, 0.0, -9.81),
-        max_overlap_fraction: 0.3,
-        check_every: 1000,
-        threads: settle_threads,
-        ..Default::default()
-    };
-    let mut sim = SceneBuilder::new(domain)
-        .material(m)
-        .contact(spec)
-        .settings(settings)
-        .wall(WallBody::new("floor", WallMotion::Fixed), vec![(WallShape::infinite_plane(Vec3::z()), Vec3::zeros(), "m")])
-        .build(&reg)
-        .unwrap();
-    for (pos, radius) in &particles {
-        sim.particles_mut().push(SphereSpec {
-            position: *pos,
-            velocity: Vec3::zeros(),
-            radius: *radius,
-            material: 0,
-            density: DENSITY,
-            rotation_locked: false,
-        });
-    }
-    sim.after_particles_changed();
+    let mut sim = build(&reg, &spec, hi, settle_threads, &particles);
 
     let t = Instant::now();
     let mut settle_steps = 0;
@@ -320,6 +369,42 @@ fn main() {
     if let Some(path) = &o.settled {
         write_settled(path, &sim, hi);
     }
+    // Stage 1 times the settled bed itself; each `--tile` factor then tiles the previous stage's
+    // bed up to that factor (2 then 4: 10,000 -> 40,000 -> 160,000) and times it again.
+    let mut factor = 1;
+    for stage in std::iter::once(1).chain(o.tiles.iter().cloned()) {
+        if stage != factor {
+            if stage % factor != 0 {
+                usage(&format!("each --tile factor must divide the next ({factor} does not divide {stage})"));
+            }
+            let k = stage / factor;
+            let hi_now = Vec3::new(factor as f64 * hi.x, factor as f64 * hi.y, hi.z);
+            let big = tiled(&reg, &spec, &sim, hi_now, k, settle_threads);
+            drop(std::mem::replace(&mut sim, big));
+            factor = stage;
+            sim.run_steps(o.resettle).unwrap();
+            eprintln!(
+                "demcal {}: tiled to {stage} x {stage} copies, N = {}, {} steps to rebuild the history, KE per particle {:.3e} J, coordination {:.3}",
+                o.variant,
+                sim.particles().len(),
+                o.resettle,
+                sim.kinetic_energy() / sim.particles().len() as f64,
+                sim.coordination_number()
+            );
+        }
+        time_runs(
+            &o,
+            &mut sim,
+            factor,
+            rss_empty,
+            &serde_json::json!({ "settle_steps": settle_steps, "settle_ke_per_particle_j": ke, "settled": settled, "settle_wall_s": settle_wall }),
+        );
+    }
+}
+
+/// The timed runs of one bed: `repeats` runs per thread count, one line (or JSON object) each.
+fn time_runs(o: &Options, sim: &mut Simulation, tile: usize, rss_empty: Option<f64>, settle: &serde_json::Value) {
+    let n = sim.particles().len();
     for &threads in &o.threads {
         sim.set_threads(threads).unwrap();
         for repeat in 0..o.repeats {
@@ -329,20 +414,26 @@ fn main() {
             let wall = t.elapsed().as_secs_f64();
             let rebuilds = sim.state.rebuilds - rebuilds0;
             let rate = n as f64 * o.steps as f64 / wall;
+            let bytes_per_particle = match (rss_empty, peak_rss_bytes()) {
+                (Some(a), Some(b)) => (b - a) / n as f64,
+                _ => f64::NAN,
+            };
             if o.json {
-                let line = serde_json::json!({
+                let mut line = serde_json::json!({
                     "code": "demcal", "variant": o.variant, "n": n, "steps": o.steps, "procs": threads,
                     "repeat": repeat, "wall_s": wall, "particle_steps_per_s": rate,
-                    "settle_steps": settle_steps, "settle_ke_per_particle_j": ke, "settled": settled,
-                    "settle_wall_s": settle_wall, "rebuilds": rebuilds,
+                    "rebuilds": rebuilds, "tile": tile,
+                    "peak_rss_minus_empty_bytes_per_particle": bytes_per_particle,
                 });
+                line.as_object_mut().unwrap().extend(settle.as_object().unwrap().clone());
                 println!("{line}");
             } else {
                 println!(
-                    "N = {n}, steps = {}, threads = {threads}, wall {wall:.3} s, {:.3} M particle-steps/s, coordination {:.2}, rebuilds {rebuilds}",
+                    "N = {n}, steps = {}, threads = {threads}, wall {wall:.3} s, {:.3} M particle-steps/s, coordination {:.2}, rebuilds {rebuilds}, peak RSS - empty {:.0} B/particle",
                     o.steps,
                     rate / 1e6,
                     sim.coordination_number(),
+                    bytes_per_particle,
                 );
             }
         }
