@@ -121,7 +121,9 @@ impl Rig for RingShearRig {
             cfg,
             dims.preshear_travel,
             dims.preshear_max_travel,
-            |s| Ok(steady_of(s)?.converged),
+            // A series still shorter than the steady span is not converged yet; the final
+            // evaluation below reports any other problem.
+            |s| steady_of(s).is_ok_and(|st| st.converged),
             |f| ctx.report(0.2 + 0.4 * f, "pre-shear"),
         )?;
         let x: Vec<f64> = pre.iter().map(|s| s.travel_m).collect();
@@ -174,9 +176,9 @@ impl Rig for RingShearRig {
             sim.set_threads(1)?;
             let mut c = Cell { sim, dims: dims.clone(), area: cell.area };
             c.consolidate(cfg, f * sigma_end)?;
-            let failed = |s: &[Sample]| -> Result<bool> {
+            let failed = |s: &[Sample]| {
                 let (x, tau): (Vec<f64>, Vec<f64>) = s.iter().map(|s| (s.travel_m, s.tau_pa)).unzip();
-                Ok(evaluation::failure_peak(&x, &tau, dims.window_travel, cfg.protocol.peak_drop_fraction).map_err(rig_error)?.dropped)
+                evaluation::failure_peak(&x, &tau, dims.window_travel, cfg.protocol.peak_drop_fraction).is_ok_and(|p| p.dropped)
             };
             let samples = shear_until(&mut c, cfg, dims.shear_travel, dims.shear_max_travel, failed, |_| {})?;
             Ok((f, samples))
@@ -270,14 +272,14 @@ fn shear_until(
     cfg: &RingShearConfig,
     first: f64,
     max: f64,
-    done: impl Fn(&[Sample]) -> Result<bool>,
+    done: impl Fn(&[Sample]) -> bool,
     mut progress: impl FnMut(f64),
 ) -> Result<Vec<Sample>> {
     let mut samples = cell.shear(cfg, first, |f| progress(f * first / max))?;
     let step = cell.dims.d;
     loop {
         let travel = samples.last().map(|s| s.travel_m).unwrap_or(0.0);
-        if max - travel < 0.5 * step || done(&samples)? {
+        if max - travel < 0.5 * step || done(&samples) {
             return Ok(samples);
         }
         let more = cell.shear(cfg, step.min(max - travel), |_| {})?;
