@@ -5,6 +5,7 @@
 //! particle in contact order through a compressed per-particle index, so the result does not
 //! depend on the thread count: runs with the same seed and config are bit-reproducible.
 
+use crate::contact::batch::{pair_kinematics, PairBatch, PairBody, PairResults, PeriodicImages};
 use crate::contact::{ContactKinematics, ContactLaw, ContactOutput, ContactSpec};
 use crate::domain::Domain;
 use crate::error::{CoreError, Result};
@@ -401,48 +402,7 @@ impl Simulation {
     fn pair_kinematics(s: &State, i: usize, j: usize) -> (ContactKinematics, Vec3) {
         let p = &s.particles;
         let d = s.domain.minimum_image(p.position[i] - p.position[j]);
-        (Self::pair_kinematics_from(&PairBody::of(p, i), &PairBody::of(p, j), d, d.norm_squared(), s.settings.dt), d)
-    }
-
-    /// Kinematics of a pair from the two bodies and their minimum-image separation
-    /// `d = x_i - x_j` with `dist2 = |d|^2`.
-    #[inline(always)]
-    fn pair_kinematics_from(bi: &PairBody, bj: &PairBody, d: Vec3, dist2: f64, dt: f64) -> ContactKinematics {
-        let dist = dist2.sqrt();
-        let n = if dist > 0.0 { d / dist } else { Vec3::z() };
-        let (ri, rj) = (bi.radius, bj.radius);
-        let overlap = ri + rj - dist;
-        let (mi, mj) = (bi.mass, bj.mass);
-        let m_star = if mj.is_infinite() {
-            mi
-        } else if mi.is_infinite() {
-            mj
-        } else {
-            mi * mj / (mi + mj)
-        };
-        let lever_i = ri - 0.5 * overlap;
-        let lever_j = rj - 0.5 * overlap;
-        let (wi, wj) = (bi.angular_velocity, bj.angular_velocity);
-        let v_rel = bi.velocity - bj.velocity;
-        let v_n = v_rel.dot(&n);
-        let v_t = v_rel - n * v_n - (wi * lever_i + wj * lever_j).cross(&n);
-        ContactKinematics {
-            normal: n,
-            overlap,
-            r_star: ri * rj / (ri + rj),
-            m_star,
-            radius_i: ri,
-            radius_j: rj,
-            lever_i,
-            lever_j,
-            v_n,
-            v_t,
-            omega_i: wi,
-            omega_j: wj,
-            mass_i: mi,
-            mass_j: mj,
-            dt,
-        }
+        (pair_kinematics(&pair_body(p, i), &pair_body(p, j), d, d.norm_squared(), s.settings.dt), d)
     }
 
     /// Kinematics of the wall contact of particle `i` with primitive `k`; `None` if the
@@ -513,35 +473,42 @@ impl Simulation {
         {
             let p = &s.particles;
             bodies.resize(p.len(), PairBody::default());
-            bodies.par_iter_mut().enumerate().with_min_len(2048).for_each(|(i, b)| *b = PairBody::of(p, i));
+            bodies.par_iter_mut().enumerate().with_min_len(2048).for_each(|(i, b)| *b = pair_body(p, i));
         }
         {
             let st: &State = s;
             let bodies = &bodies[..];
             let images = PeriodicImages::new(&st.domain);
             let dt = st.settings.dt;
-            st.pairs.pairs.par_iter().zip(history.par_chunks_mut(stride)).zip(outputs.par_iter_mut().zip(active.par_iter_mut())).with_min_len(512).for_each(
-                |((pair, h), (out, act))| {
-                    let (bi, bj) = (&bodies[pair[0] as usize], &bodies[pair[1] as usize]);
-                    let (mi, mj) = (bi.material as usize, bj.material as usize);
-                    let k = mi * nmat + mj;
-                    // Cheap reject on the distance before the full kinematics.
-                    let d = images.minimum_image(bi.position - bj.position);
-                    let dist2 = d.norm_squared();
-                    let reach = bi.radius + bj.radius + gap_bound[k];
-                    let result = if dist2 > reach * reach {
-                        if h.iter().any(|x| *x != 0.0) {
-                            h.iter_mut().for_each(|x| *x = 0.0);
-                        }
-                        None
-                    } else {
-                        let kin = Self::pair_kinematics_from(bi, bj, d, dist2, dt);
-                        models[k].evaluate(&kin, st.materials.pair(mi, mj), h)
-                    };
-                    *act = result.is_some();
-                    *out = result.unwrap_or_default();
-                },
-            );
+            // Chunks of pairs in parallel; within a chunk, each run of pairs with the same
+            // material pair goes to its law in one call (one run for a single material).
+            st.pairs
+                .pairs
+                .par_chunks(PAIR_CHUNK)
+                .zip(history.par_chunks_mut(PAIR_CHUNK * stride))
+                .zip(outputs.par_chunks_mut(PAIR_CHUNK).zip(active.par_chunks_mut(PAIR_CHUNK)))
+                .for_each(|((pairs, h), (out, act))| {
+                    let model_of = |pair: &[u32; 2]| bodies[pair[0] as usize].material as usize * nmat + bodies[pair[1] as usize].material as usize;
+                    let mut start = 0;
+                    while start < pairs.len() {
+                        let k = model_of(&pairs[start]);
+                        let end =
+                            if nmat == 1 { pairs.len() } else { start + pairs[start..].iter().position(|p| model_of(p) != k).unwrap_or(pairs.len() - start) };
+                        let (mi, mj) = (k / nmat, k % nmat);
+                        let batch = PairBatch {
+                            bodies,
+                            pairs: &pairs[start..end],
+                            images: &images,
+                            gap_bound: gap_bound[k],
+                            properties: st.materials.pair(mi, mj),
+                            dt,
+                        };
+                        let mut results =
+                            PairResults { history: &mut h[start * stride..end * stride], stride, outputs: &mut out[start..end], active: &mut act[start..end] };
+                        models[k].evaluate_pairs(&batch, &mut results);
+                        start = end;
+                    }
+                });
         }
         self.bodies = bodies;
         s.pairs.history = history;
@@ -594,7 +561,30 @@ impl Simulation {
         // Per-particle sums in a fixed order.
         let gravity = s.settings.gravity;
         let (mut force, mut torque) = (std::mem::take(&mut s.particles.force), std::mem::take(&mut s.particles.torque));
-        {
+        if rayon::current_num_threads() == 1 {
+            // One thread: the same sums in the same order (each particle's pairs in pair order,
+            // then its walls in wall order, zeros of inactive pairs included), as one streaming
+            // pass over the outputs instead of a gather through the per-particle index.
+            let st: &State = s;
+            for ((f, t), m) in force.iter_mut().zip(torque.iter_mut()).zip(&st.particles.mass) {
+                *f = gravity * *m;
+                *t = Vec3::zeros();
+            }
+            for (pair, o) in st.pairs.pairs.iter().zip(&st.pair_outputs) {
+                let (i, j) = (pair[0] as usize, pair[1] as usize);
+                force[i] += o.force_i;
+                torque[i] += o.torque_i;
+                force[j] -= o.force_i;
+                torque[j] += o.torque_j;
+            }
+            for (pair, o) in st.wall_contacts.pairs.iter().zip(&st.wall_outputs) {
+                if let Some(o) = o {
+                    let i = pair[0] as usize;
+                    force[i] += o.force_i;
+                    torque[i] += o.torque_i;
+                }
+            }
+        } else {
             let st: &State = s;
             force.par_iter_mut().zip(torque.par_iter_mut()).enumerate().for_each(|(i, (f, t))| {
                 let mut fi = gravity * st.particles.mass[i];
@@ -784,67 +774,21 @@ impl Simulation {
     }
 }
 
-/// What the pair loop reads of a particle, packed so one contact touches two records.
-#[derive(Clone, Copy, Debug, Default)]
-struct PairBody {
-    position: Vec3,
-    velocity: Vec3,
-    angular_velocity: Vec3,
-    radius: f64,
-    /// Infinite for a fixed particle.
-    mass: f64,
-    material: u32,
-}
-
-impl PairBody {
-    #[inline(always)]
-    fn of(p: &Particles, i: usize) -> Self {
-        PairBody {
-            position: p.position[i],
-            velocity: p.velocity[i],
-            angular_velocity: p.angular_velocity[i],
-            radius: p.radius[i],
-            mass: effective_mass(p, i),
-            material: p.material[i] as u32,
-        }
+/// The pair loop's record of particle `i`.
+#[inline(always)]
+fn pair_body(p: &Particles, i: usize) -> PairBody {
+    PairBody {
+        position: p.position[i],
+        velocity: p.velocity[i],
+        angular_velocity: p.angular_velocity[i],
+        radius: p.radius[i],
+        mass: effective_mass(p, i),
+        material: p.material[i] as u32,
     }
 }
 
-/// The minimum image for separations of two wrapped positions (|d| < L on a periodic axis):
-/// one compare per side, the same numbers as [`Domain::minimum_image`] there.
-#[derive(Clone, Copy)]
-struct PeriodicImages {
-    length: [f64; 3],
-    half: [f64; 3],
-    periodic: [bool; 3],
-    fallback: Domain,
-}
-
-impl PeriodicImages {
-    fn new(domain: &Domain) -> Self {
-        let l = domain.hi - domain.lo;
-        PeriodicImages { length: [l.x, l.y, l.z], half: [0.5 * l.x, 0.5 * l.y, 0.5 * l.z], periodic: domain.periodic, fallback: *domain }
-    }
-    #[inline(always)]
-    fn minimum_image(&self, mut d: Vec3) -> Vec3 {
-        for a in 0..3 {
-            if self.periodic[a] {
-                if d[a] > self.half[a] {
-                    if d[a] > 3.0 * self.half[a] {
-                        return self.fallback.minimum_image(d);
-                    }
-                    d[a] -= self.length[a];
-                } else if d[a] < -self.half[a] {
-                    if d[a] < -3.0 * self.half[a] {
-                        return self.fallback.minimum_image(d);
-                    }
-                    d[a] += self.length[a];
-                }
-            }
-        }
-        d
-    }
-}
+/// Pairs per parallel work item of the pair loop.
+const PAIR_CHUNK: usize = 512;
 
 #[inline]
 fn effective_mass(p: &Particles, i: usize) -> f64 {

@@ -15,8 +15,12 @@
 //!     [--contact TOML] [--settle-ke 1e-12] [--settle-check 1000] [--settle-max 300000]
 //!     [--write-lammps-data FILE] [--write-liggghts-data FILE] [--write-only]
 //!     [--write-settled FILE] [--json] [--verbose] [--jitter 5e-5]
-//!     [--tile 2,4] [--resettle 2000]
+//!     [--tile 2,4] [--resettle 2000] [--checkpoint FILE]
 //! ```
+//!
+//! `--checkpoint FILE` restores the settled bed from FILE when it exists (and holds this N and
+//! contact model) instead of settling it, and writes it there after settling otherwise: for
+//! repeated timings of one bed while working on the engine.
 //!
 //! The lattice centres are shifted in x and y by a uniform offset in [-jitter, jitter] (default
 //! 0.05 mm, seed 2): on the exact lattice the spheres would fall in columns that never touch.
@@ -77,11 +81,12 @@ struct Options {
     jitter: f64,
     tiles: Vec<usize>,
     resettle: u64,
+    checkpoint: Option<String>,
 }
 
 fn usage(msg: &str) -> ! {
     eprintln!("throughput: {msg}");
-    eprintln!("usage: throughput [--n N] [--steps S] [--threads 1,2] [--repeats K] [--variant base|jkr|rolling] [--contact TOML] [--settle-ke J] [--settle-check S] [--settle-max S] [--write-lammps-data FILE] [--write-liggghts-data FILE] [--write-only] [--write-settled FILE] [--json]");
+    eprintln!("usage: throughput [--n N] [--steps S] [--threads 1,2] [--repeats K] [--variant base|jkr|rolling] [--contact TOML] [--settle-ke J] [--settle-check S] [--settle-max S] [--write-lammps-data FILE] [--write-liggghts-data FILE] [--write-only] [--write-settled FILE] [--json] [--verbose] [--jitter M] [--tile K,...] [--resettle S] [--checkpoint FILE]");
     std::process::exit(2)
 }
 
@@ -105,6 +110,7 @@ fn parse_args() -> Options {
         jitter: 5e-5,
         tiles: Vec::new(),
         resettle: 2000,
+        checkpoint: None,
     };
     let args: Vec<String> = std::env::args().skip(1).collect();
     let mut positional = Vec::new();
@@ -137,6 +143,7 @@ fn parse_args() -> Options {
             "--jitter" => o.jitter = num(a, value()),
             "--tile" => o.tiles = value().split(',').map(|t| num(a, t.trim().to_string())).collect(),
             "--resettle" => o.resettle = num(a, value()),
+            "--checkpoint" => o.checkpoint = Some(value()),
             "-h" | "--help" => usage("help"),
             s if s.starts_with("--") => usage(&format!("unknown flag {s}")),
             _ => positional.push(args[i].clone()),
@@ -339,35 +346,60 @@ fn main() {
     let reg = Registry::from_inventory().unwrap();
     let spec = reg.resolve_contact(&contact.parse().unwrap_or_else(|e| usage(&format!("bad contact TOML: {e}")))).unwrap();
     let settle_threads = *o.threads.iter().max().unwrap();
-    let mut sim = build(&reg, &spec, hi, settle_threads, &particles);
+    let checkpoint = o.checkpoint.as_deref().map(std::path::Path::new);
+    let restored = checkpoint.filter(|p| p.exists()).map(|p| {
+        let mut sim = Simulation::load_checkpoint(p, &reg).unwrap_or_else(|e| usage(&format!("cannot restore {}: {e}", p.display())));
+        if sim.particles().len() != n || sim.contact_specs()[0] != spec {
+            usage(&format!(
+                "{} holds another bed ({} spheres, {}); delete it to settle anew",
+                p.display(),
+                sim.particles().len(),
+                sim.contact_specs()[0].label()
+            ));
+        }
+        sim.set_threads(settle_threads).unwrap();
+        sim
+    });
+    let from_checkpoint = restored.is_some();
+    let mut sim = restored.unwrap_or_else(|| build(&reg, &spec, hi, settle_threads, &particles));
 
     let t = Instant::now();
     let mut settle_steps = 0;
-    let mut ke;
-    let settled = loop {
-        sim.run_steps(o.settle_check).unwrap();
-        settle_steps += o.settle_check;
-        ke = sim.kinetic_energy() / n as f64;
-        if o.verbose {
-            eprintln!("settle step {settle_steps}: KE per particle {ke:.3e} J, rebuilds {}, {:.1} s", sim.state.rebuilds, t.elapsed().as_secs_f64());
-        }
-        if ke < o.settle_ke {
-            break true;
-        }
-        if settle_steps >= o.settle_max {
-            break false;
-        }
-    };
+    let mut ke = sim.kinetic_energy() / n as f64;
+    let settled = from_checkpoint
+        || loop {
+            sim.run_steps(o.settle_check).unwrap();
+            settle_steps += o.settle_check;
+            ke = sim.kinetic_energy() / n as f64;
+            if o.verbose {
+                eprintln!("settle step {settle_steps}: KE per particle {ke:.3e} J, rebuilds {}, {:.1} s", sim.state.rebuilds, t.elapsed().as_secs_f64());
+            }
+            if ke < o.settle_ke {
+                break true;
+            }
+            if settle_steps >= o.settle_max {
+                break false;
+            }
+        };
     let settle_wall = t.elapsed().as_secs_f64();
     eprintln!(
         "demcal {}: {} in {settle_steps} steps ({settle_wall:.1} s, {settle_threads} threads), KE per particle {ke:.3e} J (bound {:.1e} J), coordination {:.3}",
         o.variant,
-        if settled { "settled" } else { "NOT settled" },
+        if from_checkpoint {
+            "restored settled bed"
+        } else if settled {
+            "settled"
+        } else {
+            "NOT settled"
+        },
         o.settle_ke,
         sim.coordination_number()
     );
     if let Some(path) = &o.settled {
         write_settled(path, &sim, hi);
+    }
+    if let (Some(path), false) = (checkpoint, from_checkpoint) {
+        sim.save_checkpoint(path).unwrap_or_else(|e| usage(&format!("cannot write {}: {e}", path.display())));
     }
     // Stage 1 times the settled bed itself; each `--tile` factor then tiles the previous stage's
     // bed up to that factor (2 then 4: 10,000 -> 40,000 -> 160,000) and times it again.
@@ -409,9 +441,17 @@ fn time_runs(o: &Options, sim: &mut Simulation, tile: usize, rss_empty: Option<f
         sim.set_threads(threads).unwrap();
         for repeat in 0..o.repeats {
             let rebuilds0 = sim.state.rebuilds;
+            sim.reset_timings();
             let t = Instant::now();
             sim.run_steps(o.steps).unwrap();
             let wall = t.elapsed().as_secs_f64();
+            if o.verbose {
+                let tm = sim.timings;
+                eprintln!(
+                    "  phases (s): integrate {:.3}, neighbor {:.3}, pair {:.3}, wall {:.3}, sum {:.3}",
+                    tm.integrate_s, tm.neighbor_s, tm.pair_s, tm.wall_s, tm.sum_s
+                );
+            }
             let rebuilds = sim.state.rebuilds - rebuilds0;
             let rate = n as f64 * o.steps as f64 / wall;
             let bytes_per_particle = match (rss_empty, peak_rss_bytes()) {

@@ -28,7 +28,7 @@ impl NormalModel for Dmt {
     fn max_gap(&self, _pair: &PairProperties, _r_star: f64) -> f64 {
         self.cutoff
     }
-    #[inline]
+    #[inline(always)]
     fn compute(&self, kin: &ContactKinematics, pair: &PairProperties, _history: &mut [f64]) -> Option<NormalState> {
         let s = law::compute(kin.overlap, kin.r_star, pair.e_star, self.gamma, self.cutoff);
         s.in_contact.then_some(NormalState { force: s.force, contact_radius: s.contact_radius, stiffness: s.stiffness, pull_off: s.pull_off })

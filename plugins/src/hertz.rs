@@ -13,7 +13,7 @@ use std::sync::Arc;
 pub struct Hertz;
 
 impl NormalModel for Hertz {
-    #[inline]
+    #[inline(always)]
     fn compute(&self, kin: &ContactKinematics, pair: &PairProperties, _history: &mut [f64]) -> Option<NormalState> {
         if kin.overlap <= 0.0 {
             return None;

@@ -124,7 +124,7 @@ impl NormalModel for Jkr {
             critical_gap(self.gamma, pair.e_star, r_star)
         }
     }
-    #[inline]
+    #[inline(always)]
     fn compute(&self, kin: &ContactKinematics, pair: &PairProperties, history: &mut [f64]) -> Option<NormalState> {
         let delta = kin.overlap;
         if self.gamma == 0.0 {

@@ -14,7 +14,7 @@ pub struct LinearSpring {
 }
 
 impl NormalModel for LinearSpring {
-    #[inline]
+    #[inline(always)]
     fn compute(&self, kin: &ContactKinematics, _pair: &PairProperties, _history: &mut [f64]) -> Option<NormalState> {
         if kin.overlap <= 0.0 {
             return None;

@@ -30,7 +30,7 @@ pub struct ConstantTorque {
 }
 
 impl RollingModel for ConstantTorque {
-    #[inline]
+    #[inline(always)]
     fn compute(&self, input: &RollingInput<'_>, _history: &mut [f64]) -> (Vec3, Vec3) {
         let kin = input.kin;
         let m = input.pair.rolling_friction * input.limit_normal_force;
@@ -63,7 +63,7 @@ impl RollingModel for Epsd {
     fn history_layout(&self) -> &[HistoryKind] {
         SPRING
     }
-    #[inline]
+    #[inline(always)]
     fn compute(&self, input: &RollingInput<'_>, history: &mut [f64]) -> (Vec3, Vec3) {
         let kin = input.kin;
         let n = kin.normal;

@@ -44,7 +44,7 @@ impl TangentialModel for Mindlin {
     fn history_layout(&self) -> &[HistoryKind] {
         SPRING
     }
-    #[inline]
+    #[inline(always)]
     fn compute(&self, input: &TangentialInput<'_>, history: &mut [f64]) -> Vec3 {
         spring_dashpot(input, 8.0 * input.pair.g_star * input.normal.contact_radius, history)
     }
@@ -64,7 +64,7 @@ impl TangentialModel for LinearHistory {
     fn history_layout(&self) -> &[HistoryKind] {
         SPRING
     }
-    #[inline]
+    #[inline(always)]
     fn compute(&self, input: &TangentialInput<'_>, history: &mut [f64]) -> Vec3 {
         spring_dashpot(input, self.ratio * input.normal.stiffness, history)
     }

@@ -226,6 +226,46 @@ fn one_and_two_threads_give_identical_trajectories() {
     assert_eq!(bits(&a), bits(&b));
 }
 
+/// Two materials with different laws (JKR between unlike spheres), mixed at random, and more
+/// pairs than one parallel work item of the pair loop: runs of pairs change law inside a chunk,
+/// and 1 thread (one pass over the pairs) must sum as 2 threads (a gather per particle) do.
+#[test]
+fn mixed_materials_give_identical_trajectories_on_one_and_two_threads() {
+    let run = |threads: usize| {
+        let reg = registry();
+        let l = 0.012;
+        let domain = Domain::new(Vec3::zeros(), Vec3::new(l, l, 0.03), [true, true, false]);
+        let mut s = settings(4e-6, 2e-4, Vec3::new(0.0, 0.0, -9.81));
+        s.threads = threads;
+        let mut sim = SceneBuilder::new(domain)
+            .material(material("a", E_STAR, 0.5, 0.5))
+            .material(material("b", 0.5 * E_STAR, 0.6, 0.3))
+            .contact(contact(&reg, "type = \"hertz_mindlin\""))
+            .pair_contact("a", "b", contact(&reg, "type = \"hertz_mindlin_jkr\"\nnormal = { type = \"jkr\", surface_energy_j_m2 = 0.05 }"))
+            .settings(s)
+            .wall(WallBody::new("floor", WallMotion::Fixed), vec![(WallShape::infinite_plane(Vec3::z()), Vec3::zeros(), "a")])
+            .build(&reg)
+            .unwrap();
+        let mut rng = seeded_rng(5);
+        for material in [0, 1] {
+            let spec = InsertSpec {
+                region: Region::Box { lo: [0.0, 0.0, 0.0], hi: [l, l, 0.028] },
+                sizes: SizeDistribution::Normal { mean: 1.6e-3, std: 2e-4, truncate_sigmas: 2.0 },
+                material,
+                rotation_locked: false,
+                velocity: Vec3::new(0.0, 0.0, -0.3),
+            };
+            insert_random(&mut sim, &spec, 300, &mut rng, 1000).unwrap();
+        }
+        sim.run_steps(12000).unwrap();
+        sim
+    };
+    let (a, b) = (run(1), run(2));
+    assert!(a.state.pairs.len() > 700, "{} listed pairs: too few for two chunks of 512", a.state.pairs.len());
+    assert!(a.contact_counts().0 > 200, "{} contacts", a.contact_counts().0);
+    assert_eq!(bits(&a), bits(&b));
+}
+
 #[test]
 fn blow_up_names_step_particle_and_cause() {
     let reg = registry();

@@ -26,6 +26,7 @@
 //! restitution of Eq. 4.7 is reproduced; the contact ends when the normal part says it does
 //! (zero overlap for Hertz).
 
+pub mod batch;
 mod model;
 
 pub use model::{AsDamping, AsNormal, Composed, ContactLaw, ContactModel, ContactOutput, ContactSpec, FusedKernel, NoRolling, PartSpec};

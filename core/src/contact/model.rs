@@ -1,5 +1,6 @@
 //! The composed contact model.
 
+use super::batch::{evaluate_pairs_with, PairBatch, PairResults};
 use super::*;
 use crate::params::Params;
 use serde::{Deserialize, Serialize};
@@ -67,6 +68,12 @@ pub trait ContactLaw: Send + Sync {
     /// Whether this is a fused kernel (for reports and benchmarks).
     fn is_fused(&self) -> bool {
         false
+    }
+    /// Evaluates a run of listed pairs (see [`super::batch`]): the engine's pair loop, one
+    /// virtual call per run. A law rarely overrides it: the default is monomorphized per law
+    /// type, so the kinematics and [`ContactLaw::evaluate`] inline into it.
+    fn evaluate_pairs(&self, batch: &PairBatch<'_>, results: &mut PairResults<'_>) {
+        evaluate_pairs_with(self, batch, results)
     }
 }
 
@@ -229,7 +236,7 @@ where
         }
     }
 
-    #[inline]
+    #[inline(always)]
     fn evaluate(&self, kin: &ContactKinematics, pair: &PairProperties, history: &mut [f64]) -> Option<ContactOutput> {
         debug_assert!(history.len() >= self.history_len);
         self.rotate_history(&kin.normal, history);

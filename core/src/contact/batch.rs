@@ -1,0 +1,160 @@
+//! The pair loop's inner kernel: kinematics from two packed bodies, the quick reject on the
+//! distance, and the law, over a run of listed pairs that share one contact law.
+//!
+//! [`ContactLaw::evaluate_pairs`] runs this kernel; its default method is monomorphized for
+//! every law type, so for a fused kernel ([`super::Composed`] of concrete parts) the kinematics
+//! and the four parts inline into one loop, with one virtual call per run of pairs instead of
+//! one per pair. The numbers are those of [`ContactLaw::evaluate`] on the same kinematics,
+//! bit for bit, whichever way the pairs are batched.
+
+use super::{ContactKinematics, ContactLaw, ContactOutput};
+use crate::domain::Domain;
+use crate::material::PairProperties;
+use crate::math::Vec3;
+
+/// What the pair loop reads of a particle, packed so one contact touches two records.
+#[derive(Clone, Copy, Debug, Default)]
+pub struct PairBody {
+    pub position: Vec3,
+    pub velocity: Vec3,
+    pub angular_velocity: Vec3,
+    pub radius: f64,
+    /// Infinite for a fixed particle.
+    pub mass: f64,
+    pub material: u32,
+}
+
+/// The minimum image for separations of two wrapped positions (|d| < L on a periodic axis):
+/// one compare per side, the same numbers as [`Domain::minimum_image`] there.
+#[derive(Clone, Copy, Debug)]
+pub struct PeriodicImages {
+    length: [f64; 3],
+    half: [f64; 3],
+    periodic: [bool; 3],
+    fallback: Domain,
+}
+
+impl PeriodicImages {
+    pub fn new(domain: &Domain) -> Self {
+        let l = domain.hi - domain.lo;
+        PeriodicImages { length: [l.x, l.y, l.z], half: [0.5 * l.x, 0.5 * l.y, 0.5 * l.z], periodic: domain.periodic, fallback: *domain }
+    }
+
+    #[inline(always)]
+    pub fn minimum_image(&self, mut d: Vec3) -> Vec3 {
+        for a in 0..3 {
+            if self.periodic[a] {
+                if d[a] > self.half[a] {
+                    if d[a] > 3.0 * self.half[a] {
+                        return self.fallback.minimum_image(d);
+                    }
+                    d[a] -= self.length[a];
+                } else if d[a] < -self.half[a] {
+                    if d[a] < -3.0 * self.half[a] {
+                        return self.fallback.minimum_image(d);
+                    }
+                    d[a] += self.length[a];
+                }
+            }
+        }
+        d
+    }
+}
+
+/// Kinematics of a pair from the two bodies and their minimum-image separation `d = x_i - x_j`
+/// with `dist2 = |d|^2` (Eq. 4.4 and 4.6 for R* and m*).
+#[inline(always)]
+pub fn pair_kinematics(bi: &PairBody, bj: &PairBody, d: Vec3, dist2: f64, dt: f64) -> ContactKinematics {
+    let dist = dist2.sqrt();
+    let n = if dist > 0.0 { d / dist } else { Vec3::z() };
+    let (ri, rj) = (bi.radius, bj.radius);
+    let overlap = ri + rj - dist;
+    let (mi, mj) = (bi.mass, bj.mass);
+    let m_star = if mj.is_infinite() {
+        mi
+    } else if mi.is_infinite() {
+        mj
+    } else {
+        mi * mj / (mi + mj)
+    };
+    let lever_i = ri - 0.5 * overlap;
+    let lever_j = rj - 0.5 * overlap;
+    let (wi, wj) = (bi.angular_velocity, bj.angular_velocity);
+    let v_rel = bi.velocity - bj.velocity;
+    let v_n = v_rel.dot(&n);
+    let v_t = v_rel - n * v_n - (wi * lever_i + wj * lever_j).cross(&n);
+    ContactKinematics {
+        normal: n,
+        overlap,
+        r_star: ri * rj / (ri + rj),
+        m_star,
+        radius_i: ri,
+        radius_j: rj,
+        lever_i,
+        lever_j,
+        v_n,
+        v_t,
+        omega_i: wi,
+        omega_j: wj,
+        mass_i: mi,
+        mass_j: mj,
+        dt,
+    }
+}
+
+/// A run of listed pairs that share one contact law and one material pair.
+pub struct PairBatch<'a> {
+    pub bodies: &'a [PairBody],
+    pub pairs: &'a [[u32; 2]],
+    pub images: &'a PeriodicImages,
+    /// Beyond this gap (surface to surface) the law does not act: the pair is rejected on its
+    /// distance before the kinematics are computed.
+    pub gap_bound: f64,
+    pub properties: &'a PairProperties,
+    pub dt: f64,
+}
+
+/// Where a batch writes: `stride` history slots, one output and one flag per pair.
+pub struct PairResults<'a> {
+    pub history: &'a mut [f64],
+    pub stride: usize,
+    /// Zero where the pair is not in contact (so the per-particle sums need no branch).
+    pub outputs: &'a mut [ContactOutput],
+    pub active: &'a mut [bool],
+}
+
+/// One listed pair through `law`: rejected on its distance (history zeroed) or evaluated.
+#[inline(always)]
+pub fn evaluate_listed_pair<L: ContactLaw + ?Sized>(law: &L, batch: &PairBatch<'_>, pair: [u32; 2], history: &mut [f64]) -> Option<ContactOutput> {
+    let (bi, bj) = (&batch.bodies[pair[0] as usize], &batch.bodies[pair[1] as usize]);
+    let d = batch.images.minimum_image(bi.position - bj.position);
+    let dist2 = d.norm_squared();
+    let reach = bi.radius + bj.radius + batch.gap_bound;
+    if dist2 > reach * reach {
+        if history.iter().any(|x| *x != 0.0) {
+            history.iter_mut().for_each(|x| *x = 0.0);
+        }
+        return None;
+    }
+    let kin = pair_kinematics(bi, bj, d, dist2, batch.dt);
+    law.evaluate(&kin, batch.properties, history)
+}
+
+/// The loop [`ContactLaw::evaluate_pairs`] runs by default.
+#[inline(always)]
+pub fn evaluate_pairs_with<L: ContactLaw + ?Sized>(law: &L, batch: &PairBatch<'_>, results: &mut PairResults<'_>) {
+    let stride = results.stride;
+    for (n, pair) in batch.pairs.iter().enumerate() {
+        let h = &mut results.history[n * stride..(n + 1) * stride];
+        match evaluate_listed_pair(law, batch, *pair, h) {
+            Some(output) => {
+                results.outputs[n] = output;
+                results.active[n] = true;
+            }
+            None => {
+                results.outputs[n] = ContactOutput::default();
+                results.active[n] = false;
+            }
+        }
+    }
+}
