@@ -120,6 +120,9 @@ impl CellGrid {
     }
 }
 
+/// Particles per parallel work item of a rebuild.
+const REBUILD_CHUNK: usize = 256;
+
 /// The Verlet list of particle pairs with their per-contact history.
 #[derive(Clone, Debug, Default, Serialize, Deserialize)]
 pub struct PairList {
@@ -130,14 +133,16 @@ pub struct PairList {
     /// `pairs.len() * stride` history values.
     pub history: Vec<f64>,
     /// Per-particle index into `entries` (CSR); `entries` holds `2 * pair + side` (side 0 = i).
+    /// Built only where the per-particle gather of several threads needs it
+    /// ([`PairList::build_index`]); empty otherwise.
     pub offsets: Vec<u32>,
     pub entries: Vec<u32>,
 }
 
 impl PairList {
     /// Rebuilds the list for particles whose surfaces are within `gap + skin`, keeping the
-    /// history of pairs that persist.
-    pub fn rebuild(&mut self, domain: &Domain, particles: &Particles, gap: f64, skin: f64, stride: usize) {
+    /// history of pairs that persist; with the per-particle index if `with_index`.
+    pub fn rebuild(&mut self, domain: &Domain, particles: &Particles, gap: f64, skin: f64, stride: usize, with_index: bool) {
         let r_max = particles.max_radius();
         let reach = gap + skin;
         let grid = CellGrid::new(domain, particles, 2.0 * r_max + reach);
@@ -146,31 +151,42 @@ impl PairList {
         let rad = &particles.radius;
         let clump = &particles.clump;
         let fixed = &particles.fixed;
-        let per_particle: Vec<Vec<u32>> = (0..particles.len())
+        // Work items of REBUILD_CHUNK particles, each listing its pairs in order: the list is
+        // their concatenation (no vector per particle, whose headers and allocations would cost
+        // more than the pairs themselves).
+        let n = particles.len();
+        let chunks: Vec<Vec<[u32; 2]>> = (0..n.div_ceil(REBUILD_CHUNK))
             .into_par_iter()
-            .map_init(Vec::new, |stencil, i| {
-                let mut found = Vec::new();
-                grid.stencil(grid.coord(&pos[i]), periodic, stencil);
-                for &cell in stencil.iter() {
-                    for &j in &grid.sorted[grid.start[cell] as usize..grid.start[cell + 1] as usize] {
-                        let j = j as usize;
-                        if j <= i || (clump[i] != NO_CLUMP && clump[i] == clump[j]) || (fixed[i] && fixed[j]) {
-                            continue;
+            .map_init(
+                || (Vec::new(), Vec::new()),
+                |(stencil, found): &mut (Vec<usize>, Vec<u32>), c| {
+                    let mut out = Vec::new();
+                    for i in c * REBUILD_CHUNK..((c + 1) * REBUILD_CHUNK).min(n) {
+                        found.clear();
+                        grid.stencil(grid.coord(&pos[i]), periodic, stencil);
+                        for &cell in stencil.iter() {
+                            for &j in &grid.sorted[grid.start[cell] as usize..grid.start[cell + 1] as usize] {
+                                let j = j as usize;
+                                if j <= i || (clump[i] != NO_CLUMP && clump[i] == clump[j]) || (fixed[i] && fixed[j]) {
+                                    continue;
+                                }
+                                let d = domain.minimum_image(pos[i] - pos[j]);
+                                let cut = rad[i] + rad[j] + reach;
+                                if d.norm_squared() < cut * cut {
+                                    found.push(j as u32);
+                                }
+                            }
                         }
-                        let d = domain.minimum_image(pos[i] - pos[j]);
-                        let cut = rad[i] + rad[j] + reach;
-                        if d.norm_squared() < cut * cut {
-                            found.push(j as u32);
-                        }
+                        found.sort_unstable();
+                        out.extend(found.iter().map(|&j| [i as u32, j]));
                     }
-                }
-                found.sort_unstable();
-                found
-            })
+                    out
+                },
+            )
             .collect();
-        let mut pairs = Vec::with_capacity(per_particle.iter().map(|v| v.len()).sum());
-        for (i, js) in per_particle.iter().enumerate() {
-            pairs.extend(js.iter().map(|&j| [i as u32, j]));
+        let mut pairs = Vec::with_capacity(chunks.iter().map(|v| v.len()).sum());
+        for chunk in chunks {
+            pairs.extend_from_slice(&chunk);
         }
         // Carry history over by merging the two sorted lists.
         let mut history = vec![0.0; pairs.len() * stride];
@@ -185,25 +201,40 @@ impl PairList {
                 }
             }
         }
-        // Per-particle CSR of the pairs each particle is in, in pair order.
-        let mut offsets = vec![0u32; particles.len() + 1];
-        for p in &pairs {
+        // The old list is not needed past the merge: free it before the index is built.
+        *self = PairList::default();
+        *self = PairList { pairs, stride, history, offsets: Vec::new(), entries: Vec::new() };
+        if with_index {
+            self.build_index(particles.len());
+        }
+    }
+
+    /// Builds the per-particle index (`offsets`, `entries`) of `n` particles, in pair order.
+    pub fn build_index(&mut self, n: usize) {
+        let mut offsets = vec![0u32; n + 1];
+        for p in &self.pairs {
             offsets[p[0] as usize + 1] += 1;
             offsets[p[1] as usize + 1] += 1;
         }
-        for i in 0..particles.len() {
+        for i in 0..n {
             offsets[i + 1] += offsets[i];
         }
         let mut fill = offsets.clone();
-        let mut entries = vec![0u32; 2 * pairs.len()];
-        for (n, p) in pairs.iter().enumerate() {
+        let mut entries = vec![0u32; 2 * self.pairs.len()];
+        for (k, p) in self.pairs.iter().enumerate() {
             for side in 0..2 {
                 let i = p[side] as usize;
-                entries[fill[i] as usize] = 2 * n as u32 + side as u32;
+                entries[fill[i] as usize] = 2 * k as u32 + side as u32;
                 fill[i] += 1;
             }
         }
-        *self = PairList { pairs, stride, history, offsets, entries };
+        self.offsets = offsets;
+        self.entries = entries;
+    }
+
+    /// Whether the per-particle index is built for these `n` particles.
+    pub fn has_index(&self, n: usize) -> bool {
+        self.offsets.len() == n + 1 && self.entries.len() == 2 * self.pairs.len()
     }
 
     pub fn len(&self) -> usize {

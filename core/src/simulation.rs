@@ -5,7 +5,7 @@
 //! particle in contact order through a compressed per-particle index, so the result does not
 //! depend on the thread count: runs with the same seed and config are bit-reproducible.
 
-use crate::contact::batch::{pair_kinematics, PairBatch, PairBody, PairResults, PeriodicImages};
+use crate::contact::batch::{pair_kinematics, ForceSums, PairBatch, PairBody, PairResults, PeriodicImages};
 use crate::contact::{ContactKinematics, ContactLaw, ContactOutput, ContactSpec};
 use crate::domain::Domain;
 use crate::error::{CoreError, Result};
@@ -71,8 +71,9 @@ pub struct State {
     pub reference_positions: Vec<Vec3>,
     pub reference_wall_displacements: Vec<Vec3>,
     pub rebuilds: u64,
-    /// The output of every listed pair, zero where the pair is not in contact (so the
-    /// per-particle sums need no branch); `pair_active` says which are.
+    /// The output of every listed pair; `pair_active` says which are in contact. Several
+    /// threads write zeros for the others (their gather adds them, branch-free); one thread
+    /// leaves them as they were, so read an output only where its pair is active.
     pub pair_outputs: Vec<ContactOutput>,
     pub pair_active: Vec<bool>,
     pub wall_outputs: Vec<Option<ContactOutput>>,
@@ -277,9 +278,10 @@ impl Simulation {
         let gap = self.max_gap();
         let stride = self.history_stride();
         let s = &mut self.state;
-        s.pairs.rebuild(&s.domain, &s.particles, gap, s.settings.skin, stride);
+        // One thread sums in one pass over the pairs and needs no per-particle index.
+        s.pairs.rebuild(&s.domain, &s.particles, gap, s.settings.skin, stride, rayon::current_num_threads() > 1);
         rebuild_wall_contacts(s, gap, stride);
-        s.reference_positions = s.particles.position.clone();
+        s.reference_positions.clone_from(&s.particles.position);
         s.reference_wall_displacements = s.bodies.iter().map(|b| b.displacement).collect();
         s.rebuilds += 1;
     }
@@ -317,9 +319,8 @@ impl Simulation {
             // First step (or particles changed): forces at the current positions. The history
             // is restored so this evaluation does not advance the tangential springs twice.
             self.rebuild();
-            let (h, w) = (self.state.pairs.history.clone(), self.state.wall_contacts.history.clone());
-            self.compute_forces();
-            self.state.pairs.history = h;
+            let w = self.state.wall_contacts.history.clone();
+            self.evaluate_forces(true);
             self.state.wall_contacts.history = w;
         }
         let t0 = std::time::Instant::now();
@@ -454,6 +455,12 @@ impl Simulation {
 
     /// Evaluates every contact and sums forces and torques on particles and walls.
     pub fn compute_forces(&mut self) {
+        self.evaluate_forces(false)
+    }
+
+    /// [`Simulation::compute_forces`]; with `keep_pair_history` the pairs' history is left as
+    /// it was (each chunk of pairs restores its own, so no copy of the whole history is made).
+    fn evaluate_forces(&mut self, keep_pair_history: bool) {
         let t_pair = std::time::Instant::now();
         let nmat = self.state.materials.len();
         let models = &self.models;
@@ -467,6 +474,11 @@ impl Simulation {
         let mut history = std::mem::take(&mut s.pairs.history);
         let mut outputs = std::mem::take(&mut s.pair_outputs);
         let mut active = std::mem::take(&mut s.pair_active);
+        // Grown to the list with 1/16 head room, not doubled: the list's length wanders by a
+        // few pairs from rebuild to rebuild, and a doubled buffer of outputs would hold as much
+        // memory as everything else together.
+        reserve_for(&mut outputs, s.pairs.pairs.len());
+        reserve_for(&mut active, s.pairs.pairs.len());
         outputs.resize(s.pairs.pairs.len(), ContactOutput::default());
         active.resize(s.pairs.pairs.len(), false);
         let mut bodies = std::mem::take(&mut self.bodies);
@@ -475,40 +487,67 @@ impl Simulation {
             bodies.resize(p.len(), PairBody::default());
             bodies.par_iter_mut().enumerate().with_min_len(2048).for_each(|(i, b)| *b = pair_body(p, i));
         }
+        // One thread: each particle's force sum starts from its weight and takes each pair's
+        // output in pair order as the pair is evaluated, then its walls' (below): the order of
+        // the gather that several threads run, so the bits are the same.
+        let single_thread = rayon::current_num_threads() == 1;
+        let (mut force, mut torque) = (std::mem::take(&mut s.particles.force), std::mem::take(&mut s.particles.torque));
+        if single_thread {
+            for ((f, t), m) in force.iter_mut().zip(torque.iter_mut()).zip(&s.particles.mass) {
+                *f = weight(s.settings.gravity, *m);
+                *t = Vec3::zeros();
+            }
+        }
         {
             let st: &State = s;
             let bodies = &bodies[..];
             let images = PeriodicImages::new(&st.domain);
             let dt = st.settings.dt;
-            // Chunks of pairs in parallel; within a chunk, each run of pairs with the same
-            // material pair goes to its law in one call (one run for a single material).
-            st.pairs
-                .pairs
-                .par_chunks(PAIR_CHUNK)
-                .zip(history.par_chunks_mut(PAIR_CHUNK * stride))
-                .zip(outputs.par_chunks_mut(PAIR_CHUNK).zip(active.par_chunks_mut(PAIR_CHUNK)))
-                .for_each(|((pairs, h), (out, act))| {
-                    let model_of = |pair: &[u32; 2]| bodies[pair[0] as usize].material as usize * nmat + bodies[pair[1] as usize].material as usize;
-                    let mut start = 0;
-                    while start < pairs.len() {
-                        let k = model_of(&pairs[start]);
-                        let end =
-                            if nmat == 1 { pairs.len() } else { start + pairs[start..].iter().position(|p| model_of(p) != k).unwrap_or(pairs.len() - start) };
-                        let (mi, mj) = (k / nmat, k % nmat);
-                        let batch = PairBatch {
-                            bodies,
-                            pairs: &pairs[start..end],
-                            images: &images,
-                            gap_bound: gap_bound[k],
-                            properties: st.materials.pair(mi, mj),
-                            dt,
-                        };
-                        let mut results =
-                            PairResults { history: &mut h[start * stride..end * stride], stride, outputs: &mut out[start..end], active: &mut act[start..end] };
-                        models[k].evaluate_pairs(&batch, &mut results);
-                        start = end;
-                    }
-                });
+            // Within a chunk of pairs, each run of pairs with the same material pair goes to
+            // its law in one call (one run for a single material).
+            let run_chunk = |pairs: &[[u32; 2]], h: &mut [f64], out: &mut [ContactOutput], act: &mut [bool], mut sums: Option<ForceSums<'_>>| {
+                let saved_history = keep_pair_history.then(|| h.to_vec());
+                let material = &st.particles.material;
+                let model_of = |pair: &[u32; 2]| material[pair[0] as usize] as usize * nmat + material[pair[1] as usize] as usize;
+                let mut start = 0;
+                while start < pairs.len() {
+                    let k = model_of(&pairs[start]);
+                    let end = if nmat == 1 { pairs.len() } else { start + pairs[start..].iter().position(|p| model_of(p) != k).unwrap_or(pairs.len() - start) };
+                    let (mi, mj) = (k / nmat, k % nmat);
+                    let batch =
+                        PairBatch { bodies, pairs: &pairs[start..end], images: &images, gap_bound: gap_bound[k], properties: st.materials.pair(mi, mj), dt };
+                    let mut results = PairResults {
+                        history: &mut h[start * stride..end * stride],
+                        stride,
+                        outputs: &mut out[start..end],
+                        active: &mut act[start..end],
+                        sums: sums.as_mut().map(|s| ForceSums { force: &mut *s.force, torque: &mut *s.torque }),
+                    };
+                    models[k].evaluate_pairs(&batch, &mut results);
+                    start = end;
+                }
+                if let Some(saved) = saved_history {
+                    h.copy_from_slice(&saved);
+                }
+            };
+            if single_thread {
+                for ((pairs, h), (out, act)) in st
+                    .pairs
+                    .pairs
+                    .chunks(PAIR_CHUNK)
+                    .zip(history.chunks_mut(PAIR_CHUNK * stride))
+                    .zip(outputs.chunks_mut(PAIR_CHUNK).zip(active.chunks_mut(PAIR_CHUNK)))
+                {
+                    run_chunk(pairs, h, out, act, Some(ForceSums { force: &mut force, torque: &mut torque }));
+                }
+            } else {
+                st.pairs
+                    .pairs
+                    .par_chunks(PAIR_CHUNK)
+                    .zip(history.par_chunks_mut(PAIR_CHUNK * stride))
+                    .zip(outputs.par_chunks_mut(PAIR_CHUNK).zip(active.par_chunks_mut(PAIR_CHUNK)))
+                    .for_each(|((pairs, h), (out, act))| run_chunk(pairs, h, out, act, None));
+            }
         }
         self.bodies = bodies;
         s.pairs.history = history;
@@ -560,23 +599,8 @@ impl Simulation {
         let t_sum = std::time::Instant::now();
         // Per-particle sums in a fixed order.
         let gravity = s.settings.gravity;
-        let (mut force, mut torque) = (std::mem::take(&mut s.particles.force), std::mem::take(&mut s.particles.torque));
-        if rayon::current_num_threads() == 1 {
-            // One thread: the same sums in the same order (each particle's pairs in pair order,
-            // then its walls in wall order, zeros of inactive pairs included), as one streaming
-            // pass over the outputs instead of a gather through the per-particle index.
+        if single_thread {
             let st: &State = s;
-            for ((f, t), m) in force.iter_mut().zip(torque.iter_mut()).zip(&st.particles.mass) {
-                *f = gravity * *m;
-                *t = Vec3::zeros();
-            }
-            for (pair, o) in st.pairs.pairs.iter().zip(&st.pair_outputs) {
-                let (i, j) = (pair[0] as usize, pair[1] as usize);
-                force[i] += o.force_i;
-                torque[i] += o.torque_i;
-                force[j] -= o.force_i;
-                torque[j] += o.torque_j;
-            }
             for (pair, o) in st.wall_contacts.pairs.iter().zip(&st.wall_outputs) {
                 if let Some(o) = o {
                     let i = pair[0] as usize;
@@ -585,22 +609,23 @@ impl Simulation {
                 }
             }
         } else {
+            if !s.pairs.has_index(s.particles.len()) {
+                s.pairs.build_index(s.particles.len());
+            }
             let st: &State = s;
             force.par_iter_mut().zip(torque.par_iter_mut()).enumerate().for_each(|(i, (f, t))| {
-                let mut fi = gravity * st.particles.mass[i];
+                let mut fi = weight(gravity, st.particles.mass[i]);
                 let mut ti = Vec3::zeros();
                 let pl = &st.pairs;
-                if i + 1 < pl.offsets.len() {
-                    // Inactive pairs hold zeros: adding them changes nothing (x + 0 = x).
-                    for &e in &pl.entries[pl.offsets[i] as usize..pl.offsets[i + 1] as usize] {
-                        let o = &st.pair_outputs[(e >> 1) as usize];
-                        if e & 1 == 0 {
-                            fi += o.force_i;
-                            ti += o.torque_i;
-                        } else {
-                            fi -= o.force_i;
-                            ti += o.torque_j;
-                        }
+                // Inactive pairs hold zeros: adding them changes nothing (x + 0 = x).
+                for &e in &pl.entries[pl.offsets[i] as usize..pl.offsets[i + 1] as usize] {
+                    let o = &st.pair_outputs[(e >> 1) as usize];
+                    if e & 1 == 0 {
+                        fi += o.force_i;
+                        ti += o.torque_i;
+                    } else {
+                        fi -= o.force_i;
+                        ti += o.torque_j;
                     }
                 }
                 let wl = &st.wall_contacts;
@@ -777,14 +802,22 @@ impl Simulation {
 /// The pair loop's record of particle `i`.
 #[inline(always)]
 fn pair_body(p: &Particles, i: usize) -> PairBody {
-    PairBody {
-        position: p.position[i],
-        velocity: p.velocity[i],
-        angular_velocity: p.angular_velocity[i],
-        radius: p.radius[i],
-        mass: effective_mass(p, i),
-        material: p.material[i] as u32,
+    PairBody { position: p.position[i], velocity: p.velocity[i], angular_velocity: p.angular_velocity[i], radius: p.radius[i], mass: effective_mass(p, i) }
+}
+
+/// Makes room for `len` elements in `v` with 1/16 head room when it has too little.
+fn reserve_for<T>(v: &mut Vec<T>, len: usize) {
+    if v.capacity() < len {
+        v.reserve_exact(len + len / 16 - v.len());
     }
+}
+
+/// The weight `m g` a particle's force sum starts from, with -0.0 made +0.0 (`x + 0.0`). Then
+/// no partial sum is ever -0.0 (a sum is -0.0 only when both terms are), so adding the zero
+/// output of a pair not in contact changes nothing, and one thread may skip it.
+#[inline(always)]
+fn weight(gravity: Vec3, mass: f64) -> Vec3 {
+    gravity * mass + Vec3::zeros()
 }
 
 /// Pairs per parallel work item of the pair loop.
@@ -805,22 +838,26 @@ fn rebuild_wall_contacts(s: &mut State, gap: f64, stride: usize) {
     let bodies = &s.bodies;
     let domain = s.domain;
     let particles = &s.particles;
-    let per_particle: Vec<Vec<u32>> = (0..particles.len())
+    const CHUNK: usize = 1024;
+    let n = particles.len();
+    let chunks: Vec<Vec<[u32; 2]>> = (0..n.div_ceil(CHUNK))
         .into_par_iter()
-        .map(|i| {
+        .map(|c| {
             let mut out = Vec::new();
-            if particles.fixed[i] {
-                return out;
-            }
-            for (k, prim) in prims.iter().enumerate() {
-                if !bodies[prim.body].enabled {
+            for i in c * CHUNK..((c + 1) * CHUNK).min(n) {
+                if particles.fixed[i] {
                     continue;
                 }
-                let origin = prim.origin + bodies[prim.body].displacement;
-                let r = domain.minimum_image(particles.position[i] - origin);
-                if let Some(sp) = prim.shape.closest(&r) {
-                    if sp.distance - particles.radius[i] < reach {
-                        out.push(k as u32);
+                for (k, prim) in prims.iter().enumerate() {
+                    if !bodies[prim.body].enabled {
+                        continue;
+                    }
+                    let origin = prim.origin + bodies[prim.body].displacement;
+                    let r = domain.minimum_image(particles.position[i] - origin);
+                    if let Some(sp) = prim.shape.closest(&r) {
+                        if sp.distance - particles.radius[i] < reach {
+                            out.push([i as u32, k as u32]);
+                        }
                     }
                 }
             }
@@ -828,11 +865,16 @@ fn rebuild_wall_contacts(s: &mut State, gap: f64, stride: usize) {
         })
         .collect();
     let old = std::mem::take(&mut s.wall_contacts);
-    let mut pairs = Vec::new();
-    let mut offsets = vec![0u32; particles.len() + 1];
-    for (i, ks) in per_particle.iter().enumerate() {
-        pairs.extend(ks.iter().map(|&k| [i as u32, k]));
-        offsets[i + 1] = pairs.len() as u32;
+    let mut pairs = Vec::with_capacity(chunks.iter().map(|v| v.len()).sum());
+    for chunk in chunks {
+        pairs.extend_from_slice(&chunk);
+    }
+    let mut offsets = vec![0u32; n + 1];
+    for p in &pairs {
+        offsets[p[0] as usize + 1] += 1;
+    }
+    for i in 0..n {
+        offsets[i + 1] += offsets[i];
     }
     let mut history = vec![0.0; pairs.len() * stride];
     if old.stride == stride {

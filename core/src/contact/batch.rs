@@ -21,7 +21,6 @@ pub struct PairBody {
     pub radius: f64,
     /// Infinite for a fixed particle.
     pub mass: f64,
-    pub material: u32,
 }
 
 /// The minimum image for separations of two wrapped positions (|d| < L on a periodic axis):
@@ -118,9 +117,19 @@ pub struct PairBatch<'a> {
 pub struct PairResults<'a> {
     pub history: &'a mut [f64],
     pub stride: usize,
-    /// Zero where the pair is not in contact (so the per-particle sums need no branch).
+    /// Zero where the pair is not in contact (so the per-particle sums need no branch), unless
+    /// `sums` is given: then the outputs of pairs not in contact are not written.
     pub outputs: &'a mut [ContactOutput],
     pub active: &'a mut [bool],
+    /// The per-particle sums (whole arrays, indexed by particle), added to in pair order as
+    /// each pair in contact is evaluated: the engine's single-thread path.
+    pub sums: Option<ForceSums<'a>>,
+}
+
+/// Force and torque sums of every particle.
+pub struct ForceSums<'a> {
+    pub force: &'a mut [Vec3],
+    pub torque: &'a mut [Vec3],
 }
 
 /// One listed pair through `law`: rejected on its distance (history zeroed) or evaluated.
@@ -150,9 +159,18 @@ pub fn evaluate_pairs_with<L: ContactLaw + ?Sized>(law: &L, batch: &PairBatch<'_
             Some(output) => {
                 results.outputs[n] = output;
                 results.active[n] = true;
+                if let Some(sums) = &mut results.sums {
+                    let (i, j) = (pair[0] as usize, pair[1] as usize);
+                    sums.force[i] += output.force_i;
+                    sums.torque[i] += output.torque_i;
+                    sums.force[j] -= output.force_i;
+                    sums.torque[j] += output.torque_j;
+                }
             }
             None => {
-                results.outputs[n] = ContactOutput::default();
+                if results.sums.is_none() {
+                    results.outputs[n] = ContactOutput::default();
+                }
                 results.active[n] = false;
             }
         }

@@ -41,9 +41,9 @@ pub struct ContactOutput {
     pub force_i: Vec3,
     pub torque_i: Vec3,
     pub torque_j: Vec3,
-    /// Net normal force, positive repulsive.
+    /// Net normal force, positive repulsive. (The contact radius is not kept: one output is
+    /// stored per listed pair, and 8 bytes a pair are 4% of the engine's memory.)
     pub normal_force: f64,
-    pub contact_radius: f64,
 }
 
 /// A complete pair law as the engine calls it, once per listed contact.
@@ -258,13 +258,8 @@ where
         };
         let f_t = self.tangential.compute(&input, h_tan);
         let n_cross_ft = kin.normal.cross(&f_t);
-        let mut out = ContactOutput {
-            force_i: kin.normal * normal_force + f_t,
-            torque_i: -kin.lever_i * n_cross_ft,
-            torque_j: -kin.lever_j * n_cross_ft,
-            normal_force,
-            contact_radius: normal.contact_radius,
-        };
+        let mut out =
+            ContactOutput { force_i: kin.normal * normal_force + f_t, torque_i: -kin.lever_i * n_cross_ft, torque_j: -kin.lever_j * n_cross_ft, normal_force };
         if let Some(rolling) = &self.rolling {
             let input = RollingInput { kin, pair, normal: &normal, normal_force, limit_normal_force };
             let (ti, tj) = rolling.compute(&input, h_roll);
