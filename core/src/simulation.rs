@@ -1,9 +1,13 @@
 //! The simulation: state, velocity-Verlet integration with a fixed time step, force
 //! evaluation through the composed contact models, blow-up detection.
 //!
-//! Forces are computed in parallel (rayon) into a buffer indexed by contact, then summed per
-//! particle in contact order through a compressed per-particle index, so the result does not
-//! depend on the thread count: runs with the same seed and config are bit-reproducible.
+//! Each particle's force and torque are summed in one fixed order, its weight first, then its
+//! pairs in pair order, then its walls, whatever the thread count: runs with the same seed and
+//! config are bit-reproducible. With several threads the pairs are evaluated in parallel chunks
+//! into a buffer indexed by pair and gathered per particle through a compressed per-particle
+//! index; with one thread the pair kernel adds each output to both particles as it goes (the
+//! same order, no index, no second pass). Within a chunk, each run of pairs that share a law
+//! goes to [`ContactLaw::evaluate_pairs`] in one call (see [`crate::contact::batch`]).
 
 use crate::contact::batch::{pair_kinematics, ForceSums, PairBatch, PairBody, PairResults, PeriodicImages};
 use crate::contact::{ContactKinematics, ContactLaw, ContactOutput, ContactSpec};

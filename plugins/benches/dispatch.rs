@@ -1,8 +1,9 @@
 //! Whole-step cost of one law dispatched three ways, from interleaved repeated samples with
 //! 95% confidence intervals of the ratios (paired by round):
 //!
-//! - `fused`: the registered fused kernel (one virtual call per contact, the parts inlined);
-//! - `composed`: the same parts through their trait objects (five virtual calls per contact);
+//! - `fused`: the registered fused kernel (one virtual call per run of pairs, the kinematics
+//!   and the parts inlined into the pair loop);
+//! - `composed`: the same parts through their trait objects (four virtual calls per contact);
 //! - `loaded`: the DMT normal law through the C interface of `demcal-dmt-dynamic` (built on
 //!   first use, or `DEMCAL_DMT_LIB=PATH`), beside the built-in `dmt` with the same numbers.
 //!
