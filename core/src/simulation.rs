@@ -282,6 +282,10 @@ impl Simulation {
         let gap = self.max_gap();
         let stride = self.history_stride();
         let s = &mut self.state;
+        // The outputs belong to the old list and the next force evaluation rewrites them: freed
+        // here, they do not add to the rebuild's peak (old and new list side by side).
+        s.pair_outputs = Vec::new();
+        s.pair_active = Vec::new();
         // One thread sums in one pass over the pairs and needs no per-particle index.
         s.pairs.rebuild(&s.domain, &s.particles, gap, s.settings.skin, stride, rayon::current_num_threads() > 1);
         rebuild_wall_contacts(s, gap, stride);

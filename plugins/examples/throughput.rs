@@ -416,10 +416,11 @@ fn main() {
             factor = stage;
             sim.run_steps(o.resettle).unwrap();
             eprintln!(
-                "demcal {}: tiled to {stage} x {stage} copies, N = {}, {} steps to rebuild the history, KE per particle {:.3e} J, coordination {:.3}",
+                "demcal {}: tiled to {stage} x {stage} copies, N = {}, {} steps to rebuild the history ({} neighbor-list builds), KE per particle {:.3e} J, coordination {:.3}",
                 o.variant,
                 sim.particles().len(),
                 o.resettle,
+                sim.state.rebuilds,
                 sim.kinetic_energy() / sim.particles().len() as f64,
                 sim.coordination_number()
             );
