@@ -184,10 +184,8 @@ impl PairList {
                 },
             )
             .collect();
-        let mut pairs = Vec::with_capacity(chunks.iter().map(|v| v.len()).sum());
-        for chunk in chunks {
-            pairs.extend_from_slice(&chunk);
-        }
+        let pairs = chunks.concat();
+        drop(chunks);
         // Carry history over by merging the two sorted lists.
         let mut history = vec![0.0; pairs.len() * stride];
         if stride > 0 && self.stride == stride {
@@ -202,7 +200,6 @@ impl PairList {
             }
         }
         // The old list is not needed past the merge: free it before the index is built.
-        *self = PairList::default();
         *self = PairList { pairs, stride, history, offsets: Vec::new(), entries: Vec::new() };
         if with_index {
             self.build_index(particles.len());

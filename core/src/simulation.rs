@@ -873,10 +873,8 @@ fn rebuild_wall_contacts(s: &mut State, gap: f64, stride: usize) {
         })
         .collect();
     let old = std::mem::take(&mut s.wall_contacts);
-    let mut pairs = Vec::with_capacity(chunks.iter().map(|v| v.len()).sum());
-    for chunk in chunks {
-        pairs.extend_from_slice(&chunk);
-    }
+    let pairs = chunks.concat();
+    drop(chunks);
     let mut offsets = vec![0u32; n + 1];
     for p in &pairs {
         offsets[p[0] as usize + 1] += 1;
