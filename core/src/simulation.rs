@@ -9,7 +9,7 @@
 //! same order, no index, no second pass). Within a chunk, each run of pairs that share a law
 //! goes to [`ContactLaw::evaluate_pairs`] in one call (see [`crate::contact::batch`]).
 
-use crate::contact::batch::{pair_kinematics, ForceSums, PairBatch, PairBody, PairResults, PeriodicImages};
+use crate::contact::batch::{pair_kinematics, ForceSums, PairBatch, PairBody, PairPoint, PairResults, PeriodicImages};
 use crate::contact::{ContactKinematics, ContactLaw, ContactOutput, ContactSpec};
 use crate::domain::Domain;
 use crate::error::{CoreError, Result};
@@ -111,7 +111,9 @@ pub struct Simulation {
     pub state: State,
     /// Time per phase since [`Simulation::reset_timings`].
     pub timings: StepTimings,
-    /// Scratch: the particles' kinematic state packed per particle for the pair loop.
+    /// Scratch: the particles' state packed per particle for the pair loop (positions for the
+    /// distance test, velocities and masses for the law).
+    points: Vec<PairPoint>,
     bodies: Vec<PairBody>,
     models: Vec<Arc<dyn ContactLaw>>,
     /// Per material pair: a gap beyond which no model acts (quick reject).
@@ -126,6 +128,7 @@ impl Clone for Simulation {
         Simulation {
             state: self.state.clone(),
             timings: StepTimings::default(),
+            points: Vec::new(),
             bodies: Vec::new(),
             models: self.models.clone(),
             gap_bound: self.gap_bound.clone(),
@@ -160,7 +163,16 @@ impl Simulation {
             }
         }
         let pool = make_pool(state.settings.threads)?;
-        let mut sim = Simulation { state, timings: StepTimings::default(), bodies: Vec::new(), models, gap_bound: Vec::new(), pool, last_checkpoint: None };
+        let mut sim = Simulation {
+            state,
+            timings: StepTimings::default(),
+            points: Vec::new(),
+            bodies: Vec::new(),
+            models,
+            gap_bound: Vec::new(),
+            pool,
+            last_checkpoint: None,
+        };
         sim.update_gap_bounds();
         Ok(sim)
     }
@@ -490,10 +502,15 @@ impl Simulation {
         outputs.resize(s.pairs.pairs.len(), ContactOutput::default());
         active.resize(s.pairs.pairs.len(), false);
         let mut bodies = std::mem::take(&mut self.bodies);
+        let mut points = std::mem::take(&mut self.points);
         {
             let p = &s.particles;
             bodies.resize(p.len(), PairBody::default());
-            bodies.par_iter_mut().enumerate().with_min_len(2048).for_each(|(i, b)| *b = pair_body(p, i));
+            points.resize(p.len(), PairPoint::default());
+            bodies.par_iter_mut().zip(points.par_iter_mut()).enumerate().with_min_len(2048).for_each(|(i, (b, x))| {
+                *b = pair_body(p, i);
+                *x = PairPoint { position: p.position[i], radius: p.radius[i] };
+            });
         }
         // One thread: each particle's force sum starts from its weight and takes each pair's
         // output in pair order as the pair is evaluated, then its walls' (below): the order of
@@ -508,7 +525,7 @@ impl Simulation {
         }
         {
             let st: &State = s;
-            let bodies = &bodies[..];
+            let (bodies, points) = (&bodies[..], &points[..]);
             let images = PeriodicImages::new(&st.domain);
             let dt = st.settings.dt;
             // Within a chunk of pairs, each run of pairs with the same material pair goes to
@@ -522,8 +539,15 @@ impl Simulation {
                     let k = model_of(&pairs[start]);
                     let end = if nmat == 1 { pairs.len() } else { start + pairs[start..].iter().position(|p| model_of(p) != k).unwrap_or(pairs.len() - start) };
                     let (mi, mj) = (k / nmat, k % nmat);
-                    let batch =
-                        PairBatch { bodies, pairs: &pairs[start..end], images: &images, gap_bound: gap_bound[k], properties: st.materials.pair(mi, mj), dt };
+                    let batch = PairBatch {
+                        points,
+                        bodies,
+                        pairs: &pairs[start..end],
+                        images: &images,
+                        gap_bound: gap_bound[k],
+                        properties: st.materials.pair(mi, mj),
+                        dt,
+                    };
                     let mut results = PairResults {
                         history: &mut h[start * stride..end * stride],
                         stride,
@@ -558,6 +582,7 @@ impl Simulation {
             }
         }
         self.bodies = bodies;
+        self.points = points;
         s.pairs.history = history;
         s.pair_outputs = outputs;
         s.pair_active = active;
@@ -810,7 +835,7 @@ impl Simulation {
 /// The pair loop's record of particle `i`.
 #[inline(always)]
 fn pair_body(p: &Particles, i: usize) -> PairBody {
-    PairBody { position: p.position[i], velocity: p.velocity[i], angular_velocity: p.angular_velocity[i], radius: p.radius[i], mass: effective_mass(p, i) }
+    PairBody { velocity: p.velocity[i], radius: p.radius[i], angular_velocity: p.angular_velocity[i], mass: effective_mass(p, i) }
 }
 
 /// Makes room for `len` elements in `v` with 1/16 head room when it has too little.

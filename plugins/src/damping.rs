@@ -8,7 +8,7 @@ use demcal_core::Result;
 use std::sync::Arc;
 
 /// 2 sqrt(5/6).
-const TSUJI_FACTOR: f64 = 1.825_741_858_350_553_8;
+pub(crate) const TSUJI_FACTOR: f64 = 1.825_741_858_350_553_8;
 
 /// Tsuji damping: `F_n^d = -2 sqrt(5/6) beta sqrt(S_n m*) v_n` (Eq. 4.5, beta of Eq. 4.7), the
 /// same form with `S_t` for the tangential dashpot (Eq. 4.11).

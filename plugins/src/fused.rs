@@ -45,7 +45,13 @@ fn mindlin(_: &Params) -> Result<Mindlin> {
     Ok(Mindlin)
 }
 
-fused!(hertz_tsuji_mindlin, "hertz" => hertz::make, "tsuji" => Tsuji, "mindlin" => mindlin, None);
+/// hertz + tsuji + mindlin: the same parts, with the vectorized pair loop of [`crate::lanes`].
+fn hertz_tsuji_mindlin(spec: &ContactSpec) -> Result<Arc<dyn ContactLaw>> {
+    Ok(Arc::new(crate::lanes::HertzMindlinLanes::new(spec)?))
+}
+inventory::submit! {
+    FusedKernel { normal: "hertz", damping: "tsuji", tangential: "mindlin", rolling: None, build: hertz_tsuji_mindlin }
+}
 fused!(hertz_tsuji_mindlin_a, "hertz" => hertz::make, "tsuji" => Tsuji, "mindlin" => mindlin, "constant_torque" => rolling::make_a);
 fused!(hertz_tsuji_mindlin_c, "hertz" => hertz::make, "tsuji" => Tsuji, "mindlin" => mindlin, "epsd" => rolling::make_c);
 fused!(jkr_tsuji_mindlin, "jkr" => jkr::make, "tsuji" => Tsuji, "mindlin" => mindlin, None);

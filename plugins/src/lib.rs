@@ -34,6 +34,7 @@ pub mod eepa;
 pub mod fused;
 pub mod hertz;
 pub mod jkr;
+pub mod lanes;
 pub mod linear;
 pub mod presets;
 pub mod rolling;

@@ -12,13 +12,23 @@ use crate::domain::Domain;
 use crate::material::PairProperties;
 use crate::math::Vec3;
 
-/// What the pair loop reads of a particle, packed so one contact touches two records.
+/// What the distance test reads of a particle: 32 bytes, so one load holds it.
 #[derive(Clone, Copy, Debug, Default)]
-pub struct PairBody {
+#[repr(C, align(32))]
+pub struct PairPoint {
     pub position: Vec3,
-    pub velocity: Vec3,
-    pub angular_velocity: Vec3,
     pub radius: f64,
+}
+
+/// What the law reads of a particle in contact: one cache line, laid out as two groups of four
+/// numbers (velocity and radius, angular velocity and mass) that a vectorized kernel loads
+/// whole.
+#[derive(Clone, Copy, Debug, Default)]
+#[repr(C, align(64))]
+pub struct PairBody {
+    pub velocity: Vec3,
+    pub radius: f64,
+    pub angular_velocity: Vec3,
     /// Infinite for a fixed particle.
     pub mass: f64,
 }
@@ -37,6 +47,14 @@ impl PeriodicImages {
     pub fn new(domain: &Domain) -> Self {
         let l = domain.hi - domain.lo;
         PeriodicImages { length: [l.x, l.y, l.z], half: [0.5 * l.x, 0.5 * l.y, 0.5 * l.z], periodic: domain.periodic, fallback: *domain }
+    }
+
+    /// Half the box length and the box length of each periodic axis (`None` where the axis is
+    /// not periodic), for kernels that apply the same minimum image to several pairs at once:
+    /// `d - L` where `d > L/2`, `d + L` where `d < -L/2`, and [`PeriodicImages::minimum_image`]
+    /// itself where `|d| > 3 L/2`.
+    pub fn periodic_axes(&self) -> [Option<(f64, f64)>; 3] {
+        std::array::from_fn(|a| self.periodic[a].then_some((self.half[a], self.length[a])))
     }
 
     #[inline(always)]
@@ -103,6 +121,9 @@ pub fn pair_kinematics(bi: &PairBody, bj: &PairBody, d: Vec3, dist2: f64, dt: f6
 
 /// A run of listed pairs that share one contact law and one material pair.
 pub struct PairBatch<'a> {
+    /// Positions and radii, indexed by particle.
+    pub points: &'a [PairPoint],
+    /// Velocities, radii and masses, indexed by particle.
     pub bodies: &'a [PairBody],
     pub pairs: &'a [[u32; 2]],
     pub images: &'a PeriodicImages,
@@ -135,17 +156,17 @@ pub struct ForceSums<'a> {
 /// One listed pair through `law`: rejected on its distance (history zeroed) or evaluated.
 #[inline(always)]
 pub fn evaluate_listed_pair<L: ContactLaw + ?Sized>(law: &L, batch: &PairBatch<'_>, pair: [u32; 2], history: &mut [f64]) -> Option<ContactOutput> {
-    let (bi, bj) = (&batch.bodies[pair[0] as usize], &batch.bodies[pair[1] as usize]);
-    let d = batch.images.minimum_image(bi.position - bj.position);
+    let (pi, pj) = (&batch.points[pair[0] as usize], &batch.points[pair[1] as usize]);
+    let d = batch.images.minimum_image(pi.position - pj.position);
     let dist2 = d.norm_squared();
-    let reach = bi.radius + bj.radius + batch.gap_bound;
+    let reach = pi.radius + pj.radius + batch.gap_bound;
     if dist2 > reach * reach {
         if history.iter().any(|x| *x != 0.0) {
             history.iter_mut().for_each(|x| *x = 0.0);
         }
         return None;
     }
-    let kin = pair_kinematics(bi, bj, d, dist2, batch.dt);
+    let kin = pair_kinematics(&batch.bodies[pair[0] as usize], &batch.bodies[pair[1] as usize], d, dist2, batch.dt);
     law.evaluate(&kin, batch.properties, history)
 }
 

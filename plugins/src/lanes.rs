@@ -1,0 +1,624 @@
+//! The Hertz-Mindlin kernel (hertz + tsuji + mindlin, no rolling) evaluated several contacts at
+//! a time, so the compiler turns its arithmetic into vector instructions (4 contacts per
+//! instruction with AVX2).
+//!
+//! The pair loop tests the listed pairs' distances block by block and queues the pairs in
+//! reach without a branch on the distance (the touching pairs of a bed follow no pattern a
+//! branch predictor could learn). Each [`LANES`] queued contacts are gathered (with AVX2, four
+//! bodies' cache lines loaded whole and transposed in registers), computed lane by lane in one
+//! branch-free loop (each `if` a select) and written back in pair order. Every lane does the
+//! operations [`Composed::evaluate`] does for that contact, in the same order: IEEE
+//! arithmetic, the square root included, is correctly rounded whatever the vector width, and
+//! Rust never fuses a multiply and an add, so the numbers are those of the scalar kernel bit
+//! for bit (`tests/fused.rs` compares whole trajectories). The contacts left in the queue at
+//! the end of a run of pairs go through the scalar kernel.
+
+use crate::damping::{Tsuji, TSUJI_FACTOR};
+use crate::hertz::Hertz;
+use crate::tangential::Mindlin;
+use demcal_core::contact::batch::{pair_kinematics, PairBatch, PairBody, PairPoint, PairResults};
+use demcal_core::contact::{Composed, ContactKinematics, ContactLaw, ContactOutput, ContactSpec, NoRolling};
+use demcal_core::material::PairProperties;
+use demcal_core::math::Vec3;
+use demcal_core::Result;
+use std::sync::Arc;
+
+/// Contacts computed together.
+pub const LANES: usize = 8;
+
+type Scalar = Composed<Hertz, Tsuji, Mindlin, NoRolling>;
+
+/// hertz + tsuji + mindlin with the vectorized pair loop; everything else is the fused scalar
+/// kernel's.
+pub struct HertzMindlinLanes {
+    scalar: Scalar,
+}
+
+impl HertzMindlinLanes {
+    pub fn new(spec: &ContactSpec) -> Result<Self> {
+        Ok(HertzMindlinLanes { scalar: Composed::fused(spec.clone(), Arc::new(Hertz), Arc::new(Tsuji), Arc::new(Mindlin), None)? })
+    }
+}
+
+impl ContactLaw for HertzMindlinLanes {
+    fn spec(&self) -> &ContactSpec {
+        self.scalar.spec()
+    }
+    fn history_len(&self) -> usize {
+        self.scalar.history_len()
+    }
+    fn max_gap(&self, pair: &PairProperties, r_star: f64) -> f64 {
+        self.scalar.max_gap(pair, r_star)
+    }
+    fn evaluate(&self, kin: &ContactKinematics, pair: &PairProperties, history: &mut [f64]) -> Option<ContactOutput> {
+        self.scalar.evaluate(kin, pair, history)
+    }
+    fn elastic_energy(&self, kin: &ContactKinematics, pair: &PairProperties, history: &[f64]) -> f64 {
+        self.scalar.elastic_energy(kin, pair, history)
+    }
+    fn flip_history(&self, history: &mut [f64]) {
+        self.scalar.flip_history(history)
+    }
+    fn is_fused(&self) -> bool {
+        true
+    }
+    fn evaluate_pairs(&self, batch: &PairBatch<'_>, results: &mut PairResults<'_>) {
+        #[cfg(target_arch = "x86_64")]
+        {
+            if std::arch::is_x86_feature_detected!("avx2") {
+                // SAFETY: the CPU has the features the function is compiled for.
+                return unsafe { pair_loop_avx2(&self.scalar, batch, results) };
+            }
+        }
+        pair_loop::<false>(&self.scalar, batch, results)
+    }
+}
+
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2")]
+unsafe fn pair_loop_avx2(law: &Scalar, batch: &PairBatch<'_>, results: &mut PairResults<'_>) {
+    pair_loop::<true>(law, batch, results)
+}
+
+/// Listed pairs tested per block; the queue holds a block and the contacts left from the last.
+const BLOCK: usize = 64;
+const QUEUE: usize = BLOCK + LANES;
+
+/// The queue of pairs in reach: index in the run, the two particles and the separation
+/// `d = x_i - x_j`.
+struct Queue {
+    n: [u32; QUEUE],
+    i: [u32; QUEUE],
+    j: [u32; QUEUE],
+    d: [[f64; QUEUE]; 3],
+    dist2: [f64; QUEUE],
+    len: usize,
+}
+
+impl Queue {
+    /// Moves the entries from `start` on to the front.
+    fn drop_front(&mut self, start: usize) {
+        let len = self.len;
+        self.n.copy_within(start..len, 0);
+        self.i.copy_within(start..len, 0);
+        self.j.copy_within(start..len, 0);
+        for a in 0..3 {
+            self.d[a].copy_within(start..len, 0);
+        }
+        self.dist2.copy_within(start..len, 0);
+        self.len = len - start;
+    }
+}
+
+/// The pair loop; `AVX2` chooses the gather (true only inside [`pair_loop_avx2`]).
+#[inline(always)]
+fn pair_loop<const AVX2: bool>(law: &Scalar, batch: &PairBatch<'_>, results: &mut PairResults<'_>) {
+    let stride = results.stride;
+    assert!(stride >= 3 && results.history.len() >= batch.pairs.len() * stride, "three history slots per pair");
+    assert!(results.outputs.len() >= batch.pairs.len() && results.active.len() >= batch.pairs.len());
+    let summing = results.sums.is_some();
+    let mut queue = Queue { n: [0; QUEUE], i: [0; QUEUE], j: [0; QUEUE], d: [[0.0; QUEUE]; 3], dist2: [0.0; QUEUE], len: 0 };
+    let mut rejected = [0u32; BLOCK];
+    for (b, block) in batch.pairs.chunks(BLOCK).enumerate() {
+        let mut n_rejected = 0;
+        let mut k0 = 0;
+        #[cfg(target_arch = "x86_64")]
+        if AVX2 {
+            let axes = batch.images.periodic_axes();
+            while k0 + 4 <= block.len() {
+                let group: &[[u32; 2]; 4] = block[k0..k0 + 4].try_into().expect("four pairs");
+                // SAFETY: AVX2 is true only inside `pair_loop_avx2`; `distances_avx2` checks the
+                // indices.
+                let (d, dist2, out_of_reach) = unsafe { distances_avx2(batch, &axes, group) };
+                for l in 0..4 {
+                    let n = b * BLOCK + k0 + l;
+                    let q = queue.len;
+                    queue.n[q] = n as u32;
+                    queue.i[q] = group[l][0];
+                    queue.j[q] = group[l][1];
+                    for a in 0..3 {
+                        queue.d[a][q] = d[a][l];
+                    }
+                    queue.dist2[q] = dist2[l];
+                    let out = (out_of_reach >> l) & 1;
+                    queue.len += 1 - out as usize;
+                    rejected[n_rejected] = n as u32;
+                    n_rejected += out as usize;
+                }
+                k0 += 4;
+            }
+        }
+        for (k, pair) in block.iter().enumerate().skip(k0) {
+            let n = b * BLOCK + k;
+            let (pi, pj) = (&batch.points[pair[0] as usize], &batch.points[pair[1] as usize]);
+            // Checked here, so the gather may index the bodies unchecked.
+            assert!((pair[0].max(pair[1]) as usize) < batch.bodies.len());
+            let d = batch.images.minimum_image(pi.position - pj.position);
+            let dist2 = d.norm_squared();
+            let reach = pi.radius + pj.radius + batch.gap_bound;
+            let out_of_reach = dist2 > reach * reach;
+            // Every pair is written to both lists; only one of the two grows.
+            let q = queue.len;
+            queue.n[q] = n as u32;
+            queue.i[q] = pair[0];
+            queue.j[q] = pair[1];
+            queue.d[0][q] = d.x;
+            queue.d[1][q] = d.y;
+            queue.d[2][q] = d.z;
+            queue.dist2[q] = dist2;
+            queue.len += !out_of_reach as usize;
+            rejected[n_rejected] = n as u32;
+            n_rejected += out_of_reach as usize;
+        }
+        for &n in &rejected[..n_rejected] {
+            let n = n as usize;
+            let h = &mut results.history[n * stride..(n + 1) * stride];
+            if h.iter().any(|x| *x != 0.0) {
+                h.iter_mut().for_each(|x| *x = 0.0);
+            }
+            if !summing {
+                results.outputs[n] = ContactOutput::default();
+            }
+            results.active[n] = false;
+        }
+        let mut start = 0;
+        while queue.len - start >= LANES {
+            evaluate_queue::<AVX2>(batch, results, &queue, start);
+            start += LANES;
+        }
+        queue.drop_front(start);
+    }
+    // The rest through the scalar kernel, in pair order.
+    for q in 0..queue.len {
+        let n = queue.n[q] as usize;
+        let pair = batch.pairs[n];
+        let (bi, bj) = (&batch.bodies[pair[0] as usize], &batch.bodies[pair[1] as usize]);
+        let d = Vec3::new(queue.d[0][q], queue.d[1][q], queue.d[2][q]);
+        let kin = pair_kinematics(bi, bj, d, queue.dist2[q], batch.dt);
+        let output = law.evaluate(&kin, batch.properties, &mut results.history[n * stride..(n + 1) * stride]);
+        store(results, n, pair, output);
+    }
+}
+
+/// The distance test of four pairs as [`demcal_core::contact::batch::evaluate_listed_pair`]
+/// does it, in vector registers: the separations `d = x_i - x_j` (minimum image), `|d|^2` and a
+/// bit per pair out of reach.
+///
+/// # Safety
+/// The CPU has AVX2.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2")]
+#[inline]
+unsafe fn distances_avx2(batch: &PairBatch<'_>, axes: &[Option<(f64, f64)>; 3], group: &[[u32; 2]; 4]) -> ([[f64; 4]; 3], [f64; 4], u32) {
+    use std::arch::x86_64::*;
+    const _: () = assert!(std::mem::size_of::<PairPoint>() == 32 && std::mem::align_of::<PairPoint>() == 32);
+    let (points, n_bodies) = (batch.points, batch.bodies.len());
+    let rows = |side: usize| {
+        std::array::from_fn::<__m256d, 4, _>(|k| {
+            let p = &points[group[k][side] as usize];
+            assert!((group[k][side] as usize) < n_bodies);
+            // PairPoint is repr(C): position (3), radius; 32-byte aligned.
+            _mm256_load_pd(p as *const PairPoint as *const f64)
+        })
+    };
+    let (ci, cj) = (transpose4(rows(0)), transpose4(rows(1)));
+    let mut d = [_mm256_sub_pd(ci[0], cj[0]), _mm256_sub_pd(ci[1], cj[1]), _mm256_sub_pd(ci[2], cj[2])];
+    let mut far = _mm256_setzero_pd();
+    for a in 0..3 {
+        if let Some((half, length)) = axes[a] {
+            let (h, l) = (_mm256_set1_pd(half), _mm256_set1_pd(length));
+            let (h3, minus_h, minus_h3) = (_mm256_set1_pd(3.0 * half), _mm256_set1_pd(-half), _mm256_set1_pd(-(3.0 * half)));
+            let above = _mm256_cmp_pd(d[a], h, _CMP_GT_OQ);
+            let below = _mm256_cmp_pd(d[a], minus_h, _CMP_LT_OQ);
+            far = _mm256_or_pd(far, _mm256_or_pd(_mm256_cmp_pd(d[a], h3, _CMP_GT_OQ), _mm256_cmp_pd(d[a], minus_h3, _CMP_LT_OQ)));
+            d[a] = _mm256_blendv_pd(d[a], _mm256_sub_pd(d[a], l), above);
+            d[a] = _mm256_blendv_pd(d[a], _mm256_add_pd(d[a], l), below);
+        }
+    }
+    let mut out = [[0.0; 4]; 3];
+    for a in 0..3 {
+        _mm256_storeu_pd(out[a].as_mut_ptr(), d[a]);
+    }
+    if _mm256_movemask_pd(far) != 0 {
+        // A separation beyond 3 L/2 (positions not wrapped): the scalar minimum image.
+        for k in 0..4 {
+            let (pi, pj) = (&points[group[k][0] as usize], &points[group[k][1] as usize]);
+            let dk = batch.images.minimum_image(pi.position - pj.position);
+            for a in 0..3 {
+                out[a][k] = dk[a];
+            }
+        }
+        for a in 0..3 {
+            d[a] = _mm256_loadu_pd(out[a].as_ptr());
+        }
+    }
+    // nalgebra's norm_squared: (x x + y y) + z z.
+    let dist2 = _mm256_add_pd(_mm256_add_pd(_mm256_mul_pd(d[0], d[0]), _mm256_mul_pd(d[1], d[1])), _mm256_mul_pd(d[2], d[2]));
+    let reach = _mm256_add_pd(_mm256_add_pd(ci[3], cj[3]), _mm256_set1_pd(batch.gap_bound));
+    let out_of_reach = _mm256_movemask_pd(_mm256_cmp_pd(dist2, _mm256_mul_pd(reach, reach), _CMP_GT_OQ)) as u32;
+    let mut dist2_out = [0.0; 4];
+    _mm256_storeu_pd(dist2_out.as_mut_ptr(), dist2);
+    (out, dist2_out, out_of_reach)
+}
+
+/// Columns of the 4 x 4 matrix whose rows are `r`.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2")]
+#[inline]
+unsafe fn transpose4(r: [std::arch::x86_64::__m256d; 4]) -> [std::arch::x86_64::__m256d; 4] {
+    use std::arch::x86_64::*;
+    let t0 = _mm256_unpacklo_pd(r[0], r[1]);
+    let t1 = _mm256_unpackhi_pd(r[0], r[1]);
+    let t2 = _mm256_unpacklo_pd(r[2], r[3]);
+    let t3 = _mm256_unpackhi_pd(r[2], r[3]);
+    [_mm256_permute2f128_pd(t0, t2, 0x20), _mm256_permute2f128_pd(t1, t3, 0x20), _mm256_permute2f128_pd(t0, t2, 0x31), _mm256_permute2f128_pd(t1, t3, 0x31)]
+}
+
+/// Writes one pair's result as [`demcal_core::contact::batch::evaluate_pairs_with`] does.
+#[inline(always)]
+fn store(results: &mut PairResults<'_>, n: usize, pair: [u32; 2], output: Option<ContactOutput>) {
+    match output {
+        Some(output) => {
+            results.outputs[n] = output;
+            results.active[n] = true;
+            if let Some(sums) = &mut results.sums {
+                let (i, j) = (pair[0] as usize, pair[1] as usize);
+                sums.force[i] += output.force_i;
+                sums.torque[i] += output.torque_i;
+                sums.force[j] -= output.force_i;
+                sums.torque[j] += output.torque_j;
+            }
+        }
+        None => {
+            if results.sums.is_none() {
+                results.outputs[n] = ContactOutput::default();
+            }
+            results.active[n] = false;
+        }
+    }
+}
+
+type Lanes = [f64; LANES];
+type Lanes3 = [[f64; LANES]; 3];
+
+#[inline(always)]
+fn select(c: bool, a: f64, b: f64) -> f64 {
+    if c {
+        a
+    } else {
+        b
+    }
+}
+
+/// One side (i or j) of the queued contacts, lane by lane: [`PairBody`]'s two groups of four.
+#[derive(Default)]
+struct Side {
+    v: Lanes3,
+    r: Lanes,
+    w: Lanes3,
+    m: Lanes,
+}
+
+/// Reads the bodies `idx` into `side`, one field at a time.
+#[inline(always)]
+fn gather_scalar(bodies: &[PairBody], idx: &[u32], side: &mut Side) {
+    for l in 0..LANES {
+        // SAFETY: the indices were checked against `bodies.len()` when they were queued.
+        let b = unsafe { bodies.get_unchecked(idx[l] as usize) };
+        side.r[l] = b.radius;
+        side.m[l] = b.mass;
+        for a in 0..3 {
+            side.v[a][l] = b.velocity[a];
+            side.w[a][l] = b.angular_velocity[a];
+        }
+    }
+}
+
+/// Reads the bodies `idx` into `side`: each body's cache line as two vectors (velocity and
+/// radius, angular velocity and mass), four bodies transposed in registers.
+///
+/// # Safety
+/// The CPU has AVX2 and every index is below `bodies.len()`.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2")]
+#[inline]
+unsafe fn gather_avx2(bodies: &[PairBody], idx: &[u32], side: &mut Side) {
+    use std::arch::x86_64::*;
+    const _: () = assert!(std::mem::size_of::<PairBody>() == 64 && std::mem::align_of::<PairBody>() == 64 && LANES % 4 == 0);
+    let base = bodies.as_ptr() as *const f64;
+    for g in (0..LANES).step_by(4) {
+        // PairBody is repr(C): velocity (3), radius, angular velocity (3), mass; 64-byte aligned.
+        let rows = |half: usize| std::array::from_fn::<__m256d, 4, _>(|k| _mm256_load_pd(base.add(idx[g + k] as usize * 8 + half * 4)));
+        let lo = transpose4(rows(0));
+        let hi = transpose4(rows(1));
+        for a in 0..3 {
+            _mm256_storeu_pd(side.v[a].as_mut_ptr().add(g), lo[a]);
+            _mm256_storeu_pd(side.w[a].as_mut_ptr().add(g), hi[a]);
+        }
+        _mm256_storeu_pd(side.r.as_mut_ptr().add(g), lo[3]);
+        _mm256_storeu_pd(side.m.as_mut_ptr().add(g), hi[3]);
+    }
+}
+
+/// The `LANES` queued contacts from `start`: gathered, the law lane by lane, then the results
+/// in pair order.
+#[inline(always)]
+fn evaluate_queue<const AVX2: bool>(batch: &PairBatch<'_>, results: &mut PairResults<'_>, queue: &Queue, start: usize) {
+    let stride = results.stride;
+    let p: &PairProperties = batch.properties;
+    let dt = batch.dt;
+    let (mut side_i, mut side_j) = (Side::default(), Side::default());
+    let (idx_i, idx_j) = (&queue.i[start..start + LANES], &queue.j[start..start + LANES]);
+    #[cfg(target_arch = "x86_64")]
+    if AVX2 {
+        // SAFETY: AVX2 is true only inside `pair_loop_avx2`, called where the CPU has it; the
+        // indices were checked when they were queued.
+        unsafe {
+            gather_avx2(batch.bodies, idx_i, &mut side_i);
+            gather_avx2(batch.bodies, idx_j, &mut side_j);
+        }
+    }
+    if !AVX2 || cfg!(not(target_arch = "x86_64")) {
+        gather_scalar(batch.bodies, idx_i, &mut side_i);
+        gather_scalar(batch.bodies, idx_j, &mut side_j);
+    }
+    let mut h: Lanes3 = [[0.0; LANES]; 3];
+    let (mut dd, mut dist2): (Lanes3, Lanes) = ([[0.0; LANES]; 3], [0.0; LANES]);
+    for l in 0..LANES {
+        let h0 = queue.n[start + l] as usize * stride;
+        dist2[l] = queue.dist2[start + l];
+        for a in 0..3 {
+            // SAFETY: `pair_loop` asserted `stride` (at least 3) slots for every pair of the run.
+            h[a][l] = unsafe { *results.history.get_unchecked(h0 + a) };
+            dd[a][l] = queue.d[a][start + l];
+        }
+    }
+    let mut contact = [false; LANES];
+    let (mut force, mut torque_i, mut torque_j): (Lanes3, Lanes3, Lanes3) = ([[0.0; LANES]; 3], [[0.0; LANES]; 3], [[0.0; LANES]; 3]);
+    let mut normal_force: Lanes = [0.0; LANES];
+    for l in 0..LANES {
+        let (ri, rj, mi, mj) = (side_i.r[l], side_j.r[l], side_i.m[l], side_j.m[l]);
+        let (vi, vj) = ([side_i.v[0][l], side_i.v[1][l], side_i.v[2][l]], [side_j.v[0][l], side_j.v[1][l], side_j.v[2][l]]);
+        let (wi, wj) = ([side_i.w[0][l], side_i.w[1][l], side_i.w[2][l]], [side_j.w[0][l], side_j.w[1][l], side_j.w[2][l]]);
+        let v = [h[0][l], h[1][l], h[2][l]];
+        let d = [dd[0][l], dd[1][l], dd[2][l]];
+        let dist = dist2[l].sqrt();
+        // pair_kinematics.
+        let positive = dist > 0.0;
+        let n = [select(positive, d[0] / dist, 0.0), select(positive, d[1] / dist, 0.0), select(positive, d[2] / dist, 1.0)];
+        let overlap = ri + rj - dist;
+        let m_star = select(mj.is_infinite(), mi, select(mi.is_infinite(), mj, mi * mj / (mi + mj)));
+        let lever_i = ri - 0.5 * overlap;
+        let lever_j = rj - 0.5 * overlap;
+        let v_rel = [vi[0] - vj[0], vi[1] - vj[1], vi[2] - vj[2]];
+        let v_n = v_rel[0] * n[0] + v_rel[1] * n[1] + v_rel[2] * n[2];
+        let spin = [wi[0] * lever_i + wj[0] * lever_j, wi[1] * lever_i + wj[1] * lever_j, wi[2] * lever_i + wj[2] * lever_j];
+        let spin_x_n = cross(spin, n);
+        let v_t = [v_rel[0] - n[0] * v_n - spin_x_n[0], v_rel[1] - n[1] * v_n - spin_x_n[1], v_rel[2] - n[2] * v_n - spin_x_n[2]];
+        let r_star = ri * rj / (ri + rj);
+        // Composed::rotate_history.
+        let mag2 = v[0] * v[0] + v[1] * v[1] + v[2] * v[2];
+        let n_dot_v = n[0] * v[0] + n[1] * v[1] + n[2] * v[2];
+        let proj = [v[0] - n[0] * n_dot_v, v[1] - n[1] * n_dot_v, v[2] - n[2] * n_dot_v];
+        let pm2 = proj[0] * proj[0] + proj[1] * proj[1] + proj[2] * proj[2];
+        let scale = (mag2 / pm2).sqrt();
+        let rotated: [f64; 3] = std::array::from_fn(|a| select(mag2 == 0.0, v[a], select(pm2 > 0.0, proj[a] * scale, 0.0)));
+        // Hertz.
+        let in_contact = overlap > 0.0;
+        let a = (r_star * overlap).sqrt();
+        let elastic = 4.0 / 3.0 * p.e_star * a * overlap;
+        let stiffness = 2.0 * p.e_star * a;
+        // Tsuji, normal.
+        let nf = elastic + -TSUJI_FACTOR * p.beta * (stiffness.max(0.0) * m_star).sqrt() * v_n;
+        let limit_normal_force = (nf + 2.0 * 0.0).abs();
+        let coulomb_limit = p.sliding_friction * limit_normal_force;
+        // Mindlin (spring_dashpot).
+        let st = 8.0 * p.g_star * a;
+        let delta = [rotated[0] + v_t[0] * dt, rotated[1] + v_t[1] * dt, rotated[2] + v_t[2] * dt];
+        let eta = TSUJI_FACTOR * p.beta * (st.max(0.0) * m_star).sqrt();
+        let trial = [-st * delta[0] - eta * v_t[0], -st * delta[1] - eta * v_t[1], -st * delta[2] - eta * v_t[2]];
+        let magnitude = (trial[0] * trial[0] + trial[1] * trial[1] + trial[2] * trial[2]).sqrt();
+        let slipping = magnitude > coulomb_limit;
+        let ratio = select(magnitude > 0.0, coulomb_limit / magnitude, 0.0);
+        let springy = st > 0.0;
+        let mut f_t = [0.0; 3];
+        for a in 0..3 {
+            let capped = trial[a] * ratio;
+            let slipped_delta = -(capped + eta * v_t[a]) / st;
+            f_t[a] = select(springy, select(slipping, capped, trial[a]), 0.0);
+            h[a][l] = select(in_contact && springy, select(slipping, slipped_delta, delta[a]), 0.0);
+        }
+        // Composed::evaluate, the output.
+        let n_cross_ft = cross(n, f_t);
+        for a in 0..3 {
+            force[a][l] = n[a] * nf + f_t[a];
+            torque_i[a][l] = -lever_i * n_cross_ft[a];
+            torque_j[a][l] = -lever_j * n_cross_ft[a];
+        }
+        normal_force[l] = nf;
+        contact[l] = in_contact;
+    }
+    // Scatter, in pair order.
+    for l in 0..LANES {
+        let n = queue.n[start + l] as usize;
+        let pair = [queue.i[start + l], queue.j[start + l]];
+        for a in 0..3 {
+            // SAFETY: as for the gather above.
+            unsafe { *results.history.get_unchecked_mut(n * stride + a) = h[a][l] };
+        }
+        let output = contact[l].then(|| ContactOutput {
+            force_i: Vec3::new(force[0][l], force[1][l], force[2][l]),
+            torque_i: Vec3::new(torque_i[0][l], torque_i[1][l], torque_i[2][l]),
+            torque_j: Vec3::new(torque_j[0][l], torque_j[1][l], torque_j[2][l]),
+            normal_force: normal_force[l],
+        });
+        store(results, n, pair, output);
+    }
+}
+
+/// nalgebra's cross product, component by component.
+#[inline(always)]
+fn cross(a: [f64; 3], b: [f64; 3]) -> [f64; 3] {
+    [a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0]]
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use demcal_core::contact::batch::{evaluate_pairs_with, ForceSums, PairPoint, PeriodicImages};
+    use demcal_core::contact::PartSpec;
+    use demcal_core::domain::Domain;
+    use demcal_core::material::tsuji_beta;
+    use demcal_core::params::Params;
+    use rand::{Rng, SeedableRng};
+
+    const STRIDE: usize = 4;
+
+    /// A random bed: overlapping, sliding and separated pairs, fixed particles, pairs across the
+    /// periodic boundary and one pair with an unwrapped position, stale history on pairs out of
+    /// reach and a fourth history slot the law does not own.
+    struct Case {
+        points: Vec<PairPoint>,
+        bodies: Vec<PairBody>,
+        pairs: Vec<[u32; 2]>,
+        history: Vec<f64>,
+        images: PeriodicImages,
+        properties: PairProperties,
+    }
+
+    fn case(seed: u64) -> Case {
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(seed);
+        let l = 0.006;
+        let domain = Domain::new(Vec3::zeros(), Vec3::new(l, l, l), [true, true, false]);
+        let n = 90;
+        let mut points: Vec<PairPoint> = (0..n)
+            .map(|_| PairPoint {
+                position: Vec3::new(rng.gen::<f64>() * l, rng.gen::<f64>() * l, rng.gen::<f64>() * l),
+                radius: 5e-4 + 2e-4 * rng.gen::<f64>(),
+            })
+            .collect();
+        // Two coincident centres, and one position outside the box (the scalar minimum image's
+        // fallback).
+        points[1].position = points[0].position;
+        points[2].position.x += 2.0 * l;
+        let v = |rng: &mut rand_chacha::ChaCha8Rng, s: f64| Vec3::new(rng.gen::<f64>() - 0.5, rng.gen::<f64>() - 0.5, rng.gen::<f64>() - 0.5) * s;
+        let bodies: Vec<PairBody> = (0..n)
+            .map(|k| PairBody {
+                velocity: v(&mut rng, 1.0),
+                radius: points[k].radius,
+                angular_velocity: v(&mut rng, 100.0),
+                mass: if k % 17 == 3 { f64::INFINITY } else { 1000.0 * 4.0 / 3.0 * std::f64::consts::PI * points[k].radius.powi(3) },
+            })
+            .collect();
+        let images = PeriodicImages::new(&domain);
+        let mut pairs = Vec::new();
+        for i in 0..n {
+            for j in i + 1..n {
+                let d = images.minimum_image(points[i].position - points[j].position);
+                if d.norm() < points[i].radius + points[j].radius + 4e-4 || (i == 2 && j < 12) {
+                    pairs.push(if rng.gen::<bool>() { [i as u32, j as u32] } else { [j as u32, i as u32] });
+                }
+            }
+        }
+        let history: Vec<f64> = (0..pairs.len() * STRIDE).map(|_| if rng.gen::<f64>() < 0.6 { (rng.gen::<f64>() - 0.5) * 2e-5 } else { 0.0 }).collect();
+        let restitution = 0.5;
+        let properties = PairProperties { e_star: 1e7, g_star: 4e6, restitution, beta: tsuji_beta(restitution), sliding_friction: 0.3, rolling_friction: 0.0 };
+        Case { points, bodies, pairs, history, images, properties }
+    }
+
+    struct Outcome {
+        history: Vec<u64>,
+        outputs: Vec<ContactOutput>,
+        active: Vec<bool>,
+        sums: Vec<Vec3>,
+    }
+
+    fn run(c: &Case, summing: bool, evaluate: impl Fn(&PairBatch<'_>, &mut PairResults<'_>)) -> Outcome {
+        let n = c.pairs.len();
+        let mut history = c.history.clone();
+        let mut outputs = vec![ContactOutput { normal_force: 7.0, ..Default::default() }; n];
+        let mut active = vec![true; n];
+        let (mut force, mut torque) = (vec![Vec3::new(0.0, 0.0, -1e-5); c.bodies.len()], vec![Vec3::zeros(); c.bodies.len()]);
+        let batch = PairBatch { points: &c.points, bodies: &c.bodies, pairs: &c.pairs, images: &c.images, gap_bound: 0.0, properties: &c.properties, dt: 1e-6 };
+        let mut results = PairResults {
+            history: &mut history,
+            stride: STRIDE,
+            outputs: &mut outputs,
+            active: &mut active,
+            sums: summing.then(|| ForceSums { force: &mut force, torque: &mut torque }),
+        };
+        evaluate(&batch, &mut results);
+        force.extend(torque);
+        Outcome { history: history.iter().map(|x| x.to_bits()).collect(), outputs, active, sums: force }
+    }
+
+    #[test]
+    fn lanes_give_the_scalar_kernel_bit_for_bit() {
+        let spec = |name: &str| PartSpec { name: name.into(), params: Params::default() };
+        let spec = ContactSpec { normal: spec("hertz"), damping: spec("tsuji"), tangential: spec("mindlin"), rolling: None };
+        let law = HertzMindlinLanes::new(&spec).unwrap();
+        for seed in 0..4 {
+            let c = case(seed);
+            for summing in [true, false] {
+                let reference = run(&c, summing, |b, r| evaluate_pairs_with(&law.scalar, b, r));
+                let contacts = reference.active.iter().filter(|a| **a).count();
+                assert!(contacts > 4 * LANES && contacts < c.pairs.len() - 20, "seed {seed}: {contacts} of {} pairs in contact", c.pairs.len());
+                // Both branches of the Coulomb limit are taken: |F_t| at mu |F_n| and below it.
+                let (mut sliding, mut sticking) = (0, 0);
+                for (k, pair) in c.pairs.iter().enumerate().filter(|(k, _)| reference.active[*k]) {
+                    let d = c.images.minimum_image(c.points[pair[0] as usize].position - c.points[pair[1] as usize].position);
+                    let o = &reference.outputs[k];
+                    let f_t = o.force_i - d.normalize() * o.normal_force;
+                    if f_t.norm() > 0.999 * c.properties.sliding_friction * o.normal_force.abs() {
+                        sliding += 1;
+                    } else {
+                        sticking += 1;
+                    }
+                }
+                assert!(sliding > LANES && sticking > LANES, "seed {seed}: {sliding} sliding, {sticking} sticking");
+                let mut paths: Vec<(&str, Box<dyn Fn(&PairBatch<'_>, &mut PairResults<'_>)>)> =
+                    vec![("portable", Box::new(|b: &PairBatch<'_>, r: &mut PairResults<'_>| pair_loop::<false>(&law.scalar, b, r)))];
+                #[cfg(target_arch = "x86_64")]
+                if std::arch::is_x86_feature_detected!("avx2") {
+                    paths.push(("avx2", Box::new(|b: &PairBatch<'_>, r: &mut PairResults<'_>| unsafe { pair_loop_avx2(&law.scalar, b, r) })));
+                }
+                for (name, path) in paths {
+                    let got = run(&c, summing, path);
+                    let first = got.history.iter().zip(&reference.history).position(|(a, b)| a != b);
+                    assert_eq!(first, None, "seed {seed}, {name}, summing {summing}: history slot {first:?} differs");
+                    assert_eq!(got.active, reference.active, "seed {seed}, {name}, summing {summing}: contacts");
+                    if summing {
+                        let bits = |v: &[Vec3]| v.iter().flat_map(|x| x.iter().map(|y| y.to_bits()).collect::<Vec<_>>()).collect::<Vec<_>>();
+                        let first = bits(&got.sums).iter().zip(&bits(&reference.sums)).position(|(a, b)| a != b);
+                        assert_eq!(first, None, "seed {seed}, {name}: force and torque sums differ at component {first:?}");
+                    }
+                    for k in 0..c.pairs.len() {
+                        if reference.active[k] || !summing {
+                            assert_eq!(got.outputs[k], reference.outputs[k], "seed {seed}, {name}, summing {summing}: output of pair {k}");
+                        }
+                    }
+                }
+            }
+        }
+    }
+}
