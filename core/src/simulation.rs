@@ -115,6 +115,9 @@ pub struct Simulation {
     /// distance test, velocities and masses for the law).
     points: Vec<PairPoint>,
     bodies: Vec<PairBody>,
+    /// The last evaluation of the current pair list left `pair_active` false only on pairs
+    /// with zero history (see [`PairResults::inactive_history_is_zero`]).
+    inactive_history_is_zero: bool,
     models: Vec<Arc<dyn ContactLaw>>,
     /// Per material pair: a gap beyond which no model acts (quick reject).
     gap_bound: Vec<f64>,
@@ -130,6 +133,7 @@ impl Clone for Simulation {
             timings: StepTimings::default(),
             points: Vec::new(),
             bodies: Vec::new(),
+            inactive_history_is_zero: false,
             models: self.models.clone(),
             gap_bound: self.gap_bound.clone(),
             pool: self.pool.clone(),
@@ -168,6 +172,7 @@ impl Simulation {
             timings: StepTimings::default(),
             points: Vec::new(),
             bodies: Vec::new(),
+            inactive_history_is_zero: false,
             models,
             gap_bound: Vec::new(),
             pool,
@@ -298,6 +303,7 @@ impl Simulation {
         // here, they do not add to the rebuild's peak (old and new list side by side).
         s.pair_outputs = Vec::new();
         s.pair_active = Vec::new();
+        self.inactive_history_is_zero = false;
         // One thread sums in one pass over the pairs and needs no per-particle index.
         s.pairs.rebuild(&s.domain, &s.particles, gap, s.settings.skin, stride, rayon::current_num_threads() > 1);
         rebuild_wall_contacts(s, gap, stride);
@@ -494,6 +500,7 @@ impl Simulation {
         let mut history = std::mem::take(&mut s.pairs.history);
         let mut outputs = std::mem::take(&mut s.pair_outputs);
         let mut active = std::mem::take(&mut s.pair_active);
+        let inactive_history_is_zero = self.inactive_history_is_zero && active.len() == s.pairs.pairs.len();
         // Grown to the list with 1/16 head room, not doubled: the list's length wanders by a
         // few pairs from rebuild to rebuild, and a doubled buffer of outputs would hold as much
         // memory as everything else together.
@@ -553,6 +560,7 @@ impl Simulation {
                         stride,
                         outputs: &mut out[start..end],
                         active: &mut act[start..end],
+                        inactive_history_is_zero,
                         sums: sums.as_mut().map(|s| ForceSums { force: &mut *s.force, torque: &mut *s.torque }),
                     };
                     models[k].evaluate_pairs(&batch, &mut results);
@@ -586,6 +594,8 @@ impl Simulation {
         s.pairs.history = history;
         s.pair_outputs = outputs;
         s.pair_active = active;
+        // Restored history may be non-zero on a pair this evaluation found out of contact.
+        self.inactive_history_is_zero = !keep_pair_history;
         let t_wall = std::time::Instant::now();
         self.timings.pair_s += (t_wall - t_pair).as_secs_f64();
 

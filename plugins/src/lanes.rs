@@ -140,10 +140,10 @@ fn pair_loop<const AVX2: bool>(law: &Scalar, batch: &PairBatch<'_>, results: &mu
                         queue.d[a][q] = d[a][l];
                     }
                     queue.dist2[q] = dist2[l];
-                    let out = (out_of_reach >> l) & 1;
-                    queue.len += 1 - out as usize;
+                    let out = (out_of_reach >> l) & 1 != 0;
+                    queue.len += !out as usize;
                     rejected[n_rejected] = n as u32;
-                    n_rejected += out as usize;
+                    n_rejected += needs_clearing(results, n, out) as usize;
                 }
                 k0 += 4;
             }
@@ -168,7 +168,7 @@ fn pair_loop<const AVX2: bool>(law: &Scalar, batch: &PairBatch<'_>, results: &mu
             queue.dist2[q] = dist2;
             queue.len += !out_of_reach as usize;
             rejected[n_rejected] = n as u32;
-            n_rejected += out_of_reach as usize;
+            n_rejected += needs_clearing(results, n, out_of_reach) as usize;
         }
         for &n in &rejected[..n_rejected] {
             let n = n as usize;
@@ -179,7 +179,6 @@ fn pair_loop<const AVX2: bool>(law: &Scalar, batch: &PairBatch<'_>, results: &mu
             if !summing {
                 results.outputs[n] = ContactOutput::default();
             }
-            results.active[n] = false;
         }
         let mut start = 0;
         while queue.len - start >= LANES {
@@ -272,6 +271,17 @@ unsafe fn transpose4(r: [std::arch::x86_64::__m256d; 4]) -> [std::arch::x86_64::
     let t2 = _mm256_unpacklo_pd(r[2], r[3]);
     let t3 = _mm256_unpackhi_pd(r[2], r[3]);
     [_mm256_permute2f128_pd(t0, t2, 0x20), _mm256_permute2f128_pd(t1, t3, 0x20), _mm256_permute2f128_pd(t0, t2, 0x31), _mm256_permute2f128_pd(t1, t3, 0x31)]
+}
+
+/// Marks pair `n` not in contact (a pair in reach is marked again when it is computed) and
+/// says whether, out of reach, it needs its history checked or its output zeroed: always where
+/// the engine does not vouch that inactive pairs have zero history, only where the pair was
+/// active otherwise (its spring just broke), and always for the per-particle gather of several
+/// threads, which reads every output.
+#[inline(always)]
+fn needs_clearing(results: &mut PairResults<'_>, n: usize, out_of_reach: bool) -> bool {
+    let was_active = std::mem::replace(&mut results.active[n], false);
+    out_of_reach & (was_active | !results.inactive_history_is_zero | results.sums.is_none())
 }
 
 /// Writes one pair's result as [`demcal_core::contact::batch::evaluate_pairs_with`] does.
@@ -553,11 +563,13 @@ mod tests {
         sums: Vec<Vec3>,
     }
 
-    fn run(c: &Case, summing: bool, evaluate: impl Fn(&PairBatch<'_>, &mut PairResults<'_>)) -> Outcome {
+    /// With `hint`, the engine vouches that the pairs flagged inactive have zero history (the
+    /// flags are set so: every pair with history, and a third of the others).
+    fn run(c: &Case, summing: bool, hint: bool, evaluate: impl Fn(&PairBatch<'_>, &mut PairResults<'_>)) -> Outcome {
         let n = c.pairs.len();
         let mut history = c.history.clone();
         let mut outputs = vec![ContactOutput { normal_force: 7.0, ..Default::default() }; n];
-        let mut active = vec![true; n];
+        let mut active: Vec<bool> = (0..n).map(|k| k % 3 == 0 || history[k * STRIDE..(k + 1) * STRIDE].iter().any(|x| *x != 0.0)).collect();
         let (mut force, mut torque) = (vec![Vec3::new(0.0, 0.0, -1e-5); c.bodies.len()], vec![Vec3::zeros(); c.bodies.len()]);
         let batch = PairBatch { points: &c.points, bodies: &c.bodies, pairs: &c.pairs, images: &c.images, gap_bound: 0.0, properties: &c.properties, dt: 1e-6 };
         let mut results = PairResults {
@@ -565,6 +577,7 @@ mod tests {
             stride: STRIDE,
             outputs: &mut outputs,
             active: &mut active,
+            inactive_history_is_zero: hint,
             sums: summing.then(|| ForceSums { force: &mut force, torque: &mut torque }),
         };
         evaluate(&batch, &mut results);
@@ -579,8 +592,8 @@ mod tests {
         let law = HertzMindlinLanes::new(&spec).unwrap();
         for seed in 0..4 {
             let c = case(seed);
-            for summing in [true, false] {
-                let reference = run(&c, summing, |b, r| evaluate_pairs_with(&law.scalar, b, r));
+            for (summing, hint) in [(true, true), (true, false), (false, true), (false, false)] {
+                let reference = run(&c, summing, hint, |b, r| evaluate_pairs_with(&law.scalar, b, r));
                 let contacts = reference.active.iter().filter(|a| **a).count();
                 assert!(contacts > 4 * LANES && contacts < c.pairs.len() - 20, "seed {seed}: {contacts} of {} pairs in contact", c.pairs.len());
                 // Both branches of the Coulomb limit are taken: |F_t| at mu |F_n| and below it.
@@ -603,9 +616,9 @@ mod tests {
                     paths.push(("avx2", Box::new(|b: &PairBatch<'_>, r: &mut PairResults<'_>| unsafe { pair_loop_avx2(&law.scalar, b, r) })));
                 }
                 for (name, path) in paths {
-                    let got = run(&c, summing, path);
+                    let got = run(&c, summing, hint, path);
                     let first = got.history.iter().zip(&reference.history).position(|(a, b)| a != b);
-                    assert_eq!(first, None, "seed {seed}, {name}, summing {summing}: history slot {first:?} differs");
+                    assert_eq!(first, None, "seed {seed}, {name}, summing {summing}, hint {hint}: history slot {first:?} differs");
                     assert_eq!(got.active, reference.active, "seed {seed}, {name}, summing {summing}: contacts");
                     if summing {
                         let bits = |v: &[Vec3]| v.iter().flat_map(|x| x.iter().map(|y| y.to_bits()).collect::<Vec<_>>()).collect::<Vec<_>>();

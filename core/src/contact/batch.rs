@@ -142,6 +142,11 @@ pub struct PairResults<'a> {
     /// `sums` is given: then the outputs of pairs not in contact are not written.
     pub outputs: &'a mut [ContactOutput],
     pub active: &'a mut [bool],
+    /// `active` holds, on entry, the flags of the previous evaluation of these same pairs, and
+    /// every pair flagged inactive there has all-zero history: a pair out of reach then needs
+    /// its history zeroed only where it was active. False where the engine cannot vouch for it
+    /// (the first evaluation after a rebuild or a restore), and every history is checked.
+    pub inactive_history_is_zero: bool,
     /// The per-particle sums (whole arrays, indexed by particle), added to in pair order as
     /// each pair in contact is evaluated: the engine's single-thread path.
     pub sums: Option<ForceSums<'a>>,
@@ -153,15 +158,22 @@ pub struct ForceSums<'a> {
     pub torque: &'a mut [Vec3],
 }
 
-/// One listed pair through `law`: rejected on its distance (history zeroed) or evaluated.
+/// One listed pair through `law`: rejected on its distance (history zeroed, unless
+/// `may_have_history` is false: then it is zero already) or evaluated.
 #[inline(always)]
-pub fn evaluate_listed_pair<L: ContactLaw + ?Sized>(law: &L, batch: &PairBatch<'_>, pair: [u32; 2], history: &mut [f64]) -> Option<ContactOutput> {
+pub fn evaluate_listed_pair<L: ContactLaw + ?Sized>(
+    law: &L,
+    batch: &PairBatch<'_>,
+    pair: [u32; 2],
+    history: &mut [f64],
+    may_have_history: bool,
+) -> Option<ContactOutput> {
     let (pi, pj) = (&batch.points[pair[0] as usize], &batch.points[pair[1] as usize]);
     let d = batch.images.minimum_image(pi.position - pj.position);
     let dist2 = d.norm_squared();
     let reach = pi.radius + pj.radius + batch.gap_bound;
     if dist2 > reach * reach {
-        if history.iter().any(|x| *x != 0.0) {
+        if may_have_history && history.iter().any(|x| *x != 0.0) {
             history.iter_mut().for_each(|x| *x = 0.0);
         }
         return None;
@@ -176,7 +188,8 @@ pub fn evaluate_pairs_with<L: ContactLaw + ?Sized>(law: &L, batch: &PairBatch<'_
     let stride = results.stride;
     for (n, pair) in batch.pairs.iter().enumerate() {
         let h = &mut results.history[n * stride..(n + 1) * stride];
-        match evaluate_listed_pair(law, batch, *pair, h) {
+        let may_have_history = !results.inactive_history_is_zero || results.active[n];
+        match evaluate_listed_pair(law, batch, *pair, h, may_have_history) {
             Some(output) => {
                 results.outputs[n] = output;
                 results.active[n] = true;
