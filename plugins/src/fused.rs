@@ -47,14 +47,20 @@ fn mindlin(_: &Params) -> Result<Mindlin> {
 
 /// hertz + tsuji + mindlin: the same parts, with the vectorized pair loop of [`crate::lanes`].
 fn hertz_tsuji_mindlin(spec: &ContactSpec) -> Result<Arc<dyn ContactLaw>> {
-    Ok(Arc::new(crate::lanes::HertzMindlinLanes::new(spec)?))
+    Ok(Arc::new(crate::lanes::HertzMindlinLanes::new(spec, hertz::make(&spec.normal.params)?)?))
 }
 inventory::submit! {
     FusedKernel { normal: "hertz", damping: "tsuji", tangential: "mindlin", rolling: None, build: hertz_tsuji_mindlin }
 }
 fused!(hertz_tsuji_mindlin_a, "hertz" => hertz::make, "tsuji" => Tsuji, "mindlin" => mindlin, "constant_torque" => rolling::make_a);
 fused!(hertz_tsuji_mindlin_c, "hertz" => hertz::make, "tsuji" => Tsuji, "mindlin" => mindlin, "epsd" => rolling::make_c);
-fused!(jkr_tsuji_mindlin, "jkr" => jkr::make, "tsuji" => Tsuji, "mindlin" => mindlin, None);
+/// jkr + tsuji + mindlin: the same parts, with the vectorized pair loop of [`crate::lanes`].
+fn jkr_tsuji_mindlin(spec: &ContactSpec) -> Result<Arc<dyn ContactLaw>> {
+    Ok(Arc::new(crate::lanes::LanesLaw::new(spec, jkr::make(&spec.normal.params)?)?))
+}
+inventory::submit! {
+    FusedKernel { normal: "jkr", damping: "tsuji", tangential: "mindlin", rolling: None, build: jkr_tsuji_mindlin }
+}
 fused!(jkr_tsuji_mindlin_a, "jkr" => jkr::make, "tsuji" => Tsuji, "mindlin" => mindlin, "constant_torque" => rolling::make_a);
 fused!(jkr_tsuji_mindlin_c, "jkr" => jkr::make, "tsuji" => Tsuji, "mindlin" => mindlin, "epsd" => rolling::make_c);
 fused!(dmt_tsuji_mindlin, "dmt" => dmt::make, "tsuji" => Tsuji, "mindlin" => mindlin, None);

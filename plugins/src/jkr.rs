@@ -33,7 +33,7 @@ const BOND: &[HistoryKind] = &[HistoryKind::Scalar];
 
 /// The coefficient `c = sqrt(4 pi gamma / E')` of Eq. 4.2: `delta = a^2 / R* - c sqrt(a)`.
 #[inline]
-fn coefficient(gamma: f64, e_star: f64) -> f64 {
+pub(crate) fn coefficient(gamma: f64, e_star: f64) -> f64 {
     (4.0 * PI * gamma / e_star).sqrt()
 }
 

@@ -15,32 +15,70 @@
 
 use crate::damping::{Tsuji, TSUJI_FACTOR};
 use crate::hertz::Hertz;
+use crate::jkr::{self, Jkr};
 use crate::tangential::Mindlin;
-use demcal_core::contact::batch::{pair_kinematics, PairBatch, PairBody, PairPoint, PairResults};
-use demcal_core::contact::{Composed, ContactKinematics, ContactLaw, ContactOutput, ContactSpec, NoRolling};
+use demcal_core::contact::batch::{evaluate_pairs_with, pair_kinematics, PairBatch, PairBody, PairPoint, PairResults};
+use demcal_core::contact::{Composed, ContactKinematics, ContactLaw, ContactOutput, ContactSpec, NoRolling, NormalModel};
 use demcal_core::material::PairProperties;
 use demcal_core::math::Vec3;
 use demcal_core::Result;
+use std::f64::consts::PI;
 use std::sync::Arc;
 
 /// Contacts computed together.
 pub const LANES: usize = 8;
 
-type Scalar = Composed<Hertz, Tsuji, Mindlin, NoRolling>;
+type Scalar<N> = Composed<N, Tsuji, Mindlin, NoRolling>;
 
-/// hertz + tsuji + mindlin with the vectorized pair loop; everything else is the fused scalar
-/// kernel's.
-pub struct HertzMindlinLanes {
-    scalar: Scalar,
+/// The normal part of a law the lanes kernel computes, [`LANES`] contacts at a time, with the
+/// operations of its [`NormalModel::compute`] in the same order.
+pub trait LaneNormal: NormalModel + Sized + 'static {
+    /// Its history slots (before the tangential spring's): 0 or 1.
+    fn history_slots(&self) -> usize;
+    /// Whether the lanes kernel computes this instance (otherwise the scalar pair loop runs).
+    fn in_lanes(&self) -> bool {
+        true
+    }
+    fn normal_lanes(&self, p: &PairProperties, input: &NormalIn, out: &mut NormalOut);
 }
 
-impl HertzMindlinLanes {
-    pub fn new(spec: &ContactSpec) -> Result<Self> {
-        Ok(HertzMindlinLanes { scalar: Composed::fused(spec.clone(), Arc::new(Hertz), Arc::new(Tsuji), Arc::new(Mindlin), None)? })
+/// What the normal part reads, lane by lane.
+pub struct NormalIn {
+    pub overlap: Lanes,
+    pub r_star: Lanes,
+    /// The normal part's history slot (0 without one).
+    pub history: Lanes,
+}
+
+/// What the normal part computed, lane by lane ([`demcal_core::contact::NormalState`] and
+/// whether the pair is in contact).
+#[derive(Default)]
+pub struct NormalOut {
+    pub contact: [bool; LANES],
+    pub force: Lanes,
+    pub contact_radius: Lanes,
+    pub stiffness: Lanes,
+    pub pull_off: Lanes,
+    /// The normal history slot after the step (where in contact).
+    pub history: Lanes,
+}
+
+/// `normal` + tsuji + mindlin with the vectorized pair loop; everything else is the fused scalar
+/// kernel's.
+pub struct LanesLaw<N: LaneNormal> {
+    scalar: Scalar<N>,
+}
+
+/// hertz + tsuji + mindlin in lanes.
+pub type HertzMindlinLanes = LanesLaw<Hertz>;
+
+impl<N: LaneNormal> LanesLaw<N> {
+    pub fn new(spec: &ContactSpec, normal: N) -> Result<Self> {
+        Ok(LanesLaw { scalar: Composed::fused(spec.clone(), Arc::new(normal), Arc::new(Tsuji), Arc::new(Mindlin), None)? })
     }
 }
 
-impl ContactLaw for HertzMindlinLanes {
+impl<N: LaneNormal> ContactLaw for LanesLaw<N> {
     fn spec(&self) -> &ContactSpec {
         self.scalar.spec()
     }
@@ -63,6 +101,9 @@ impl ContactLaw for HertzMindlinLanes {
         true
     }
     fn evaluate_pairs(&self, batch: &PairBatch<'_>, results: &mut PairResults<'_>) {
+        if !self.scalar.normal().in_lanes() {
+            return evaluate_pairs_with(&self.scalar, batch, results);
+        }
         #[cfg(target_arch = "x86_64")]
         {
             if std::arch::is_x86_feature_detected!("avx2") {
@@ -70,14 +111,92 @@ impl ContactLaw for HertzMindlinLanes {
                 return unsafe { pair_loop_avx2(&self.scalar, batch, results) };
             }
         }
-        pair_loop::<false>(&self.scalar, batch, results)
+        pair_loop::<false, N>(&self.scalar, batch, results)
     }
 }
 
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx2")]
-unsafe fn pair_loop_avx2(law: &Scalar, batch: &PairBatch<'_>, results: &mut PairResults<'_>) {
-    pair_loop::<true>(law, batch, results)
+unsafe fn pair_loop_avx2<N: LaneNormal>(law: &Scalar<N>, batch: &PairBatch<'_>, results: &mut PairResults<'_>) {
+    pair_loop::<true, N>(law, batch, results)
+}
+
+impl LaneNormal for Hertz {
+    fn history_slots(&self) -> usize {
+        0
+    }
+    /// As [`Hertz`]'s `compute`.
+    #[inline(always)]
+    fn normal_lanes(&self, p: &PairProperties, input: &NormalIn, out: &mut NormalOut) {
+        for l in 0..LANES {
+            let overlap = input.overlap[l];
+            let a = (input.r_star[l] * overlap).sqrt();
+            out.contact[l] = overlap > 0.0;
+            out.force[l] = 4.0 / 3.0 * p.e_star * a * overlap;
+            out.contact_radius[l] = a;
+            out.stiffness[l] = 2.0 * p.e_star * a;
+            out.pull_off[l] = 0.0;
+            out.history[l] = 0.0;
+        }
+    }
+}
+
+impl LaneNormal for Jkr {
+    fn history_slots(&self) -> usize {
+        self.hysteretic as usize
+    }
+    /// With `gamma = 0` JKR is Hertz through the scalar loop.
+    fn in_lanes(&self) -> bool {
+        self.gamma > 0.0
+    }
+    /// As [`Jkr`]'s `compute`: the bond of a hysteretic law, the cut-off at `-delta_c`, and
+    /// [`jkr::solve_u`]'s Newton iteration run lane by lane until every lane has stopped where
+    /// the scalar iteration stops. One cube root per lane: `cbrt(2 c R*) = 2 cbrt(c R* / 4)`
+    /// exactly, the cube root being correctly rounded and the factors powers of two (tested).
+    #[inline(always)]
+    fn normal_lanes(&self, p: &PairProperties, input: &NormalIn, out: &mut NormalOut) {
+        let c = jkr::coefficient(self.gamma, p.e_star);
+        let adhesion = (PI * self.gamma * p.e_star).sqrt();
+        let mut u_critical = [0.0; LANES];
+        for l in 0..LANES {
+            u_critical[l] = (0.25 * c * input.r_star[l]).cbrt();
+        }
+        let mut u = [0.0; LANES];
+        let mut done = [false; LANES];
+        for l in 0..LANES {
+            let (delta, r_star) = (input.overlap[l], input.r_star[l]);
+            let bonded = !self.hysteretic | (delta > 0.0) | (input.history[l] != 0.0);
+            let within = !(delta < -(0.75 * c * u_critical[l]));
+            out.contact[l] = bonded & within;
+            done[l] = !out.contact[l];
+            u[l] = (2.0 * u_critical[l]).max((2.0 * r_star * delta.abs()).sqrt().sqrt());
+        }
+        for _ in 0..200 {
+            for l in 0..LANES {
+                let (delta, r_star) = (input.overlap[l], input.r_star[l]);
+                let cr = c * r_star;
+                let u2 = u[l] * u[l];
+                let f = u2 * u2 - cr * u[l] - r_star * delta;
+                let df = 4.0 * u2 * u[l] - cr;
+                let next = u[l] - f / df;
+                let stop = !(df > 0.0) | (f <= 0.0) | !(next < u[l]);
+                u[l] = select(done[l] | stop, u[l], next);
+                done[l] |= stop;
+            }
+            if done.iter().all(|d| *d) {
+                break;
+            }
+        }
+        for l in 0..LANES {
+            let (delta, r_star) = (input.overlap[l], input.r_star[l]);
+            let a = u[l] * u[l];
+            out.force[l] = 4.0 * p.e_star * a * a * a / (3.0 * r_star) - 4.0 * adhesion * a * a.sqrt();
+            out.contact_radius[l] = a;
+            out.stiffness[l] = 2.0 * p.e_star * a;
+            out.pull_off[l] = 3.0 * PI * self.gamma * r_star;
+            out.history[l] = select(self.hysteretic, select(delta > 0.0, 1.0, input.history[l]), 0.0);
+        }
+    }
 }
 
 /// Listed pairs tested per block; the queue holds a block and the contacts left from the last.
@@ -112,9 +231,9 @@ impl Queue {
 
 /// The pair loop; `AVX2` chooses the gather (true only inside [`pair_loop_avx2`]).
 #[inline(always)]
-fn pair_loop<const AVX2: bool>(law: &Scalar, batch: &PairBatch<'_>, results: &mut PairResults<'_>) {
+fn pair_loop<const AVX2: bool, N: LaneNormal>(law: &Scalar<N>, batch: &PairBatch<'_>, results: &mut PairResults<'_>) {
     let stride = results.stride;
-    assert!(stride >= 3 && results.history.len() >= batch.pairs.len() * stride, "three history slots per pair");
+    assert!(stride >= law.normal().history_slots() + 3 && results.history.len() >= batch.pairs.len() * stride, "the law's history slots for every pair");
     assert!(results.outputs.len() >= batch.pairs.len() && results.active.len() >= batch.pairs.len());
     let summing = results.sums.is_some();
     let mut queue = Queue { n: [0; QUEUE], i: [0; QUEUE], j: [0; QUEUE], d: [[0.0; QUEUE]; 3], dist2: [0.0; QUEUE], len: 0 };
@@ -182,7 +301,7 @@ fn pair_loop<const AVX2: bool>(law: &Scalar, batch: &PairBatch<'_>, results: &mu
         }
         let mut start = 0;
         while queue.len - start >= LANES {
-            evaluate_queue::<AVX2>(batch, results, &queue, start);
+            evaluate_queue::<AVX2, N>(law, batch, results, &queue, start);
             start += LANES;
         }
         queue.drop_front(start);
@@ -370,11 +489,13 @@ unsafe fn gather_avx2(bodies: &[PairBody], idx: &[u32], side: &mut Side) {
     }
 }
 
-/// The `LANES` queued contacts from `start`: gathered, the law lane by lane, then the results
-/// in pair order.
+/// The `LANES` queued contacts from `start`: gathered, the law lane by lane (kinematics and the
+/// rotation of the spring, the normal part, damping, spring and output), then the results in
+/// pair order.
 #[inline(always)]
-fn evaluate_queue<const AVX2: bool>(batch: &PairBatch<'_>, results: &mut PairResults<'_>, queue: &Queue, start: usize) {
+fn evaluate_queue<const AVX2: bool, N: LaneNormal>(law: &Scalar<N>, batch: &PairBatch<'_>, results: &mut PairResults<'_>, queue: &Queue, start: usize) {
     let stride = results.stride;
+    let slots = law.normal().history_slots();
     let p: &PairProperties = batch.properties;
     let dt = batch.dt;
     let (mut side_i, mut side_j) = (Side::default(), Side::default());
@@ -393,19 +514,28 @@ fn evaluate_queue<const AVX2: bool>(batch: &PairBatch<'_>, results: &mut PairRes
         gather_scalar(batch.bodies, idx_j, &mut side_j);
     }
     let mut h: Lanes3 = [[0.0; LANES]; 3];
+    let mut h_normal: Lanes = [0.0; LANES];
     let (mut dd, mut dist2): (Lanes3, Lanes) = ([[0.0; LANES]; 3], [0.0; LANES]);
     for l in 0..LANES {
         let h0 = queue.n[start + l] as usize * stride;
         dist2[l] = queue.dist2[start + l];
-        for a in 0..3 {
-            // SAFETY: `pair_loop` asserted `stride` (at least 3) slots for every pair of the run.
-            h[a][l] = unsafe { *results.history.get_unchecked(h0 + a) };
-            dd[a][l] = queue.d[a][start + l];
+        // SAFETY: `pair_loop` asserted `stride` (at least the normal slots and 3) slots for
+        // every pair of the run.
+        unsafe {
+            if slots > 0 {
+                h_normal[l] = *results.history.get_unchecked(h0);
+            }
+            for a in 0..3 {
+                h[a][l] = *results.history.get_unchecked(h0 + slots + a);
+                dd[a][l] = queue.d[a][start + l];
+            }
         }
     }
-    let mut contact = [false; LANES];
-    let (mut force, mut torque_i, mut torque_j): (Lanes3, Lanes3, Lanes3) = ([[0.0; LANES]; 3], [[0.0; LANES]; 3], [[0.0; LANES]; 3]);
-    let mut normal_force: Lanes = [0.0; LANES];
+    // Kinematics (pair_kinematics) and the spring turned into the tangent plane
+    // (Composed::rotate_history).
+    let (mut normal, mut v_t, mut rotated): (Lanes3, Lanes3, Lanes3) = ([[0.0; LANES]; 3], [[0.0; LANES]; 3], [[0.0; LANES]; 3]);
+    let (mut overlap, mut r_star, mut m_star, mut lever_i, mut lever_j, mut v_n): (Lanes, Lanes, Lanes, Lanes, Lanes, Lanes) =
+        ([0.0; LANES], [0.0; LANES], [0.0; LANES], [0.0; LANES], [0.0; LANES], [0.0; LANES]);
     for l in 0..LANES {
         let (ri, rj, mi, mj) = (side_i.r[l], side_j.r[l], side_i.m[l], side_j.m[l]);
         let (vi, vj) = ([side_i.v[0][l], side_i.v[1][l], side_i.v[2][l]], [side_j.v[0][l], side_j.v[1][l], side_j.v[2][l]]);
@@ -413,40 +543,48 @@ fn evaluate_queue<const AVX2: bool>(batch: &PairBatch<'_>, results: &mut PairRes
         let v = [h[0][l], h[1][l], h[2][l]];
         let d = [dd[0][l], dd[1][l], dd[2][l]];
         let dist = dist2[l].sqrt();
-        // pair_kinematics.
         let positive = dist > 0.0;
         let n = [select(positive, d[0] / dist, 0.0), select(positive, d[1] / dist, 0.0), select(positive, d[2] / dist, 1.0)];
-        let overlap = ri + rj - dist;
-        let m_star = select(mj.is_infinite(), mi, select(mi.is_infinite(), mj, mi * mj / (mi + mj)));
-        let lever_i = ri - 0.5 * overlap;
-        let lever_j = rj - 0.5 * overlap;
+        let delta = ri + rj - dist;
+        m_star[l] = select(mj.is_infinite(), mi, select(mi.is_infinite(), mj, mi * mj / (mi + mj)));
+        let (li, lj) = (ri - 0.5 * delta, rj - 0.5 * delta);
         let v_rel = [vi[0] - vj[0], vi[1] - vj[1], vi[2] - vj[2]];
-        let v_n = v_rel[0] * n[0] + v_rel[1] * n[1] + v_rel[2] * n[2];
-        let spin = [wi[0] * lever_i + wj[0] * lever_j, wi[1] * lever_i + wj[1] * lever_j, wi[2] * lever_i + wj[2] * lever_j];
+        let vn = v_rel[0] * n[0] + v_rel[1] * n[1] + v_rel[2] * n[2];
+        let spin = [wi[0] * li + wj[0] * lj, wi[1] * li + wj[1] * lj, wi[2] * li + wj[2] * lj];
         let spin_x_n = cross(spin, n);
-        let v_t = [v_rel[0] - n[0] * v_n - spin_x_n[0], v_rel[1] - n[1] * v_n - spin_x_n[1], v_rel[2] - n[2] * v_n - spin_x_n[2]];
-        let r_star = ri * rj / (ri + rj);
-        // Composed::rotate_history.
+        r_star[l] = ri * rj / (ri + rj);
         let mag2 = v[0] * v[0] + v[1] * v[1] + v[2] * v[2];
         let n_dot_v = n[0] * v[0] + n[1] * v[1] + n[2] * v[2];
         let proj = [v[0] - n[0] * n_dot_v, v[1] - n[1] * n_dot_v, v[2] - n[2] * n_dot_v];
         let pm2 = proj[0] * proj[0] + proj[1] * proj[1] + proj[2] * proj[2];
         let scale = (mag2 / pm2).sqrt();
-        let rotated: [f64; 3] = std::array::from_fn(|a| select(mag2 == 0.0, v[a], select(pm2 > 0.0, proj[a] * scale, 0.0)));
-        // Hertz.
-        let in_contact = overlap > 0.0;
-        let a = (r_star * overlap).sqrt();
-        let elastic = 4.0 / 3.0 * p.e_star * a * overlap;
-        let stiffness = 2.0 * p.e_star * a;
-        // Tsuji, normal.
-        let nf = elastic + -TSUJI_FACTOR * p.beta * (stiffness.max(0.0) * m_star).sqrt() * v_n;
-        let limit_normal_force = (nf + 2.0 * 0.0).abs();
+        for a in 0..3 {
+            normal[a][l] = n[a];
+            v_t[a][l] = v_rel[a] - n[a] * vn - spin_x_n[a];
+            rotated[a][l] = select(mag2 == 0.0, v[a], select(pm2 > 0.0, proj[a] * scale, 0.0));
+        }
+        overlap[l] = delta;
+        lever_i[l] = li;
+        lever_j[l] = lj;
+        v_n[l] = vn;
+    }
+    // The normal part.
+    let mut ns = NormalOut::default();
+    law.normal().normal_lanes(p, &NormalIn { overlap, r_star, history: h_normal }, &mut ns);
+    // Tsuji damping, the Mindlin spring (spring_dashpot) and the output (Composed::evaluate).
+    let (mut force, mut torque_i, mut torque_j): (Lanes3, Lanes3, Lanes3) = ([[0.0; LANES]; 3], [[0.0; LANES]; 3], [[0.0; LANES]; 3]);
+    let mut normal_force: Lanes = [0.0; LANES];
+    for l in 0..LANES {
+        let in_contact = ns.contact[l];
+        let n = [normal[0][l], normal[1][l], normal[2][l]];
+        let vt = [v_t[0][l], v_t[1][l], v_t[2][l]];
+        let nf = ns.force[l] + -TSUJI_FACTOR * p.beta * (ns.stiffness[l].max(0.0) * m_star[l]).sqrt() * v_n[l];
+        let limit_normal_force = (nf + 2.0 * ns.pull_off[l]).abs();
         let coulomb_limit = p.sliding_friction * limit_normal_force;
-        // Mindlin (spring_dashpot).
-        let st = 8.0 * p.g_star * a;
-        let delta = [rotated[0] + v_t[0] * dt, rotated[1] + v_t[1] * dt, rotated[2] + v_t[2] * dt];
-        let eta = TSUJI_FACTOR * p.beta * (st.max(0.0) * m_star).sqrt();
-        let trial = [-st * delta[0] - eta * v_t[0], -st * delta[1] - eta * v_t[1], -st * delta[2] - eta * v_t[2]];
+        let st = 8.0 * p.g_star * ns.contact_radius[l];
+        let delta = [rotated[0][l] + vt[0] * dt, rotated[1][l] + vt[1] * dt, rotated[2][l] + vt[2] * dt];
+        let eta = TSUJI_FACTOR * p.beta * (st.max(0.0) * m_star[l]).sqrt();
+        let trial = [-st * delta[0] - eta * vt[0], -st * delta[1] - eta * vt[1], -st * delta[2] - eta * vt[2]];
         let magnitude = (trial[0] * trial[0] + trial[1] * trial[1] + trial[2] * trial[2]).sqrt();
         let slipping = magnitude > coulomb_limit;
         let ratio = select(magnitude > 0.0, coulomb_limit / magnitude, 0.0);
@@ -454,29 +592,33 @@ fn evaluate_queue<const AVX2: bool>(batch: &PairBatch<'_>, results: &mut PairRes
         let mut f_t = [0.0; 3];
         for a in 0..3 {
             let capped = trial[a] * ratio;
-            let slipped_delta = -(capped + eta * v_t[a]) / st;
+            let slipped_delta = -(capped + eta * vt[a]) / st;
             f_t[a] = select(springy, select(slipping, capped, trial[a]), 0.0);
             h[a][l] = select(in_contact && springy, select(slipping, slipped_delta, delta[a]), 0.0);
         }
-        // Composed::evaluate, the output.
+        h_normal[l] = select(in_contact, ns.history[l], 0.0);
         let n_cross_ft = cross(n, f_t);
         for a in 0..3 {
             force[a][l] = n[a] * nf + f_t[a];
-            torque_i[a][l] = -lever_i * n_cross_ft[a];
-            torque_j[a][l] = -lever_j * n_cross_ft[a];
+            torque_i[a][l] = -lever_i[l] * n_cross_ft[a];
+            torque_j[a][l] = -lever_j[l] * n_cross_ft[a];
         }
         normal_force[l] = nf;
-        contact[l] = in_contact;
     }
     // Scatter, in pair order.
     for l in 0..LANES {
         let n = queue.n[start + l] as usize;
         let pair = [queue.i[start + l], queue.j[start + l]];
-        for a in 0..3 {
-            // SAFETY: as for the gather above.
-            unsafe { *results.history.get_unchecked_mut(n * stride + a) = h[a][l] };
+        // SAFETY: as for the gather above.
+        unsafe {
+            if slots > 0 {
+                *results.history.get_unchecked_mut(n * stride) = h_normal[l];
+            }
+            for a in 0..3 {
+                *results.history.get_unchecked_mut(n * stride + slots + a) = h[a][l];
+            }
         }
-        let output = contact[l].then(|| ContactOutput {
+        let output = ns.contact[l].then(|| ContactOutput {
             force_i: Vec3::new(force[0][l], force[1][l], force[2][l]),
             torque_i: Vec3::new(torque_i[0][l], torque_i[1][l], torque_i[2][l]),
             torque_j: Vec3::new(torque_j[0][l], torque_j[1][l], torque_j[2][l]),
@@ -495,18 +637,19 @@ fn cross(a: [f64; 3], b: [f64; 3]) -> [f64; 3] {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use demcal_core::contact::batch::{evaluate_pairs_with, ForceSums, PairPoint, PeriodicImages};
+    use demcal_core::contact::batch::{ForceSums, PeriodicImages};
     use demcal_core::contact::PartSpec;
     use demcal_core::domain::Domain;
     use demcal_core::material::tsuji_beta;
     use demcal_core::params::Params;
     use rand::{Rng, SeedableRng};
 
-    const STRIDE: usize = 4;
+    const STRIDE: usize = 5;
 
     /// A random bed: overlapping, sliding and separated pairs, fixed particles, pairs across the
-    /// periodic boundary and one pair with an unwrapped position, stale history on pairs out of
-    /// reach and a fourth history slot the law does not own.
+    /// periodic boundary, one pair with an unwrapped position, pairs spread over the tensile
+    /// range of JKR (down to beyond its cut-off), bonded and unbonded, stale history on pairs out
+    /// of reach and history slots the law does not own.
     struct Case {
         points: Vec<PairPoint>,
         bodies: Vec<PairBody>,
@@ -516,11 +659,11 @@ mod tests {
         properties: PairProperties,
     }
 
-    fn case(seed: u64) -> Case {
+    fn case(seed: u64, tensile_range: f64) -> Case {
         let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(seed);
         let l = 0.006;
         let domain = Domain::new(Vec3::zeros(), Vec3::new(l, l, l), [true, true, false]);
-        let n = 90;
+        let n = 120;
         let mut points: Vec<PairPoint> = (0..n)
             .map(|_| PairPoint {
                 position: Vec3::new(rng.gen::<f64>() * l, rng.gen::<f64>() * l, rng.gen::<f64>() * l),
@@ -531,6 +674,12 @@ mod tests {
         // fallback).
         points[1].position = points[0].position;
         points[2].position.x += 2.0 * l;
+        // Pairs (k, k + 1) at gaps from touching to twice the tensile range.
+        for k in (20..60).step_by(2) {
+            let gap = tensile_range * 2.0 * rng.gen::<f64>() - 0.2 * tensile_range;
+            let dir = Vec3::new(rng.gen::<f64>() - 0.5, rng.gen::<f64>() - 0.5, rng.gen::<f64>() - 0.5).normalize();
+            points[k + 1].position = points[k].position + dir * (points[k].radius + points[k + 1].radius + gap);
+        }
         let v = |rng: &mut rand_chacha::ChaCha8Rng, s: f64| Vec3::new(rng.gen::<f64>() - 0.5, rng.gen::<f64>() - 0.5, rng.gen::<f64>() - 0.5) * s;
         let bodies: Vec<PairBody> = (0..n)
             .map(|k| PairBody {
@@ -550,7 +699,13 @@ mod tests {
                 }
             }
         }
-        let history: Vec<f64> = (0..pairs.len() * STRIDE).map(|_| if rng.gen::<f64>() < 0.6 { (rng.gen::<f64>() - 0.5) * 2e-5 } else { 0.0 }).collect();
+        let history: Vec<f64> = (0..pairs.len() * STRIDE)
+            .map(|k| match (k % STRIDE == 0, rng.gen::<f64>() < 0.6) {
+                (true, bonded) => bonded as u8 as f64,
+                (false, true) => (rng.gen::<f64>() - 0.5) * 2e-5,
+                (false, false) => 0.0,
+            })
+            .collect();
         let restitution = 0.5;
         let properties = PairProperties { e_star: 1e7, g_star: 4e6, restitution, beta: tsuji_beta(restitution), sliding_friction: 0.3, rolling_friction: 0.0 };
         Case { points, bodies, pairs, history, images, properties }
@@ -565,13 +720,13 @@ mod tests {
 
     /// With `hint`, the engine vouches that the pairs flagged inactive have zero history (the
     /// flags are set so: every pair with history, and a third of the others).
-    fn run(c: &Case, summing: bool, hint: bool, evaluate: impl Fn(&PairBatch<'_>, &mut PairResults<'_>)) -> Outcome {
+    fn run(c: &Case, gap_bound: f64, summing: bool, hint: bool, evaluate: impl Fn(&PairBatch<'_>, &mut PairResults<'_>)) -> Outcome {
         let n = c.pairs.len();
         let mut history = c.history.clone();
         let mut outputs = vec![ContactOutput { normal_force: 7.0, ..Default::default() }; n];
         let mut active: Vec<bool> = (0..n).map(|k| k % 3 == 0 || history[k * STRIDE..(k + 1) * STRIDE].iter().any(|x| *x != 0.0)).collect();
         let (mut force, mut torque) = (vec![Vec3::new(0.0, 0.0, -1e-5); c.bodies.len()], vec![Vec3::zeros(); c.bodies.len()]);
-        let batch = PairBatch { points: &c.points, bodies: &c.bodies, pairs: &c.pairs, images: &c.images, gap_bound: 0.0, properties: &c.properties, dt: 1e-6 };
+        let batch = PairBatch { points: &c.points, bodies: &c.bodies, pairs: &c.pairs, images: &c.images, gap_bound, properties: &c.properties, dt: 1e-6 };
         let mut results = PairResults {
             history: &mut history,
             stride: STRIDE,
@@ -585,53 +740,91 @@ mod tests {
         Outcome { history: history.iter().map(|x| x.to_bits()).collect(), outputs, active, sums: force }
     }
 
-    #[test]
-    fn lanes_give_the_scalar_kernel_bit_for_bit() {
+    fn spec(normal: &str) -> ContactSpec {
         let spec = |name: &str| PartSpec { name: name.into(), params: Params::default() };
-        let spec = ContactSpec { normal: spec("hertz"), damping: spec("tsuji"), tangential: spec("mindlin"), rolling: None };
-        let law = HertzMindlinLanes::new(&spec).unwrap();
+        ContactSpec { normal: spec(normal), damping: spec("tsuji"), tangential: spec("mindlin"), rolling: None }
+    }
+
+    /// Every path of the lanes kernel against the scalar pair loop, bit for bit.
+    fn check<N: LaneNormal>(law: &LanesLaw<N>, label: &str) {
+        let r_max = 7e-4;
+        let gap_bound = law.max_gap(&case(0, 0.0).properties, 0.5 * r_max);
         for seed in 0..4 {
-            let c = case(seed);
+            let c = case(seed, if gap_bound > 0.0 { gap_bound } else { 2e-6 });
             for (summing, hint) in [(true, true), (true, false), (false, true), (false, false)] {
-                let reference = run(&c, summing, hint, |b, r| evaluate_pairs_with(&law.scalar, b, r));
+                let reference = run(&c, gap_bound, summing, hint, |b, r| evaluate_pairs_with(&law.scalar, b, r));
                 let contacts = reference.active.iter().filter(|a| **a).count();
-                assert!(contacts > 4 * LANES && contacts < c.pairs.len() - 20, "seed {seed}: {contacts} of {} pairs in contact", c.pairs.len());
-                // Both branches of the Coulomb limit are taken: |F_t| at mu |F_n| and below it.
-                let (mut sliding, mut sticking) = (0, 0);
+                assert!(contacts > 4 * LANES && contacts < c.pairs.len() - 20, "{label}, seed {seed}: {contacts} of {} pairs in contact", c.pairs.len());
+                // Both branches of the Coulomb limit are taken: |F_t| at mu |F_n + 2 F_po| and below it.
+                let (mut sliding, mut sticking, mut tensile) = (0, 0, 0);
                 for (k, pair) in c.pairs.iter().enumerate().filter(|(k, _)| reference.active[*k]) {
-                    let d = c.images.minimum_image(c.points[pair[0] as usize].position - c.points[pair[1] as usize].position);
+                    let (pi, pj) = (&c.points[pair[0] as usize], &c.points[pair[1] as usize]);
+                    let d = c.images.minimum_image(pi.position - pj.position);
+                    tensile += (d.norm() > pi.radius + pj.radius) as usize;
                     let o = &reference.outputs[k];
                     let f_t = o.force_i - d.normalize() * o.normal_force;
-                    if f_t.norm() > 0.999 * c.properties.sliding_friction * o.normal_force.abs() {
+                    let pull_off = if gap_bound > 0.0 { 3.0 * PI * 0.05 * pi.radius * pj.radius / (pi.radius + pj.radius) } else { 0.0 };
+                    if f_t.norm() > 0.999 * c.properties.sliding_friction * (o.normal_force + 2.0 * pull_off).abs() {
                         sliding += 1;
                     } else {
                         sticking += 1;
                     }
                 }
-                assert!(sliding > LANES && sticking > LANES, "seed {seed}: {sliding} sliding, {sticking} sticking");
+                assert!(sliding > LANES && sticking > LANES, "{label}, seed {seed}: {sliding} sliding, {sticking} sticking");
+                if gap_bound > 0.0 {
+                    assert!(tensile > 2, "{label}, seed {seed}: {tensile} pairs in contact at a gap");
+                }
                 let mut paths: Vec<(&str, Box<dyn Fn(&PairBatch<'_>, &mut PairResults<'_>)>)> =
-                    vec![("portable", Box::new(|b: &PairBatch<'_>, r: &mut PairResults<'_>| pair_loop::<false>(&law.scalar, b, r)))];
+                    vec![("portable", Box::new(|b: &PairBatch<'_>, r: &mut PairResults<'_>| pair_loop::<false, N>(&law.scalar, b, r)))];
                 #[cfg(target_arch = "x86_64")]
                 if std::arch::is_x86_feature_detected!("avx2") {
                     paths.push(("avx2", Box::new(|b: &PairBatch<'_>, r: &mut PairResults<'_>| unsafe { pair_loop_avx2(&law.scalar, b, r) })));
                 }
                 for (name, path) in paths {
-                    let got = run(&c, summing, hint, path);
+                    let got = run(&c, gap_bound, summing, hint, path);
+                    let at = format!("{label}, seed {seed}, {name}, summing {summing}, hint {hint}");
                     let first = got.history.iter().zip(&reference.history).position(|(a, b)| a != b);
-                    assert_eq!(first, None, "seed {seed}, {name}, summing {summing}, hint {hint}: history slot {first:?} differs");
-                    assert_eq!(got.active, reference.active, "seed {seed}, {name}, summing {summing}: contacts");
+                    assert_eq!(first, None, "{at}: history slot {first:?} differs");
+                    assert_eq!(got.active, reference.active, "{at}: contacts");
                     if summing {
                         let bits = |v: &[Vec3]| v.iter().flat_map(|x| x.iter().map(|y| y.to_bits()).collect::<Vec<_>>()).collect::<Vec<_>>();
                         let first = bits(&got.sums).iter().zip(&bits(&reference.sums)).position(|(a, b)| a != b);
-                        assert_eq!(first, None, "seed {seed}, {name}: force and torque sums differ at component {first:?}");
+                        assert_eq!(first, None, "{at}: force and torque sums differ at component {first:?}");
                     }
+                    // Bits, as a pair of two fixed spheres has infinite and NaN components.
+                    let bits = |o: &ContactOutput| [o.force_i, o.torque_i, o.torque_j, Vec3::new(o.normal_force, 0.0, 0.0)].map(|v| v.map(f64::to_bits));
                     for k in 0..c.pairs.len() {
                         if reference.active[k] || !summing {
-                            assert_eq!(got.outputs[k], reference.outputs[k], "seed {seed}, {name}, summing {summing}: output of pair {k}");
+                            assert_eq!(bits(&got.outputs[k]), bits(&reference.outputs[k]), "{at}: output of pair {k}");
                         }
                     }
                 }
             }
+        }
+    }
+
+    #[test]
+    fn hertz_lanes_give_the_scalar_kernel_bit_for_bit() {
+        check(&LanesLaw::new(&spec("hertz"), Hertz).unwrap(), "hertz");
+    }
+
+    #[test]
+    fn jkr_lanes_give_the_scalar_kernel_bit_for_bit() {
+        for hysteretic in [true, false] {
+            check(&LanesLaw::new(&spec("jkr"), Jkr { gamma: 0.05, hysteretic }).unwrap(), &format!("jkr, hysteretic {hysteretic}"));
+        }
+    }
+
+    /// The identity the JKR lanes use for the Newton start: `cbrt(2 x) = 2 cbrt(x / 4)` with
+    /// `x = c R*` (a correctly rounded cube root commutes with scaling by 8).
+    #[test]
+    fn one_cube_root_gives_both() {
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(1);
+        for _ in 0..200_000 {
+            let c = 10f64.powf(-6.0 + 4.0 * rng.gen::<f64>());
+            let r_star = 10f64.powf(-7.0 + 6.0 * rng.gen::<f64>());
+            let cr = c * r_star;
+            assert_eq!((2.0 * cr).cbrt().to_bits(), (2.0 * (0.25 * c * r_star).cbrt()).to_bits(), "c {c:e}, R* {r_star:e}");
         }
     }
 }
