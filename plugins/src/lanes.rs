@@ -106,7 +106,7 @@ impl<N: LaneNormal> ContactLaw for LanesLaw<N> {
         }
         #[cfg(target_arch = "x86_64")]
         {
-            if std::arch::is_x86_feature_detected!("avx2") {
+            if std::arch::is_x86_feature_detected!("avx2") && std::arch::is_x86_feature_detected!("fma") {
                 // SAFETY: the CPU has the features the function is compiled for.
                 return unsafe { pair_loop_avx2(&self.scalar, batch, results) };
             }
@@ -116,7 +116,7 @@ impl<N: LaneNormal> ContactLaw for LanesLaw<N> {
 }
 
 #[cfg(target_arch = "x86_64")]
-#[target_feature(enable = "avx2")]
+#[target_feature(enable = "avx2,fma")]
 unsafe fn pair_loop_avx2<N: LaneNormal>(law: &Scalar<N>, batch: &PairBatch<'_>, results: &mut PairResults<'_>) {
     pair_loop::<true, N>(law, batch, results)
 }
@@ -157,10 +157,11 @@ impl LaneNormal for Jkr {
     fn normal_lanes(&self, p: &PairProperties, input: &NormalIn, out: &mut NormalOut) {
         let c = jkr::coefficient(self.gamma, p.e_star);
         let adhesion = (PI * self.gamma * p.e_star).sqrt();
-        let mut u_critical = [0.0; LANES];
+        let mut scaled = [0.0; LANES];
         for l in 0..LANES {
-            u_critical[l] = (0.25 * c * input.r_star[l]).cbrt();
+            scaled[l] = 0.25 * c * input.r_star[l];
         }
+        let u_critical = cube_roots(&scaled);
         let mut u = [0.0; LANES];
         let mut done = [false; LANES];
         for l in 0..LANES {
@@ -325,7 +326,7 @@ fn pair_loop<const AVX2: bool, N: LaneNormal>(law: &Scalar<N>, batch: &PairBatch
 /// # Safety
 /// The CPU has AVX2.
 #[cfg(target_arch = "x86_64")]
-#[target_feature(enable = "avx2")]
+#[target_feature(enable = "avx2,fma")]
 #[inline]
 unsafe fn distances_avx2(batch: &PairBatch<'_>, axes: &[Option<(f64, f64)>; 3], group: &[[u32; 2]; 4]) -> ([[f64; 4]; 3], [f64; 4], u32) {
     use std::arch::x86_64::*;
@@ -381,7 +382,7 @@ unsafe fn distances_avx2(batch: &PairBatch<'_>, axes: &[Option<(f64, f64)>; 3], 
 
 /// Columns of the 4 x 4 matrix whose rows are `r`.
 #[cfg(target_arch = "x86_64")]
-#[target_feature(enable = "avx2")]
+#[target_feature(enable = "avx2,fma")]
 #[inline]
 unsafe fn transpose4(r: [std::arch::x86_64::__m256d; 4]) -> [std::arch::x86_64::__m256d; 4] {
     use std::arch::x86_64::*;
@@ -469,7 +470,7 @@ fn gather_scalar(bodies: &[PairBody], idx: &[u32], side: &mut Side) {
 /// # Safety
 /// The CPU has AVX2 and every index is below `bodies.len()`.
 #[cfg(target_arch = "x86_64")]
-#[target_feature(enable = "avx2")]
+#[target_feature(enable = "avx2,fma")]
 #[inline]
 unsafe fn gather_avx2(bodies: &[PairBody], idx: &[u32], side: &mut Side) {
     use std::arch::x86_64::*;
@@ -628,6 +629,87 @@ fn evaluate_queue<const AVX2: bool, N: LaneNormal>(law: &Scalar<N>, batch: &Pair
     }
 }
 
+/// Cube roots of `x`, lane by lane: the fast path of the correctly rounded cube root that
+/// `f64::cbrt` is here (CORE-MATH's, as Rust's libm ports it, round to nearest) in branch-free
+/// form, and `f64::cbrt` itself for the lanes that leave it (zero, subnormal, infinite or NaN
+/// input, and the rare results near a rounding boundary). The same bits as `f64::cbrt` (tested).
+#[inline(always)]
+fn cube_roots(x: &Lanes) -> Lanes {
+    let (mut root, slow) = cube_roots_fast(x);
+    for l in 0..LANES {
+        if slow[l] {
+            root[l] = x[l].cbrt();
+        }
+    }
+    root
+}
+
+/// The fast path of [`cube_roots`] and the lanes it does not decide.
+#[inline(always)]
+fn cube_roots_fast(x: &Lanes) -> (Lanes, [bool; LANES]) {
+    const SIG_MASK: u64 = (1 << 52) - 1;
+    const ESCALE_1: u64 = 0x3ff428a2f98d728b; // 2^(1/3)
+    const ESCALE_2: u64 = 0x3ff965fea53d6e3d; // 2^(2/3)
+    let c = [f64::from_bits(0x3fe1b0babccfef9c), f64::from_bits(0x3fe2c9a3e94d1da5), f64::from_bits(0xbfc4dc30b1a1ddba), f64::from_bits(0x3f97a8d3e4ec9b07)];
+    let (u0, u1) = (f64::from_bits(0x3fd5555555555555), f64::from_bits(0x3fcc71c71c71c71c));
+    let (tiny_75, ulp_52, half_ulp) = (f64::from_bits((1023 - 75) << 52), f64::from_bits((1023 - 52) << 52), f64::from_bits((1023 - 53) << 52));
+    let mut root = [0.0; LANES];
+    let mut slow = [false; LANES];
+    for l in 0..LANES {
+        let hx = x[l].to_bits();
+        let mant = hx & SIG_MASK;
+        let sign = hx >> 63;
+        let e0 = (hx >> 52) as u32 & 0x7ff;
+        let special = ((e0 + 1) & 0x7ff) < 2;
+        let e = e0.wrapping_add(3072);
+        let cvt1 = mant | (0x3ff << 52);
+        let (et, it) = (e / 3, e % 3);
+        let zz = f64::from_bits((cvt1 + ((it as u64) << 52)) | (sign << 63));
+        let escale = if it == 0 {
+            1.0f64.to_bits()
+        } else if it == 1 {
+            ESCALE_1
+        } else {
+            ESCALE_2
+        };
+        let isc = f64::from_bits(escale | (sign << 63));
+        let z = f64::from_bits(cvt1);
+        let r = 1.0 / z;
+        let scale = if it == 0 {
+            1.0
+        } else if it == 1 {
+            0.5
+        } else {
+            0.25
+        };
+        let rr = r * if sign == 1 { -scale } else { scale };
+        let z2 = z * z;
+        let c0 = c[0] + z * c[1];
+        let c2 = c[2] + z * c[3];
+        let mut y = c0 + z2 * c2;
+        let y2 = y * y;
+        let h = y2 * (y * r) - 1.0;
+        y -= (h * y) * (u0 - u1 * h);
+        y *= isc;
+        let y2 = y * y;
+        let y2l = y.mul_add(y, -y2);
+        let y3 = y2 * y;
+        let y3l = y.mul_add(y2, -y3) + y * y2l;
+        let h = ((y3 - zz) + y3l) * rr;
+        let mut dy = h * (y * u0);
+        let y1 = y - dy;
+        dy = (y - y1) - dy;
+        let ady = dy.abs();
+        let near_half = (ady - half_ulp).abs() < tiny_75 || (ady - (ulp_52 + half_ulp)).abs() < tiny_75;
+        let cvt3 = y1.to_bits().wrapping_add((et.wrapping_sub(342).wrapping_sub(1023) as u64) << 52);
+        let m0 = cvt3 << 30;
+        let near_boundary = (m0 ^ (m0 >> 63)) <= (1u64 << 30);
+        root[l] = f64::from_bits(cvt3);
+        slow[l] = special | near_half | near_boundary;
+    }
+    (root, slow)
+}
+
 /// nalgebra's cross product, component by component.
 #[inline(always)]
 fn cross(a: [f64; 3], b: [f64; 3]) -> [f64; 3] {
@@ -777,7 +859,7 @@ mod tests {
                 let mut paths: Vec<(&str, Box<dyn Fn(&PairBatch<'_>, &mut PairResults<'_>)>)> =
                     vec![("portable", Box::new(|b: &PairBatch<'_>, r: &mut PairResults<'_>| pair_loop::<false, N>(&law.scalar, b, r)))];
                 #[cfg(target_arch = "x86_64")]
-                if std::arch::is_x86_feature_detected!("avx2") {
+                if std::arch::is_x86_feature_detected!("avx2") && std::arch::is_x86_feature_detected!("fma") {
                     paths.push(("avx2", Box::new(|b: &PairBatch<'_>, r: &mut PairResults<'_>| unsafe { pair_loop_avx2(&law.scalar, b, r) })));
                 }
                 for (name, path) in paths {
@@ -826,5 +908,32 @@ mod tests {
             let cr = c * r_star;
             assert_eq!((2.0 * cr).cbrt().to_bits(), (2.0 * (0.25 * c * r_star).cbrt()).to_bits(), "c {c:e}, R* {r_star:e}");
         }
+    }
+    /// The lanes' cube root against `f64::cbrt`, bit for bit, over the whole range (and the
+    /// special values that take the scalar path).
+    #[test]
+    fn lane_cube_roots_are_those_of_f64_cbrt() {
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(2);
+        let specials =
+            [0.0, -0.0, f64::MIN_POSITIVE, 1e-310, -1e-320, 1.0, -1.0, 8.0, 27.0, f64::MAX, f64::INFINITY, f64::NEG_INFINITY, f64::NAN, 1e-200, -3.5];
+        let mut x = [0.0; LANES];
+        let mut fast = 0;
+        for k in 0..400_000 {
+            for l in 0..LANES {
+                x[l] = if k < 2 { specials[(k * LANES + l) % specials.len()] } else { f64::from_bits(rng.gen::<u64>()) };
+                if k % 2 == 0 && k >= 2 {
+                    // Mostly the magnitudes the JKR law meets.
+                    x[l] = 10f64.powf(-12.0 + 6.0 * rng.gen::<f64>());
+                }
+            }
+            let got = cube_roots(&x);
+            fast += cube_roots_fast(&x).1.iter().filter(|s| !**s).count();
+            for l in 0..LANES {
+                let want = x[l].cbrt();
+                assert!(got[l].to_bits() == want.to_bits() || (got[l].is_nan() && want.is_nan()), "cbrt({:e}) = {:e}, lanes {:e}", x[l], want, got[l]);
+            }
+        }
+        // The fast path decides nearly every lane (the test would hold trivially otherwise).
+        assert!(fast as f64 > 0.99 * (400_000 * LANES) as f64, "{fast} lanes on the fast path");
     }
 }
