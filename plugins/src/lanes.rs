@@ -13,6 +13,11 @@
 //! for bit (`tests/fused.rs` compares whole trajectories). The contacts left in the queue at
 //! the end of a run of pairs go through the scalar kernel.
 
+// Lane loops index several arrays by the lane (the form the vectorizer turns into one vector
+// instruction per line), and the comparisons are written as the scalar kernel writes them, NaN
+// included.
+#![allow(clippy::needless_range_loop, clippy::neg_cmp_op_on_partial_ord)]
+
 use crate::damping::{Tsuji, TSUJI_FACTOR};
 use crate::hertz::Hertz;
 use crate::jkr::{self, Jkr};
@@ -474,7 +479,7 @@ fn gather_scalar(bodies: &[PairBody], idx: &[u32], side: &mut Side) {
 #[inline]
 unsafe fn gather_avx2(bodies: &[PairBody], idx: &[u32], side: &mut Side) {
     use std::arch::x86_64::*;
-    const _: () = assert!(std::mem::size_of::<PairBody>() == 64 && std::mem::align_of::<PairBody>() == 64 && LANES % 4 == 0);
+    const _: () = assert!(std::mem::size_of::<PairBody>() == 64 && std::mem::align_of::<PairBody>() == 64 && LANES.is_multiple_of(4));
     let base = bodies.as_ptr() as *const f64;
     for g in (0..LANES).step_by(4) {
         // PairBody is repr(C): velocity (3), radius, angular velocity (3), mass; 64-byte aligned.

@@ -24,6 +24,10 @@
 //! | preset | `hertz_mindlin_eepa` | eepa + tsuji + mindlin_scaled |
 //! | preset | `walton_braun` | linear_hysteretic + linear_viscous + linear_history |
 //!
+//! The common combinations run as fused kernels (`fused`): hertz + tsuji + mindlin and jkr +
+//! tsuji + mindlin in vector lanes (`lanes`, several contacts per instruction), the others as
+//! their concrete parts inlined into one loop; all give the bits of the parts composed by name.
+//!
 //! Rotation lock per species (thesis section 4.1) is `rotation_locked` of an insert
 //! (`InsertSpec::rotation_locked`, `[[insert]] rotation_locked = true`); glued-sphere shapes are
 //! `demcal_core::clump`; laws loaded at run time are `demcal_core::dynamic`.

@@ -6,6 +6,13 @@
 //! and the four parts inline into one loop, with one virtual call per run of pairs instead of
 //! one per pair. The numbers are those of [`ContactLaw::evaluate`] on the same kinematics,
 //! bit for bit, whichever way the pairs are batched.
+//!
+//! A law may override [`ContactLaw::evaluate_pairs`] with a kernel of its own, as long as the
+//! bits stay those of this loop: `demcal_plugins::lanes` computes Hertz-Mindlin and JKR-Mindlin
+//! several contacts at a time in vector registers (with [`PeriodicImages::periodic_axes`] for
+//! the distance test of several pairs). The particle data is packed for such kernels:
+//! [`PairPoint`] (32 bytes) for the distance test, [`PairBody`] (one 64-byte cache line) for the
+//! law.
 
 use super::{ContactKinematics, ContactLaw, ContactOutput};
 use crate::domain::Domain;
