@@ -320,7 +320,7 @@ fn pair_loop<const AVX2: bool, N: LaneNormal>(law: &Scalar<N>, batch: &PairBatch
         let d = Vec3::new(queue.d[0][q], queue.d[1][q], queue.d[2][q]);
         let kin = pair_kinematics(bi, bj, d, queue.dist2[q], batch.dt);
         let output = law.evaluate(&kin, batch.properties, &mut results.history[n * stride..(n + 1) * stride]);
-        store(results, n, pair, output);
+        results.store(n, pair, output);
     }
 }
 
@@ -407,30 +407,6 @@ unsafe fn transpose4(r: [std::arch::x86_64::__m256d; 4]) -> [std::arch::x86_64::
 fn needs_clearing(results: &mut PairResults<'_>, n: usize, out_of_reach: bool) -> bool {
     let was_active = std::mem::replace(&mut results.active[n], false);
     out_of_reach & (was_active | !results.inactive_history_is_zero | results.sums.is_none())
-}
-
-/// Writes one pair's result as [`demcal_core::contact::batch::evaluate_pairs_with`] does.
-#[inline(always)]
-fn store(results: &mut PairResults<'_>, n: usize, pair: [u32; 2], output: Option<ContactOutput>) {
-    match output {
-        Some(output) => {
-            results.outputs[n] = output;
-            results.active[n] = true;
-            if let Some(sums) = &mut results.sums {
-                let (i, j) = (pair[0] as usize, pair[1] as usize);
-                sums.force[i] += output.force_i;
-                sums.torque[i] += output.torque_i;
-                sums.force[j] -= output.force_i;
-                sums.torque[j] += output.torque_j;
-            }
-        }
-        None => {
-            if results.sums.is_none() {
-                results.outputs[n] = ContactOutput::default();
-            }
-            results.active[n] = false;
-        }
-    }
 }
 
 type Lanes = [f64; LANES];
@@ -630,7 +606,7 @@ fn evaluate_queue<const AVX2: bool, N: LaneNormal>(law: &Scalar<N>, batch: &Pair
             torque_j: Vec3::new(torque_j[0][l], torque_j[1][l], torque_j[2][l]),
             normal_force: normal_force[l],
         });
-        store(results, n, pair, output);
+        results.store(n, pair, output);
     }
 }
 

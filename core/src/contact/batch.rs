@@ -159,6 +159,33 @@ pub struct PairResults<'a> {
     pub sums: Option<ForceSums<'a>>,
 }
 
+impl PairResults<'_> {
+    /// Writes the result of pair `n` (the particles `pair`): its output and contact flag, and,
+    /// where `sums` is given, its force and torques added to both particles' sums.
+    #[inline(always)]
+    pub fn store(&mut self, n: usize, pair: [u32; 2], output: Option<ContactOutput>) {
+        match output {
+            Some(output) => {
+                self.outputs[n] = output;
+                self.active[n] = true;
+                if let Some(sums) = &mut self.sums {
+                    let (i, j) = (pair[0] as usize, pair[1] as usize);
+                    sums.force[i] += output.force_i;
+                    sums.torque[i] += output.torque_i;
+                    sums.force[j] -= output.force_i;
+                    sums.torque[j] += output.torque_j;
+                }
+            }
+            None => {
+                if self.sums.is_none() {
+                    self.outputs[n] = ContactOutput::default();
+                }
+                self.active[n] = false;
+            }
+        }
+    }
+}
+
 /// Force and torque sums of every particle.
 pub struct ForceSums<'a> {
     pub force: &'a mut [Vec3],
@@ -196,24 +223,7 @@ pub fn evaluate_pairs_with<L: ContactLaw + ?Sized>(law: &L, batch: &PairBatch<'_
     for (n, pair) in batch.pairs.iter().enumerate() {
         let h = &mut results.history[n * stride..(n + 1) * stride];
         let may_have_history = !results.inactive_history_is_zero || results.active[n];
-        match evaluate_listed_pair(law, batch, *pair, h, may_have_history) {
-            Some(output) => {
-                results.outputs[n] = output;
-                results.active[n] = true;
-                if let Some(sums) = &mut results.sums {
-                    let (i, j) = (pair[0] as usize, pair[1] as usize);
-                    sums.force[i] += output.force_i;
-                    sums.torque[i] += output.torque_i;
-                    sums.force[j] -= output.force_i;
-                    sums.torque[j] += output.torque_j;
-                }
-            }
-            None => {
-                if results.sums.is_none() {
-                    results.outputs[n] = ContactOutput::default();
-                }
-                results.active[n] = false;
-            }
-        }
+        let output = evaluate_listed_pair(law, batch, *pair, h, may_have_history);
+        results.store(n, *pair, output);
     }
 }
