@@ -12,7 +12,7 @@
 //! A checkpoint stores the law's name and parameters only: restoring it needs the same library
 //! loaded again first (the registry's error then says so).
 
-use crate::contact::{ContactKinematics, NormalModel, NormalState};
+use crate::contact::{ContactKinematics, HistoryRun, NormalModel, NormalState};
 use crate::error::{CoreError, Result};
 use crate::material::PairProperties;
 use crate::params::{ParamSpec, ParamValue, Params};
@@ -296,6 +296,11 @@ impl std::fmt::Debug for DynamicNormal {
     }
 }
 
+thread_local! {
+    /// The C inputs and outputs of a run of contacts (reused: a run allocates nothing).
+    static CALL_BUFFERS: std::cell::RefCell<(Vec<abi::NormalInput>, Vec<abi::NormalOutput>)> = const { std::cell::RefCell::new((Vec::new(), Vec::new())) };
+}
+
 /// The C input of one contact.
 #[inline]
 pub fn normal_input(kin: &ContactKinematics, pair: &PairProperties) -> abi::NormalInput {
@@ -334,6 +339,31 @@ impl NormalModel for DynamicNormal {
     fn compute(&self, kin: &ContactKinematics, pair: &PairProperties, _history: &mut [f64]) -> Option<NormalState> {
         let o = self.one(kin, pair);
         (o.in_contact != 0).then_some(NormalState { force: o.force, contact_radius: o.contact_radius, stiffness: o.stiffness, pull_off: o.pull_off })
+    }
+    /// The batched interface: one C call for the run (inputs and outputs in buffers kept per
+    /// thread).
+    fn compute_run(&self, kins: &[ContactKinematics], pair: &PairProperties, _history: &mut HistoryRun<'_>, out: &mut [Option<NormalState>]) {
+        CALL_BUFFERS.with(|buffers| {
+            let mut buffers = buffers.borrow_mut();
+            let (inputs, outputs) = &mut *buffers;
+            inputs.clear();
+            inputs.extend(kins.iter().map(|kin| normal_input(kin, pair)));
+            if outputs.len() < kins.len() {
+                outputs.resize(kins.len(), abi::NormalOutput::default());
+            }
+            if let Err(e) = self.compute_batch(inputs, &mut outputs[..kins.len()]) {
+                // The engine has no error path inside a step: stop with the library's message.
+                panic!("{e}");
+            }
+            for (o, c) in out.iter_mut().zip(&outputs[..kins.len()]) {
+                *o = (c.in_contact != 0).then_some(NormalState {
+                    force: c.force,
+                    contact_radius: c.contact_radius,
+                    stiffness: c.stiffness,
+                    pull_off: c.pull_off,
+                });
+            }
+        })
     }
     fn elastic_energy(&self, kin: &ContactKinematics, pair: &PairProperties, _history: &[f64]) -> f64 {
         let o = self.one(kin, pair);

@@ -3,9 +3,11 @@
 //!
 //! - `fused`: the registered fused kernel (one virtual call per run of pairs, the kinematics
 //!   and the parts inlined into the pair loop);
-//! - `composed`: the same parts through their trait objects (four virtual calls per contact);
-//! - `loaded`: the DMT normal law through the C interface of `demcal-dmt-dynamic` (built on
-//!   first use, or `DEMCAL_DMT_LIB=PATH`), beside the built-in `dmt` with the same numbers.
+//! - `composed`: the same parts through their trait objects, in the staged pair loop (one
+//!   virtual call per part and run of up to 64 contacts, each part's own loop monomorphized);
+//! - `loaded`: the DMT normal law through the batched C interface of `demcal-dmt-dynamic` (one
+//!   call per run of contacts; built on first use, or `DEMCAL_DMT_LIB=PATH`), beside the
+//!   built-in `dmt` with the same numbers.
 //!
 //! `cargo bench -p demcal-plugins --bench dispatch [-- ROUNDS STEPS N]`
 
@@ -91,8 +93,8 @@ fn report(title: &str, names: &[&str], samples: &[Vec<f64>], n: usize, steps: u6
 
 fn main() {
     let args: Vec<String> = std::env::args().skip(1).filter(|a| !a.starts_with('-')).collect();
-    let rounds: usize = args.first().and_then(|s| s.parse().ok()).unwrap_or(7);
-    let steps: u64 = args.get(1).and_then(|s| s.parse().ok()).unwrap_or(500);
+    let rounds: usize = args.first().and_then(|s| s.parse().ok()).unwrap_or(15);
+    let steps: u64 = args.get(1).and_then(|s| s.parse().ok()).unwrap_or(1000);
     let n: usize = args.get(2).and_then(|s| s.parse().ok()).unwrap_or(4000);
     demcal_plugins::link();
     let fused = Registry::from_inventory().unwrap();

@@ -1,6 +1,6 @@
 //! A contact law loaded at run time: the test builds the `demcal-dmt-dynamic` cdylib with cargo,
-//! loads it, lists it, runs a two-particle pull-off with it and with the built-in `dmt` and
-//! compares bit for bit; mismatched and foreign libraries are refused.
+//! loads it, lists it, runs a two-particle pull-off and a bed with it and with the built-in `dmt`
+//! and compares bit for bit; mismatched and foreign libraries are refused.
 
 mod common;
 use common::*;
@@ -11,6 +11,7 @@ use demcal_core::math::Vec3;
 use demcal_core::registry::{Origin, PluginKind, Registry};
 use demcal_core::scene::SceneBuilder;
 use demcal_core::simulation::Simulation;
+use demcal_core::walls::{WallBody, WallMotion, WallShape};
 use demcal_core::CoreError;
 use std::path::{Path, PathBuf};
 use std::process::Command;
@@ -136,6 +137,52 @@ fn loaded_dmt_is_listed_chosen_and_bit_identical_to_the_builtin() {
     a.run_steps(500).unwrap();
     restored.run_steps(500).unwrap();
     assert_eq!(bits(&a), bits(&restored), "restored run continues bit for bit");
+}
+
+/// A falling, sliding bed of 150 cohesive spheres on a floor.
+fn dmt_bed(reg: &Registry, normal: &str) -> Simulation {
+    use demcal_core::insertion::{insert_random, seeded_rng, InsertSpec, Region, SizeDistribution};
+    let l = 0.01;
+    let domain = demcal_core::domain::Domain::new(Vec3::zeros(), Vec3::new(l, l, 0.03), [true, true, false]);
+    let spec = contact(reg, &format!("type = \"hertz_mindlin\"\nnormal = {{ type = \"{normal}\", surface_energy_j_m2 = 0.05, cutoff_gap_m = 2e-5 }}"));
+    let mut sim = SceneBuilder::new(domain)
+        .material(material("m", 1e7, 0.5, 0.5))
+        .contact(spec)
+        .settings(settings(4e-6, 2e-4, Vec3::new(0.0, 0.0, -9.81)))
+        .wall(WallBody::new("floor", WallMotion::Fixed), vec![(WallShape::infinite_plane(Vec3::z()), Vec3::zeros(), "m")])
+        .build(reg)
+        .unwrap();
+    let insert = InsertSpec {
+        region: Region::Box { lo: [0.0, 0.0, 0.0], hi: [l, l, 0.024] },
+        sizes: SizeDistribution::Normal { mean: 2e-3, std: 2e-4, truncate_sigmas: 2.0 },
+        material: 0,
+        rotation_locked: false,
+        velocity: Vec3::new(0.3, 0.1, -0.5),
+    };
+    insert_random(&mut sim, &insert, 150, &mut seeded_rng(5), 1000).unwrap();
+    sim
+}
+
+#[test]
+fn a_bed_through_the_batched_interface_is_bit_identical_to_the_builtin() {
+    // The built-in `dmt` runs its fused kernel, one contact at a time; the loaded law runs in
+    // the staged pair loop, runs of contacts through one C call each.
+    let (reg, _) = loaded_registry();
+    let mut a = dmt_bed(&reg, "dmt");
+    let mut b = dmt_bed(&reg, "dmt_dynamic");
+    assert!(a.model(0, 0).is_fused() && !b.model(0, 0).is_fused());
+    let mut most_contacts = 0;
+    for step in 0..8000 {
+        a.step().unwrap();
+        b.step().unwrap();
+        if step % 100 == 99 {
+            assert_eq!(bits(&a), bits(&b), "built-in and loaded DMT differ by step {step}");
+        }
+        most_contacts = most_contacts.max(b.state.pair_active.iter().filter(|x| **x).count());
+    }
+    // Many contacts per run of listed pairs, so a call carries many.
+    println!("at most {most_contacts} contacts");
+    assert!(most_contacts > 150, "the bed should settle into many contacts: {most_contacts}");
 }
 
 #[test]

@@ -192,16 +192,10 @@ pub struct ForceSums<'a> {
     pub torque: &'a mut [Vec3],
 }
 
-/// One listed pair through `law`: rejected on its distance (history zeroed, unless
-/// `may_have_history` is false: then it is zero already) or evaluated.
+/// The kinematics of one listed pair, or `None` when it is rejected on its distance (its
+/// history then zeroed, unless `may_have_history` is false: then it is zero already).
 #[inline(always)]
-pub fn evaluate_listed_pair<L: ContactLaw + ?Sized>(
-    law: &L,
-    batch: &PairBatch<'_>,
-    pair: [u32; 2],
-    history: &mut [f64],
-    may_have_history: bool,
-) -> Option<ContactOutput> {
+pub fn listed_pair_kinematics(batch: &PairBatch<'_>, pair: [u32; 2], history: &mut [f64], may_have_history: bool) -> Option<ContactKinematics> {
     let (pi, pj) = (&batch.points[pair[0] as usize], &batch.points[pair[1] as usize]);
     let d = batch.images.minimum_image(pi.position - pj.position);
     let dist2 = d.norm_squared();
@@ -212,7 +206,20 @@ pub fn evaluate_listed_pair<L: ContactLaw + ?Sized>(
         }
         return None;
     }
-    let kin = pair_kinematics(&batch.bodies[pair[0] as usize], &batch.bodies[pair[1] as usize], d, dist2, batch.dt);
+    Some(pair_kinematics(&batch.bodies[pair[0] as usize], &batch.bodies[pair[1] as usize], d, dist2, batch.dt))
+}
+
+/// One listed pair through `law`: rejected on its distance (see [`listed_pair_kinematics`]) or
+/// evaluated.
+#[inline(always)]
+pub fn evaluate_listed_pair<L: ContactLaw + ?Sized>(
+    law: &L,
+    batch: &PairBatch<'_>,
+    pair: [u32; 2],
+    history: &mut [f64],
+    may_have_history: bool,
+) -> Option<ContactOutput> {
+    let kin = listed_pair_kinematics(batch, pair, history, may_have_history)?;
     law.evaluate(&kin, batch.properties, history)
 }
 

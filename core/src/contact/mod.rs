@@ -21,6 +21,14 @@
 //! contact as it rotates); when a pair's order flips, tangent vectors change sign
 //! ([`ContactModel::flip_history`]).
 //!
+//! Where the parts are trait objects ([`ContactModel`]), the engine calls each part once per run
+//! of contacts, not once per contact: [`NormalModel::compute_run`], [`DampingModel::normal_force_run`],
+//! [`TangentialModel::compute_run`] and [`RollingModel::compute_run`] have default bodies that loop
+//! over the per-contact method, monomorphized for every part type, so the part's own code
+//! inlines into its loop and only one virtual call is made per part and run (see
+//! `Composed::evaluate_pairs`). A law loaded from a library overrides the normal run with one
+//! call across the C interface. The numbers are those of the per-contact methods, bit for bit.
+//!
 //! The net normal force of a damped contact may turn tensile near its end (the dashpot pulls
 //! while the spring has relaxed). This is EDEM's convention, and the one under which the
 //! restitution of Eq. 4.7 is reproduced; the contact ends when the normal part says it does
@@ -60,7 +68,7 @@ pub fn history_len(layout: &[HistoryKind]) -> usize {
 }
 
 /// The geometry and relative motion of one contact, computed by the engine.
-#[derive(Clone, Copy, Debug)]
+#[derive(Clone, Copy, Debug, Default)]
 pub struct ContactKinematics {
     /// Unit normal from body j to body i (a wall is always j).
     pub normal: Vec3,
@@ -114,6 +122,15 @@ pub trait NormalModel: Send + Sync {
     }
     /// The normal state, or `None` when the pair is not in contact (history is then reset).
     fn compute(&self, kin: &ContactKinematics, pair: &PairProperties, history: &mut [f64]) -> Option<NormalState>;
+    /// [`NormalModel::compute`] of each contact of a run: `out[k]` for `kins[k]`, whose history
+    /// is `history.get(k)`. One virtual call per run through a trait object; override only to
+    /// batch across a boundary (a library law makes one C call), keeping the numbers of
+    /// `compute`.
+    fn compute_run(&self, kins: &[ContactKinematics], pair: &PairProperties, history: &mut HistoryRun<'_>, out: &mut [Option<NormalState>]) {
+        for (k, (kin, o)) in kins.iter().zip(out.iter_mut()).enumerate() {
+            *o = self.compute(kin, pair, history.get(k));
+        }
+    }
     /// The elastic energy stored in the contact (for energy bookkeeping), measured from the
     /// separated state.
     fn elastic_energy(&self, _kin: &ContactKinematics, _pair: &PairProperties, _history: &[f64]) -> f64 {
@@ -131,6 +148,12 @@ pub trait DampingModel: Send + Sync {
     fn normal_force(&self, kin: &ContactKinematics, pair: &PairProperties, normal: &NormalState) -> f64;
     /// Tangential damping coefficient (N s/m) for a tangential stiffness `stiffness_t`.
     fn tangential_coefficient(&self, kin: &ContactKinematics, pair: &PairProperties, normal: &NormalState, stiffness_t: f64) -> f64;
+    /// [`DampingModel::normal_force`] of each contact of a run (one virtual call per run).
+    fn normal_force_run(&self, kins: &[ContactKinematics], pair: &PairProperties, normal: &[NormalState], out: &mut [f64]) {
+        for ((kin, state), o) in kins.iter().zip(normal).zip(out.iter_mut()) {
+            *o = self.normal_force(kin, pair, state);
+        }
+    }
     /// Refuses combinations that make no sense (checked once when the model is built).
     fn check_compatible(&self, _normal: &dyn NormalModel) -> Result<()> {
         Ok(())
@@ -155,6 +178,12 @@ pub trait TangentialModel: Send + Sync {
     }
     /// Tangential force on body i (j receives the opposite).
     fn compute(&self, input: &TangentialInput<'_>, history: &mut [f64]) -> Vec3;
+    /// [`TangentialModel::compute`] of each contact of a run (one virtual call per run).
+    fn compute_run(&self, run: &TangentialRun<'_>, history: &mut HistoryRun<'_>, out: &mut [Vec3]) {
+        for (k, o) in out.iter_mut().enumerate().take(run.len()) {
+            *o = self.compute(&run.input(k), history.get(k));
+        }
+    }
     /// Energy stored in the tangential spring.
     fn elastic_energy(&self, _input: &TangentialInput<'_>, _history: &[f64]) -> f64 {
         0.0
@@ -177,4 +206,99 @@ pub trait RollingModel: Send + Sync {
     }
     /// Torques on bodies i and j.
     fn compute(&self, input: &RollingInput<'_>, history: &mut [f64]) -> (Vec3, Vec3);
+    /// [`RollingModel::compute`] of each contact of a run (one virtual call per run).
+    fn compute_run(&self, run: &RollingRun<'_>, history: &mut HistoryRun<'_>, out: &mut [(Vec3, Vec3)]) {
+        for (k, o) in out.iter_mut().enumerate().take(run.len()) {
+            *o = self.compute(&run.input(k), history.get(k));
+        }
+    }
+}
+
+/// The history of a run of contacts: contact `k` owns the `len` slots from `offset` of record
+/// `index[k]` (records of `stride` slots).
+pub struct HistoryRun<'a> {
+    data: &'a mut [f64],
+    stride: usize,
+    offset: usize,
+    len: usize,
+    index: &'a [u32],
+}
+
+impl<'a> HistoryRun<'a> {
+    /// Panics unless every record named by `index` lies in `data`, and the slots in a record.
+    pub fn new(data: &'a mut [f64], stride: usize, offset: usize, len: usize, index: &'a [u32]) -> Self {
+        assert!(offset + len <= stride || len == 0, "history slots {offset}..{} beyond a record of {stride}", offset + len);
+        assert!(index.iter().all(|&i| (i as usize + 1) * stride <= data.len()), "a history record beyond the history array");
+        HistoryRun { data, stride, offset, len, index }
+    }
+    pub fn len(&self) -> usize {
+        self.index.len()
+    }
+    pub fn is_empty(&self) -> bool {
+        self.index.is_empty()
+    }
+    /// The history of contact `k`.
+    #[inline(always)]
+    pub fn get(&mut self, k: usize) -> &mut [f64] {
+        let start = self.index[k] as usize * self.stride + self.offset;
+        &mut self.data[start..start + self.len]
+    }
+}
+
+/// What the tangential part reads, for a run of contacts (contact `k` is [`TangentialRun::input`]).
+pub struct TangentialRun<'a> {
+    pub kins: &'a [ContactKinematics],
+    pub pair: &'a PairProperties,
+    pub normal: &'a [NormalState],
+    pub normal_force: &'a [f64],
+    pub coulomb_limit: &'a [f64],
+    pub damping: &'a dyn DampingModel,
+}
+
+impl TangentialRun<'_> {
+    pub fn len(&self) -> usize {
+        self.kins.len()
+    }
+    pub fn is_empty(&self) -> bool {
+        self.kins.is_empty()
+    }
+    #[inline(always)]
+    pub fn input(&self, k: usize) -> TangentialInput<'_> {
+        TangentialInput {
+            kin: &self.kins[k],
+            pair: self.pair,
+            normal: &self.normal[k],
+            normal_force: self.normal_force[k],
+            coulomb_limit: self.coulomb_limit[k],
+            damping: self.damping,
+        }
+    }
+}
+
+/// What the rolling part reads, for a run of contacts.
+pub struct RollingRun<'a> {
+    pub kins: &'a [ContactKinematics],
+    pub pair: &'a PairProperties,
+    pub normal: &'a [NormalState],
+    pub normal_force: &'a [f64],
+    pub limit_normal_force: &'a [f64],
+}
+
+impl RollingRun<'_> {
+    pub fn len(&self) -> usize {
+        self.kins.len()
+    }
+    pub fn is_empty(&self) -> bool {
+        self.kins.is_empty()
+    }
+    #[inline(always)]
+    pub fn input(&self, k: usize) -> RollingInput<'_> {
+        RollingInput {
+            kin: &self.kins[k],
+            pair: self.pair,
+            normal: &self.normal[k],
+            normal_force: self.normal_force[k],
+            limit_normal_force: self.limit_normal_force[k],
+        }
+    }
 }

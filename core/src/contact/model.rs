@@ -1,6 +1,6 @@
 //! The composed contact model.
 
-use super::batch::{evaluate_pairs_with, PairBatch, PairResults};
+use super::batch::{evaluate_pairs_with, listed_pair_kinematics, PairBatch, PairResults};
 use super::*;
 use crate::params::Params;
 use serde::{Deserialize, Serialize};
@@ -49,10 +49,10 @@ pub struct ContactOutput {
 /// A complete pair law as the engine calls it, once per listed contact.
 ///
 /// The engine holds `Arc<dyn ContactLaw>`: either [`ContactModel`] (parts chosen by name,
-/// each called through its trait object) or a [`Composed`] of concrete part types that a
-/// plugin crate registers as a [`FusedKernel`] for a common combination, where the parts are
-/// inlined into one function (one virtual call per contact instead of five). Both compute the
-/// same numbers in the same order, bit for bit.
+/// each called through its trait object once per run of contacts, in the staged pair loop) or
+/// a [`Composed`] of concrete part types that a plugin crate registers as a [`FusedKernel`]
+/// for a common combination, where the parts are inlined into one function per contact. Both
+/// compute the same numbers in the same order, bit for bit.
 pub trait ContactLaw: Send + Sync {
     fn spec(&self) -> &ContactSpec;
     /// History slots per contact.
@@ -228,6 +228,16 @@ where
         self.fused
     }
 
+    /// A fused kernel runs the default loop, the parts inlined per contact; parts behind trait
+    /// objects run staged, one virtual call per part and run of contacts.
+    fn evaluate_pairs(&self, batch: &PairBatch<'_>, results: &mut PairResults<'_>) {
+        if self.fused {
+            evaluate_pairs_with(self, batch, results)
+        } else {
+            self.evaluate_pairs_staged(batch, results)
+        }
+    }
+
     fn flip_history(&self, history: &mut [f64]) {
         for &off in &self.tangent_vectors {
             for h in &mut history[off..off + 3] {
@@ -283,6 +293,161 @@ where
             damping: damping_object(&self.damping),
         };
         self.normal.elastic_energy(kin, pair, h_normal) + self.tangential.elastic_energy(&input, &rest[..self.rolling_offset - self.tangential_offset])
+    }
+}
+
+/// Contacts per run of the staged pair loop: their kinematics (168 bytes each) and the parts'
+/// results stay in the first-level cache between the stages.
+const RUN: usize = 64;
+
+/// What the staged pair loop keeps of one run between its stages (kept per thread, so a call
+/// allocates nothing).
+struct RunScratch {
+    kins: [ContactKinematics; RUN],
+    index: [u32; RUN],
+    states: [Option<NormalState>; RUN],
+    normal: [NormalState; RUN],
+    damping_force: [f64; RUN],
+    normal_force: [f64; RUN],
+    limit: [f64; RUN],
+    coulomb: [f64; RUN],
+    tangential: [Vec3; RUN],
+    rolling: [(Vec3, Vec3); RUN],
+}
+
+impl RunScratch {
+    fn new() -> Box<Self> {
+        Box::new(RunScratch {
+            kins: [ContactKinematics::default(); RUN],
+            index: [0; RUN],
+            states: [None; RUN],
+            normal: [NormalState::default(); RUN],
+            damping_force: [0.0; RUN],
+            normal_force: [0.0; RUN],
+            limit: [0.0; RUN],
+            coulomb: [0.0; RUN],
+            tangential: [Vec3::zeros(); RUN],
+            rolling: [(Vec3::zeros(), Vec3::zeros()); RUN],
+        })
+    }
+}
+
+thread_local! {
+    static RUN_SCRATCH: std::cell::RefCell<Box<RunScratch>> = std::cell::RefCell::new(RunScratch::new());
+}
+
+impl<N, D, T, R> Composed<N, D, T, R>
+where
+    N: NormalModel + ?Sized,
+    D: DampingModel + AsDamping + ?Sized,
+    T: TangentialModel + ?Sized,
+    R: RollingModel + ?Sized,
+{
+    /// The pair loop in stages over runs of [`RUN`] listed pairs: the distance test and the
+    /// kinematics of every pair of the run, then each part once for the whole run (its `_run`
+    /// method), then the outputs. Each contact computes what [`ContactLaw::evaluate`] computes,
+    /// in the same order, and the outputs are stored (and summed) in pair order: the bits are
+    /// those of the default loop.
+    fn evaluate_pairs_staged(&self, batch: &PairBatch<'_>, results: &mut PairResults<'_>) {
+        RUN_SCRATCH.with(|scratch| match scratch.try_borrow_mut() {
+            Ok(mut scratch) => self.staged_runs(batch, results, &mut scratch),
+            // A part that runs a pair loop of its own inside this one: a scratch of its own.
+            Err(_) => self.staged_runs(batch, results, &mut RunScratch::new()),
+        })
+    }
+
+    fn staged_runs(&self, batch: &PairBatch<'_>, results: &mut PairResults<'_>, scratch: &mut RunScratch) {
+        let stride = results.stride;
+        let props = batch.properties;
+        let RunScratch { kins, index, states, normal, damping_force, normal_force, limit, coulomb, tangential, rolling } = scratch;
+        for (run, run_pairs) in batch.pairs.chunks(RUN).enumerate() {
+            let mut m = 0;
+            for (q, pair) in run_pairs.iter().enumerate() {
+                let n = run * RUN + q;
+                let h = &mut results.history[n * stride..(n + 1) * stride];
+                let may_have_history = !results.inactive_history_is_zero || results.active[n];
+                match listed_pair_kinematics(batch, *pair, h, may_have_history) {
+                    None => results.store(n, *pair, None),
+                    Some(kin) => {
+                        self.rotate_history(&kin.normal, h);
+                        kins[m] = kin;
+                        index[m] = n as u32;
+                        m += 1;
+                    }
+                }
+            }
+            if m == 0 {
+                continue;
+            }
+            self.normal.compute_run(&kins[..m], props, &mut HistoryRun::new(results.history, stride, 0, self.tangential_offset, &index[..m]), &mut states[..m]);
+            // The contacts out of contact leave the run (history zeroed); the rest keep their order.
+            let mut live = 0;
+            for k in 0..m {
+                let n = index[k] as usize;
+                match states[k] {
+                    None => {
+                        results.history[n * stride..n * stride + self.history_len].iter_mut().for_each(|h| *h = 0.0);
+                        results.store(n, batch.pairs[n], None);
+                    }
+                    Some(state) => {
+                        if live != k {
+                            kins[live] = kins[k];
+                            index[live] = index[k];
+                        }
+                        normal[live] = state;
+                        live += 1;
+                    }
+                }
+            }
+            let (kins, index, normal) = (&kins[..live], &index[..live], &normal[..live]);
+            self.damping.normal_force_run(kins, props, normal, &mut damping_force[..live]);
+            for k in 0..live {
+                normal_force[k] = normal[k].force + damping_force[k];
+                limit[k] = (normal_force[k] + 2.0 * normal[k].pull_off).abs();
+                coulomb[k] = props.sliding_friction * limit[k];
+            }
+            let tangential_run = TangentialRun {
+                kins,
+                pair: props,
+                normal,
+                normal_force: &normal_force[..live],
+                coulomb_limit: &coulomb[..live],
+                damping: damping_object(&self.damping),
+            };
+            let tangential_slots = self.rolling_offset - self.tangential_offset;
+            self.tangential.compute_run(
+                &tangential_run,
+                &mut HistoryRun::new(results.history, stride, self.tangential_offset, tangential_slots, index),
+                &mut tangential[..live],
+            );
+            if let Some(rolling_part) = &self.rolling {
+                let rolling_run = RollingRun { kins, pair: props, normal, normal_force: &normal_force[..live], limit_normal_force: &limit[..live] };
+                let rolling_slots = self.history_len - self.rolling_offset;
+                rolling_part.compute_run(
+                    &rolling_run,
+                    &mut HistoryRun::new(results.history, stride, self.rolling_offset, rolling_slots, index),
+                    &mut rolling[..live],
+                );
+            }
+            for k in 0..live {
+                let kin = &kins[k];
+                let f_t = tangential[k];
+                let n_cross_ft = kin.normal.cross(&f_t);
+                let mut out = ContactOutput {
+                    force_i: kin.normal * normal_force[k] + f_t,
+                    torque_i: -kin.lever_i * n_cross_ft,
+                    torque_j: -kin.lever_j * n_cross_ft,
+                    normal_force: normal_force[k],
+                };
+                if self.rolling.is_some() {
+                    let (ti, tj) = rolling[k];
+                    out.torque_i += ti;
+                    out.torque_j += tj;
+                }
+                let n = index[k] as usize;
+                results.store(n, batch.pairs[n], Some(out));
+            }
+        }
     }
 }
 
