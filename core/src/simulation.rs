@@ -660,9 +660,12 @@ impl Simulation {
                 let mut fi = weight(gravity, st.particles.mass[i]);
                 let mut ti = Vec3::zeros();
                 let pl = &st.pairs;
-                // Inactive pairs hold zeros: adding them changes nothing (x + 0 = x).
+                // In pair order; an inactive pair's output is stale, so zero is read in its
+                // place (a select, not a branch: about half the listed pairs are inactive).
+                // Adding zero changes no sum: they start at +0 or a weight, never at -0.
                 for &e in &pl.entries[pl.offsets[i] as usize..pl.offsets[i + 1] as usize] {
-                    let o = &st.pair_outputs[(e >> 1) as usize];
+                    let k = (e >> 1) as usize;
+                    let o = std::hint::select_unpredictable(st.pair_active[k], &st.pair_outputs[k], &NO_OUTPUT);
                     if e & 1 == 0 {
                         fi += o.force_i;
                         ti += o.torque_i;
@@ -865,6 +868,9 @@ fn weight(gravity: Vec3, mass: f64) -> Vec3 {
 
 /// Pairs per parallel work item of the pair loop.
 const PAIR_CHUNK: usize = 512;
+
+/// What the per-particle gather adds for a pair not in contact.
+const NO_OUTPUT: ContactOutput = ContactOutput { force_i: Vec3::new(0.0, 0.0, 0.0), torque_i: Vec3::new(0.0, 0.0, 0.0), torque_j: Vec3::new(0.0, 0.0, 0.0), normal_force: 0.0 };
 
 #[inline]
 fn effective_mass(p: &Particles, i: usize) -> f64 {

@@ -241,7 +241,6 @@ fn pair_loop<const AVX2: bool, N: LaneNormal>(law: &Scalar<N>, batch: &PairBatch
     let stride = results.stride;
     assert!(stride >= law.normal().history_slots() + 3 && results.history.len() >= batch.pairs.len() * stride, "the law's history slots for every pair");
     assert!(results.outputs.len() >= batch.pairs.len() && results.active.len() >= batch.pairs.len());
-    let summing = results.sums.is_some();
     let mut queue = Queue { n: [0; QUEUE], i: [0; QUEUE], j: [0; QUEUE], d: [[0.0; QUEUE]; 3], dist2: [0.0; QUEUE], len: 0 };
     let mut rejected = [0u32; BLOCK];
     for (b, block) in batch.pairs.chunks(BLOCK).enumerate() {
@@ -300,9 +299,6 @@ fn pair_loop<const AVX2: bool, N: LaneNormal>(law: &Scalar<N>, batch: &PairBatch
             let h = &mut results.history[n * stride..(n + 1) * stride];
             if h.iter().any(|x| *x != 0.0) {
                 h.iter_mut().for_each(|x| *x = 0.0);
-            }
-            if !summing {
-                results.outputs[n] = ContactOutput::default();
             }
         }
         let mut start = 0;
@@ -399,14 +395,13 @@ unsafe fn transpose4(r: [std::arch::x86_64::__m256d; 4]) -> [std::arch::x86_64::
 }
 
 /// Marks pair `n` not in contact (a pair in reach is marked again when it is computed) and
-/// says whether, out of reach, it needs its history checked or its output zeroed: always where
-/// the engine does not vouch that inactive pairs have zero history, only where the pair was
-/// active otherwise (its spring just broke), and always for the per-particle gather of several
-/// threads, which reads every output.
+/// says whether, out of reach, it needs its history checked: always where the engine does not
+/// vouch that inactive pairs have zero history, and otherwise only where the pair was active
+/// (its spring just broke).
 #[inline(always)]
 fn needs_clearing(results: &mut PairResults<'_>, n: usize, out_of_reach: bool) -> bool {
     let was_active = std::mem::replace(&mut results.active[n], false);
-    out_of_reach & (was_active | !results.inactive_history_is_zero | results.sums.is_none())
+    out_of_reach & (was_active | !results.inactive_history_is_zero)
 }
 
 type Lanes = [f64; LANES];
@@ -857,7 +852,7 @@ mod tests {
                     // Bits, as a pair of two fixed spheres has infinite and NaN components.
                     let bits = |o: &ContactOutput| [o.force_i, o.torque_i, o.torque_j, Vec3::new(o.normal_force, 0.0, 0.0)].map(|v| v.map(f64::to_bits));
                     for k in 0..c.pairs.len() {
-                        if reference.active[k] || !summing {
+                        if reference.active[k] {
                             assert_eq!(bits(&got.outputs[k]), bits(&reference.outputs[k]), "{at}: output of pair {k}");
                         }
                     }

@@ -145,8 +145,8 @@ pub struct PairBatch<'a> {
 pub struct PairResults<'a> {
     pub history: &'a mut [f64],
     pub stride: usize,
-    /// Zero where the pair is not in contact (so the per-particle sums need no branch), unless
-    /// `sums` is given: then the outputs of pairs not in contact are not written.
+    /// Written for the pairs in contact only: the output of a pair flagged inactive is stale,
+    /// and every reader checks `active` first.
     pub outputs: &'a mut [ContactOutput],
     pub active: &'a mut [bool],
     /// `active` holds, on entry, the flags of the previous evaluation of these same pairs, and
@@ -176,12 +176,7 @@ impl PairResults<'_> {
                     sums.torque[j] += output.torque_j;
                 }
             }
-            None => {
-                if self.sums.is_none() {
-                    self.outputs[n] = ContactOutput::default();
-                }
-                self.active[n] = false;
-            }
+            None => self.active[n] = false,
         }
     }
 }
