@@ -118,6 +118,8 @@ pub struct Simulation {
     /// The last evaluation of the current pair list left `pair_active` false only on pairs
     /// with zero history (see [`PairResults::inactive_history_is_zero`]).
     inactive_history_is_zero: bool,
+    /// Whether a step stores each pair contact's output (see [`Simulation::set_record_pair_outputs`]).
+    record_pair_outputs: bool,
     models: Vec<Arc<dyn ContactLaw>>,
     /// Per material pair: a gap beyond which no model acts (quick reject).
     gap_bound: Vec<f64>,
@@ -134,6 +136,7 @@ impl Clone for Simulation {
             points: Vec::new(),
             bodies: Vec::new(),
             inactive_history_is_zero: false,
+            record_pair_outputs: self.record_pair_outputs,
             models: self.models.clone(),
             gap_bound: self.gap_bound.clone(),
             pool: self.pool.clone(),
@@ -173,6 +176,7 @@ impl Simulation {
             points: Vec::new(),
             bodies: Vec::new(),
             inactive_history_is_zero: false,
+            record_pair_outputs: true,
             models,
             gap_bound: Vec::new(),
             pool,
@@ -504,9 +508,16 @@ impl Simulation {
         // Grown to the list with 1/16 head room, not doubled: the list's length wanders by a
         // few pairs from rebuild to rebuild, and a doubled buffer of outputs would hold as much
         // memory as everything else together.
-        reserve_for(&mut outputs, s.pairs.pairs.len());
+        // One thread sums as it goes and needs no outputs but those an observable reads;
+        // several threads gather the sums from them.
+        let single_thread = rayon::current_num_threads() == 1;
+        if self.record_pair_outputs || !single_thread {
+            reserve_for(&mut outputs, s.pairs.pairs.len());
+            outputs.resize(s.pairs.pairs.len(), ContactOutput::default());
+        } else {
+            outputs = Vec::new();
+        }
         reserve_for(&mut active, s.pairs.pairs.len());
-        outputs.resize(s.pairs.pairs.len(), ContactOutput::default());
         active.resize(s.pairs.pairs.len(), false);
         let mut bodies = std::mem::take(&mut self.bodies);
         let mut points = std::mem::take(&mut self.points);
@@ -522,7 +533,6 @@ impl Simulation {
         // One thread: each particle's force sum starts from its weight and takes each pair's
         // output in pair order as the pair is evaluated, then its walls' (below): the order of
         // the gather that several threads run, so the bits are the same.
-        let single_thread = rayon::current_num_threads() == 1;
         let (mut force, mut torque) = (std::mem::take(&mut s.particles.force), std::mem::take(&mut s.particles.torque));
         if single_thread {
             for ((f, t), m) in force.iter_mut().zip(torque.iter_mut()).zip(&s.particles.mass) {
@@ -537,7 +547,7 @@ impl Simulation {
             let dt = st.settings.dt;
             // Within a chunk of pairs, each run of pairs with the same material pair goes to
             // its law in one call (one run for a single material).
-            let run_chunk = |pairs: &[[u32; 2]], h: &mut [f64], out: &mut [ContactOutput], act: &mut [bool], mut sums: Option<ForceSums<'_>>| {
+            let run_chunk = |pairs: &[[u32; 2]], h: &mut [f64], mut out: Option<&mut [ContactOutput]>, act: &mut [bool], mut sums: Option<ForceSums<'_>>| {
                 let saved_history = keep_pair_history.then(|| h.to_vec());
                 let material = &st.particles.material;
                 let model_of = |pair: &[u32; 2]| material[pair[0] as usize] as usize * nmat + material[pair[1] as usize] as usize;
@@ -558,7 +568,7 @@ impl Simulation {
                     let mut results = PairResults {
                         history: &mut h[start * stride..end * stride],
                         stride,
-                        outputs: &mut out[start..end],
+                        outputs: out.as_deref_mut().map(|o| &mut o[start..end]),
                         active: &mut act[start..end],
                         inactive_history_is_zero,
                         sums: sums.as_mut().map(|s| ForceSums { force: &mut *s.force, torque: &mut *s.torque }),
@@ -571,14 +581,10 @@ impl Simulation {
                 }
             };
             if single_thread {
-                for ((pairs, h), (out, act)) in st
-                    .pairs
-                    .pairs
-                    .chunks(PAIR_CHUNK)
-                    .zip(history.chunks_mut(PAIR_CHUNK * stride))
-                    .zip(outputs.chunks_mut(PAIR_CHUNK).zip(active.chunks_mut(PAIR_CHUNK)))
-                {
-                    run_chunk(pairs, h, out, act, Some(ForceSums { force: &mut force, torque: &mut torque }));
+                // No outputs (an empty array) when they are not recorded.
+                let mut out_chunks = outputs.chunks_mut(PAIR_CHUNK);
+                for ((pairs, h), act) in st.pairs.pairs.chunks(PAIR_CHUNK).zip(history.chunks_mut(PAIR_CHUNK * stride)).zip(active.chunks_mut(PAIR_CHUNK)) {
+                    run_chunk(pairs, h, out_chunks.next(), act, Some(ForceSums { force: &mut force, torque: &mut torque }));
                 }
             } else {
                 st.pairs
@@ -586,7 +592,7 @@ impl Simulation {
                     .par_chunks(PAIR_CHUNK)
                     .zip(history.par_chunks_mut(PAIR_CHUNK * stride))
                     .zip(outputs.par_chunks_mut(PAIR_CHUNK).zip(active.par_chunks_mut(PAIR_CHUNK)))
-                    .for_each(|((pairs, h), (out, act))| run_chunk(pairs, h, out, act, None));
+                    .for_each(|((pairs, h), (out, act))| run_chunk(pairs, h, Some(out), act, None));
             }
         }
         self.bodies = bodies;
@@ -818,7 +824,11 @@ impl Simulation {
     }
 
     /// Each active pair contact: particle ids, branch vector `x_i - x_j` and force on i.
+    ///
+    /// # Panics
+    /// Where the last step did not record outputs ([`Simulation::set_record_pair_outputs`]).
     pub fn pair_contacts(&self) -> impl Iterator<Item = (usize, usize, Vec3, &ContactOutput)> + '_ {
+        self.assert_outputs_recorded();
         let s = &self.state;
         s.pairs.pairs.iter().zip(s.pair_outputs.iter().zip(&s.pair_active)).filter_map(move |(pair, (o, active))| {
             active.then(|| {
@@ -829,9 +839,32 @@ impl Simulation {
     }
 
     /// The output of the `n`-th listed pair, `None` when it is not in contact.
+    ///
+    /// # Panics
+    /// Where the last step did not record outputs ([`Simulation::set_record_pair_outputs`]).
     pub fn pair_output(&self, n: usize) -> Option<ContactOutput> {
         let s = &self.state;
+        self.assert_outputs_recorded();
         s.pair_active.get(n).copied().unwrap_or(false).then(|| s.pair_outputs[n])
+    }
+
+    /// Whether a step stores each pair contact's output (force on i and both torques): what
+    /// [`Simulation::pair_output`], [`Simulation::pair_contacts`] and
+    /// [`Simulation::contact_stress`] read. On by default. Off, a 1-thread step neither stores
+    /// the 80 bytes per contact nor keeps the output array (LAMMPS and LIGGGHTS keep no
+    /// per-pair forces either unless a compute asks); several threads store them regardless,
+    /// as their per-particle sums are gathered from them. Not saved in checkpoints.
+    pub fn set_record_pair_outputs(&mut self, record: bool) {
+        self.record_pair_outputs = record;
+    }
+
+    /// Panics, naming the fix, where the pair flags are newer than the outputs.
+    fn assert_outputs_recorded(&self) {
+        let s = &self.state;
+        assert!(
+            s.pair_outputs.len() == s.pair_active.len(),
+            "the last step did not record pair outputs: call Simulation::set_record_pair_outputs(true) before stepping to read contact forces"
+        );
     }
 
     /// The history of the pair `(i, j)` (for tests and diagnostics).
@@ -870,7 +903,8 @@ fn weight(gravity: Vec3, mass: f64) -> Vec3 {
 const PAIR_CHUNK: usize = 512;
 
 /// What the per-particle gather adds for a pair not in contact.
-const NO_OUTPUT: ContactOutput = ContactOutput { force_i: Vec3::new(0.0, 0.0, 0.0), torque_i: Vec3::new(0.0, 0.0, 0.0), torque_j: Vec3::new(0.0, 0.0, 0.0), normal_force: 0.0 };
+const NO_OUTPUT: ContactOutput =
+    ContactOutput { force_i: Vec3::new(0.0, 0.0, 0.0), torque_i: Vec3::new(0.0, 0.0, 0.0), torque_j: Vec3::new(0.0, 0.0, 0.0), normal_force: 0.0 };
 
 #[inline]
 fn effective_mass(p: &Particles, i: usize) -> f64 {

@@ -15,8 +15,12 @@
 //!     [--contact TOML] [--settle-ke 1e-12] [--settle-check 1000] [--settle-max 300000]
 //!     [--write-lammps-data FILE] [--write-liggghts-data FILE] [--write-only]
 //!     [--write-settled FILE] [--json] [--verbose] [--jitter 5e-5]
-//!     [--tile 2,4] [--resettle 2000] [--checkpoint FILE]
+//!     [--tile 2,4] [--resettle 2000] [--checkpoint FILE] [--pair-outputs]
 //! ```
+//!
+//! The timed runs keep no per-pair outputs (`Simulation::set_record_pair_outputs(false)`; the
+//! peers keep no per-pair forces either unless a compute asks); `--pair-outputs` keeps them, as
+//! a simulation does by default.
 //!
 //! `--checkpoint FILE` restores the settled bed from FILE when it exists (and holds this N and
 //! contact model) instead of settling it, and writes it there after settling otherwise: for
@@ -82,11 +86,12 @@ struct Options {
     tiles: Vec<usize>,
     resettle: u64,
     checkpoint: Option<String>,
+    pair_outputs: bool,
 }
 
 fn usage(msg: &str) -> ! {
     eprintln!("throughput: {msg}");
-    eprintln!("usage: throughput [--n N] [--steps S] [--threads 1,2] [--repeats K] [--variant base|jkr|rolling] [--contact TOML] [--settle-ke J] [--settle-check S] [--settle-max S] [--write-lammps-data FILE] [--write-liggghts-data FILE] [--write-only] [--write-settled FILE] [--json] [--verbose] [--jitter M] [--tile K,...] [--resettle S] [--checkpoint FILE]");
+    eprintln!("usage: throughput [--n N] [--steps S] [--threads 1,2] [--repeats K] [--variant base|jkr|rolling] [--contact TOML] [--settle-ke J] [--settle-check S] [--settle-max S] [--write-lammps-data FILE] [--write-liggghts-data FILE] [--write-only] [--write-settled FILE] [--json] [--verbose] [--jitter M] [--tile K,...] [--resettle S] [--checkpoint FILE] [--pair-outputs]");
     std::process::exit(2)
 }
 
@@ -111,6 +116,7 @@ fn parse_args() -> Options {
         tiles: Vec::new(),
         resettle: 2000,
         checkpoint: None,
+        pair_outputs: false,
     };
     let args: Vec<String> = std::env::args().skip(1).collect();
     let mut positional = Vec::new();
@@ -140,6 +146,7 @@ fn parse_args() -> Options {
             "--write-settled" => o.settled = Some(value()),
             "--json" => o.json = true,
             "--verbose" => o.verbose = true,
+            "--pair-outputs" => o.pair_outputs = true,
             "--jitter" => o.jitter = num(a, value()),
             "--tile" => o.tiles = value().split(',').map(|t| num(a, t.trim().to_string())).collect(),
             "--resettle" => o.resettle = num(a, value()),
@@ -440,6 +447,7 @@ fn time_runs(o: &Options, sim: &mut Simulation, tile: usize, rss_empty: Option<f
     let n = sim.particles().len();
     for &threads in &o.threads {
         sim.set_threads(threads).unwrap();
+        sim.set_record_pair_outputs(o.pair_outputs);
         for repeat in 0..o.repeats {
             let rebuilds0 = sim.state.rebuilds;
             sim.reset_timings();
@@ -463,7 +471,7 @@ fn time_runs(o: &Options, sim: &mut Simulation, tile: usize, rss_empty: Option<f
                 let mut line = serde_json::json!({
                     "code": "demcal", "variant": o.variant, "n": n, "steps": o.steps, "procs": threads,
                     "repeat": repeat, "wall_s": wall, "particle_steps_per_s": rate,
-                    "rebuilds": rebuilds, "tile": tile,
+                    "rebuilds": rebuilds, "tile": tile, "pair_outputs": o.pair_outputs,
                     "peak_rss_minus_empty_bytes_per_particle": bytes_per_particle,
                 });
                 line.as_object_mut().unwrap().extend(settle.as_object().unwrap().clone());

@@ -240,7 +240,7 @@ impl Queue {
 fn pair_loop<const AVX2: bool, N: LaneNormal>(law: &Scalar<N>, batch: &PairBatch<'_>, results: &mut PairResults<'_>) {
     let stride = results.stride;
     assert!(stride >= law.normal().history_slots() + 3 && results.history.len() >= batch.pairs.len() * stride, "the law's history slots for every pair");
-    assert!(results.outputs.len() >= batch.pairs.len() && results.active.len() >= batch.pairs.len());
+    assert!(results.outputs.as_ref().is_none_or(|o| o.len() >= batch.pairs.len()) && results.active.len() >= batch.pairs.len());
     let mut queue = Queue { n: [0; QUEUE], i: [0; QUEUE], j: [0; QUEUE], d: [[0.0; QUEUE]; 3], dist2: [0.0; QUEUE], len: 0 };
     let mut rejected = [0u32; BLOCK];
     for (b, block) in batch.pairs.chunks(BLOCK).enumerate() {
@@ -778,7 +778,8 @@ mod tests {
 
     /// With `hint`, the engine vouches that the pairs flagged inactive have zero history (the
     /// flags are set so: every pair with history, and a third of the others).
-    fn run(c: &Case, gap_bound: f64, summing: bool, hint: bool, evaluate: impl Fn(&PairBatch<'_>, &mut PairResults<'_>)) -> Outcome {
+    /// Without `record`, no outputs are passed (they keep their initial values).
+    fn run(c: &Case, gap_bound: f64, (summing, hint, record): (bool, bool, bool), evaluate: impl Fn(&PairBatch<'_>, &mut PairResults<'_>)) -> Outcome {
         let n = c.pairs.len();
         let mut history = c.history.clone();
         let mut outputs = vec![ContactOutput { normal_force: 7.0, ..Default::default() }; n];
@@ -788,7 +789,7 @@ mod tests {
         let mut results = PairResults {
             history: &mut history,
             stride: STRIDE,
-            outputs: &mut outputs,
+            outputs: record.then_some(&mut outputs[..]),
             active: &mut active,
             inactive_history_is_zero: hint,
             sums: summing.then(|| ForceSums { force: &mut force, torque: &mut torque }),
@@ -809,13 +810,14 @@ mod tests {
         let gap_bound = law.max_gap(&case(0, 0.0).properties, 0.5 * r_max);
         for seed in 0..4 {
             let c = case(seed, if gap_bound > 0.0 { gap_bound } else { 2e-6 });
-            for (summing, hint) in [(true, true), (true, false), (false, true), (false, false)] {
-                let reference = run(&c, gap_bound, summing, hint, |b, r| evaluate_pairs_with(&law.scalar, b, r));
+            for (summing, hint, record) in [(true, true, true), (true, false, true), (true, true, false), (false, true, true), (false, false, true)] {
+                let flags = (summing, hint, record);
+                let reference = run(&c, gap_bound, flags, |b, r| evaluate_pairs_with(&law.scalar, b, r));
                 let contacts = reference.active.iter().filter(|a| **a).count();
                 assert!(contacts > 4 * LANES && contacts < c.pairs.len() - 20, "{label}, seed {seed}: {contacts} of {} pairs in contact", c.pairs.len());
                 // Both branches of the Coulomb limit are taken: |F_t| at mu |F_n + 2 F_po| and below it.
                 let (mut sliding, mut sticking, mut tensile) = (0, 0, 0);
-                for (k, pair) in c.pairs.iter().enumerate().filter(|(k, _)| reference.active[*k]) {
+                for (k, pair) in c.pairs.iter().enumerate().filter(|(k, _)| reference.active[*k] && record) {
                     let (pi, pj) = (&c.points[pair[0] as usize], &c.points[pair[1] as usize]);
                     let d = c.images.minimum_image(pi.position - pj.position);
                     tensile += (d.norm() > pi.radius + pj.radius) as usize;
@@ -828,8 +830,8 @@ mod tests {
                         sticking += 1;
                     }
                 }
-                assert!(sliding > LANES && sticking > LANES, "{label}, seed {seed}: {sliding} sliding, {sticking} sticking");
-                if gap_bound > 0.0 {
+                assert!(!record || (sliding > LANES && sticking > LANES), "{label}, seed {seed}: {sliding} sliding, {sticking} sticking");
+                if gap_bound > 0.0 && record {
                     assert!(tensile > 2, "{label}, seed {seed}: {tensile} pairs in contact at a gap");
                 }
                 let mut paths: Vec<(&str, Box<dyn Fn(&PairBatch<'_>, &mut PairResults<'_>)>)> =
@@ -839,8 +841,8 @@ mod tests {
                     paths.push(("avx2", Box::new(|b: &PairBatch<'_>, r: &mut PairResults<'_>| unsafe { pair_loop_avx2(&law.scalar, b, r) })));
                 }
                 for (name, path) in paths {
-                    let got = run(&c, gap_bound, summing, hint, path);
-                    let at = format!("{label}, seed {seed}, {name}, summing {summing}, hint {hint}");
+                    let got = run(&c, gap_bound, flags, path);
+                    let at = format!("{label}, seed {seed}, {name}, summing {summing}, hint {hint}, record {record}");
                     let first = got.history.iter().zip(&reference.history).position(|(a, b)| a != b);
                     assert_eq!(first, None, "{at}: history slot {first:?} differs");
                     assert_eq!(got.active, reference.active, "{at}: contacts");
@@ -852,7 +854,9 @@ mod tests {
                     // Bits, as a pair of two fixed spheres has infinite and NaN components.
                     let bits = |o: &ContactOutput| [o.force_i, o.torque_i, o.torque_j, Vec3::new(o.normal_force, 0.0, 0.0)].map(|v| v.map(f64::to_bits));
                     for k in 0..c.pairs.len() {
-                        if reference.active[k] {
+                        if !record {
+                            assert_eq!(got.outputs[k].normal_force, 7.0, "{at}: output of pair {k} written");
+                        } else if reference.active[k] {
                             assert_eq!(bits(&got.outputs[k]), bits(&reference.outputs[k]), "{at}: output of pair {k}");
                         }
                     }

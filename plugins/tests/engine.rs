@@ -226,6 +226,35 @@ fn one_and_two_threads_give_identical_trajectories() {
     assert_eq!(bits(&a), bits(&b));
 }
 
+/// Pair outputs off: the same trajectory on 1 and 2 threads as with them on, and reading them
+/// is refused with the fix named; on again, they are those of the run that kept them all along.
+#[test]
+fn pair_outputs_off_change_nothing_but_what_can_be_read() {
+    let mut on = bed(1);
+    let mut off = bed(1);
+    let mut off2 = bed(2);
+    off.set_record_pair_outputs(false);
+    off2.set_record_pair_outputs(false);
+    for sim in [&mut on, &mut off, &mut off2] {
+        sim.run_steps(15000).unwrap();
+    }
+    assert!(on.contact_counts().0 > 50, "the bed must be in contact");
+    assert_eq!(bits(&on), bits(&off));
+    assert_eq!(bits(&on), bits(&off2));
+    assert!(on.state.pair_outputs.len() == on.state.pairs.len() && off.state.pair_outputs.is_empty(), "1 thread keeps no output array");
+    let refused = std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| off.contact_stress(None))).unwrap_err();
+    let msg = refused.downcast_ref::<&str>().map(|s| s.to_string()).or_else(|| refused.downcast_ref::<String>().cloned()).unwrap();
+    assert!(msg.contains("set_record_pair_outputs(true)"), "{msg}");
+    // Two threads record them anyway (their gather reads them): readable.
+    assert_eq!(off2.contact_stress(None), on.contact_stress(None));
+    off.set_record_pair_outputs(true);
+    on.step().unwrap();
+    off.step().unwrap();
+    let outputs = |sim: &Simulation| (0..sim.state.pairs.len()).filter_map(|n| sim.pair_output(n)).map(|o| o.force_i.map(f64::to_bits)).collect::<Vec<_>>();
+    assert!(!outputs(&on).is_empty());
+    assert_eq!(outputs(&on), outputs(&off));
+}
+
 /// Two materials with different laws (JKR between unlike spheres), mixed at random, and more
 /// pairs than one parallel work item of the pair loop: runs of pairs change law inside a chunk,
 /// and 1 thread (one pass over the pairs) must sum as 2 threads (a gather per particle) do.

@@ -146,8 +146,9 @@ pub struct PairResults<'a> {
     pub history: &'a mut [f64],
     pub stride: usize,
     /// Written for the pairs in contact only: the output of a pair flagged inactive is stale,
-    /// and every reader checks `active` first.
-    pub outputs: &'a mut [ContactOutput],
+    /// and every reader checks `active` first. `None` where no one reads them (the sums are
+    /// given, and the engine records no outputs).
+    pub outputs: Option<&'a mut [ContactOutput]>,
     pub active: &'a mut [bool],
     /// `active` holds, on entry, the flags of the previous evaluation of these same pairs, and
     /// every pair flagged inactive there has all-zero history: a pair out of reach then needs
@@ -166,7 +167,9 @@ impl PairResults<'_> {
     pub fn store(&mut self, n: usize, pair: [u32; 2], output: Option<ContactOutput>) {
         match output {
             Some(output) => {
-                self.outputs[n] = output;
+                if let Some(outputs) = &mut self.outputs {
+                    outputs[n] = output;
+                }
                 self.active[n] = true;
                 if let Some(sums) = &mut self.sums {
                     let (i, j) = (pair[0] as usize, pair[1] as usize);
