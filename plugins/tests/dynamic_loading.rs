@@ -11,7 +11,6 @@ use demcal_core::math::Vec3;
 use demcal_core::registry::{Origin, PluginKind, Registry};
 use demcal_core::scene::SceneBuilder;
 use demcal_core::simulation::Simulation;
-use demcal_core::walls::{WallBody, WallMotion, WallShape};
 use demcal_core::CoreError;
 use std::path::{Path, PathBuf};
 use std::process::Command;
@@ -141,26 +140,7 @@ fn loaded_dmt_is_listed_chosen_and_bit_identical_to_the_builtin() {
 
 /// A falling, sliding bed of 150 cohesive spheres on a floor.
 fn dmt_bed(reg: &Registry, normal: &str) -> Simulation {
-    use demcal_core::insertion::{insert_random, seeded_rng, InsertSpec, Region, SizeDistribution};
-    let l = 0.01;
-    let domain = demcal_core::domain::Domain::new(Vec3::zeros(), Vec3::new(l, l, 0.03), [true, true, false]);
-    let spec = contact(reg, &format!("type = \"hertz_mindlin\"\nnormal = {{ type = \"{normal}\", surface_energy_j_m2 = 0.05, cutoff_gap_m = 2e-5 }}"));
-    let mut sim = SceneBuilder::new(domain)
-        .material(material("m", 1e7, 0.5, 0.5))
-        .contact(spec)
-        .settings(settings(4e-6, 2e-4, Vec3::new(0.0, 0.0, -9.81)))
-        .wall(WallBody::new("floor", WallMotion::Fixed), vec![(WallShape::infinite_plane(Vec3::z()), Vec3::zeros(), "m")])
-        .build(reg)
-        .unwrap();
-    let insert = InsertSpec {
-        region: Region::Box { lo: [0.0, 0.0, 0.0], hi: [l, l, 0.024] },
-        sizes: SizeDistribution::Normal { mean: 2e-3, std: 2e-4, truncate_sigmas: 2.0 },
-        material: 0,
-        rotation_locked: false,
-        velocity: Vec3::new(0.3, 0.1, -0.5),
-    };
-    insert_random(&mut sim, &insert, 150, &mut seeded_rng(5), 1000).unwrap();
-    sim
+    falling_bed(reg, &format!("type = \"hertz_mindlin\"\nnormal = {{ type = \"{normal}\", surface_energy_j_m2 = 0.05, cutoff_gap_m = 2e-5 }}"), 150)
 }
 
 #[test]

@@ -3,16 +3,8 @@
 
 mod common;
 use common::*;
-use demcal_core::domain::Domain;
-use demcal_core::insertion::{insert_random, seeded_rng, InsertSpec, Region, SizeDistribution};
-use demcal_core::material::Material;
-use demcal_core::math::Vec3;
 use demcal_core::registry::Registry;
-use demcal_core::scene::SceneBuilder;
 use demcal_core::simulation::Simulation;
-use demcal_core::walls::{WallBody, WallMotion, WallShape};
-
-const E_STAR: f64 = 1e7;
 
 /// The contact table naming exactly the parts of a kernel, with parameters that make every
 /// branch work (cohesion, plasticity, a linear spring stiff enough for the time step).
@@ -29,29 +21,6 @@ fn contact_table(k: &demcal_core::contact::FusedKernel) -> String {
     let mut t = format!("normal = {}\ndamping = {}\ntangential = {}\n", part(k.normal), part(k.damping), part(k.tangential));
     t.push_str(&format!("rolling = {}\n", k.rolling.map(part).unwrap_or_else(|| "\"none\"".into())));
     t
-}
-
-fn bed(reg: &Registry, table: &str) -> Simulation {
-    let l = 0.01;
-    let domain = Domain::new(Vec3::zeros(), Vec3::new(l, l, 0.03), [true, true, false]);
-    let spec = contact(reg, table);
-    let m = Material { rolling_friction: 0.2, ..material("m", E_STAR, 0.5, 0.5) };
-    let mut sim = SceneBuilder::new(domain)
-        .material(m)
-        .contact(spec)
-        .settings(settings(4e-6, 2e-4, Vec3::new(0.0, 0.0, -9.81)))
-        .wall(WallBody::new("floor", WallMotion::Fixed), vec![(WallShape::infinite_plane(Vec3::z()), Vec3::zeros(), "m")])
-        .build(reg)
-        .unwrap();
-    let insert = InsertSpec {
-        region: Region::Box { lo: [0.0, 0.0, 0.0], hi: [l, l, 0.024] },
-        sizes: SizeDistribution::Normal { mean: 2e-3, std: 2e-4, truncate_sigmas: 2.0 },
-        material: 0,
-        rotation_locked: false,
-        velocity: Vec3::new(0.3, 0.1, -0.5),
-    };
-    insert_random(&mut sim, &insert, 120, &mut seeded_rng(5), 1000).unwrap();
-    sim
 }
 
 fn bits(sim: &Simulation) -> Vec<u64> {
@@ -75,8 +44,8 @@ fn every_fused_kernel_matches_its_composed_parts_bit_for_bit() {
     assert!(kernels.len() >= 10, "the plugin crate registers its fused kernels ({} found)", kernels.len());
     for k in kernels {
         let table = contact_table(k);
-        let mut a = bed(&fused_reg, &table);
-        let mut b = bed(&composed_reg, &table);
+        let mut a = falling_bed(&fused_reg, &table, 120);
+        let mut b = falling_bed(&composed_reg, &table, 120);
         assert!(a.model(0, 0).is_fused(), "{table}: the registry picks the fused kernel");
         assert!(!b.model(0, 0).is_fused(), "{table}: composed on request");
         let mut contacts = 0;

@@ -49,3 +49,30 @@ pub fn open_box(l: f64) -> Domain {
 pub fn with_floor(b: SceneBuilder, normal: Vec3, material: &str) -> SceneBuilder {
     b.wall(WallBody::new("floor", WallMotion::Fixed), vec![(WallShape::infinite_plane(normal), Vec3::zeros(), material)])
 }
+
+/// `n` spheres (d ~ N(2 mm, 0.2 mm)) thrown down and sideways onto a floor in a 10 mm box
+/// periodic in x and y, with the contact law of `table` (E' = 1e7 Pa, e = 0.5, mu = 0.5,
+/// mu_r = 0.2): a bed that collides, slides, rolls and settles.
+pub fn falling_bed(reg: &Registry, table: &str, n: usize) -> Simulation {
+    use demcal_core::insertion::{insert_random, seeded_rng, InsertSpec, Region, SizeDistribution};
+    let l = 0.01;
+    let domain = Domain::new(Vec3::zeros(), Vec3::new(l, l, 0.03), [true, true, false]);
+    let spec = contact(reg, table);
+    let m = Material { rolling_friction: 0.2, ..material("m", 1e7, 0.5, 0.5) };
+    let mut sim = SceneBuilder::new(domain)
+        .material(m)
+        .contact(spec)
+        .settings(settings(4e-6, 2e-4, Vec3::new(0.0, 0.0, -9.81)))
+        .wall(WallBody::new("floor", WallMotion::Fixed), vec![(WallShape::infinite_plane(Vec3::z()), Vec3::zeros(), "m")])
+        .build(reg)
+        .unwrap();
+    let insert = InsertSpec {
+        region: Region::Box { lo: [0.0, 0.0, 0.0], hi: [l, l, 0.024] },
+        sizes: SizeDistribution::Normal { mean: 2e-3, std: 2e-4, truncate_sigmas: 2.0 },
+        material: 0,
+        rotation_locked: false,
+        velocity: Vec3::new(0.3, 0.1, -0.5),
+    };
+    insert_random(&mut sim, &insert, n, &mut seeded_rng(5), 1000).unwrap();
+    sim
+}
