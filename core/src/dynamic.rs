@@ -301,6 +301,12 @@ thread_local! {
     static CALL_BUFFERS: std::cell::RefCell<(Vec<abi::NormalInput>, Vec<abi::NormalOutput>)> = const { std::cell::RefCell::new((Vec::new(), Vec::new())) };
 }
 
+/// The normal state a C output says, `None` out of contact.
+#[inline]
+fn normal_state(o: &abi::NormalOutput) -> Option<NormalState> {
+    (o.in_contact != 0).then_some(NormalState { force: o.force, contact_radius: o.contact_radius, stiffness: o.stiffness, pull_off: o.pull_off })
+}
+
 /// The C input of one contact.
 #[inline]
 pub fn normal_input(kin: &ContactKinematics, pair: &PairProperties) -> abi::NormalInput {
@@ -337,8 +343,7 @@ impl NormalModel for DynamicNormal {
     }
     #[inline]
     fn compute(&self, kin: &ContactKinematics, pair: &PairProperties, _history: &mut [f64]) -> Option<NormalState> {
-        let o = self.one(kin, pair);
-        (o.in_contact != 0).then_some(NormalState { force: o.force, contact_radius: o.contact_radius, stiffness: o.stiffness, pull_off: o.pull_off })
+        normal_state(&self.one(kin, pair))
     }
     /// The batched interface: one C call for the run (inputs and outputs in buffers kept per
     /// thread).
@@ -356,12 +361,7 @@ impl NormalModel for DynamicNormal {
                 panic!("{e}");
             }
             for (o, c) in out.iter_mut().zip(&outputs[..kins.len()]) {
-                *o = (c.in_contact != 0).then_some(NormalState {
-                    force: c.force,
-                    contact_radius: c.contact_radius,
-                    stiffness: c.stiffness,
-                    pull_off: c.pull_off,
-                });
+                *o = normal_state(c);
             }
         })
     }

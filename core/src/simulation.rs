@@ -505,11 +505,10 @@ impl Simulation {
         let mut outputs = std::mem::take(&mut s.pair_outputs);
         let mut active = std::mem::take(&mut s.pair_active);
         let inactive_history_is_zero = self.inactive_history_is_zero && active.len() == s.pairs.pairs.len();
-        // Grown to the list with 1/16 head room, not doubled: the list's length wanders by a
-        // few pairs from rebuild to rebuild, and a doubled buffer of outputs would hold as much
-        // memory as everything else together.
         // One thread sums as it goes and needs no outputs but those an observable reads;
-        // several threads gather the sums from them.
+        // several threads gather the sums from them. Grown to the list with 1/16 head room,
+        // not doubled: the list's length wanders by a few pairs from rebuild to rebuild, and a
+        // doubled buffer of outputs would hold as much memory as everything else together.
         let single_thread = rayon::current_num_threads() == 1;
         if self.record_pair_outputs || !single_thread {
             reserve_for(&mut outputs, s.pairs.pairs.len());
