@@ -472,17 +472,19 @@ fn time_runs(o: &Options, sim: &mut Simulation, tile: usize, rss_empty: Option<f
                     "code": "demcal", "variant": o.variant, "n": n, "steps": o.steps, "procs": threads,
                     "repeat": repeat, "wall_s": wall, "particle_steps_per_s": rate,
                     "rebuilds": rebuilds, "tile": tile, "pair_outputs": o.pair_outputs,
+                    "simd": demcal_plugins::lanes::simd_path().name(),
                     "peak_rss_minus_empty_bytes_per_particle": bytes_per_particle,
                 });
                 line.as_object_mut().unwrap().extend(settle.as_object().unwrap().clone());
                 println!("{line}");
             } else {
                 println!(
-                    "N = {n}, steps = {}, threads = {threads}, wall {wall:.3} s, {:.3} M particle-steps/s, coordination {:.2}, rebuilds {rebuilds}, peak RSS - empty {:.0} B/particle",
+                    "N = {n}, steps = {}, threads = {threads}, wall {wall:.3} s, {:.3} M particle-steps/s, coordination {:.2}, rebuilds {rebuilds}, peak RSS - empty {:.0} B/particle, lanes {}",
                     o.steps,
                     rate / 1e6,
                     sim.coordination_number(),
                     bytes_per_particle,
+                    demcal_plugins::lanes::simd_path().name(),
                 );
             }
         }

@@ -1,6 +1,6 @@
 //! The Hertz-Mindlin kernel (hertz + tsuji + mindlin, no rolling) evaluated several contacts at
-//! a time, so the compiler turns its arithmetic into vector instructions (4 contacts per
-//! instruction with AVX2).
+//! a time, so the compiler turns its arithmetic into vector instructions (8 contacts per
+//! instruction with AVX-512, 4 with AVX2; [`simd_path`] says which this CPU runs).
 //!
 //! The pair loop tests the listed pairs' distances block by block and queues the pairs in
 //! reach without a branch on the distance (the touching pairs of a bed follow no pattern a
@@ -110,20 +110,66 @@ impl<N: LaneNormal> ContactLaw for LanesLaw<N> {
             return evaluate_pairs_with(&self.scalar, batch, results);
         }
         #[cfg(target_arch = "x86_64")]
-        {
-            if std::arch::is_x86_feature_detected!("avx2") && std::arch::is_x86_feature_detected!("fma") {
-                // SAFETY: the CPU has the features the function is compiled for.
-                return unsafe { pair_loop_avx2(&self.scalar, batch, results) };
-            }
+        match simd_path() {
+            // SAFETY: the CPU has the features each function is compiled for.
+            SimdPath::Avx512 => return unsafe { pair_loop_avx512(&self.scalar, batch, results) },
+            SimdPath::Avx2 => return unsafe { pair_loop_avx2(&self.scalar, batch, results) },
+            SimdPath::Portable => {}
         }
-        pair_loop::<false, N>(&self.scalar, batch, results)
+        pair_loop::<false, false, N>(&self.scalar, batch, results)
     }
+}
+
+/// The instruction set the lanes kernel runs with on this CPU; every path gives the same bits
+/// (the unit tests compare each against the scalar kernel).
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum SimdPath {
+    /// AVX-512F and VL: the [`LANES`] contacts in one 512-bit register per quantity, the
+    /// distance test eight pairs at a time.
+    Avx512,
+    /// AVX2 and FMA: two 256-bit registers per quantity.
+    Avx2,
+    /// Whatever the compiler's baseline target gives.
+    Portable,
+}
+
+impl SimdPath {
+    pub fn name(self) -> &'static str {
+        match self {
+            SimdPath::Avx512 => "avx512",
+            SimdPath::Avx2 => "avx2",
+            SimdPath::Portable => "portable",
+        }
+    }
+}
+
+/// The path [`LanesLaw`] takes here (feature detection is cached by the standard library).
+pub fn simd_path() -> SimdPath {
+    #[cfg(target_arch = "x86_64")]
+    {
+        let avx2 = std::arch::is_x86_feature_detected!("avx2") && std::arch::is_x86_feature_detected!("fma");
+        if avx2 && std::arch::is_x86_feature_detected!("avx512f") && std::arch::is_x86_feature_detected!("avx512vl") {
+            return SimdPath::Avx512;
+        }
+        if avx2 {
+            return SimdPath::Avx2;
+        }
+    }
+    SimdPath::Portable
+}
+
+/// The pair loop with the 8-pair distance test, compiled with AVX-512 so that the lane loops use
+/// 512-bit registers.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2,fma,avx512f,avx512vl")]
+unsafe fn pair_loop_avx512<N: LaneNormal>(law: &Scalar<N>, batch: &PairBatch<'_>, results: &mut PairResults<'_>) {
+    pair_loop::<true, true, N>(law, batch, results)
 }
 
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx2,fma")]
 unsafe fn pair_loop_avx2<N: LaneNormal>(law: &Scalar<N>, batch: &PairBatch<'_>, results: &mut PairResults<'_>) {
-    pair_loop::<true, N>(law, batch, results)
+    pair_loop::<true, false, N>(law, batch, results)
 }
 
 impl LaneNormal for Hertz {
@@ -235,9 +281,11 @@ impl Queue {
     }
 }
 
-/// The pair loop; `AVX2` chooses the gather (true only inside [`pair_loop_avx2`]).
+/// The pair loop; `AVX2` chooses the gather and the 4-pair distance test (true only inside
+/// [`pair_loop_avx2`] and [`pair_loop_avx512`]), `AVX512` the 8-pair distance test that queues
+/// with compressing stores (true only inside [`pair_loop_avx512`]).
 #[inline(always)]
-fn pair_loop<const AVX2: bool, N: LaneNormal>(law: &Scalar<N>, batch: &PairBatch<'_>, results: &mut PairResults<'_>) {
+fn pair_loop<const AVX2: bool, const AVX512: bool, N: LaneNormal>(law: &Scalar<N>, batch: &PairBatch<'_>, results: &mut PairResults<'_>) {
     let stride = results.stride;
     assert!(stride >= law.normal().history_slots() + 3 && results.history.len() >= batch.pairs.len() * stride, "the law's history slots for every pair");
     assert!(results.outputs.as_ref().is_none_or(|o| o.len() >= batch.pairs.len()) && results.active.len() >= batch.pairs.len());
@@ -247,7 +295,24 @@ fn pair_loop<const AVX2: bool, N: LaneNormal>(law: &Scalar<N>, batch: &PairBatch
         let mut n_rejected = 0;
         let mut k0 = 0;
         #[cfg(target_arch = "x86_64")]
-        if AVX2 {
+        if AVX512 {
+            let axes = batch.images.periodic_axes();
+            while k0 + 8 <= block.len() {
+                let group: &[[u32; 2]; 8] = block[k0..k0 + 8].try_into().expect("eight pairs");
+                let n0 = b * BLOCK + k0;
+                // SAFETY: AVX512 is true only inside `pair_loop_avx512`; `enqueue_avx512` checks
+                // the indices.
+                let queued = unsafe { enqueue_avx512(batch, &axes, group, n0, &mut queue, &mut rejected, &mut n_rejected, results) };
+                if !queued {
+                    for (l, pair) in group.iter().enumerate() {
+                        enqueue_scalar(batch, *pair, n0 + l, &mut queue, &mut rejected, &mut n_rejected, results);
+                    }
+                }
+                k0 += 8;
+            }
+        }
+        #[cfg(target_arch = "x86_64")]
+        if AVX2 && !AVX512 {
             let axes = batch.images.periodic_axes();
             while k0 + 4 <= block.len() {
                 let group: &[[u32; 2]; 4] = block[k0..k0 + 4].try_into().expect("four pairs");
@@ -273,26 +338,7 @@ fn pair_loop<const AVX2: bool, N: LaneNormal>(law: &Scalar<N>, batch: &PairBatch
             }
         }
         for (k, pair) in block.iter().enumerate().skip(k0) {
-            let n = b * BLOCK + k;
-            let (pi, pj) = (&batch.points[pair[0] as usize], &batch.points[pair[1] as usize]);
-            // Checked here, so the gather may index the bodies unchecked.
-            assert!((pair[0].max(pair[1]) as usize) < batch.bodies.len());
-            let d = batch.images.minimum_image(pi.position - pj.position);
-            let dist2 = d.norm_squared();
-            let reach = pi.radius + pj.radius + batch.gap_bound;
-            let out_of_reach = dist2 > reach * reach;
-            // Every pair is written to both lists; only one of the two grows.
-            let q = queue.len;
-            queue.n[q] = n as u32;
-            queue.i[q] = pair[0];
-            queue.j[q] = pair[1];
-            queue.d[0][q] = d.x;
-            queue.d[1][q] = d.y;
-            queue.d[2][q] = d.z;
-            queue.dist2[q] = dist2;
-            queue.len += !out_of_reach as usize;
-            rejected[n_rejected] = n as u32;
-            n_rejected += needs_clearing(results, n, out_of_reach) as usize;
+            enqueue_scalar(batch, *pair, b * BLOCK + k, &mut queue, &mut rejected, &mut n_rejected, results);
         }
         for &n in &rejected[..n_rejected] {
             let n = n as usize;
@@ -318,6 +364,118 @@ fn pair_loop<const AVX2: bool, N: LaneNormal>(law: &Scalar<N>, batch: &PairBatch
         let output = law.evaluate(&kin, batch.properties, &mut results.history[n * stride..(n + 1) * stride]);
         results.store(n, pair, output);
     }
+}
+
+/// The distance test of listed pair `n` as [`demcal_core::contact::batch::evaluate_listed_pair`]
+/// does it: queued when in reach, and listed in `rejected` when out of reach with a history to
+/// check. Every pair is written to both lists; only one of the two grows.
+#[inline(always)]
+fn enqueue_scalar(
+    batch: &PairBatch<'_>,
+    pair: [u32; 2],
+    n: usize,
+    queue: &mut Queue,
+    rejected: &mut [u32; BLOCK],
+    n_rejected: &mut usize,
+    results: &mut PairResults<'_>,
+) {
+    let (pi, pj) = (&batch.points[pair[0] as usize], &batch.points[pair[1] as usize]);
+    // Checked here, so the gather may index the bodies unchecked.
+    assert!((pair[0].max(pair[1]) as usize) < batch.bodies.len());
+    let d = batch.images.minimum_image(pi.position - pj.position);
+    let dist2 = d.norm_squared();
+    let reach = pi.radius + pj.radius + batch.gap_bound;
+    let out_of_reach = dist2 > reach * reach;
+    let q = queue.len;
+    queue.n[q] = n as u32;
+    queue.i[q] = pair[0];
+    queue.j[q] = pair[1];
+    queue.d[0][q] = d.x;
+    queue.d[1][q] = d.y;
+    queue.d[2][q] = d.z;
+    queue.dist2[q] = dist2;
+    queue.len += !out_of_reach as usize;
+    rejected[*n_rejected] = n as u32;
+    *n_rejected += needs_clearing(results, n, out_of_reach) as usize;
+}
+
+/// The distance test of the eight listed pairs `group` from pair `n0` in 512-bit registers,
+/// each lane as [`enqueue_scalar`] does it: the pairs in reach appended to the queue and those
+/// out of reach with a history to check to `rejected`, in pair order, by compressing stores.
+/// Returns false, having changed nothing, when a separation lies beyond 3 L/2 on a periodic
+/// axis (positions not wrapped): the caller then takes the scalar minimum image.
+///
+/// # Safety
+/// The CPU has AVX2, FMA, AVX-512F and AVX-512VL.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2,fma,avx512f,avx512vl")]
+#[inline]
+#[allow(clippy::too_many_arguments)]
+unsafe fn enqueue_avx512(
+    batch: &PairBatch<'_>,
+    axes: &[Option<(f64, f64)>; 3],
+    group: &[[u32; 2]; 8],
+    n0: usize,
+    queue: &mut Queue,
+    rejected: &mut [u32; BLOCK],
+    n_rejected: &mut usize,
+    results: &mut PairResults<'_>,
+) -> bool {
+    use std::arch::x86_64::*;
+    const _: () = assert!(std::mem::size_of::<PairPoint>() == 32 && std::mem::align_of::<PairPoint>() == 32);
+    let n_bodies = batch.bodies.len().min(batch.points.len());
+    // Point k's component c is f64 number 4 k + c: the offsets fit an i32 below 2^29 points.
+    assert!(n_bodies < 1 << 29, "the 8-pair distance test indexes fewer than 2^29 particles");
+    let pairs = _mm512_loadu_si512(group.as_ptr() as *const _);
+    let (i, j) = (_mm512_cvtepi64_epi32(pairs), _mm512_cvtepi64_epi32(_mm512_srli_epi64::<32>(pairs)));
+    let limit = _mm256_set1_epi32(n_bodies as i32);
+    let outside = _mm256_cmpge_epu32_mask(i, limit) | _mm256_cmpge_epu32_mask(j, limit);
+    assert!(outside == 0, "a listed pair indexes a particle beyond the {n_bodies} there are");
+    let base = batch.points.as_ptr() as *const f64;
+    let (oi, oj) = (_mm256_slli_epi32::<2>(i), _mm256_slli_epi32::<2>(j));
+    let xi: [__m512d; 4] = std::array::from_fn(|c| _mm512_i32gather_pd::<8>(oi, base.add(c) as *const _));
+    let xj: [__m512d; 4] = std::array::from_fn(|c| _mm512_i32gather_pd::<8>(oj, base.add(c) as *const _));
+    let mut d = [_mm512_sub_pd(xi[0], xj[0]), _mm512_sub_pd(xi[1], xj[1]), _mm512_sub_pd(xi[2], xj[2])];
+    let mut far: __mmask8 = 0;
+    for a in 0..3 {
+        if let Some((half, length)) = axes[a] {
+            let (h, l) = (_mm512_set1_pd(half), _mm512_set1_pd(length));
+            let (h3, minus_h, minus_h3) = (_mm512_set1_pd(3.0 * half), _mm512_set1_pd(-half), _mm512_set1_pd(-(3.0 * half)));
+            let above = _mm512_cmp_pd_mask::<_CMP_GT_OQ>(d[a], h);
+            let below = _mm512_cmp_pd_mask::<_CMP_LT_OQ>(d[a], minus_h);
+            far |= _mm512_cmp_pd_mask::<_CMP_GT_OQ>(d[a], h3) | _mm512_cmp_pd_mask::<_CMP_LT_OQ>(d[a], minus_h3);
+            d[a] = _mm512_mask_sub_pd(d[a], above, d[a], l);
+            d[a] = _mm512_mask_add_pd(d[a], below, d[a], l);
+        }
+    }
+    if far != 0 {
+        return false;
+    }
+    // nalgebra's norm_squared: (x x + y y) + z z.
+    let dist2 = _mm512_add_pd(_mm512_add_pd(_mm512_mul_pd(d[0], d[0]), _mm512_mul_pd(d[1], d[1])), _mm512_mul_pd(d[2], d[2]));
+    let reach = _mm512_add_pd(_mm512_add_pd(xi[3], xj[3]), _mm512_set1_pd(batch.gap_bound));
+    let out_of_reach = _mm512_cmp_pd_mask::<_CMP_GT_OQ>(dist2, _mm512_mul_pd(reach, reach));
+    let in_reach = !out_of_reach;
+    let n = _mm256_add_epi32(_mm256_set1_epi32(n0 as i32), _mm256_setr_epi32(0, 1, 2, 3, 4, 5, 6, 7));
+    let q = queue.len;
+    _mm256_mask_compressstoreu_epi32(queue.n.as_mut_ptr().add(q) as *mut _, in_reach, n);
+    _mm256_mask_compressstoreu_epi32(queue.i.as_mut_ptr().add(q) as *mut _, in_reach, i);
+    _mm256_mask_compressstoreu_epi32(queue.j.as_mut_ptr().add(q) as *mut _, in_reach, j);
+    for a in 0..3 {
+        _mm512_mask_compressstoreu_pd(queue.d[a].as_mut_ptr().add(q) as *mut _, in_reach, d[a]);
+    }
+    _mm512_mask_compressstoreu_pd(queue.dist2.as_mut_ptr().add(q) as *mut _, in_reach, dist2);
+    queue.len += in_reach.count_ones() as usize;
+    // needs_clearing, eight lanes at once.
+    let active = &mut results.active[n0..n0 + 8];
+    let mut was_active: __mmask8 = 0;
+    for (l, a) in active.iter_mut().enumerate() {
+        was_active |= (std::mem::replace(a, false) as u8) << l;
+    }
+    let clear = out_of_reach & (was_active | if results.inactive_history_is_zero { 0 } else { 0xff });
+    _mm256_mask_compressstoreu_epi32(rejected.as_mut_ptr().add(*n_rejected) as *mut _, clear, n);
+    *n_rejected += clear.count_ones() as usize;
+    true
 }
 
 /// The distance test of four pairs as [`demcal_core::contact::batch::evaluate_listed_pair`]
@@ -835,10 +993,14 @@ mod tests {
                     assert!(tensile > 2, "{label}, seed {seed}: {tensile} pairs in contact at a gap");
                 }
                 let mut paths: Vec<(&str, Box<dyn Fn(&PairBatch<'_>, &mut PairResults<'_>)>)> =
-                    vec![("portable", Box::new(|b: &PairBatch<'_>, r: &mut PairResults<'_>| pair_loop::<false, N>(&law.scalar, b, r)))];
+                    vec![("portable", Box::new(|b: &PairBatch<'_>, r: &mut PairResults<'_>| pair_loop::<false, false, N>(&law.scalar, b, r)))];
                 #[cfg(target_arch = "x86_64")]
-                if std::arch::is_x86_feature_detected!("avx2") && std::arch::is_x86_feature_detected!("fma") {
+                if simd_path() != SimdPath::Portable {
                     paths.push(("avx2", Box::new(|b: &PairBatch<'_>, r: &mut PairResults<'_>| unsafe { pair_loop_avx2(&law.scalar, b, r) })));
+                }
+                #[cfg(target_arch = "x86_64")]
+                if simd_path() == SimdPath::Avx512 {
+                    paths.push(("avx512", Box::new(|b: &PairBatch<'_>, r: &mut PairResults<'_>| unsafe { pair_loop_avx512(&law.scalar, b, r) })));
                 }
                 for (name, path) in paths {
                     let got = run(&c, gap_bound, flags, path);
