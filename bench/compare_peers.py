@@ -285,30 +285,42 @@ def loop_times(text, steps):
     return [(float(m.group(1)), int(m.group(2))) for m in LOOP_RE.finditer(text) if int(m.group(3)) == steps]
 
 
-def run_demcal(variant, n, a, work, exe):
+def settle_demcal(variant, n, a, work, exe):
+    """Settles demcal's bed once (max(procs) threads) into a checkpoint the timed runs restore."""
     dump = os.path.join(work, f"demcal-{variant}.dump")
-    cmd = [exe, "--n", str(n), "--steps", str(a.steps), "--threads", ",".join(map(str, a.procs)), "--repeats", str(a.repeats),
+    checkpoint = os.path.join(work, f"demcal-{variant}.ck")
+    if os.path.exists(checkpoint):
+        os.remove(checkpoint)
+    # One step timed after the settle: the settle is what this run is for.
+    cmd = [exe, "--n", str(n), "--steps", "1", "--threads", str(max(a.procs)), "--repeats", "1",
            "--variant", variant, "--settle-ke", repr(a.settle_ke), "--settle-check", str(a.settle_check), "--settle-max", str(a.settle_max),
-           "--write-settled", dump, "--json"]
-    logfile = os.path.join(work, f"demcal-{variant}.log")
-    log(f"  $ {' '.join(cmd)}")
-    env = dict(os.environ)
+           "--write-settled", dump, "--checkpoint", checkpoint, "--json"]
+    rows = demcal_rows(cmd, work, a, os.path.join(work, f"demcal-{variant}-settle.log"))
+    settle = {"steps": rows[0]["settle_steps"], "ke_per_particle_j": rows[0]["settle_ke_per_particle_j"], "settled": rows[0]["settled"],
+              "wall_s": rows[0]["settle_wall_s"], "procs": max(a.procs)}
+    return settle, dump, checkpoint
+
+
+def time_demcal(variant, n, a, work, exe, checkpoint, procs, rep):
+    """One timed run of demcal from its settled checkpoint: (wall seconds, other load in cores)."""
+    cmd = [exe, "--n", str(n), "--steps", str(a.steps), "--threads", str(procs), "--repeats", "1", "--variant", variant,
+           "--checkpoint", checkpoint, "--json"]
     with Meter() as meter:
-        p = subprocess.run(cmd, cwd=work, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, timeout=a.timeout, env=env)
+        rows = demcal_rows(cmd, work, a, os.path.join(work, f"demcal-{variant}-np{procs}-r{rep}.log"))
+    return rows[0]["wall_s"], meter.other_cores
+
+
+def demcal_rows(cmd, work, a, logfile):
+    log(f"  $ {' '.join(cmd)}")
+    p = subprocess.run(cmd, cwd=work, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, timeout=a.timeout, env=dict(os.environ))
     open(logfile, "w").write(p.stderr + p.stdout)
     if p.returncode != 0:
         raise RuntimeError(f"demcal exited {p.returncode}:\n{p.stderr[-3000:]}")
-    rows = [json.loads(line) for line in p.stdout.splitlines() if line.startswith("{")]
-    settle = {"steps": rows[0]["settle_steps"], "ke_per_particle_j": rows[0]["settle_ke_per_particle_j"], "settled": rows[0]["settled"],
-              "wall_s": rows[0]["settle_wall_s"], "procs": max(a.procs)}
-    times = {}
-    for r in rows:
-        times.setdefault(r["procs"], []).append(r["wall_s"])
-    # One process settles and times every thread count: its average foreign load applies to all.
-    return settle, times, {procs: meter.other_cores for procs in times}, dump
+    return [json.loads(line) for line in p.stdout.splitlines() if line.startswith("{")]
 
 
-def run_peer(code, variant, n, a, work, data):
+def settle_peer(code, variant, n, a, work, data):
+    """Settles a peer's bed once (max(procs) processes) into a restart file the timed runs read."""
     exe = "lmp" if code == "lammps" else "liggghts"
     dump = os.path.join(work, f"{code}-{variant}.dump")
     restart = os.path.join(work, f"{code}-{variant}.restart")
@@ -323,17 +335,20 @@ def run_peer(code, variant, n, a, work, data):
         raise RuntimeError(f"{code}: no settle line in {logfile}")
     steps, ke = int(m.group(1)), float(m.group(2))
     settle = {"steps": steps, "ke_per_particle_j": ke, "settled": ke < a.settle_ke, "wall_s": wall, "procs": np_settle}
-    times, other = {}, {}
-    for np_ in a.procs:
-        deck = os.path.join(work, f"{code}-{variant}-time.in")
-        open(deck, "w").write(timed_deck(code, variant, restart, a.steps, a.repeats))
-        logfile = os.path.join(work, f"{code}-{variant}-np{np_}.log")
-        _, other[np_] = run(mpirun(np_, exe, deck), work, a.timeout, logfile)
-        lt = loop_times(open(logfile).read(), a.steps)
-        if len(lt) != a.repeats:
-            raise RuntimeError(f"{code}: expected {a.repeats} timed runs in {logfile}, found {len(lt)}")
-        times[np_] = [t for t, _ in lt]
-    return settle, times, other, dump
+    return settle, dump, restart
+
+
+def time_peer(code, variant, a, work, restart, procs, rep):
+    """One timed run of a peer from its settled restart: (LAMMPS's 'Loop time', other load in cores)."""
+    exe = "lmp" if code == "lammps" else "liggghts"
+    deck = os.path.join(work, f"{code}-{variant}-time.in")
+    open(deck, "w").write(timed_deck(code, variant, restart, a.steps, 1))
+    logfile = os.path.join(work, f"{code}-{variant}-np{procs}-r{rep}.log")
+    _, other = run(mpirun(procs, exe, deck), work, a.timeout, logfile)
+    lt = loop_times(open(logfile).read(), a.steps)
+    if len(lt) != 1:
+        raise RuntimeError(f"{code}: expected one timed run in {logfile}, found {len(lt)}")
+    return lt[0][0], other
 
 
 # ---------------------------------------------------------------- versions, probes
@@ -490,25 +505,50 @@ def main(argv):
         data_lig = os.path.join(work, "initial-liggghts.data")
         subprocess.run([exe, "--n", str(n), "--write-only", "--write-lammps-data", data, "--write-liggghts-data", data_lig], check=True)
         for variant in a.variants:
+            # Every code settles first; the timed runs then go round the codes, one run of each
+            # code and process count per round, so that a slow or fast spell of this shared
+            # machine falls on all codes alike rather than on whichever ran then.
+            settled = {}
             for code in a.codes:
-                log(f"{code} {variant} N={n}")
+                log(f"{code} {variant} N={n}: settle")
                 try:
                     if code == "demcal":
-                        settle, times, other, dump = run_demcal(variant, n, a, work, exe)
+                        settle, dump, state = settle_demcal(variant, n, a, work, exe)
                     else:
-                        settle, times, other, dump = run_peer(code, variant, n, a, work, data if code == "lammps" else data_lig)
+                        settle, dump, state = settle_peer(code, variant, n, a, work, data if code == "lammps" else data_lig)
                 except Exception as e:  # report and carry on with the other codes
                     log(f"  FAILED: {e}")
                     errors.append({"code": code, "variant": variant, "n": n, "error": str(e)[-2000:]})
                     continue
+                settled[code] = state
                 settles[f"{code}/{variant}/{n}"] = settle
                 log(f"  settle: {settle['steps']} steps, KE/particle {settle['ke_per_particle_j']:.3e} J, {'settled' if settle['settled'] else 'NOT SETTLED'}, {settle['wall_s']:.0f} s")
                 if variant == "base":
                     beds.setdefault(n, {})[code] = bed_metrics.metrics(dump)
-                for procs, ts in sorted(times.items()):
+            times = {code: {p: [] for p in a.procs} for code in settled}
+            other = {code: {p: [] for p in a.procs} for code in settled}
+            for rep in range(a.repeats):
+                for code in list(settled):
+                    for procs in a.procs:
+                        log(f"{code} {variant} N={n} procs={procs}: timed run {rep + 1} of {a.repeats}")
+                        try:
+                            if code == "demcal":
+                                t, o = time_demcal(variant, n, a, work, exe, settled[code], procs, rep)
+                            else:
+                                t, o = time_peer(code, variant, a, work, settled[code], procs, rep)
+                        except Exception as e:
+                            log(f"  FAILED: {e}")
+                            errors.append({"code": code, "variant": variant, "n": n, "procs": procs, "error": str(e)[-2000:]})
+                            settled.pop(code)
+                            times.pop(code)
+                            break
+                        times[code][procs].append(t)
+                        other[code][procs].append(o)
+            for code, by_procs in times.items():
+                for procs, ts in sorted(by_procs.items()):
                     runs.append({"code": code, "variant": variant, "n": n, "steps": a.steps, "procs": procs, "repeats": ts,
                                  "wall_s": median(ts), "particle_steps_per_s": n * a.steps / median(ts), "law": LAW[(code, variant)],
-                                 "other_load_cores": round(other.get(procs, 0.0), 3)})
+                                 "other_load_cores": round(sum(other[code][procs]) / len(other[code][procs]), 3)})
     for r in runs:
         peers = [q["particle_steps_per_s"] for q in runs if (q["variant"], q["n"], q["procs"]) == (r["variant"], r["n"], r["procs"])]
         r["ratio_to_fastest"] = r["particle_steps_per_s"] / max(peers)
@@ -519,8 +559,9 @@ def main(argv):
         f"Settle protocol (all codes): same physics and dt = {DT} s as the timed run, from the same jittered lattice and diameters "
         f"(written by demcal's throughput example); settled at the first check (every {a.settle_check} steps) with kinetic energy per particle "
         f"(translational + rotational) < {a.settle_ke:g} J, capped at {a.settle_max} steps. Peers settle once with {max(a.procs)} processes "
-        f"and are timed from the restart file (contact history kept); demcal settles with {max(a.procs)} threads and is timed in the same process.",
-        f"Timing: wall time of the timed steps only (LAMMPS/LIGGGHTS 'Loop time'); median of {a.repeats} consecutive runs; "
+        f"and are timed from the restart file (contact history kept); demcal settles with {max(a.procs)} threads into a checkpoint (contact history kept) that each timed run restores.",
+        f"Timing: wall time of the timed steps only (LAMMPS/LIGGGHTS 'Loop time'); median of {a.repeats} runs, each from the settled state, "
+        "interleaved: each round runs every code and process count once; "
         "'vs fastest' = particle-steps/s over the fastest code of the same variant, N and process/thread count (1.00 = fastest); "
         "'other load' = CPU cores kept busy by processes outside the benchmark during the run (/proc/stat minus this benchmark's children; "
         "for demcal averaged over its settle and timed runs).",
