@@ -143,8 +143,23 @@ impl SimdPath {
     }
 }
 
-/// The path [`LanesLaw`] takes here (feature detection is cached by the standard library).
+/// The path [`LanesLaw`] takes here: the widest the CPU has, capped by the environment variable
+/// `DEMCAL_LANES` (`avx2` or `portable`; for comparisons, as MKL_ENABLE_INSTRUCTIONS caps MKL).
+/// Read once per process.
 pub fn simd_path() -> SimdPath {
+    static PATH: std::sync::OnceLock<SimdPath> = std::sync::OnceLock::new();
+    *PATH.get_or_init(|| {
+        let widest = widest_simd_path();
+        match std::env::var("DEMCAL_LANES").as_deref() {
+            Ok("portable") => SimdPath::Portable,
+            Ok("avx2") if widest == SimdPath::Avx512 => SimdPath::Avx2,
+            _ => widest,
+        }
+    })
+}
+
+/// The widest path this CPU runs.
+fn widest_simd_path() -> SimdPath {
     #[cfg(target_arch = "x86_64")]
     {
         let avx2 = std::arch::is_x86_feature_detected!("avx2") && std::arch::is_x86_feature_detected!("fma");
@@ -995,11 +1010,11 @@ mod tests {
                 let mut paths: Vec<(&str, Box<dyn Fn(&PairBatch<'_>, &mut PairResults<'_>)>)> =
                     vec![("portable", Box::new(|b: &PairBatch<'_>, r: &mut PairResults<'_>| pair_loop::<false, false, N>(&law.scalar, b, r)))];
                 #[cfg(target_arch = "x86_64")]
-                if simd_path() != SimdPath::Portable {
+                if widest_simd_path() != SimdPath::Portable {
                     paths.push(("avx2", Box::new(|b: &PairBatch<'_>, r: &mut PairResults<'_>| unsafe { pair_loop_avx2(&law.scalar, b, r) })));
                 }
                 #[cfg(target_arch = "x86_64")]
-                if simd_path() == SimdPath::Avx512 {
+                if widest_simd_path() == SimdPath::Avx512 {
                     paths.push(("avx512", Box::new(|b: &PairBatch<'_>, r: &mut PairResults<'_>| unsafe { pair_loop_avx512(&law.scalar, b, r) })));
                 }
                 for (name, path) in paths {
