@@ -115,6 +115,8 @@ pub struct Simulation {
     /// distance test, velocities and masses for the law).
     points: Vec<PairPoint>,
     bodies: Vec<PairBody>,
+    /// Scratch: each wall contact's contact point, from its kinematics, for the wall's torque.
+    wall_contact_points: Vec<Vec3>,
     /// The last evaluation of the current pair list left `pair_active` false only on pairs
     /// with zero history (see [`PairResults::inactive_history_is_zero`]).
     inactive_history_is_zero: bool,
@@ -135,6 +137,7 @@ impl Clone for Simulation {
             timings: StepTimings::default(),
             points: Vec::new(),
             bodies: Vec::new(),
+            wall_contact_points: Vec::new(),
             inactive_history_is_zero: false,
             record_pair_outputs: self.record_pair_outputs,
             models: self.models.clone(),
@@ -175,6 +178,7 @@ impl Simulation {
             timings: StepTimings::default(),
             points: Vec::new(),
             bodies: Vec::new(),
+            wall_contact_points: Vec::new(),
             inactive_history_is_zero: false,
             record_pair_outputs: true,
             models,
@@ -611,8 +615,10 @@ impl Simulation {
             whistory.resize(s.wall_contacts.pairs.len() * wstride, 0.0);
         }
         let mut woutputs = std::mem::take(&mut s.wall_outputs);
+        let mut wpoints = std::mem::take(&mut self.wall_contact_points);
         {
             let st: &State = s;
+            let none = (None, Vec3::zeros());
             st.wall_contacts
                 .pairs
                 .par_iter()
@@ -622,24 +628,24 @@ impl Simulation {
                     let prim = &st.primitives[kprim];
                     if !st.bodies[prim.body].enabled {
                         h.iter_mut().for_each(|x| *x = 0.0);
-                        return None;
+                        return none;
                     }
                     let mi = st.particles.material[i] as usize;
                     let mw = prim.material as usize;
                     let k = mi * nmat + mw;
-                    let Some((kin, _)) = Self::wall_kinematics(st, i, kprim) else {
+                    let Some((kin, contact_point)) = Self::wall_kinematics(st, i, kprim) else {
                         h.iter_mut().for_each(|x| *x = 0.0);
-                        return None;
+                        return none;
                     };
                     if kin.overlap < -gap_bound[k] {
                         if h.iter().any(|x| *x != 0.0) {
                             h.iter_mut().for_each(|x| *x = 0.0);
                         }
-                        return None;
+                        return none;
                     }
-                    models[k].evaluate(&kin, st.materials.pair(mi, mw), h)
+                    (models[k].evaluate(&kin, st.materials.pair(mi, mw), h), contact_point)
                 })
-                .collect_into_vec(&mut woutputs);
+                .unzip_into_vecs(&mut woutputs, &mut wpoints);
         }
         s.wall_contacts.history = whistory;
         s.wall_outputs = woutputs;
@@ -702,19 +708,23 @@ impl Simulation {
             b.force = Vec3::zeros();
             b.torque = Vec3::zeros();
         }
+        // A body's torque is taken about its first primitive's origin, moved with the body.
+        let mut references = vec![None; s.bodies.len()];
+        for p in s.primitives.iter().rev() {
+            references[p.body] = Some(p.origin);
+        }
         for (c, pair) in s.wall_contacts.pairs.iter().enumerate() {
             if let Some(o) = &s.wall_outputs[c] {
-                let (i, k) = (pair[0] as usize, pair[1] as usize);
-                let body = s.primitives[k].body;
-                let reference = s.primitives.iter().find(|p| p.body == body).map(|p| p.origin).unwrap_or_default() + s.bodies[body].displacement;
-                let n = Self::wall_kinematics(s, i, k).map(|(kin, cp)| (kin.normal, cp));
+                // The contact point of the kinematics the output came from.
+                let cp = wpoints[c];
+                let body = s.primitives[pair[1] as usize].body;
+                let reference = references[body].unwrap_or_default() + s.bodies[body].displacement;
                 let b = &mut s.bodies[body];
                 b.force -= o.force_i;
-                if let Some((_, cp)) = n {
-                    b.torque += s.domain.minimum_image(cp - reference).cross(&(-o.force_i));
-                }
+                b.torque += s.domain.minimum_image(cp - reference).cross(&(-o.force_i));
             }
         }
+        self.wall_contact_points = wpoints;
         if !s.clumps.is_empty() {
             crate::clump::gather_forces(s);
         }

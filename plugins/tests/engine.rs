@@ -163,6 +163,43 @@ fn fin_edge_and_orifice_rim_push_along_the_closest_point_normal() {
     assert!((n - rim_dir).norm() < 1e-6, "rim normal {n:?}");
 }
 
+#[test]
+fn a_wall_takes_the_reaction_and_its_torque_about_its_first_primitive() {
+    // One wall body of two primitives: a ceiling the sphere never reaches (first, so the torque
+    // is taken about its origin) and the floor it lands on, 15 mm from that origin along x.
+    let reg = registry();
+    let spec = contact(&reg, "type = \"hertz_mindlin\"");
+    let reference = Vec3::new(0.02, 0.0, 0.05);
+    let primitives = vec![(WallShape::infinite_plane(-Vec3::z()), reference, "m"), (WallShape::infinite_plane(Vec3::z()), Vec3::zeros(), "m")];
+    let mut sim = SceneBuilder::new(open_box(0.1))
+        .material(material("m", E_STAR, 0.5, 0.3))
+        .contact(spec)
+        .settings(settings(1e-6, 1e-4, Vec3::new(0.0, 0.0, -9.81)))
+        .wall(WallBody::new("w", WallMotion::Fixed), primitives)
+        .build(&reg)
+        .unwrap();
+    let x0 = 0.005;
+    sphere(&mut sim, Vec3::new(x0, 0.0, R + 1e-5), Vec3::new(0.02, 0.0, -0.1), R, false);
+    let mut touched = 0;
+    for _ in 0..2_000 {
+        sim.step().unwrap();
+        let f = sim.particles().force[0];
+        let body = &sim.state.bodies[0];
+        if body.force.norm() == 0.0 {
+            continue;
+        }
+        touched += 1;
+        // The reaction: the contact force on the sphere (its weight apart) taken by the wall.
+        let weight = Vec3::new(0.0, 0.0, -9.81 * sim.particles().mass[0]);
+        assert!((body.force + (f - weight)).norm() <= 1e-9 * body.force.norm(), "reaction {:?} against {:?}", body.force, f - weight);
+        // The contact point is the sphere's foot on the floor.
+        let foot = Vec3::new(sim.particles().position[0].x, sim.particles().position[0].y, 0.0);
+        let expected = (foot - reference).cross(&body.force);
+        assert!((body.torque - expected).norm() <= 1e-9 * expected.norm(), "torque {:?} against {:?}", body.torque, expected);
+    }
+    assert!(touched > 10, "the sphere touched the floor in {touched} steps");
+}
+
 /// A frictional bed under gravity with a servo-held lid: rich state (history, servo).
 fn bed(threads: usize) -> Simulation {
     let reg = registry();
