@@ -282,6 +282,21 @@ struct Queue {
 }
 
 impl Queue {
+    /// Writes listed pair `n` at the end of the queue, keeping it only if it is in reach: a
+    /// store either way rather than a branch on the distance.
+    #[inline(always)]
+    fn offer(&mut self, n: usize, pair: [u32; 2], d: [f64; 3], dist2: f64, out_of_reach: bool) {
+        let q = self.len;
+        self.n[q] = n as u32;
+        self.i[q] = pair[0];
+        self.j[q] = pair[1];
+        for a in 0..3 {
+            self.d[a][q] = d[a];
+        }
+        self.dist2[q] = dist2;
+        self.len += !out_of_reach as usize;
+    }
+
     /// Moves the entries from `start` on to the front.
     fn drop_front(&mut self, start: usize) {
         let len = self.len;
@@ -336,16 +351,8 @@ fn pair_loop<const AVX2: bool, const AVX512: bool, N: LaneNormal>(law: &Scalar<N
                 let (d, dist2, out_of_reach) = unsafe { distances_avx2(batch, &axes, group) };
                 for l in 0..4 {
                     let n = b * BLOCK + k0 + l;
-                    let q = queue.len;
-                    queue.n[q] = n as u32;
-                    queue.i[q] = group[l][0];
-                    queue.j[q] = group[l][1];
-                    for a in 0..3 {
-                        queue.d[a][q] = d[a][l];
-                    }
-                    queue.dist2[q] = dist2[l];
                     let out = (out_of_reach >> l) & 1 != 0;
-                    queue.len += !out as usize;
+                    queue.offer(n, group[l], [d[0][l], d[1][l], d[2][l]], dist2[l], out);
                     rejected[n_rejected] = n as u32;
                     n_rejected += needs_clearing(results, n, out) as usize;
                 }
@@ -401,15 +408,7 @@ fn enqueue_scalar(
     let dist2 = d.norm_squared();
     let reach = pi.radius + pj.radius + batch.gap_bound;
     let out_of_reach = dist2 > reach * reach;
-    let q = queue.len;
-    queue.n[q] = n as u32;
-    queue.i[q] = pair[0];
-    queue.j[q] = pair[1];
-    queue.d[0][q] = d.x;
-    queue.d[1][q] = d.y;
-    queue.d[2][q] = d.z;
-    queue.dist2[q] = dist2;
-    queue.len += !out_of_reach as usize;
+    queue.offer(n, pair, [d.x, d.y, d.z], dist2, out_of_reach);
     rejected[*n_rejected] = n as u32;
     *n_rejected += needs_clearing(results, n, out_of_reach) as usize;
 }
