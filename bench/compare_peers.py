@@ -212,19 +212,18 @@ write_restart {restart}
 """
 
 
-def timed_deck(code, variant, restart, steps, repeats):
-    """Timed runs from the settled restart (box, atoms, velocities and contact history restored)."""
+def timed_deck(code, variant, restart, steps):
+    """One timed run from the settled restart (box, atoms, velocities and contact history restored)."""
     physics = lammps_physics(variant) if code == "lammps" else liggghts_physics(variant)
     if code == "lammps":
         # The restart sets units, atom style, boundaries and newton; re-set communication and physics.
         pre, post = "processors * * 1\n", "comm_modify vel yes\n"
     else:
         pre, post = header(code), ""
-    runs = "\n".join(f"run {steps}" for _ in range(repeats))
     return f"""{pre}read_restart {restart}
 {post}{physics}thermo_style custom step atoms c_tke c_rke v_kepp
 thermo {steps}
-{runs}
+run {steps}
 """
 
 
@@ -312,7 +311,7 @@ def time_demcal(variant, n, a, work, exe, checkpoint, procs, rep):
 
 def demcal_rows(cmd, work, a, logfile):
     log(f"  $ {' '.join(cmd)}")
-    p = subprocess.run(cmd, cwd=work, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, timeout=a.timeout, env=dict(os.environ))
+    p = subprocess.run(cmd, cwd=work, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, timeout=a.timeout)
     open(logfile, "w").write(p.stderr + p.stdout)
     if p.returncode != 0:
         raise RuntimeError(f"demcal exited {p.returncode}:\n{p.stderr[-3000:]}")
@@ -342,7 +341,7 @@ def time_peer(code, variant, a, work, restart, procs, rep):
     """One timed run of a peer from its settled restart: (LAMMPS's 'Loop time', other load in cores)."""
     exe = "lmp" if code == "lammps" else "liggghts"
     deck = os.path.join(work, f"{code}-{variant}-time.in")
-    open(deck, "w").write(timed_deck(code, variant, restart, a.steps, 1))
+    open(deck, "w").write(timed_deck(code, variant, restart, a.steps))
     logfile = os.path.join(work, f"{code}-{variant}-np{procs}-r{rep}.log")
     _, other = run(mpirun(procs, exe, deck), work, a.timeout, logfile)
     lt = loop_times(open(logfile).read(), a.steps)
@@ -564,7 +563,7 @@ def main(argv):
         "interleaved: each round runs every code and process count once; "
         "'vs fastest' = particle-steps/s over the fastest code of the same variant, N and process/thread count (1.00 = fastest); "
         "'other load' = CPU cores kept busy by processes outside the benchmark during the run (/proc/stat minus this benchmark's children; "
-        "for demcal averaged over its settle and timed runs).",
+        "measured over each timed run).",
         f"LAMMPS tsuji damping: alpha(e = 0.9) = {alpha:.4f} against {alpha_equiv:.4f} for the Tsuji form of demcal/LIGGGHTS, so LAMMPS's "
         "restitution for an input of 0.9 is higher (measured below); all codes get the input 0.9.",
         "LAMMPS 29Sep2021 fix wall/gran hertz/material/jkr uses E/(2(1-nu)) for the wall's effective modulus (30 % stiffer floor than the "
