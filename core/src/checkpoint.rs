@@ -10,7 +10,11 @@ use std::path::Path;
 
 const MAGIC: &[u8; 8] = b"DEMCALCK";
 /// Bumped whenever [`State`]'s layout changes.
-pub const CHECKPOINT_VERSION: u32 = 2;
+pub const CHECKPOINT_VERSION: u32 = 3;
+/// The format before the pair list's schedule, read as well: its per-particle pair index has
+/// the schedule's layout (two `Vec<u32>`) and is dropped, so the list is rebuilt, its history
+/// carried over, at the first step.
+const CHECKPOINT_VERSION_UNSCHEDULED: u32 = 2;
 
 /// Writes `bytes` to `path` atomically (temporary file in the same folder, fsync, rename).
 pub fn write_atomic(path: &Path, bytes: &[u8]) -> Result<()> {
@@ -38,10 +42,16 @@ pub fn from_bytes(bytes: &[u8]) -> Result<State> {
         return Err(CoreError::Checkpoint("not a demcal checkpoint (bad magic)".into()));
     }
     let version = u32::from_le_bytes(bytes[8..12].try_into().unwrap());
-    if version != CHECKPOINT_VERSION {
-        return Err(CoreError::Checkpoint(format!("checkpoint format {version}, this demcal reads {CHECKPOINT_VERSION}; rerun with the demcal that wrote it")));
+    if version != CHECKPOINT_VERSION && version != CHECKPOINT_VERSION_UNSCHEDULED {
+        return Err(CoreError::Checkpoint(format!(
+            "checkpoint format {version}, this demcal reads {CHECKPOINT_VERSION_UNSCHEDULED} and {CHECKPOINT_VERSION}; rerun with the demcal that wrote it"
+        )));
     }
-    bincode::deserialize(&bytes[12..]).map_err(|e| CoreError::Checkpoint(format!("corrupt checkpoint: {e}")))
+    let mut state: State = bincode::deserialize(&bytes[12..]).map_err(|e| CoreError::Checkpoint(format!("corrupt checkpoint: {e}")))?;
+    if version == CHECKPOINT_VERSION_UNSCHEDULED {
+        state.pairs.forget_schedule();
+    }
+    Ok(state)
 }
 
 impl Simulation {

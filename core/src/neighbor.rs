@@ -3,9 +3,14 @@
 //! The list holds every pair `(i, j)`, `i < j`, whose surfaces are closer than the largest
 //! interaction gap any active law declares plus the skin. It is rebuilt when the largest
 //! particle displacement since the last build exceeds half the skin (or, with moving walls,
-//! when particle plus wall displacement exceeds the skin). Pairs are sorted, so the per-contact
-//! history is carried over a rebuild by a merge, and the per-particle force sums run in a fixed
-//! order whatever the thread count.
+//! when particle plus wall displacement exceeds the skin). The history of pairs that persist is
+//! carried over a rebuild.
+//!
+//! The list is stored in the order of its [`PairSchedule`]: groups of pairs such that the groups
+//! of one phase touch disjoint particles. Several threads then add each pair's force to both
+//! particles' sums directly, group by group, and every particle's sum runs in one fixed order
+//! whatever the thread count (the scheme of slab-decomposed DEM codes, without moving a particle
+//! in memory).
 
 use crate::domain::Domain;
 use crate::math::Vec3;
@@ -123,34 +128,204 @@ impl CellGrid {
 /// Particles per parallel work item of a rebuild.
 const REBUILD_CHUNK: usize = 256;
 
+/// Phases of a [`PairSchedule`]: three of index blocks, three of spatial slabs, and the pairs
+/// that fit neither.
+const PHASES: usize = 7;
+
+/// Particles per index block, about.
+const BLOCK_PARTICLES: usize = 2048;
+
+/// The order the pair loop runs the list in, so that several threads may add to the particles'
+/// force sums directly and every sum still runs in one order whatever the thread count.
+///
+/// The particles are labelled twice at each rebuild: by index block (contiguous ranges of
+/// about 2,048 particles) and by spatial slab (slabs along the longest axis, each at least as
+/// wide as the list's reach, an even number on a periodic axis), so that a pair's two spheres
+/// lie in one slab or in two neighbouring ones. A pair goes to the first labelling under which
+/// its two spheres share a label or have neighbouring labels; within a labelling, the pairs
+/// with one label `k` form a group, and so do the pairs across the boundary of `k` and `k + 1`.
+/// The phases, in order: within index blocks, across even block boundaries, across odd ones,
+/// then the same for slabs, then the pairs that fit neither (none where the slabs are as wide
+/// as the list's reach). The groups of one phase touch disjoint particles and may run in
+/// parallel; the phases run one after another; within a group the pairs are sorted.
+///
+/// Index blocks keep the storage order: where particles that are near in space are near in
+/// memory (a bed filled layer by layer), nearly every pair falls in a block phase and the pair
+/// loop reads memory almost as it would the plain sorted list. Where the particles have mixed,
+/// the slabs take most pairs. Both labellings depend on the particles and the reach, never on
+/// the thread count.
+#[derive(Clone, Debug, Default, Serialize, Deserialize)]
+pub struct PairSchedule {
+    /// Where each group starts in the list; one extra entry, the list's length, at the end.
+    group_starts: Vec<u32>,
+    /// The groups of each phase: phase `p` holds groups `phase_starts[p]..phase_starts[p + 1]`.
+    phase_starts: Vec<u32>,
+}
+
+impl PairSchedule {
+    /// The phases, each as the range of its groups.
+    pub fn phases(&self) -> impl Iterator<Item = std::ops::Range<usize>> + '_ {
+        self.phase_starts.windows(2).map(|w| w[0] as usize..w[1] as usize)
+    }
+
+    /// The pairs of group `g`, as a range of the list.
+    pub fn group(&self, g: usize) -> std::ops::Range<usize> {
+        self.group_starts[g] as usize..self.group_starts[g + 1] as usize
+    }
+
+    pub fn group_count(&self) -> usize {
+        self.group_starts.len().saturating_sub(1)
+    }
+}
+
+/// `count` labels in a row (in a ring where `ring`), and the groups of pairs they give.
+#[derive(Clone, Copy)]
+struct Labelling {
+    count: usize,
+    ring: bool,
+}
+
+impl Labelling {
+    /// Boundaries pairs may cross: `s` between labels `s` and `s + 1` (mod the count in a ring).
+    fn boundaries(&self) -> usize {
+        if self.ring && self.count > 2 {
+            self.count
+        } else {
+            self.count - 1
+        }
+    }
+
+    fn group_count(&self) -> usize {
+        self.count + self.boundaries()
+    }
+
+    /// The group of a pair of spheres labelled `a` and `b`, if any: `a` itself where they share
+    /// it, after the labels the even boundaries and then the odd ones.
+    #[inline]
+    fn group_of(&self, a: u32, b: u32) -> Option<usize> {
+        let (lo, hi) = (a.min(b) as usize, a.max(b) as usize);
+        let boundary = if lo == hi {
+            return Some(lo);
+        } else if hi == lo + 1 {
+            lo
+        } else if self.ring && lo == 0 && hi == self.count - 1 {
+            self.count - 1
+        } else {
+            return None;
+        };
+        let even = self.boundaries().div_ceil(2);
+        Some(self.count + if boundary % 2 == 0 { boundary / 2 } else { even + boundary / 2 })
+    }
+
+    /// The first group of each of the three phases, and the end.
+    fn phase_starts(&self) -> [usize; 4] {
+        let (s, b) = (self.count, self.boundaries());
+        [0, s, s + b.div_ceil(2), s + b]
+    }
+}
+
+/// Slabs along the axis that holds the most, each at least `min_width` wide (an even number
+/// on a periodic axis), and each particle's slab.
+fn slab_labels(domain: &Domain, particles: &Particles, min_width: f64) -> (Labelling, Vec<u32>) {
+    let mut best = (0, 0.0, f64::INFINITY, Labelling { count: 1, ring: false });
+    for a in 0..3 {
+        let (lo, len) = if domain.periodic[a] {
+            (domain.lo[a], domain.hi[a] - domain.lo[a])
+        } else {
+            let (lo, hi) = particles.position.iter().fold((f64::INFINITY, f64::NEG_INFINITY), |(lo, hi), p| (lo.min(p[a]), hi.max(p[a])));
+            (lo, hi - lo)
+        };
+        let mut count = if len.is_finite() && min_width > 0.0 { (len / min_width).floor().clamp(1.0, 4096.0) as usize } else { 1 };
+        if domain.periodic[a] && count > 1 && count % 2 == 1 {
+            count -= 1;
+        }
+        if count > best.3.count {
+            best = (a, lo, len / count as f64, Labelling { count, ring: domain.periodic[a] });
+        }
+    }
+    let (axis, lo, width, labelling) = best;
+    let last = labelling.count - 1;
+    let labels = particles
+        .position
+        .par_iter()
+        .map(|p| {
+            let x = ((p[axis] - lo) / width).floor();
+            if x >= 0.0 {
+                (x as usize).min(last) as u32
+            } else {
+                0
+            }
+        })
+        .collect();
+    (labelling, labels)
+}
+
+/// The indices of `pairs` in key order: bucketed by the first particle (a counting sort over
+/// the `n` particles), each bucket of a few pairs sorted by the second.
+fn key_order(pairs: &[[u32; 2]], n: usize) -> Vec<u32> {
+    if pairs.iter().any(|p| p[0] as usize >= n) {
+        let mut order: Vec<u32> = (0..pairs.len() as u32).collect();
+        order.sort_unstable_by_key(|&k| pairs[k as usize]);
+        return order;
+    }
+    let mut start = vec![0u32; n + 1];
+    for p in pairs {
+        start[p[0] as usize + 1] += 1;
+    }
+    for i in 0..n {
+        start[i + 1] += start[i];
+    }
+    let mut fill = start.clone();
+    let mut order = vec![0u32; pairs.len()];
+    for (k, p) in pairs.iter().enumerate() {
+        order[fill[p[0] as usize] as usize] = k as u32;
+        fill[p[0] as usize] += 1;
+    }
+    drop(fill);
+    for i in 0..n {
+        order[start[i] as usize..start[i + 1] as usize].sort_unstable_by_key(|&k| pairs[k as usize][1]);
+    }
+    order
+}
+
 /// The Verlet list of particle pairs with their per-contact history.
 #[derive(Clone, Debug, Default, Serialize, Deserialize)]
 pub struct PairList {
-    /// Sorted pairs `(i, j)`, `i < j`.
-    pub pairs: Vec<[u32; 2]>,
+    /// Pairs `(i, j)`, `i < j`, in the order of `schedule`.
+    pairs: Vec<[u32; 2]>,
     /// History slots per pair (the largest any model needs).
     pub stride: usize,
     /// `pairs.len() * stride` history values.
     pub history: Vec<f64>,
-    /// Per-particle index into `entries` (CSR); `entries` holds `2 * pair + side` (side 0 = i).
-    /// Built only where the per-particle gather of several threads needs it
-    /// ([`PairList::build_index`]); empty otherwise.
-    pub offsets: Vec<u32>,
-    pub entries: Vec<u32>,
+    #[serde(default)]
+    schedule: PairSchedule,
+    /// Whether `schedule` holds for `pairs`: set where the list is built, and where a list read
+    /// from a checkpoint passes [`PairList::check_schedule`].
+    #[serde(skip)]
+    scheduled: bool,
 }
 
 impl PairList {
     /// Rebuilds the list for particles whose surfaces are within `gap + skin`, keeping the
-    /// history of pairs that persist; with the per-particle index if `with_index`.
-    pub fn rebuild(&mut self, domain: &Domain, particles: &Particles, gap: f64, skin: f64, stride: usize, with_index: bool) {
+    /// history of pairs that persist, in the order of a new [`PairSchedule`].
+    pub fn rebuild(&mut self, domain: &Domain, particles: &Particles, gap: f64, skin: f64, stride: usize) {
+        self.rebuild_with_blocks(domain, particles, gap, skin, stride, BLOCK_PARTICLES)
+    }
+
+    /// [`PairList::rebuild`] with index blocks of about `block_particles`.
+    fn rebuild_with_blocks(&mut self, domain: &Domain, particles: &Particles, gap: f64, skin: f64, stride: usize, block_particles: usize) {
         let r_max = particles.max_radius();
         let reach = gap + skin;
-        let grid = CellGrid::new(domain, particles, 2.0 * r_max + reach);
+        let cut = 2.0 * r_max + reach;
+        let grid = CellGrid::new(domain, particles, cut);
         let periodic = domain.periodic;
         let pos = &particles.position;
         let rad = &particles.radius;
         let clump = &particles.clump;
         let fixed = &particles.fixed;
+        // The old list in key order, to merge the history over (its groups are sorted each).
+        let carry = stride > 0 && self.stride == stride && !self.pairs.is_empty();
+        let old_order: Vec<u32> = if carry { key_order(&self.pairs, particles.len()) } else { Vec::new() };
         // Work items of REBUILD_CHUNK particles, each listing its pairs in order: the list is
         // their concatenation (no vector per particle, whose headers and allocations would cost
         // more than the pairs themselves).
@@ -184,54 +359,122 @@ impl PairList {
                 },
             )
             .collect();
-        let pairs = chunks.concat();
+        let sorted = chunks.concat();
         drop(chunks);
-        // Carry history over by merging the two sorted lists.
-        let mut history = vec![0.0; pairs.len() * stride];
-        if stride > 0 && self.stride == stride {
+        drop(grid);
+        // Each new pair's place in the old list (u32::MAX for a new pair), by a merge in key order.
+        let mut source = vec![u32::MAX; if carry { sorted.len() } else { 0 }];
+        if carry {
             let mut k = 0;
-            for (n, p) in pairs.iter().enumerate() {
-                while k < self.pairs.len() && self.pairs[k] < *p {
+            for (m, p) in sorted.iter().enumerate() {
+                while k < old_order.len() && self.pairs[old_order[k] as usize] < *p {
                     k += 1;
                 }
-                if k < self.pairs.len() && self.pairs[k] == *p {
-                    history[n * stride..(n + 1) * stride].copy_from_slice(&self.history[k * stride..(k + 1) * stride]);
+                if k < old_order.len() && self.pairs[old_order[k] as usize] == *p {
+                    source[m] = old_order[k];
                 }
             }
         }
-        // The old list is not needed past the merge: free it before the index is built.
-        *self = PairList { pairs, stride, history, offsets: Vec::new(), entries: Vec::new() };
-        if with_index {
-            self.build_index(particles.len());
+        drop(old_order);
+        // The old pairs are not needed past the merge: freed before the new list is laid out.
+        let old_history = std::mem::take(&mut self.history);
+        *self = PairList::default();
+        // The new list in groups (a counting sort, stable, so each group stays sorted).
+        let blocks = Labelling { count: n.div_ceil(block_particles.max(1)).max(1), ring: false };
+        let block_size = n.div_ceil(blocks.count).max(1);
+        let (slabs, slab) = slab_labels(domain, particles, cut);
+        let slab_groups = blocks.group_count();
+        let leftover = slab_groups + slabs.group_count();
+        let group_of = |p: &[u32; 2]| {
+            let (i, j) = (p[0] as usize, p[1] as usize);
+            blocks
+                .group_of((i / block_size) as u32, (j / block_size) as u32)
+                .or_else(|| slabs.group_of(slab[i], slab[j]).map(|g| slab_groups + g))
+                .unwrap_or(leftover)
+        };
+        let mut group_starts = vec![0u32; leftover + 2];
+        for p in &sorted {
+            group_starts[group_of(p) + 1] += 1;
         }
-    }
-
-    /// Builds the per-particle index (`offsets`, `entries`) of `n` particles, in pair order.
-    pub fn build_index(&mut self, n: usize) {
-        let mut offsets = vec![0u32; n + 1];
-        for p in &self.pairs {
-            offsets[p[0] as usize + 1] += 1;
-            offsets[p[1] as usize + 1] += 1;
+        for g in 0..=leftover {
+            group_starts[g + 1] += group_starts[g];
         }
-        for i in 0..n {
-            offsets[i + 1] += offsets[i];
-        }
-        let mut fill = offsets.clone();
-        let mut entries = vec![0u32; 2 * self.pairs.len()];
-        for (k, p) in self.pairs.iter().enumerate() {
-            for side in 0..2 {
-                let i = p[side] as usize;
-                entries[fill[i] as usize] = 2 * k as u32 + side as u32;
-                fill[i] += 1;
+        let mut fill = group_starts.clone();
+        let mut pairs = vec![[0u32; 2]; sorted.len()];
+        let mut history = vec![0.0; sorted.len() * stride];
+        for (m, p) in sorted.iter().enumerate() {
+            let g = group_of(p);
+            let at = fill[g] as usize;
+            fill[g] += 1;
+            pairs[at] = *p;
+            if let Some(&k) = source.get(m).filter(|k| **k != u32::MAX) {
+                let k = k as usize;
+                history[at * stride..(at + 1) * stride].copy_from_slice(&old_history[k * stride..(k + 1) * stride]);
             }
         }
-        self.offsets = offsets;
-        self.entries = entries;
+        let mut phase_starts: Vec<u32> = blocks.phase_starts()[..3].iter().map(|&g| g as u32).collect();
+        phase_starts.extend(slabs.phase_starts()[..3].iter().map(|&g| (slab_groups + g) as u32));
+        phase_starts.extend([leftover as u32, leftover as u32 + 1]);
+        *self = PairList { pairs, stride, history, schedule: PairSchedule { group_starts, phase_starts }, scheduled: true };
     }
 
-    /// Whether the per-particle index is built for these `n` particles.
-    pub fn has_index(&self, n: usize) -> bool {
-        self.offsets.len() == n + 1 && self.entries.len() == 2 * self.pairs.len()
+    /// The listed pairs, in the order of [`PairList::schedule`].
+    pub fn pairs(&self) -> &[[u32; 2]] {
+        &self.pairs
+    }
+
+    /// The order the pair loop may run the list in; `None` where the list has none that holds
+    /// (then it is one group, run in order).
+    pub fn schedule(&self) -> Option<&PairSchedule> {
+        self.scheduled.then_some(&self.schedule)
+    }
+
+    /// Checks the schedule of a list that was not built here (read from a checkpoint) against
+    /// its pairs of `n` particles: whether groups of one phase never share a particle. Returns
+    /// whether it holds; where it does not, the list runs in order until the next rebuild.
+    pub fn check_schedule(&mut self, n: usize) -> bool {
+        self.scheduled = self.schedule_holds(n);
+        self.scheduled
+    }
+
+    /// Drops the schedule (read from a checkpoint format that had none): the list runs in order
+    /// until it is rebuilt.
+    pub(crate) fn forget_schedule(&mut self) {
+        self.schedule = PairSchedule::default();
+        self.scheduled = false;
+    }
+
+    /// Whether the schedule covers the list in groups whose phases touch disjoint particles.
+    fn schedule_holds(&self, n: usize) -> bool {
+        let s = &self.schedule;
+        let groups = s.group_count();
+        let starts_ok = s.group_starts.first() == Some(&0)
+            && s.group_starts.last().map(|&e| e as usize) == Some(self.pairs.len())
+            && s.group_starts.windows(2).all(|w| w[0] <= w[1]);
+        let phases_ok = s.phase_starts.len() == PHASES + 1
+            && s.phase_starts.first() == Some(&0)
+            && s.phase_starts.last().map(|&e| e as usize) == Some(groups)
+            && s.phase_starts.windows(2).all(|w| w[0] <= w[1]);
+        if !starts_ok || !phases_ok || self.pairs.iter().any(|p| p[0].max(p[1]) as usize >= n) {
+            return false;
+        }
+        // The last group that touched each particle in the phase being checked.
+        let mut owner = vec![u32::MAX; n];
+        for phase in s.phases() {
+            owner.iter_mut().for_each(|o| *o = u32::MAX);
+            for g in phase {
+                for p in &self.pairs[s.group(g)] {
+                    for &i in p {
+                        let o = &mut owner[i as usize];
+                        if *o != u32::MAX && *o != g as u32 {
+                            return false;
+                        }
+                        *o = g as u32;
+                    }
+                }
+            }
+        }
+        true
     }
 
     pub fn len(&self) -> usize {
@@ -243,6 +486,133 @@ impl PairList {
     /// The history of the pair `(i, j)`, if listed.
     pub fn history_of(&self, i: usize, j: usize) -> Option<&[f64]> {
         let key = if i < j { [i as u32, j as u32] } else { [j as u32, i as u32] };
-        self.pairs.binary_search(&key).ok().map(|n| &self.history[n * self.stride..(n + 1) * self.stride])
+        let n = if self.schedule.group_count() > 0 {
+            (0..self.schedule.group_count()).find_map(|g| {
+                let range = self.schedule.group(g);
+                self.pairs[range.clone()].binary_search(&key).ok().map(|k| range.start + k)
+            })
+        } else {
+            self.pairs.iter().position(|p| *p == key)
+        }?;
+        Some(&self.history[n * self.stride..(n + 1) * self.stride])
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::particles::SphereSpec;
+    use rand::{Rng, SeedableRng};
+
+    /// Random spheres, in storage order along z where `ordered`.
+    fn spheres(size: [f64; 3], n: usize, seed: u64, ordered: bool) -> Particles {
+        let mut rng = rand::rngs::StdRng::seed_from_u64(seed);
+        let mut specs: Vec<SphereSpec> = (0..n)
+            .map(|_| {
+                let position = Vec3::new(rng.gen::<f64>() * size[0], rng.gen::<f64>() * size[1], rng.gen::<f64>() * size[2]);
+                let radius = 1e-3 * (0.8 + 0.4 * rng.gen::<f64>());
+                SphereSpec { position, velocity: Vec3::zeros(), radius, material: 0, density: 1000.0, rotation_locked: false }
+            })
+            .collect();
+        if ordered {
+            specs.sort_by(|a, b| a.position.z.total_cmp(&b.position.z));
+        }
+        let mut particles = Particles::default();
+        for s in specs {
+            particles.push(s);
+        }
+        particles
+    }
+
+    const GAP: f64 = 1e-4;
+    const SKIN: f64 = 4e-4;
+
+    /// The list against all pairs by brute force, each group sorted, the schedule's phases
+    /// checked, no pair left over; and how many pairs each phase holds.
+    fn check(list: &mut PairList, domain: &Domain, particles: &Particles, block: usize) -> Vec<usize> {
+        list.rebuild_with_blocks(domain, particles, GAP, SKIN, 3, block);
+        let n = particles.len();
+        let mut expected = Vec::new();
+        for i in 0..n {
+            for j in i + 1..n {
+                let d = domain.minimum_image(particles.position[i] - particles.position[j]);
+                if d.norm() < particles.radius[i] + particles.radius[j] + GAP + SKIN {
+                    expected.push([i as u32, j as u32]);
+                }
+            }
+        }
+        let mut listed = list.pairs().to_vec();
+        listed.sort_unstable();
+        assert_eq!(listed, expected, "the listed pairs");
+        assert!(list.schedule_holds(n), "a rebuilt list's schedule holds");
+        let schedule = list.schedule().expect("a rebuilt list has a schedule");
+        for g in 0..schedule.group_count() {
+            assert!(list.pairs()[schedule.group(g)].windows(2).all(|w| w[0] < w[1]), "group {g} sorted");
+        }
+        let per_phase: Vec<usize> = schedule.phases().map(|p| p.map(|g| schedule.group(g).len()).sum()).collect();
+        assert_eq!(per_phase[PHASES - 1], 0, "no pair left over");
+        per_phase
+    }
+
+    fn bed(n: usize, seed: u64, ordered: bool) -> (Domain, Particles) {
+        let size = [0.02, 0.02, 0.01];
+        (Domain::new(Vec3::zeros(), Vec3::new(size[0], size[1], size[2]), [true, true, false]), spheres(size, n, seed, ordered))
+    }
+
+    #[test]
+    fn the_schedule_covers_every_pair_in_groups_of_disjoint_particles() {
+        // Stored in no spatial order: index blocks of 100 take few pairs, the slabs (6 of
+        // 3.3 mm along x, periodic) the rest.
+        let (domain, particles) = bed(1500, 1, false);
+        let mut list = PairList::default();
+        let phases = check(&mut list, &domain, &particles, 100);
+        let total: usize = phases.iter().sum();
+        assert!(phases[..3].iter().sum::<usize>() < total / 5 && phases[3..6].iter().all(|&p| p > 0), "{phases:?}");
+        assert_eq!(list.schedule.group_count(), (15 + 14) + (6 + 6) + 1, "15 blocks, 6 slabs, their boundaries and the group left over");
+        // Stored along z: the blocks take nearly all.
+        let (domain, particles) = bed(1500, 2, true);
+        let phases = check(&mut list, &domain, &particles, 300);
+        assert!(phases[..3].iter().sum::<usize>() > 9 * phases.iter().sum::<usize>() / 10 && phases[1] > 0 && phases[2] > 0, "{phases:?}");
+        // A tall column (slabs along z, not periodic), and a box too small for two slabs.
+        let domain = Domain::new(Vec3::zeros(), Vec3::new(0.008, 0.008, 0.05), [false; 3]);
+        let phases = check(&mut list, &domain, &spheres([0.008, 0.008, 0.05], 1200, 3, false), 50);
+        assert!(phases[3..6].iter().all(|&p| p > 0), "{phases:?}");
+        let domain = Domain::new(Vec3::zeros(), Vec3::new(0.004, 0.004, 0.004), [true; 3]);
+        check(&mut list, &domain, &spheres([0.004; 3], 20, 4, false), 5);
+    }
+
+    #[test]
+    fn history_is_carried_over_a_rebuild_and_a_broken_schedule_is_refused() {
+        let (domain, mut particles) = bed(800, 5, false);
+        let mut list = PairList::default();
+        check(&mut list, &domain, &particles, 100);
+        for (k, h) in list.history.chunks_mut(3).enumerate() {
+            h[0] = k as f64 + 0.5;
+        }
+        let before: Vec<([u32; 2], f64)> = list.pairs().iter().zip(list.history.chunks(3)).map(|(p, h)| (*p, h[0])).collect();
+        // A seventh of the spheres moved by a quarter slab (across slab boundaries), then a rebuild.
+        for i in (0..800).step_by(7) {
+            particles.position[i].x = (particles.position[i].x + 8e-4) % 0.02;
+        }
+        check(&mut list, &domain, &particles, 100);
+        let mut carried = 0;
+        for (p, h) in before {
+            if let Some(now) = list.history_of(p[0] as usize, p[1] as usize) {
+                assert_eq!(now[0], h, "history of {p:?}");
+                carried += 1;
+            }
+        }
+        assert!(carried > 500, "{carried} pairs carried over");
+        assert!(list.history.chunks(3).any(|h| h[0] == 0.0), "pairs new since the move have no history");
+        assert!(list.check_schedule(800) && list.schedule().is_some());
+        assert!(!list.check_schedule(10) && list.schedule().is_none(), "indices beyond the particles");
+        // Two groups of one phase (slabs 0 and 1) sharing a particle: refused.
+        list.check_schedule(800);
+        let first_slab = list.schedule.phase_starts[3] as usize;
+        let (g0, g1) = (list.schedule.group(first_slab), list.schedule.group(first_slab + 1));
+        assert!(!g0.is_empty() && !g1.is_empty());
+        let shared = list.pairs[g0.start][0];
+        list.pairs[g1.start][0] = shared;
+        assert!(!list.check_schedule(800) && list.schedule().is_none(), "a particle shared within a phase");
     }
 }

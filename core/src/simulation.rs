@@ -2,12 +2,13 @@
 //! evaluation through the composed contact models, blow-up detection.
 //!
 //! Each particle's force and torque are summed in one fixed order, its weight first, then its
-//! pairs in pair order, then its walls, whatever the thread count: runs with the same seed and
-//! config are bit-reproducible. With several threads the pairs are evaluated in parallel chunks
-//! into a buffer indexed by pair and gathered per particle through a compressed per-particle
-//! index; with one thread the pair kernel adds each output to both particles as it goes (the
-//! same order, no index, no second pass). Within a chunk, each run of pairs that share a law
-//! goes to [`ContactLaw::evaluate_pairs`] in one call (see [`crate::contact::batch`]).
+//! pairs in the order of the pair list's schedule, then its walls, whatever the thread count:
+//! runs with the same seed and config are bit-reproducible. The schedule
+//! ([`crate::neighbor::PairSchedule`]) stores the list in groups of which those of one phase
+//! touch disjoint particles, so several threads run the groups of a phase at once and each adds
+//! its pairs' outputs to both particles as it goes (no per-pair buffer, no second pass). Within
+//! a chunk of a group, each run of pairs that share a law goes to
+//! [`ContactLaw::evaluate_pairs`] in one call (see [`crate::contact::batch`]).
 
 use crate::contact::batch::{pair_kinematics, ForceSums, PairBatch, PairBody, PairPoint, PairResults, PeriodicImages};
 use crate::contact::{ContactKinematics, ContactLaw, ContactOutput, ContactSpec};
@@ -75,9 +76,9 @@ pub struct State {
     pub reference_positions: Vec<Vec3>,
     pub reference_wall_displacements: Vec<Vec3>,
     pub rebuilds: u64,
-    /// The output of every listed pair; `pair_active` says which are in contact. Several
-    /// threads write zeros for the others (their gather adds them, branch-free); one thread
-    /// leaves them as they were, so read an output only where its pair is active.
+    /// The output of every listed pair where outputs are recorded
+    /// ([`Simulation::set_record_pair_outputs`]); `pair_active` says which are in contact. The
+    /// others keep what they held, so read an output only where its pair is active.
     pub pair_outputs: Vec<ContactOutput>,
     pub pair_active: Vec<bool>,
     pub wall_outputs: Vec<Option<ContactOutput>>,
@@ -187,6 +188,12 @@ impl Simulation {
             last_checkpoint: None,
         };
         sim.update_gap_bounds();
+        // A list read from a checkpoint without a schedule that holds (one written before the
+        // pair list had one) is rebuilt at the first step, its history carried over.
+        let n = sim.state.particles.len();
+        if !sim.state.pairs.check_schedule(n) && !sim.state.pairs.is_empty() {
+            sim.invalidate_neighbors();
+        }
         Ok(sim)
     }
 
@@ -312,8 +319,7 @@ impl Simulation {
         s.pair_outputs = Vec::new();
         s.pair_active = Vec::new();
         self.inactive_history_is_zero = false;
-        // One thread sums in one pass over the pairs and needs no per-particle index.
-        s.pairs.rebuild(&s.domain, &s.particles, gap, s.settings.skin, stride, rayon::current_num_threads() > 1);
+        s.pairs.rebuild(&s.domain, &s.particles, gap, s.settings.skin, stride);
         rebuild_wall_contacts(s, gap, stride);
         s.reference_positions.clone_from(&s.particles.position);
         s.reference_wall_displacements = s.bodies.iter().map(|b| b.displacement).collect();
@@ -500,28 +506,28 @@ impl Simulation {
         let models = &self.models;
         let gap_bound = &self.gap_bound;
         let s = &mut self.state;
-        // Pair contacts, in parallel, one output per listed pair.
+        // Pair contacts, group by group.
         let stride = s.pairs.stride.max(1);
-        if s.pairs.history.len() != s.pairs.pairs.len() * stride {
-            s.pairs.history.resize(s.pairs.pairs.len() * stride, 0.0);
+        if s.pairs.history.len() != s.pairs.len() * stride {
+            s.pairs.history.resize(s.pairs.len() * stride, 0.0);
         }
         let mut history = std::mem::take(&mut s.pairs.history);
         let mut outputs = std::mem::take(&mut s.pair_outputs);
         let mut active = std::mem::take(&mut s.pair_active);
-        let inactive_history_is_zero = self.inactive_history_is_zero && active.len() == s.pairs.pairs.len();
-        // One thread sums as it goes and needs no outputs but those an observable reads;
-        // several threads gather the sums from them. Grown to the list with 1/16 head room,
+        let npairs = s.pairs.len();
+        let inactive_history_is_zero = self.inactive_history_is_zero && active.len() == npairs;
+        // Outputs only where an observable reads them. Grown to the list with 1/16 head room,
         // not doubled: the list's length wanders by a few pairs from rebuild to rebuild, and a
         // doubled buffer of outputs would hold as much memory as everything else together.
         let single_thread = rayon::current_num_threads() == 1;
-        if self.record_pair_outputs || !single_thread {
-            reserve_for(&mut outputs, s.pairs.pairs.len());
-            outputs.resize(s.pairs.pairs.len(), ContactOutput::default());
+        if self.record_pair_outputs {
+            reserve_for(&mut outputs, npairs);
+            outputs.resize(npairs, ContactOutput::default());
         } else {
             outputs = Vec::new();
         }
-        reserve_for(&mut active, s.pairs.pairs.len());
-        active.resize(s.pairs.pairs.len(), false);
+        reserve_for(&mut active, npairs);
+        active.resize(npairs, false);
         let mut bodies = std::mem::take(&mut self.bodies);
         let mut points = std::mem::take(&mut self.points);
         {
@@ -533,16 +539,13 @@ impl Simulation {
                 *x = PairPoint { position: p.position[i], radius: p.radius[i] };
             });
         }
-        // One thread: each particle's force sum starts from its weight and takes each pair's
-        // output in pair order as the pair is evaluated, then its walls' (below): the order of
-        // the gather that several threads run, so the bits are the same.
+        // Each particle's force sum starts from its weight and takes its pairs' outputs group
+        // by group as they are evaluated, then its walls' (below).
         let (mut force, mut torque) = (std::mem::take(&mut s.particles.force), std::mem::take(&mut s.particles.torque));
-        if single_thread {
-            for ((f, t), m) in force.iter_mut().zip(torque.iter_mut()).zip(&s.particles.mass) {
-                *f = weight(s.settings.gravity, *m);
-                *t = Vec3::zeros();
-            }
-        }
+        force.par_iter_mut().zip(torque.par_iter_mut()).zip(s.particles.mass.par_iter()).with_min_len(4096).for_each(|((f, t), m)| {
+            *f = weight(s.settings.gravity, *m);
+            *t = Vec3::zeros();
+        });
         {
             let st: &State = s;
             let (bodies, points) = (&bodies[..], &points[..]);
@@ -550,7 +553,7 @@ impl Simulation {
             let dt = st.settings.dt;
             // Within a chunk of pairs, each run of pairs with the same material pair goes to
             // its law in one call (one run for a single material).
-            let run_chunk = |pairs: &[[u32; 2]], h: &mut [f64], mut out: Option<&mut [ContactOutput]>, act: &mut [bool], mut sums: Option<ForceSums<'_>>| {
+            let run_chunk = |pairs: &[[u32; 2]], h: &mut [f64], mut out: Option<&mut [ContactOutput]>, act: &mut [bool], mut sums: ForceSums<'_>| {
                 let saved_history = keep_pair_history.then(|| h.to_vec());
                 let material = &st.particles.material;
                 let model_of = |pair: &[u32; 2]| material[pair[0] as usize] as usize * nmat + material[pair[1] as usize] as usize;
@@ -574,7 +577,7 @@ impl Simulation {
                         outputs: out.as_deref_mut().map(|o| &mut o[start..end]),
                         active: &mut act[start..end],
                         inactive_history_is_zero,
-                        sums: sums.as_mut().map(|s| ForceSums { force: &mut *s.force, torque: &mut *s.torque }),
+                        sums: Some(sums.reborrow()),
                     };
                     models[k].evaluate_pairs(&batch, &mut results);
                     start = end;
@@ -583,19 +586,53 @@ impl Simulation {
                     h.copy_from_slice(&saved);
                 }
             };
-            if single_thread {
-                // No outputs (an empty array) when they are not recorded.
-                let mut out_chunks = outputs.chunks_mut(PAIR_CHUNK);
-                for ((pairs, h), act) in st.pairs.pairs.chunks(PAIR_CHUNK).zip(history.chunks_mut(PAIR_CHUNK * stride)).zip(active.chunks_mut(PAIR_CHUNK)) {
-                    run_chunk(pairs, h, out_chunks.next(), act, Some(ForceSums { force: &mut force, torque: &mut torque }));
+            // The groups of the schedule, each with its slices of the per-pair arrays (a list
+            // without a schedule that holds is one group).
+            let schedule = st.pairs.schedule();
+            let ranges: Vec<std::ops::Range<usize>> = match schedule {
+                Some(sc) => (0..sc.group_count()).map(|g| sc.group(g)).collect(),
+                None => std::iter::once(0..npairs).collect(),
+            };
+            let phases: Vec<std::ops::Range<usize>> = match schedule {
+                Some(sc) => sc.phases().collect(),
+                None => std::iter::once(0..1).collect(),
+            };
+            let mut groups = Vec::with_capacity(ranges.len());
+            {
+                let (mut h_rest, mut act_rest) = (&mut history[..], &mut active[..]);
+                let mut out_rest = (!outputs.is_empty()).then_some(&mut outputs[..]);
+                for r in &ranges {
+                    let (h, hr) = std::mem::take(&mut h_rest).split_at_mut(r.len() * stride);
+                    let (a, ar) = std::mem::take(&mut act_rest).split_at_mut(r.len());
+                    let (o, or) = match out_rest.take() {
+                        Some(o) => {
+                            let (o, or) = o.split_at_mut(r.len());
+                            (Some(o), Some(or))
+                        }
+                        None => (None, None),
+                    };
+                    (h_rest, act_rest, out_rest) = (hr, ar, or);
+                    groups.push((&st.pairs.pairs()[r.clone()], h, o, a));
                 }
-            } else {
-                st.pairs
-                    .pairs
-                    .par_chunks(PAIR_CHUNK)
-                    .zip(history.par_chunks_mut(PAIR_CHUNK * stride))
-                    .zip(outputs.par_chunks_mut(PAIR_CHUNK).zip(active.par_chunks_mut(PAIR_CHUNK)))
-                    .for_each(|((pairs, h), (out, act))| run_chunk(pairs, h, Some(out), act, None));
+            }
+            let sums = SharedSums { force: force.as_mut_ptr(), torque: torque.as_mut_ptr(), len: force.len() };
+            let run_group = |(pairs, h, out, act): &mut GroupSlices<'_>| {
+                let mut out_chunks = out.as_deref_mut().map(|o| o.chunks_mut(PAIR_CHUNK));
+                for ((pairs, h), act) in pairs.chunks(PAIR_CHUNK).zip(h.chunks_mut(PAIR_CHUNK * stride)).zip(act.chunks_mut(PAIR_CHUNK)) {
+                    // SAFETY: the groups of one phase add to disjoint particles (the schedule
+                    // holds for these pairs), one phase runs at a time, and `force` and `torque`
+                    // are touched by nothing else until the phases are done.
+                    let group_sums = unsafe { sums.get() };
+                    run_chunk(pairs, h, out_chunks.as_mut().and_then(|c| c.next()), act, group_sums);
+                }
+            };
+            for phase in phases {
+                let items = &mut groups[phase];
+                if single_thread || items.len() < 2 {
+                    items.iter_mut().for_each(run_group);
+                } else {
+                    items.par_iter_mut().with_max_len(1).for_each(run_group);
+                }
             }
         }
         self.bodies = bodies;
@@ -651,52 +688,13 @@ impl Simulation {
         s.wall_outputs = woutputs;
 
         let t_sum = std::time::Instant::now();
-        // Per-particle sums in a fixed order.
-        let gravity = s.settings.gravity;
-        if single_thread {
-            let st: &State = s;
-            for (pair, o) in st.wall_contacts.pairs.iter().zip(&st.wall_outputs) {
-                if let Some(o) = o {
-                    let i = pair[0] as usize;
-                    force[i] += o.force_i;
-                    torque[i] += o.torque_i;
-                }
+        // The walls' outputs, after the pairs', in contact order (each particle's in turn).
+        for (pair, o) in s.wall_contacts.pairs.iter().zip(&s.wall_outputs) {
+            if let Some(o) = o {
+                let i = pair[0] as usize;
+                force[i] += o.force_i;
+                torque[i] += o.torque_i;
             }
-        } else {
-            if !s.pairs.has_index(s.particles.len()) {
-                s.pairs.build_index(s.particles.len());
-            }
-            let st: &State = s;
-            force.par_iter_mut().zip(torque.par_iter_mut()).enumerate().for_each(|(i, (f, t))| {
-                let mut fi = weight(gravity, st.particles.mass[i]);
-                let mut ti = Vec3::zeros();
-                let pl = &st.pairs;
-                // In pair order; an inactive pair's output is stale, so zero is read in its
-                // place (a select, not a branch: about half the listed pairs are inactive).
-                // Adding zero changes no sum: they start at +0 or a weight, never at -0.
-                for &e in &pl.entries[pl.offsets[i] as usize..pl.offsets[i + 1] as usize] {
-                    let k = (e >> 1) as usize;
-                    let o = std::hint::select_unpredictable(st.pair_active[k], &st.pair_outputs[k], &NO_OUTPUT);
-                    if e & 1 == 0 {
-                        fi += o.force_i;
-                        ti += o.torque_i;
-                    } else {
-                        fi -= o.force_i;
-                        ti += o.torque_j;
-                    }
-                }
-                let wl = &st.wall_contacts;
-                if i + 1 < wl.offsets.len() {
-                    for c in wl.offsets[i] as usize..wl.offsets[i + 1] as usize {
-                        if let Some(o) = &st.wall_outputs[c] {
-                            fi += o.force_i;
-                            ti += o.torque_i;
-                        }
-                    }
-                }
-                *f = fi;
-                *t = ti;
-            });
         }
         s.particles.force = force;
         s.particles.torque = torque;
@@ -746,7 +744,7 @@ impl Simulation {
             }
         }
         let limit = s.settings.max_overlap_fraction;
-        for (n, pair) in s.pairs.pairs.iter().enumerate() {
+        for (n, pair) in s.pairs.pairs().iter().enumerate() {
             if s.pair_active.get(n).copied().unwrap_or(false) {
                 let (i, j) = (pair[0] as usize, pair[1] as usize);
                 let d = s.domain.minimum_image(p.position[i] - p.position[j]).norm();
@@ -790,7 +788,7 @@ impl Simulation {
         let s = &self.state;
         let nmat = s.materials.len();
         let mut e = 0.0;
-        for (n, pair) in s.pairs.pairs.iter().enumerate() {
+        for (n, pair) in s.pairs.pairs().iter().enumerate() {
             if s.pair_active.get(n).copied().unwrap_or(false) {
                 let (i, j) = (pair[0] as usize, pair[1] as usize);
                 let (mi, mj) = (s.particles.material[i] as usize, s.particles.material[j] as usize);
@@ -817,7 +815,7 @@ impl Simulation {
         let s = &self.state;
         let mut per = vec![0u32; s.particles.len()];
         let mut active = 0;
-        for (n, pair) in s.pairs.pairs.iter().enumerate() {
+        for (n, pair) in s.pairs.pairs().iter().enumerate() {
             if s.pair_active.get(n).copied().unwrap_or(false) {
                 active += 1;
                 per[pair[0] as usize] += 1;
@@ -839,7 +837,7 @@ impl Simulation {
     pub fn pair_contacts(&self) -> impl Iterator<Item = (usize, usize, Vec3, &ContactOutput)> + '_ {
         self.assert_outputs_recorded();
         let s = &self.state;
-        s.pairs.pairs.iter().zip(s.pair_outputs.iter().zip(&s.pair_active)).filter_map(move |(pair, (o, active))| {
+        s.pairs.pairs().iter().zip(s.pair_outputs.iter().zip(&s.pair_active)).filter_map(move |(pair, (o, active))| {
             active.then(|| {
                 let (i, j) = (pair[0] as usize, pair[1] as usize);
                 (i, j, s.domain.minimum_image(s.particles.position[i] - s.particles.position[j]), o)
@@ -859,10 +857,9 @@ impl Simulation {
 
     /// Whether a step stores each pair contact's output (force on i and both torques): what
     /// [`Simulation::pair_output`], [`Simulation::pair_contacts`] and
-    /// [`Simulation::contact_stress`] read. On by default. Off, a 1-thread step neither stores
-    /// the 80 bytes per contact nor keeps the output array (LAMMPS and LIGGGHTS keep no
-    /// per-pair forces either unless a compute asks); several threads store them regardless,
-    /// as their per-particle sums are gathered from them. Not saved in checkpoints.
+    /// [`Simulation::contact_stress`] read. On by default. Off, a step neither stores the 80
+    /// bytes per contact nor keeps the output array, on any thread count (LAMMPS and LIGGGHTS
+    /// keep no per-pair forces either unless a compute asks). Not saved in checkpoints.
     pub fn set_record_pair_outputs(&mut self, record: bool) {
         self.record_pair_outputs = record;
     }
@@ -911,9 +908,28 @@ fn weight(gravity: Vec3, mass: f64) -> Vec3 {
 /// Pairs per parallel work item of the pair loop.
 const PAIR_CHUNK: usize = 512;
 
-/// What the per-particle gather adds for a pair not in contact.
-const NO_OUTPUT: ContactOutput =
-    ContactOutput { force_i: Vec3::new(0.0, 0.0, 0.0), torque_i: Vec3::new(0.0, 0.0, 0.0), torque_j: Vec3::new(0.0, 0.0, 0.0), normal_force: 0.0 };
+/// A group of the pair list's schedule: its pairs and its slices of the history, the outputs
+/// (where recorded) and the contact flags.
+type GroupSlices<'a> = (&'a [[u32; 2]], &'a mut [f64], Option<&'a mut [ContactOutput]>, &'a mut [bool]);
+
+/// The particles' force and torque arrays, for the groups of pairs that add to them from
+/// several threads (each to its own particles, see [`ForceSums::shared`]).
+struct SharedSums {
+    force: *mut Vec3,
+    torque: *mut Vec3,
+    len: usize,
+}
+
+// SAFETY: only read as pointers; what is written through them is ForceSums::shared's contract.
+unsafe impl Sync for SharedSums {}
+
+impl SharedSums {
+    /// # Safety
+    /// That of [`ForceSums::shared`].
+    unsafe fn get(&self) -> ForceSums<'_> {
+        ForceSums::shared(self.force, self.torque, self.len)
+    }
+}
 
 #[inline]
 fn effective_mass(p: &Particles, i: usize) -> f64 {

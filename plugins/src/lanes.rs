@@ -58,14 +58,15 @@ pub struct NormalIn {
 /// What the normal part computed, lane by lane ([`demcal_core::contact::NormalState`] and
 /// whether the pair is in contact).
 #[derive(Default)]
+#[repr(C)]
 pub struct NormalOut {
-    pub contact: [bool; LANES],
     pub force: Lanes,
     pub contact_radius: Lanes,
     pub stiffness: Lanes,
     pub pull_off: Lanes,
     /// The normal history slot after the step (where in contact).
     pub history: Lanes,
+    pub contact: [bool; LANES],
 }
 
 /// `normal` + tsuji + mindlin with the vectorized pair loop; everything else is the fused scalar
@@ -223,12 +224,12 @@ impl LaneNormal for Jkr {
     fn normal_lanes(&self, p: &PairProperties, input: &NormalIn, out: &mut NormalOut) {
         let c = jkr::coefficient(self.gamma, p.e_star);
         let adhesion = (PI * self.gamma * p.e_star).sqrt();
-        let mut scaled = [0.0; LANES];
+        let mut scaled = Lanes::ZERO;
         for l in 0..LANES {
             scaled[l] = 0.25 * c * input.r_star[l];
         }
         let u_critical = cube_roots(&scaled);
-        let mut u = [0.0; LANES];
+        let mut u = Lanes::ZERO;
         let mut done = [false; LANES];
         for l in 0..LANES {
             let (delta, r_star) = (input.overlap[l], input.r_star[l]);
@@ -576,8 +577,33 @@ fn needs_clearing(results: &mut PairResults<'_>, n: usize, out_of_reach: bool) -
     out_of_reach & (was_active | !results.inactive_history_is_zero)
 }
 
-type Lanes = [f64; LANES];
-type Lanes3 = [[f64; LANES]; 3];
+/// One number per lane, on a cache line of its own: a 512-bit load or store of it never spans
+/// two lines, wherever the stack frame falls (a frame moved by 16 bytes had cost the kernel a
+/// tenth of its time).
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+#[repr(C, align(64))]
+pub struct Lanes(pub [f64; LANES]);
+
+impl Lanes {
+    pub const ZERO: Lanes = Lanes([0.0; LANES]);
+}
+
+impl std::ops::Deref for Lanes {
+    type Target = [f64; LANES];
+    #[inline(always)]
+    fn deref(&self) -> &[f64; LANES] {
+        &self.0
+    }
+}
+
+impl std::ops::DerefMut for Lanes {
+    #[inline(always)]
+    fn deref_mut(&mut self) -> &mut [f64; LANES] {
+        &mut self.0
+    }
+}
+
+type Lanes3 = [Lanes; 3];
 
 #[inline(always)]
 fn select(c: bool, a: f64, b: f64) -> f64 {
@@ -662,9 +688,9 @@ fn evaluate_queue<const AVX2: bool, N: LaneNormal>(law: &Scalar<N>, batch: &Pair
         gather_scalar(batch.bodies, idx_i, &mut side_i);
         gather_scalar(batch.bodies, idx_j, &mut side_j);
     }
-    let mut h: Lanes3 = [[0.0; LANES]; 3];
-    let mut h_normal: Lanes = [0.0; LANES];
-    let (mut dd, mut dist2): (Lanes3, Lanes) = ([[0.0; LANES]; 3], [0.0; LANES]);
+    let mut h: Lanes3 = [Lanes::ZERO; 3];
+    let mut h_normal = Lanes::ZERO;
+    let (mut dd, mut dist2): (Lanes3, Lanes) = ([Lanes::ZERO; 3], Lanes::ZERO);
     for l in 0..LANES {
         let h0 = queue.n[start + l] as usize * stride;
         dist2[l] = queue.dist2[start + l];
@@ -682,9 +708,9 @@ fn evaluate_queue<const AVX2: bool, N: LaneNormal>(law: &Scalar<N>, batch: &Pair
     }
     // Kinematics (pair_kinematics) and the spring turned into the tangent plane
     // (Composed::rotate_history).
-    let (mut normal, mut v_t, mut rotated): (Lanes3, Lanes3, Lanes3) = ([[0.0; LANES]; 3], [[0.0; LANES]; 3], [[0.0; LANES]; 3]);
+    let (mut normal, mut v_t, mut rotated): (Lanes3, Lanes3, Lanes3) = ([Lanes::ZERO; 3], [Lanes::ZERO; 3], [Lanes::ZERO; 3]);
     let (mut overlap, mut r_star, mut m_star, mut lever_i, mut lever_j, mut v_n): (Lanes, Lanes, Lanes, Lanes, Lanes, Lanes) =
-        ([0.0; LANES], [0.0; LANES], [0.0; LANES], [0.0; LANES], [0.0; LANES], [0.0; LANES]);
+        (Lanes::ZERO, Lanes::ZERO, Lanes::ZERO, Lanes::ZERO, Lanes::ZERO, Lanes::ZERO);
     for l in 0..LANES {
         let (ri, rj, mi, mj) = (side_i.r[l], side_j.r[l], side_i.m[l], side_j.m[l]);
         let (vi, vj) = ([side_i.v[0][l], side_i.v[1][l], side_i.v[2][l]], [side_j.v[0][l], side_j.v[1][l], side_j.v[2][l]]);
@@ -721,8 +747,8 @@ fn evaluate_queue<const AVX2: bool, N: LaneNormal>(law: &Scalar<N>, batch: &Pair
     let mut ns = NormalOut::default();
     law.normal().normal_lanes(p, &NormalIn { overlap, r_star, history: h_normal }, &mut ns);
     // Tsuji damping, the Mindlin spring (spring_dashpot) and the output (Composed::evaluate).
-    let (mut force, mut torque_i, mut torque_j): (Lanes3, Lanes3, Lanes3) = ([[0.0; LANES]; 3], [[0.0; LANES]; 3], [[0.0; LANES]; 3]);
-    let mut normal_force: Lanes = [0.0; LANES];
+    let (mut force, mut torque_i, mut torque_j): (Lanes3, Lanes3, Lanes3) = ([Lanes::ZERO; 3], [Lanes::ZERO; 3], [Lanes::ZERO; 3]);
+    let mut normal_force = Lanes::ZERO;
     for l in 0..LANES {
         let in_contact = ns.contact[l];
         let n = [normal[0][l], normal[1][l], normal[2][l]];
@@ -801,7 +827,7 @@ fn cube_roots_fast(x: &Lanes) -> (Lanes, [bool; LANES]) {
     let c = [f64::from_bits(0x3fe1b0babccfef9c), f64::from_bits(0x3fe2c9a3e94d1da5), f64::from_bits(0xbfc4dc30b1a1ddba), f64::from_bits(0x3f97a8d3e4ec9b07)];
     let (u0, u1) = (f64::from_bits(0x3fd5555555555555), f64::from_bits(0x3fcc71c71c71c71c));
     let (tiny_75, ulp_52, half_ulp) = (f64::from_bits((1023 - 75) << 52), f64::from_bits((1023 - 52) << 52), f64::from_bits((1023 - 53) << 52));
-    let mut root = [0.0; LANES];
+    let mut root = Lanes::ZERO;
     let mut slow = [false; LANES];
     for l in 0..LANES {
         let hx = x[l].to_bits();
@@ -964,7 +990,7 @@ mod tests {
             outputs: record.then_some(&mut outputs[..]),
             active: &mut active,
             inactive_history_is_zero: hint,
-            sums: summing.then(|| ForceSums { force: &mut force, torque: &mut torque }),
+            sums: summing.then(|| ForceSums::new(&mut force, &mut torque)),
         };
         evaluate(&batch, &mut results);
         force.extend(torque);
@@ -1072,7 +1098,7 @@ mod tests {
         let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(2);
         let specials =
             [0.0, -0.0, f64::MIN_POSITIVE, 1e-310, -1e-320, 1.0, -1.0, 8.0, 27.0, f64::MAX, f64::INFINITY, f64::NEG_INFINITY, f64::NAN, 1e-200, -3.5];
-        let mut x = [0.0; LANES];
+        let mut x = Lanes::ZERO;
         let mut fast = 0;
         for k in 0..400_000 {
             for l in 0..LANES {

@@ -189,7 +189,7 @@ fn falling_capsule_keeps_its_angular_momentum_in_flight_and_comes_to_rest_lying_
     // Phase error of the splitting over ~1.5 turns of precession: O(t omega^3 dt^2) ~ 1e-8.
     assert!(max_da < 1e-6, "axis off the free precession by {max_da}");
     assert!(max_dx < 1e-12, "centre of mass off the parabola by {max_dx}");
-    assert!(sim.state.pairs.pairs.is_empty(), "no contacts inside a body");
+    assert!(sim.state.pairs.is_empty(), "no contacts inside a body");
 
     // Landing and settling.
     let mut rest_time = None;

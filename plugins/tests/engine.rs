@@ -253,6 +253,27 @@ fn restart_from_checkpoint_is_bit_identical() {
     let _ = std::fs::remove_dir_all(dir);
 }
 
+/// A checkpoint of the format before the pair list's schedule (version 2, whose per-particle
+/// pair index has the schedule's layout) is read, its list run in order and rebuilt at the
+/// first step with the history carried over; a later format is refused with the fix named.
+#[test]
+fn a_checkpoint_from_before_the_schedule_is_read_and_its_list_rebuilt() {
+    let mut a = bed(2);
+    a.run_steps(15000).unwrap();
+    let mut bytes = demcal_core::checkpoint::to_bytes(&a.state).unwrap();
+    bytes[8..12].copy_from_slice(&2u32.to_le_bytes());
+    let mut b = Simulation::from_state(demcal_core::checkpoint::from_bytes(&bytes).unwrap(), &registry()).unwrap();
+    assert!(b.state.pairs.schedule().is_none(), "no schedule is trusted from format 2");
+    let contacts = a.contact_counts().0;
+    let rebuilds = b.state.rebuilds;
+    b.run_steps(200).unwrap();
+    assert!(b.state.pairs.schedule().is_some() && b.state.rebuilds > rebuilds, "rebuilt with a schedule");
+    assert!(b.contact_counts().0 >= contacts * 9 / 10, "contacts kept: {} of {contacts}", b.contact_counts().0);
+    bytes[8..12].copy_from_slice(&9u32.to_le_bytes());
+    let err = demcal_core::checkpoint::from_bytes(&bytes).unwrap_err().to_string();
+    assert!(err.contains("format 9") && err.contains("rerun with the demcal that wrote it"), "{err}");
+}
+
 #[test]
 fn one_and_two_threads_give_identical_trajectories() {
     let mut a = bed(1);
@@ -278,23 +299,28 @@ fn pair_outputs_off_change_nothing_but_what_can_be_read() {
     assert!(on.contact_counts().0 > 50, "the bed must be in contact");
     assert_eq!(bits(&on), bits(&off));
     assert_eq!(bits(&on), bits(&off2));
-    assert!(on.state.pair_outputs.len() == on.state.pairs.len() && off.state.pair_outputs.is_empty(), "1 thread keeps no output array");
-    let refused = std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| off.contact_stress(None))).unwrap_err();
-    let msg = refused.downcast_ref::<&str>().map(|s| s.to_string()).or_else(|| refused.downcast_ref::<String>().cloned()).unwrap();
-    assert!(msg.contains("set_record_pair_outputs(true)"), "{msg}");
-    // Two threads record them anyway (their gather reads them): readable.
-    assert_eq!(off2.contact_stress(None), on.contact_stress(None));
+    assert!(on.state.pair_outputs.len() == on.state.pairs.len(), "outputs kept");
+    assert!(off.state.pair_outputs.is_empty() && off2.state.pair_outputs.is_empty(), "no output array on 1 or 2 threads");
+    for sim in [&off, &off2] {
+        let refused = std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| sim.contact_stress(None))).unwrap_err();
+        let msg = refused.downcast_ref::<&str>().map(|s| s.to_string()).or_else(|| refused.downcast_ref::<String>().cloned()).unwrap();
+        assert!(msg.contains("set_record_pair_outputs(true)"), "{msg}");
+    }
     off.set_record_pair_outputs(true);
-    on.step().unwrap();
-    off.step().unwrap();
+    off2.set_record_pair_outputs(true);
+    for sim in [&mut on, &mut off, &mut off2] {
+        sim.step().unwrap();
+    }
     let outputs = |sim: &Simulation| (0..sim.state.pairs.len()).filter_map(|n| sim.pair_output(n)).map(|o| o.force_i.map(f64::to_bits)).collect::<Vec<_>>();
     assert!(!outputs(&on).is_empty());
     assert_eq!(outputs(&on), outputs(&off));
+    assert_eq!(outputs(&on), outputs(&off2));
+    assert_eq!(off2.contact_stress(None), on.contact_stress(None));
 }
 
 /// Two materials with different laws (JKR between unlike spheres), mixed at random, and more
-/// pairs than one parallel work item of the pair loop: runs of pairs change law inside a chunk,
-/// and 1 thread (one pass over the pairs) must sum as 2 threads (a gather per particle) do.
+/// pairs than one chunk of the pair loop: runs of pairs change law inside a chunk, and 1 thread
+/// must sum as 2 threads (the schedule's groups of a phase at once) do.
 #[test]
 fn mixed_materials_give_identical_trajectories_on_one_and_two_threads() {
     let run = |threads: usize| {

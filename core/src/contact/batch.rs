@@ -156,7 +156,9 @@ pub struct PairResults<'a> {
     /// (the first evaluation after a rebuild or a restore), and every history is checked.
     pub inactive_history_is_zero: bool,
     /// The per-particle sums (whole arrays, indexed by particle), added to in pair order as
-    /// each pair in contact is evaluated: the engine's single-thread path.
+    /// each pair in contact is evaluated. The engine always gives them (on several threads,
+    /// each group of its schedule adds to its own particles); `None` leaves the sums to the
+    /// caller, who reads the outputs.
     pub sums: Option<ForceSums<'a>>,
 }
 
@@ -172,11 +174,7 @@ impl PairResults<'_> {
                 }
                 self.active[n] = true;
                 if let Some(sums) = &mut self.sums {
-                    let (i, j) = (pair[0] as usize, pair[1] as usize);
-                    sums.force[i] += output.force_i;
-                    sums.torque[i] += output.torque_i;
-                    sums.force[j] -= output.force_i;
-                    sums.torque[j] += output.torque_j;
+                    sums.add_pair(pair, &output);
                 }
             }
             None => self.active[n] = false,
@@ -184,10 +182,59 @@ impl PairResults<'_> {
     }
 }
 
-/// Force and torque sums of every particle.
+/// Force and torque sums of every particle (whole arrays, indexed by particle). Several
+/// threads may each hold one over the same arrays ([`ForceSums::shared`]) where they add to
+/// disjoint particles: the engine's groups of pairs ([`crate::neighbor::PairSchedule`]).
 pub struct ForceSums<'a> {
-    pub force: &'a mut [Vec3],
-    pub torque: &'a mut [Vec3],
+    force: *mut Vec3,
+    torque: *mut Vec3,
+    len: usize,
+    _arrays: std::marker::PhantomData<&'a mut [Vec3]>,
+}
+
+impl<'a> ForceSums<'a> {
+    pub fn new(force: &'a mut [Vec3], torque: &'a mut [Vec3]) -> Self {
+        assert_eq!(force.len(), torque.len(), "a force and a torque per particle");
+        ForceSums { force: force.as_mut_ptr(), torque: torque.as_mut_ptr(), len: force.len(), _arrays: std::marker::PhantomData }
+    }
+
+    /// Sums over the `len` forces and torques at `force` and `torque`.
+    ///
+    /// # Safety
+    /// Both point to `len` valid elements for `'a`, which nothing reads or writes meanwhile but
+    /// such sums, and no two sums used at the same time add to the same particle.
+    pub unsafe fn shared(force: *mut Vec3, torque: *mut Vec3, len: usize) -> Self {
+        ForceSums { force, torque, len, _arrays: std::marker::PhantomData }
+    }
+
+    /// The same sums, borrowed for a shorter time.
+    pub fn reborrow(&mut self) -> ForceSums<'_> {
+        ForceSums { force: self.force, torque: self.torque, len: self.len, _arrays: std::marker::PhantomData }
+    }
+
+    /// Adds a pair's output to both particles' sums: its force and torque to `i`, minus its
+    /// force and `torque_j` to `j`.
+    #[inline(always)]
+    pub fn add_pair(&mut self, pair: [u32; 2], output: &ContactOutput) {
+        let (i, j) = (pair[0] as usize, pair[1] as usize);
+        if i.max(j) >= self.len {
+            pair_out_of_range(pair, self.len);
+        }
+        // SAFETY: in bounds (checked); the arrays are this value's to write for `'a` (`new`
+        // borrows them, `shared` is promised them for the particles it is given).
+        unsafe {
+            *self.force.add(i) += output.force_i;
+            *self.torque.add(i) += output.torque_i;
+            *self.force.add(j) -= output.force_i;
+            *self.torque.add(j) += output.torque_j;
+        }
+    }
+}
+
+#[cold]
+#[inline(never)]
+fn pair_out_of_range(pair: [u32; 2], len: usize) -> ! {
+    panic!("pair {pair:?} of {len} particles")
 }
 
 /// The kinematics of one listed pair, or `None` when it is rejected on its distance (its
