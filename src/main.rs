@@ -76,6 +76,7 @@ fn registry(plugins: &[PathBuf]) -> Result<demcal_core::registry::Registry, Stri
 }
 
 fn main() {
+    demcal_core::memory::return_large_blocks_to_the_system();
     let cli = Cli::parse();
     let plugins = cli.plugins;
     let result = match cli.command {

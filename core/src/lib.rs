@@ -22,6 +22,7 @@ pub mod error;
 pub mod insertion;
 pub mod material;
 pub mod math;
+pub mod memory;
 pub mod neighbor;
 pub mod observables;
 pub mod params;

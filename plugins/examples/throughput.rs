@@ -334,6 +334,7 @@ fn peak_rss_bytes() -> Option<f64> {
 }
 
 fn main() {
+    demcal_core::memory::return_large_blocks_to_the_system();
     let rss_empty = peak_rss_bytes();
     let o = parse_args();
     let n = o.n;
