@@ -415,7 +415,10 @@ impl PairList {
         let mut phase_starts: Vec<u32> = blocks.phase_starts()[..3].iter().map(|&g| g as u32).collect();
         phase_starts.extend(slabs.phase_starts()[..3].iter().map(|&g| (slab_groups + g) as u32));
         phase_starts.extend([leftover as u32, leftover as u32 + 1]);
-        *self = PairList { pairs, stride, history, schedule: PairSchedule { group_starts, phase_starts }, scheduled: true };
+        *self = PairList { pairs, stride, history, schedule: PairSchedule { group_starts, phase_starts }, scheduled: false };
+        // Checked as a list read from a checkpoint is (a pass over the pairs, small beside the
+        // search): several threads rely on it, and a schedule that failed would run in order.
+        self.check_schedule(n);
     }
 
     /// The listed pairs, in the order of [`PairList::schedule`].
