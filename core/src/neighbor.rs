@@ -217,10 +217,10 @@ impl Labelling {
         Some(self.count + if boundary % 2 == 0 { boundary / 2 } else { even + boundary / 2 })
     }
 
-    /// The first group of each of the three phases, and the end.
-    fn phase_starts(&self) -> [usize; 4] {
+    /// The first group of each of the three phases (the last ends at [`Labelling::group_count`]).
+    fn phase_starts(&self) -> [usize; 3] {
         let (s, b) = (self.count, self.boundaries());
-        [0, s, s + b.div_ceil(2), s + b]
+        [0, s, s + b.div_ceil(2)]
     }
 }
 
@@ -299,8 +299,7 @@ pub struct PairList {
     pub history: Vec<f64>,
     #[serde(default)]
     schedule: PairSchedule,
-    /// Whether `schedule` holds for `pairs`: set where the list is built, and where a list read
-    /// from a checkpoint passes [`PairList::check_schedule`].
+    /// Whether `schedule` holds for `pairs`, as [`PairList::check_schedule`] last found.
     #[serde(skip)]
     scheduled: bool,
 }
@@ -412,8 +411,8 @@ impl PairList {
                 history[at * stride..(at + 1) * stride].copy_from_slice(&old_history[k * stride..(k + 1) * stride]);
             }
         }
-        let mut phase_starts: Vec<u32> = blocks.phase_starts()[..3].iter().map(|&g| g as u32).collect();
-        phase_starts.extend(slabs.phase_starts()[..3].iter().map(|&g| (slab_groups + g) as u32));
+        let mut phase_starts: Vec<u32> = blocks.phase_starts().iter().map(|&g| g as u32).collect();
+        phase_starts.extend(slabs.phase_starts().iter().map(|&g| (slab_groups + g) as u32));
         phase_starts.extend([leftover as u32, leftover as u32 + 1]);
         *self = PairList { pairs, stride, history, schedule: PairSchedule { group_starts, phase_starts }, scheduled: false };
         // Checked as a list read from a checkpoint is (a pass over the pairs, small beside the
@@ -432,8 +431,8 @@ impl PairList {
         self.scheduled.then_some(&self.schedule)
     }
 
-    /// Checks the schedule of a list that was not built here (read from a checkpoint) against
-    /// its pairs of `n` particles: whether groups of one phase never share a particle. Returns
+    /// Checks the schedule against the pairs of `n` particles (after each rebuild, and for a
+    /// list read from a checkpoint): whether groups of one phase never share a particle. Returns
     /// whether it holds; where it does not, the list runs in order until the next rebuild.
     pub fn check_schedule(&mut self, n: usize) -> bool {
         self.scheduled = self.schedule_holds(n);
@@ -610,7 +609,6 @@ mod tests {
         assert!(list.check_schedule(800) && list.schedule().is_some());
         assert!(!list.check_schedule(10) && list.schedule().is_none(), "indices beyond the particles");
         // Two groups of one phase (slabs 0 and 1) sharing a particle: refused.
-        list.check_schedule(800);
         let first_slab = list.schedule.phase_starts[3] as usize;
         let (g0, g1) = (list.schedule.group(first_slab), list.schedule.group(first_slab + 1));
         assert!(!g0.is_empty() && !g1.is_empty());
