@@ -14,7 +14,7 @@ use crate::contact::batch::{pair_kinematics, ForceSums, PairBatch, PairBody, Pai
 use crate::contact::{ContactKinematics, ContactLaw, ContactOutput, ContactSpec};
 use crate::domain::Domain;
 use crate::error::{CoreError, Result};
-use crate::material::MaterialTable;
+use crate::material::{MaterialTable, PairProperties};
 use crate::math::Vec3;
 use crate::neighbor::PairList;
 use crate::particles::Particles;
@@ -329,15 +329,49 @@ impl Simulation {
     /// Advances one time step.
     pub fn step(&mut self) -> Result<()> {
         let pool = self.pool.clone();
-        pool.install(|| self.step_inner())
+        let models = self.models.clone();
+        pool.install(|| self.step_with(&models[..]))
     }
 
     /// Advances `n` steps.
     pub fn run_steps(&mut self, n: u64) -> Result<()> {
         let pool = self.pool.clone();
+        let models = self.models.clone();
         pool.install(|| {
             for _ in 0..n {
-                self.step_inner()?;
+                self.step_with(&models[..])?;
+            }
+            Ok(())
+        })
+    }
+
+    /// [`Simulation::run_steps`] with every contact law called as the concrete type `L`, with
+    /// no virtual call: the static dispatch that the dispatch benchmark compares the engine's
+    /// `Arc<dyn ContactLaw>` with. The same numbers, bit for bit. An error, naming the law,
+    /// where a material pair's law is not an `L`.
+    pub fn run_steps_static<L: ContactLaw + 'static>(&mut self, n: u64) -> Result<()> {
+        let models = self.models.clone();
+        let nmat = self.state.materials.len();
+        let mut laws = Vec::with_capacity(models.len());
+        for (k, m) in models.iter().enumerate() {
+            let any: &dyn std::any::Any = &**m;
+            let law = any.downcast_ref::<L>().ok_or_else(|| {
+                CoreError::config(format!(
+                    "the contact law of materials {} and {} is `{}` (fused: {}), not the type `{}` asked for",
+                    k / nmat,
+                    k % nmat,
+                    m.spec().label(),
+                    m.is_fused(),
+                    std::any::type_name::<L>()
+                ))
+            })?;
+            laws.push(law);
+        }
+        let table = StaticLaws(laws);
+        let pool = self.pool.clone();
+        pool.install(|| {
+            for _ in 0..n {
+                self.step_with(&table)?;
             }
             Ok(())
         })
@@ -353,14 +387,14 @@ impl Simulation {
         Ok(())
     }
 
-    fn step_inner(&mut self) -> Result<()> {
+    fn step_with<T: LawTable + ?Sized>(&mut self, laws: &T) -> Result<()> {
         let dt = self.state.settings.dt;
         if self.state.reference_positions.len() != self.state.particles.len() {
             // First step (or particles changed): forces at the current positions. The history
             // is restored so this evaluation does not advance the tangential springs twice.
             self.rebuild();
             let w = self.state.wall_contacts.history.clone();
-            self.evaluate_forces(true);
+            self.evaluate_forces(laws, true);
             self.state.wall_contacts.history = w;
         }
         let t0 = std::time::Instant::now();
@@ -375,7 +409,7 @@ impl Simulation {
         }
         self.timings.integrate_s += (t1 - t0).as_secs_f64();
         self.timings.neighbor_s += t1.elapsed().as_secs_f64();
-        self.compute_forces();
+        self.evaluate_forces(laws, false);
         let t2 = std::time::Instant::now();
         self.half_kick(dt);
         self.update_servos(dt);
@@ -495,15 +529,15 @@ impl Simulation {
 
     /// Evaluates every contact and sums forces and torques on particles and walls.
     pub fn compute_forces(&mut self) {
-        self.evaluate_forces(false)
+        let models = self.models.clone();
+        self.evaluate_forces(&models[..], false)
     }
 
     /// [`Simulation::compute_forces`]; with `keep_pair_history` the pairs' history is left as
     /// it was (each chunk of pairs restores its own, so no copy of the whole history is made).
-    fn evaluate_forces(&mut self, keep_pair_history: bool) {
+    fn evaluate_forces<T: LawTable + ?Sized>(&mut self, models: &T, keep_pair_history: bool) {
         let t_pair = std::time::Instant::now();
         let nmat = self.state.materials.len();
-        let models = &self.models;
         let gap_bound = &self.gap_bound;
         let s = &mut self.state;
         // Pair contacts, group by group.
@@ -579,7 +613,7 @@ impl Simulation {
                         inactive_history_is_zero,
                         sums: Some(sums.reborrow()),
                     };
-                    models[k].evaluate_pairs(&batch, &mut results);
+                    models.evaluate_pairs(k, &batch, &mut results);
                     start = end;
                 }
                 if let Some(saved) = saved_history {
@@ -680,7 +714,7 @@ impl Simulation {
                         }
                         return none;
                     }
-                    (models[k].evaluate(&kin, st.materials.pair(mi, mw), h), contact_point)
+                    (models.evaluate(k, &kin, st.materials.pair(mi, mw), h), contact_point)
                 })
                 .unzip_into_vecs(&mut woutputs, &mut wpoints);
         }
@@ -903,6 +937,38 @@ fn reserve_for<T>(v: &mut Vec<T>, len: usize) {
 #[inline(always)]
 fn weight(gravity: Vec3, mass: f64) -> Vec3 {
     gravity * mass + Vec3::zeros()
+}
+
+/// How the force loop reaches the law of material pair `k`: through the engine's trait
+/// objects, or as one concrete type ([`Simulation::run_steps_static`]).
+trait LawTable: Sync {
+    fn evaluate_pairs(&self, k: usize, batch: &PairBatch<'_>, results: &mut PairResults<'_>);
+    fn evaluate(&self, k: usize, kin: &ContactKinematics, pair: &PairProperties, history: &mut [f64]) -> Option<ContactOutput>;
+}
+
+impl LawTable for [Arc<dyn ContactLaw>] {
+    #[inline]
+    fn evaluate_pairs(&self, k: usize, batch: &PairBatch<'_>, results: &mut PairResults<'_>) {
+        self[k].evaluate_pairs(batch, results)
+    }
+    #[inline]
+    fn evaluate(&self, k: usize, kin: &ContactKinematics, pair: &PairProperties, history: &mut [f64]) -> Option<ContactOutput> {
+        self[k].evaluate(kin, pair, history)
+    }
+}
+
+/// Every material pair's law as the concrete type `L`.
+struct StaticLaws<'a, L>(Vec<&'a L>);
+
+impl<L: ContactLaw> LawTable for StaticLaws<'_, L> {
+    #[inline]
+    fn evaluate_pairs(&self, k: usize, batch: &PairBatch<'_>, results: &mut PairResults<'_>) {
+        self.0[k].evaluate_pairs(batch, results)
+    }
+    #[inline]
+    fn evaluate(&self, k: usize, kin: &ContactKinematics, pair: &PairProperties, history: &mut [f64]) -> Option<ContactOutput> {
+        self.0[k].evaluate(kin, pair, history)
+    }
 }
 
 /// Pairs per parallel work item of the pair loop.

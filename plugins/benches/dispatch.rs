@@ -1,16 +1,20 @@
-//! Whole-step cost of one law dispatched three ways, from interleaved repeated samples with
-//! 95% confidence intervals of the ratios (paired by round):
+//! Whole-step cost of one law dispatched several ways, from interleaved repeated samples with
+//! 95% confidence intervals of the time ratios to the static dispatch (paired by round):
 //!
-//! - `fused`: the registered fused kernel (one virtual call per run of pairs, the kinematics
-//!   and the parts inlined into the pair loop);
-//! - `composed`: the same parts through their trait objects, in the staged pair loop (one
-//!   virtual call per part and run of up to 64 contacts, each part's own loop monomorphized);
-//! - `loaded`: the DMT normal law through the batched C interface of `demcal-dmt-dynamic` (one
-//!   call per run of contacts; built on first use, or `DEMCAL_DMT_LIB=PATH`), beside the
-//!   built-in `dmt` with the same numbers.
+//! - `static`: every contact law called as its concrete type, no virtual call
+//!   (`Simulation::run_steps_static`);
+//! - `dyn`: the engine as it runs, the same law through `Arc<dyn ContactLaw>` (one virtual call
+//!   per run of up to 512 pairs);
+//! - `loaded`: the same law (DMT + Tsuji + Mindlin) as a pair law of the library
+//!   `demcal-dmt-dynamic`, one call of its batched C interface per run of pairs (built on first
+//!   use, or `DEMCAL_DMT_LIB=PATH`);
+//! - `composed`: not a dispatch but a composition: the law's parts chosen by name, each through
+//!   its trait object, in the staged pair loop (one virtual call per part and run of up to 64
+//!   contacts); `loaded part` is the library's DMT normal law composed with the built-in parts.
 //!
 //! `cargo bench -p demcal-plugins --bench dispatch [-- ROUNDS STEPS N]`
 
+use demcal_core::contact::{Composed, NoRolling};
 use demcal_core::domain::Domain;
 use demcal_core::insertion::{insert_random, seeded_rng, InsertSpec, Region, SizeDistribution};
 use demcal_core::material::Material;
@@ -19,6 +23,7 @@ use demcal_core::registry::Registry;
 use demcal_core::scene::SceneBuilder;
 use demcal_core::simulation::{Settings, Simulation, State};
 use demcal_core::walls::{WallBody, WallMotion, WallShape};
+use demcal_plugins::{damping::Tsuji, dmt::Dmt, lanes::HertzMindlinLanes, tangential::Mindlin};
 use std::path::{Path, PathBuf};
 use std::time::Instant;
 
@@ -47,12 +52,18 @@ fn settled_bed(reg: &Registry, contact: &str, n: usize) -> State {
     sim.snapshot()
 }
 
-fn time_steps(state: &State, reg: &Registry, steps: u64) -> f64 {
+/// Seconds for `steps` steps from `state`, stepped by `run` (after 10 steps of warm-up: the
+/// first-step rebuild and warm caches).
+fn time_steps(state: &State, reg: &Registry, steps: u64, run: fn(&mut Simulation, u64) -> demcal_core::Result<()>) -> f64 {
     let mut sim = Simulation::from_state(state.clone(), reg).unwrap();
-    sim.run_steps(10).unwrap(); // first-step rebuild and warm caches
+    run(&mut sim, 10).unwrap();
     let t = Instant::now();
-    sim.run_steps(steps).unwrap();
+    run(&mut sim, steps).unwrap();
     t.elapsed().as_secs_f64()
+}
+
+fn dynamic(sim: &mut Simulation, steps: u64) -> demcal_core::Result<()> {
+    sim.run_steps(steps)
 }
 
 /// Mean and 95% half-width (t with n-1 dof, n >= 2) of the per-round ratios.
@@ -87,9 +98,11 @@ fn report(title: &str, names: &[&str], samples: &[Vec<f64>], n: usize, steps: u6
     for (k, name) in names.iter().enumerate() {
         let mean = samples[k].iter().sum::<f64>() / samples[k].len() as f64;
         let (ratio, half) = ratio_ci(&samples[k], &samples[0]);
-        println!("  {name:<10} {:>8.3} M particle-steps/s   time ratio to {} {ratio:.4} +- {half:.4} (95%)", n as f64 * steps as f64 / mean / 1e6, names[0]);
+        println!("  {name:<12} {:>8.3} M particle-steps/s   time ratio to {} {ratio:.4} +- {half:.4} (95%)", n as f64 * steps as f64 / mean / 1e6, names[0]);
     }
 }
+
+type FusedDmt = Composed<Dmt, Tsuji, Mindlin, NoRolling>;
 
 fn main() {
     let args: Vec<String> = std::env::args().skip(1).filter(|a| !a.starts_with('-')).collect();
@@ -102,20 +115,24 @@ fn main() {
     composed.set_fused_kernels(false);
 
     let base = settled_bed(&fused, "type = \"hertz_mindlin\"", n);
-    let mut samples = vec![Vec::new(), Vec::new()];
+    let mut samples = vec![Vec::new(), Vec::new(), Vec::new()];
     for _ in 0..rounds {
-        samples[0].push(time_steps(&base, &fused, steps));
-        samples[1].push(time_steps(&base, &composed, steps));
+        samples[0].push(time_steps(&base, &fused, steps, |s, k| s.run_steps_static::<HertzMindlinLanes>(k)));
+        samples[1].push(time_steps(&base, &fused, steps, dynamic));
+        samples[2].push(time_steps(&base, &composed, steps, dynamic));
     }
-    report(&format!("hertz_mindlin, {n} spheres, {steps} steps x {rounds} interleaved rounds"), &["fused", "composed"], &samples, n, steps);
+    report(&format!("hertz_mindlin, {n} spheres, {steps} steps x {rounds} interleaved rounds"), &["static", "dyn", "composed"], &samples, n, steps);
 
     let dmt = "type = \"hertz_mindlin_dmt\"\nsurface_energy_j_m2 = 0.05";
     let dmt_state = settled_bed(&fused, dmt, n);
     let mut loaded = fused.clone();
+    let mut loaded_parts = loaded.clone();
     let lib = dmt_library();
     let mut loaded_state = None;
     if let Some(lib) = &lib {
         demcal_core::dynamic::load_library(&mut loaded, lib).expect("loading the DMT plugin");
+        loaded_parts = loaded.clone();
+        loaded_parts.set_fused_kernels(false);
         // The same state with the loaded law named in place of the built-in one.
         let mut s = dmt_state.clone();
         for spec in &mut s.contact_specs {
@@ -123,18 +140,21 @@ fn main() {
         }
         loaded_state = Some(s);
     }
-    let mut samples = vec![Vec::new(), Vec::new(), Vec::new()];
+    let mut samples = vec![Vec::new(), Vec::new(), Vec::new(), Vec::new(), Vec::new()];
     for _ in 0..rounds {
-        samples[0].push(time_steps(&dmt_state, &fused, steps));
-        samples[1].push(time_steps(&dmt_state, &composed, steps));
+        samples[0].push(time_steps(&dmt_state, &fused, steps, |s, k| s.run_steps_static::<FusedDmt>(k)));
+        samples[1].push(time_steps(&dmt_state, &fused, steps, dynamic));
+        samples[2].push(time_steps(&dmt_state, &composed, steps, dynamic));
         if let Some(s) = &loaded_state {
-            samples[2].push(time_steps(s, &loaded, steps));
+            samples[3].push(time_steps(s, &loaded, steps, dynamic));
+            samples[4].push(time_steps(s, &loaded_parts, steps, dynamic));
         }
     }
+    let mut names = vec!["static", "dyn", "composed", "loaded", "loaded part"];
     if loaded_state.is_none() {
-        samples.pop();
+        samples.truncate(3);
+        names.truncate(3);
         eprintln!("the DMT plugin library could not be built; `loaded` skipped");
     }
-    let names = ["fused", "composed", "loaded"];
-    report(&format!("hertz_mindlin_dmt, {n} spheres, {steps} steps x {rounds} interleaved rounds"), &names[..samples.len()], &samples, n, steps);
+    report(&format!("hertz_mindlin_dmt, {n} spheres, {steps} steps x {rounds} interleaved rounds"), &names, &samples, n, steps);
 }

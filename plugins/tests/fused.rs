@@ -60,3 +60,33 @@ fn every_fused_kernel_matches_its_composed_parts_bit_for_bit() {
         assert!(contacts > 10, "{table}: the bed must be in contact ({contacts} contacts)");
     }
 }
+
+/// The engine's laws sit behind `Arc<dyn ContactLaw>`; the dispatch benchmark compares them
+/// with the same steps calling the concrete type (`run_steps_static`). Both give the same bits,
+/// and a type that is not the law's is refused with the law named.
+#[test]
+fn a_law_called_as_its_concrete_type_gives_the_bits_of_its_trait_object() {
+    use demcal_core::contact::{Composed, NoRolling};
+    use demcal_plugins::{damping::Tsuji, dmt::Dmt, lanes::HertzMindlinLanes, tangential::Mindlin};
+    type FusedDmt = Composed<Dmt, Tsuji, Mindlin, NoRolling>;
+    let reg = registry();
+    let hertz = "normal = \"hertz\"\ndamping = \"tsuji\"\ntangential = \"mindlin\"\n";
+    let dmt = "normal = { type = \"dmt\", surface_energy_j_m2 = 0.05 }\ndamping = \"tsuji\"\ntangential = \"mindlin\"\n";
+    for (table, statically) in [
+        (hertz, (|s: &mut Simulation| s.run_steps_static::<HertzMindlinLanes>(500)) as fn(&mut Simulation) -> demcal_core::Result<()>),
+        (dmt, |s: &mut Simulation| s.run_steps_static::<FusedDmt>(500)),
+    ] {
+        let mut a = falling_bed(&reg, table, 120);
+        let mut b = falling_bed(&reg, table, 120);
+        for round in 0..8 {
+            a.run_steps(500).unwrap();
+            statically(&mut b).unwrap();
+            assert_eq!(bits(&a), bits(&b), "{table}: static and dynamic dispatch differ after round {round}");
+        }
+        assert!(a.contact_counts().0 > 10, "{table}: the bed must be in contact");
+    }
+    let mut c = falling_bed(&reg, hertz, 20);
+    let e = c.run_steps_static::<FusedDmt>(1).unwrap_err().to_string();
+    assert!(e.contains("hertz+tsuji+mindlin") && e.contains("Dmt"), "{e}");
+    assert_eq!(c.step_count(), 0, "a refused type runs no step");
+}

@@ -53,7 +53,7 @@ pub struct ContactOutput {
 /// a [`Composed`] of concrete part types that a plugin crate registers as a [`FusedKernel`]
 /// for a common combination, where the parts are inlined into one function per contact. Both
 /// compute the same numbers in the same order, bit for bit.
-pub trait ContactLaw: Send + Sync {
+pub trait ContactLaw: Send + Sync + std::any::Any {
     fn spec(&self) -> &ContactSpec;
     /// History slots per contact.
     fn history_len(&self) -> usize;
@@ -210,10 +210,10 @@ impl<N: ?Sized, D: ?Sized, T: ?Sized, R: ?Sized> Composed<N, D, T, R> {
 
 impl<N, D, T, R> ContactLaw for Composed<N, D, T, R>
 where
-    N: NormalModel + ?Sized,
-    D: DampingModel + AsDamping + ?Sized,
-    T: TangentialModel + ?Sized,
-    R: RollingModel + ?Sized,
+    N: NormalModel + ?Sized + 'static,
+    D: DampingModel + AsDamping + ?Sized + 'static,
+    T: TangentialModel + ?Sized + 'static,
+    R: RollingModel + ?Sized + 'static,
 {
     fn spec(&self) -> &ContactSpec {
         &self.spec
