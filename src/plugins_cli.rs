@@ -29,6 +29,21 @@ pub fn list(registry: &Registry, json: bool) -> String {
         }
         s.push('\n');
     }
+    // Whole laws for one combination of parts, chosen wherever a contact names exactly them.
+    let mut fused: Vec<(String, String)> = Registry::fused_kernels()
+        .map(|k| {
+            let parts = [Some(k.normal), Some(k.damping), Some(k.tangential), k.rolling];
+            (parts.into_iter().flatten().collect::<Vec<_>>().join("+"), String::new())
+        })
+        .collect();
+    fused.sort();
+    fused.extend(registry.pair_laws().map(|l| (l.label(), format!(" [loaded from {}]", l.path().display()))));
+    if !fused.is_empty() {
+        let _ = writeln!(s, "fused kernels (chosen where a contact names exactly these parts):");
+        for (label, origin) in fused {
+            let _ = writeln!(s, "  {label}{origin}");
+        }
+    }
     s
 }
 

@@ -98,10 +98,11 @@ fn run_scene(text: &str, origin: &str, out: &Path, threads: Option<usize>, regis
     let ckpt_every = plan.checkpoint_every.map(|c| ((c / sim.dt()).round() as u64).max(1));
     let ckpt = out.join("checkpoint.bin");
     eprintln!(
-        "{} particles, {} walls, contact {}, dt = {:.3e} s, {} steps",
+        "{} particles, {} walls, contact {} ({}), dt = {:.3e} s, {} steps",
         sim.particles().len(),
         sim.state.bodies.len(),
         sim.contact_specs()[0].label(),
+        if sim.model(0, 0).is_fused() { "fused kernel" } else { "parts composed" },
         sim.dt(),
         steps
     );

@@ -25,6 +25,8 @@ fn plugin_flag_lists_the_loaded_law_and_a_config_chooses_it() {
     let text = String::from_utf8_lossy(&out.stdout);
     assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
     assert!(text.contains("dmt_dynamic") && text.contains("loaded from") && text.contains("surface_energy_j_m2"), "{text}");
+    // Its pair law is listed with the built-in fused kernels.
+    assert!(text.contains("dmt+tsuji+mindlin\n") && text.contains("dmt_dynamic+tsuji+mindlin [loaded from"), "{text}");
 
     // A scene naming the loaded law through `plugins = [...]`.
     let example = std::fs::read_to_string(Path::new(env!("CARGO_MANIFEST_DIR")).join("examples/settle.toml")).unwrap();
@@ -40,7 +42,7 @@ fn plugin_flag_lists_the_loaded_law_and_a_config_chooses_it() {
     let out = Command::new(env!("CARGO_BIN_EXE_demcal")).arg("run").arg(dir.join("scene.toml")).arg("--output").arg(dir.join("out")).output().unwrap();
     let err = String::from_utf8_lossy(&out.stderr);
     assert!(out.status.success(), "{err}");
-    assert!(err.contains("dmt_dynamic+tsuji+mindlin"), "{err}");
+    assert!(err.contains("dmt_dynamic+tsuji+mindlin (fused kernel)"), "{err}");
     // Without the library the name is unknown, and the error lists what is registered.
     let out = Command::new(env!("CARGO_BIN_EXE_demcal")).args(["plugins", "list"]).output().unwrap();
     assert!(!String::from_utf8_lossy(&out.stdout).contains("dmt_dynamic"));

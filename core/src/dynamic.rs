@@ -9,10 +9,20 @@
 //! registered refuses the whole library. A loaded library is never unloaded (the handle is
 //! leaked), so the function pointers kept stay valid for the life of the process.
 //!
+//! A library may also declare pair laws ([`abi::PairLawDecl`]): whole laws for one combination
+//! of part names, which [`Registry::build_law`] picks for a contact spec naming exactly those
+//! parts, as it picks a built-in fused kernel, and which run a whole run of pairs in one C call
+//! ([`LoadedPairLaw`]). A library written in Rust builds them on [`export`].
+//!
 //! A checkpoint stores the law's name and parameters only: restoring it needs the same library
 //! loaded again first (the registry's error then says so).
 
-use crate::contact::{ContactKinematics, HistoryRun, NormalModel, NormalState};
+pub mod export;
+mod pair_law;
+
+pub use pair_law::{LibraryPairLaw, LoadedPairLaw};
+
+use crate::contact::{ContactKinematics, HistoryKind, HistoryRun, NormalModel, NormalState};
 use crate::error::{CoreError, Result};
 use crate::material::PairProperties;
 use crate::params::{ParamSpec, ParamValue, Params};
@@ -49,6 +59,8 @@ pub struct LoadedPlugin {
     pub name: String,
     pub version: String,
     pub laws: Vec<LoadedLaw>,
+    /// Its pair laws (whole laws for one combination of parts each).
+    pub pair_laws: Vec<LibraryPairLaw>,
 }
 
 impl std::fmt::Debug for LoadedPlugin {
@@ -58,6 +70,7 @@ impl std::fmt::Debug for LoadedPlugin {
             .field("name", &self.name)
             .field("version", &self.version)
             .field("laws", &self.laws.iter().map(|l| l.name()).collect::<Vec<_>>())
+            .field("pair_laws", &self.pair_laws.iter().map(|l| l.label()).collect::<Vec<_>>())
             .finish()
     }
 }
@@ -132,18 +145,18 @@ pub fn load_library(registry: &mut Registry, path: &Path) -> Result<LoadedPlugin
                 ),
             ));
         }
-        if header_size != abi::LAYOUT.header_size {
-            return Err(plugin_err(path, format!("interface version {version} but a header of {header_size} bytes (demcal: {}); rebuild the plugin against the demcal-plugin-abi of this demcal", abi::LAYOUT.header_size)));
+        if header_size != abi::HEADER_SIZE {
+            return Err(plugin_err(path, format!("interface version {version} but a header of {header_size} bytes (demcal: {}); rebuild the plugin against the demcal-plugin-abi of this demcal", abi::HEADER_SIZE)));
         }
         unsafe { std::ptr::read_unaligned(base as *const abi::PluginHeader) }
     };
-    if header.layout() != abi::LAYOUT {
+    if header.layout != abi::LAYOUT {
         return Err(plugin_err(
             path,
             format!(
                 "interface version {} but different struct sizes (plugin {:?}, demcal {:?}); rebuild the plugin against the demcal-plugin-abi of this demcal",
                 header.interface_version,
-                header.layout(),
+                header.layout,
                 abi::LAYOUT
             ),
         ));
@@ -167,7 +180,11 @@ pub fn load_library(registry: &mut Registry, path: &Path) -> Result<LoadedPlugin
     }
     let law_decls: &[abi::NormalLawDecl] =
         if decl.n_normal_laws == 0 { &[] } else { unsafe { std::slice::from_raw_parts(decl.normal_laws, decl.n_normal_laws) } };
-    if law_decls.is_empty() {
+    if decl.n_pair_laws > 0 && decl.pair_laws.is_null() {
+        return Err(plugin_err(path, "declares pair laws but their array is null; fix the plugin"));
+    }
+    let pair_decls: &[abi::PairLawDecl] = if decl.n_pair_laws == 0 { &[] } else { unsafe { std::slice::from_raw_parts(decl.pair_laws, decl.n_pair_laws) } };
+    if law_decls.is_empty() && pair_decls.is_empty() {
         return Err(plugin_err(path, format!("plugin `{name}` declares no contact laws; nothing to load")));
     }
 
@@ -232,6 +249,72 @@ pub fn load_library(registry: &mut Registry, path: &Path) -> Result<LoadedPlugin
             ));
         }
     }
+    // 4. Pair laws: their parts must be registered once this library's normal laws are.
+    let mut pair_laws: Vec<LibraryPairLaw> = Vec::new();
+    for (k, d) in pair_decls.iter().enumerate() {
+        let part = |p: *const c_char, what: &str| unsafe { owned_str(path, p, &format!("the {what} part of pair law {k}")) };
+        let normal = part(d.normal, "normal")?;
+        let damping = part(d.damping, "damping")?;
+        let tangential = part(d.tangential, "tangential")?;
+        let rolling = if d.rolling.is_null() { None } else { Some(part(d.rolling, "rolling")?) };
+        let label = [Some(&normal), Some(&damping), Some(&tangential), rolling.as_ref()].into_iter().flatten().cloned().collect::<Vec<_>>().join("+");
+        let known =
+            |kind: PluginKind, name: &str| (kind == PluginKind::Normal && laws.iter().any(|l| l.inner.name == name)) || registry.get(kind, name).is_ok();
+        for (kind, name) in [
+            (PluginKind::Normal, Some(&normal)),
+            (PluginKind::Damping, Some(&damping)),
+            (PluginKind::Tangential, Some(&tangential)),
+            (PluginKind::Rolling, rolling.as_ref()),
+        ] {
+            if let Some(name) = name {
+                if !known(kind, name) {
+                    return Err(plugin_err(
+                        path,
+                        format!("pair law `{label}` names the {} `{name}`, which is neither built in nor a law of this plugin; declare it in the plugin, or load the library that has it first", kind.word()),
+                    ));
+                }
+            }
+        }
+        let description = unsafe { owned_str(path, d.description, &format!("the description of pair law `{label}`"))? };
+        if d.n_history > 0 && d.history.is_null() {
+            return Err(plugin_err(path, format!("pair law `{label}` declares history slots but their array is null; fix the plugin")));
+        }
+        let kinds: &[u32] = if d.n_history == 0 { &[] } else { unsafe { std::slice::from_raw_parts(d.history, d.n_history) } };
+        let history = kinds
+            .iter()
+            .map(|k| match *k {
+                abi::HISTORY_SCALAR => Ok(HistoryKind::Scalar),
+                abi::HISTORY_TANGENT_VECTOR => Ok(HistoryKind::TangentVector),
+                other => {
+                    Err(plugin_err(path, format!("pair law `{label}` declares the history kind {other}; use HISTORY_SCALAR (0) or HISTORY_TANGENT_VECTOR (1)")))
+                }
+            })
+            .collect::<Result<Vec<_>>>()?;
+        let missing = |what: &str| plugin_err(path, format!("pair law `{label}` has a null `{what}` function; fix the plugin"));
+        let fns = pair_law::PairLawFns {
+            normal,
+            damping,
+            tangential,
+            rolling,
+            description,
+            path: path.to_path_buf(),
+            history,
+            create: d.create.ok_or_else(|| missing("create"))?,
+            destroy: d.destroy.ok_or_else(|| missing("destroy"))?,
+            evaluate_run: d.evaluate_run.ok_or_else(|| missing("evaluate_run"))?,
+            evaluate_contact: d.evaluate_contact.ok_or_else(|| missing("evaluate_contact"))?,
+            elastic_energy: d.elastic_energy.ok_or_else(|| missing("elastic_energy"))?,
+            last_error,
+        };
+        let law = LibraryPairLaw { inner: Arc::new(fns) };
+        if let Some(old) = pair_laws.iter().chain(registry.pair_laws()).find(|o| o.label() == law.label()) {
+            return Err(plugin_err(
+                path,
+                format!("a pair law for `{label}` is already declared (by {}); a combination of parts can have one pair law: drop one", old.path().display()),
+            ));
+        }
+        pair_laws.push(law);
+    }
     for l in &laws {
         let description = l.inner.description.clone();
         let law = l.clone();
@@ -247,9 +330,12 @@ pub fn load_library(registry: &mut Registry, path: &Path) -> Result<LoadedPlugin
             builder: Builder::Normal(builder),
         })?;
     }
+    for l in &pair_laws {
+        registry.insert_pair_law(l.clone());
+    }
     // Never unloaded: the function pointers above live as long as the process.
     std::mem::forget(lib);
-    Ok(LoadedPlugin { path: path.to_path_buf(), name, version, laws })
+    Ok(LoadedPlugin { path: path.to_path_buf(), name, version, laws, pair_laws })
 }
 
 impl LoadedLaw {

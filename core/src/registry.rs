@@ -147,6 +147,8 @@ pub struct Registry {
     entries: BTreeMap<(PluginKind, String), Entry>,
     /// Never pick a fused kernel (for tests and benchmarks of the composed path).
     composed_only: bool,
+    /// The pair laws of loaded libraries (whole laws for one combination of parts each).
+    pair_laws: Vec<crate::dynamic::LibraryPairLaw>,
 }
 
 /// The parts a contact table may name, in the fixed order.
@@ -248,7 +250,58 @@ impl Registry {
         if let Some(kernel) = self.fused_kernel(spec) {
             return (kernel.build)(spec);
         }
+        if let Some(law) = self.pair_law(spec) {
+            let values = self.part_values(spec)?;
+            return Ok(Arc::new(law.instantiate(spec, &values, self.build_normal(&spec.normal)?)?));
+        }
         Ok(Arc::new(composed))
+    }
+
+    /// Adds a loaded library's pair law (`demcal_core::dynamic::load_library` checks it first).
+    pub fn insert_pair_law(&mut self, law: crate::dynamic::LibraryPairLaw) {
+        self.pair_laws.push(law);
+    }
+
+    /// The pair laws of loaded libraries.
+    pub fn pair_laws(&self) -> impl Iterator<Item = &crate::dynamic::LibraryPairLaw> {
+        self.pair_laws.iter()
+    }
+
+    /// The loaded pair law for exactly the parts of `spec`, where no built-in fused kernel is
+    /// (and fused kernels are not turned off).
+    pub fn pair_law(&self, spec: &ContactSpec) -> Option<&crate::dynamic::LibraryPairLaw> {
+        if self.composed_only || self.fused_kernel(spec).is_some() {
+            return None;
+        }
+        self.pair_laws.iter().find(|l| l.matches(spec))
+    }
+
+    /// The parameter values of a spec's parts as a pair law of the C interface takes them: the
+    /// parts in the order normal, damping, tangential, rolling, each part's parameters in the
+    /// order it declares them; a number as it is, a flag as 0 or 1, a word as its index among
+    /// the choices.
+    pub fn part_values(&self, spec: &ContactSpec) -> Result<Vec<f64>> {
+        let mut values = Vec::new();
+        let parts = [
+            (PluginKind::Normal, Some(&spec.normal)),
+            (PluginKind::Damping, Some(&spec.damping)),
+            (PluginKind::Tangential, Some(&spec.tangential)),
+            (PluginKind::Rolling, spec.rolling.as_ref()),
+        ];
+        for (kind, part) in parts {
+            let Some(part) = part else { continue };
+            for p in &self.get(kind, &part.name)?.info.params {
+                values.push(match &p.kind {
+                    crate::params::ParamKind::Number { .. } => part.params.number(&p.name),
+                    crate::params::ParamKind::Bool => part.params.flag(&p.name) as u8 as f64,
+                    crate::params::ParamKind::Choice(words) => {
+                        let w = part.params.text(&p.name);
+                        words.iter().position(|c| c.as_ref() == w).unwrap_or(usize::MAX) as f64
+                    }
+                });
+            }
+        }
+        Ok(values)
     }
 
     /// With `false`, [`Registry::build_law`] composes the parts through their trait objects

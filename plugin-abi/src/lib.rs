@@ -10,8 +10,8 @@
 //!    sizes of every shared struct as the plugin was compiled. The host reads it as data and refuses
 //!    a mismatch **before calling anything** in the library.
 //! 2. [`ENTRY_POINT`], an [`EntryPoint`] returning a pointer to a `static` [`PluginDeclaration`]: the
-//!    plugin's name and version, its normal laws (name, parameters, function pointers) and a
-//!    function that copies the last error message into a buffer of the host's.
+//!    plugin's name and version, its normal laws (name, parameters, function pointers), its pair
+//!    laws and a function that copies the last error message into a buffer of the host's.
 //!
 //! Rules both sides keep:
 //! - Every pointer in a declaration points to `'static`, immutable data of the plugin (the host
@@ -22,14 +22,29 @@
 //! - A law function never unwinds: it catches its own panics and returns [`STATUS_PANIC`].
 //! - Parameters reach a law as an array of `f64` in the order the law declares them.
 //!
-//! Interface version 1 carries normal laws without per-contact history (DMT-like laws).
+//! Two kinds of law cross the interface:
+//!
+//! - A **normal law** ([`NormalLawDecl`]) is one part: the host composes it with its own damping,
+//!   tangential and rolling parts, and calls it once per run of contacts in its staged pair loop
+//!   ([`NormalInput`] in, [`NormalOutput`] out). Without per-contact history.
+//! - A **pair law** ([`PairLawDecl`]) is a whole law for one combination of part names (say
+//!   `dmt_dynamic` + `tsuji` + `mindlin`), as a built-in fused kernel is: the host hands it a
+//!   run of listed pairs ([`PairRun`]: the particles packed as [`PairPoint`] and [`PairBody`],
+//!   the pairs, their history and contact flags, the force sums) in one call, and the library
+//!   does the distance test, the kinematics, the law and the sums. The host picks it wherever a
+//!   contact spec names exactly its parts, as it picks a built-in fused kernel. Per-contact
+//!   history is declared slot by slot ([`HISTORY_SCALAR`], [`HISTORY_TANGENT_VECTOR`]). A pair
+//!   law's parameters are those of its parts, concatenated in the order normal, damping,
+//!   tangential, rolling, each part's in the order it declares them.
+//!
+//! Interface version 2 added pair laws (version 1 had normal laws only).
 
 #![no_std]
 
 use core::ffi::c_char;
 
 /// Bumped on any change to the types or rules of this crate.
-pub const INTERFACE_VERSION: u32 = 1;
+pub const INTERFACE_VERSION: u32 = 2;
 
 /// The first eight bytes of a [`PluginHeader`].
 pub const MAGIC: [u8; 8] = *b"DEMCALPL";
@@ -57,60 +72,50 @@ pub struct PluginHeader {
     pub magic: [u8; 8],
     pub interface_version: u32,
     pub header_size: u32,
-    pub declaration_size: u32,
-    pub law_size: u32,
-    pub param_size: u32,
-    pub input_size: u32,
-    pub output_size: u32,
-    pub reserved: u32,
+    pub layout: Layout,
 }
 
 /// The sizes of every shared struct as compiled here.
 #[repr(C)]
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub struct Layout {
-    pub header_size: u32,
     pub declaration_size: u32,
     pub law_size: u32,
     pub param_size: u32,
     pub input_size: u32,
     pub output_size: u32,
+    pub pair_law_size: u32,
+    pub point_size: u32,
+    pub body_size: u32,
+    pub properties_size: u32,
+    pub kinematics_size: u32,
+    pub contact_output_size: u32,
+    pub run_size: u32,
 }
 
 /// The layout of this build of the interface.
 pub const LAYOUT: Layout = Layout {
-    header_size: core::mem::size_of::<PluginHeader>() as u32,
     declaration_size: core::mem::size_of::<PluginDeclaration>() as u32,
     law_size: core::mem::size_of::<NormalLawDecl>() as u32,
     param_size: core::mem::size_of::<ParamDecl>() as u32,
     input_size: core::mem::size_of::<NormalInput>() as u32,
     output_size: core::mem::size_of::<NormalOutput>() as u32,
+    pair_law_size: core::mem::size_of::<PairLawDecl>() as u32,
+    point_size: core::mem::size_of::<PairPoint>() as u32,
+    body_size: core::mem::size_of::<PairBody>() as u32,
+    properties_size: core::mem::size_of::<PairProperties>() as u32,
+    kinematics_size: core::mem::size_of::<Kinematics>() as u32,
+    contact_output_size: core::mem::size_of::<ContactOutput>() as u32,
+    run_size: core::mem::size_of::<PairRun>() as u32,
 };
+
+/// Size of [`PluginHeader`] as compiled here.
+pub const HEADER_SIZE: u32 = core::mem::size_of::<PluginHeader>() as u32;
 
 impl PluginHeader {
     /// The header a plugin built against this crate exports.
     pub const fn current() -> Self {
-        PluginHeader {
-            magic: MAGIC,
-            interface_version: INTERFACE_VERSION,
-            header_size: LAYOUT.header_size,
-            declaration_size: LAYOUT.declaration_size,
-            law_size: LAYOUT.law_size,
-            param_size: LAYOUT.param_size,
-            input_size: LAYOUT.input_size,
-            output_size: LAYOUT.output_size,
-            reserved: 0,
-        }
-    }
-    pub const fn layout(&self) -> Layout {
-        Layout {
-            header_size: self.header_size,
-            declaration_size: self.declaration_size,
-            law_size: self.law_size,
-            param_size: self.param_size,
-            input_size: self.input_size,
-            output_size: self.output_size,
-        }
+        PluginHeader { magic: MAGIC, interface_version: INTERFACE_VERSION, header_size: HEADER_SIZE, layout: LAYOUT }
     }
 }
 
@@ -196,6 +201,175 @@ pub struct NormalLawDecl {
     pub compute: Option<ComputeFn>,
 }
 
+/// What a particle is for the distance test of a pair law: 32 bytes, 32-byte aligned.
+#[repr(C, align(32))]
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub struct PairPoint {
+    /// Position (m), wrapped into the box on periodic axes.
+    pub position: [f64; 3],
+    pub radius: f64,
+}
+
+/// What a particle is for the law of a pair law: one 64-byte cache line, 64-byte aligned.
+#[repr(C, align(64))]
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub struct PairBody {
+    pub velocity: [f64; 3],
+    pub radius: f64,
+    pub angular_velocity: [f64; 3],
+    /// Infinite for a fixed particle (kg).
+    pub mass: f64,
+}
+
+/// The properties of a material pair (SI units).
+#[repr(C)]
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub struct PairProperties {
+    /// Pair modulus E' (Eq. 4.3).
+    pub e_star: f64,
+    /// Pair shear modulus G*.
+    pub g_star: f64,
+    pub restitution: f64,
+    /// Tsuji's beta of the restitution (Eq. 4.7).
+    pub beta: f64,
+    pub sliding_friction: f64,
+    pub rolling_friction: f64,
+}
+
+/// The geometry and relative motion of one contact (a particle and a wall, say), as the host
+/// computed it: the unit normal points from body j to body i.
+#[repr(C)]
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub struct Kinematics {
+    pub normal: [f64; 3],
+    /// `r_i + r_j - distance`, positive in compression (m).
+    pub overlap: f64,
+    pub r_star: f64,
+    pub m_star: f64,
+    /// Infinite for a wall.
+    pub radius_i: f64,
+    pub radius_j: f64,
+    /// Distances from the centres to the contact point (m).
+    pub lever_i: f64,
+    pub lever_j: f64,
+    /// Normal relative velocity, negative while approaching (m/s).
+    pub v_n: f64,
+    /// Tangential relative velocity of the contact point, i relative to j (m/s).
+    pub v_t: [f64; 3],
+    pub omega_i: [f64; 3],
+    pub omega_j: [f64; 3],
+    pub mass_i: f64,
+    pub mass_j: f64,
+    pub dt: f64,
+}
+
+/// The forces and torques of one contact in contact.
+#[repr(C)]
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub struct ContactOutput {
+    /// Force on body i (N); j receives the opposite.
+    pub force_i: [f64; 3],
+    pub torque_i: [f64; 3],
+    pub torque_j: [f64; 3],
+    /// Net normal force, positive repulsive (N).
+    pub normal_force: f64,
+}
+
+/// A run of listed pairs that share a material pair, for one call of a pair law. The host owns
+/// every array; the law reads the particles and writes the pairs' history, flags, outputs and
+/// the sums.
+///
+/// For pair `n` with particles `(i, j) = pairs[n]` (indices below `n_particles`) the law:
+/// 1. takes the separation `d = points[i].position - points[j].position` to its minimum image on
+///    each periodic axis `a` of box length `L = box_length[a]`: `d - L` where `d > L/2`, `d + L`
+///    where `d < -L/2`, and where `|d| > 3L/2` on any axis the whole vector as
+///    `d - L floor(d/L + 1/2)` (`d + L floor(-d/L + 1/2)` for negative `d`) on every periodic axis;
+/// 2. rejects the pair where `|d| > r_i + r_j + gap_bound`: it is out of contact, and its history
+///    is zeroed (it is zero already where `inactive_history_is_zero` is nonzero and
+///    `active[n]` is 0);
+/// 3. otherwise evaluates the law with history `history[n * stride ..][..len]` (the law's slots
+///    first), and sets `active[n]` to 1 in contact (then adds the output to the sums of `i`,
+///    `force_i` and `torque_i`, and of `j`, minus `force_i` and `torque_j`, and writes
+///    `outputs[n]` where `outputs` is not null) or to 0 out of contact (history zeroed).
+///
+/// Pairs are evaluated in order and each sum is added to in pair order: a host that runs
+/// several runs at once on several threads gives each run particles of its own.
+#[repr(C)]
+#[derive(Clone, Copy, Debug)]
+pub struct PairRun {
+    pub points: *const PairPoint,
+    pub bodies: *const PairBody,
+    pub n_particles: usize,
+    pub pairs: *const [u32; 2],
+    pub n_pairs: usize,
+    /// Nonzero for a periodic axis.
+    pub periodic: [u32; 3],
+    pub reserved: u32,
+    pub box_length: [f64; 3],
+    /// Surface gap beyond which the law does not act (m).
+    pub gap_bound: f64,
+    pub properties: PairProperties,
+    pub dt: f64,
+    /// `n_pairs * stride` values.
+    pub history: *mut f64,
+    pub stride: usize,
+    /// `n_pairs` flags, 0 or 1 (read: the previous evaluation of the same pairs; written).
+    pub active: *mut u8,
+    /// Nonzero: every pair with `active[n] = 0` on entry has all-zero history.
+    pub inactive_history_is_zero: u32,
+    pub reserved2: u32,
+    /// `n_particles` sums each (x, y, z), both null or both given.
+    pub force: *mut [f64; 3],
+    pub torque: *mut [f64; 3],
+    /// Null, or `n_pairs` outputs (written for the pairs in contact only).
+    pub outputs: *mut ContactOutput,
+}
+
+/// One history slot of a pair law: a number.
+pub const HISTORY_SCALAR: u32 = 0;
+/// Three history slots of a pair law: a vector in the tangent plane (negated by the host when
+/// a pair's order flips).
+pub const HISTORY_TANGENT_VECTOR: u32 = 1;
+
+/// `create(params, n_params, instance)`: checks the parameters and writes an instance of the law
+/// with them (the host keeps it, calls the law with it from several threads at once, and gives
+/// it back to `destroy` once).
+pub type CreateFn = unsafe extern "C" fn(*const f64, usize, *mut *mut core::ffi::c_void) -> i32;
+/// `destroy(instance)`.
+pub type DestroyFn = unsafe extern "C" fn(*mut core::ffi::c_void);
+/// `evaluate_run(instance, run)`: the pairs of one [`PairRun`].
+pub type PairRunFn = unsafe extern "C" fn(*const core::ffi::c_void, *const PairRun) -> i32;
+/// `evaluate_contact(instance, kinematics, properties, history, n_history, output, in_contact)`:
+/// one contact (a particle against a wall); writes `in_contact` 0 (history zeroed) or 1 and the
+/// output.
+pub type ContactFn =
+    unsafe extern "C" fn(*const core::ffi::c_void, *const Kinematics, *const PairProperties, *mut f64, usize, *mut ContactOutput, *mut u32) -> i32;
+/// `elastic_energy(instance, kinematics, properties, history, n_history, energy)`: the elastic
+/// energy stored in one contact (J), the history left as it is.
+pub type EnergyFn = unsafe extern "C" fn(*const core::ffi::c_void, *const Kinematics, *const PairProperties, *const f64, usize, *mut f64) -> i32;
+
+/// A whole law for one combination of part names (see the crate docs).
+#[repr(C)]
+#[derive(Clone, Copy, Debug)]
+pub struct PairLawDecl {
+    /// The part names this law stands for (`rolling` null: none). The normal part is a law of
+    /// this plugin or a built-in; the others are registered parts (of demcal or this plugin).
+    pub normal: *const c_char,
+    pub damping: *const c_char,
+    pub tangential: *const c_char,
+    pub rolling: *const c_char,
+    pub description: *const c_char,
+    /// The history slots, [`HISTORY_SCALAR`] or [`HISTORY_TANGENT_VECTOR`] each.
+    pub history: *const u32,
+    pub n_history: usize,
+    /// All required.
+    pub create: Option<CreateFn>,
+    pub destroy: Option<DestroyFn>,
+    pub evaluate_run: Option<PairRunFn>,
+    pub evaluate_contact: Option<ContactFn>,
+    pub elastic_energy: Option<EnergyFn>,
+}
+
 /// What the entry point returns.
 #[repr(C)]
 #[derive(Clone, Copy, Debug)]
@@ -204,6 +378,8 @@ pub struct PluginDeclaration {
     pub plugin_version: *const c_char,
     pub normal_laws: *const NormalLawDecl,
     pub n_normal_laws: usize,
+    pub pair_laws: *const PairLawDecl,
+    pub n_pair_laws: usize,
     pub last_error: Option<LastErrorFn>,
 }
 
@@ -212,6 +388,8 @@ unsafe impl Sync for ParamDecl {}
 unsafe impl Send for ParamDecl {}
 unsafe impl Sync for NormalLawDecl {}
 unsafe impl Send for NormalLawDecl {}
+unsafe impl Sync for PairLawDecl {}
+unsafe impl Send for PairLawDecl {}
 unsafe impl Sync for PluginDeclaration {}
 unsafe impl Send for PluginDeclaration {}
 
@@ -222,12 +400,19 @@ mod tests {
     #[test]
     fn layout_is_stable_on_64_bit() {
         if core::mem::size_of::<usize>() == 8 {
-            assert_eq!(LAYOUT.header_size, 40);
+            assert_eq!(HEADER_SIZE, 64);
             assert_eq!(LAYOUT.input_size, 56);
             assert_eq!(LAYOUT.output_size, 48);
             assert_eq!(LAYOUT.param_size, 64);
             assert_eq!(LAYOUT.law_size, 56);
-            assert_eq!(LAYOUT.declaration_size, 40);
+            assert_eq!(LAYOUT.declaration_size, 56);
+            assert_eq!(LAYOUT.pair_law_size, 96);
+            assert_eq!(LAYOUT.point_size, 32);
+            assert_eq!(LAYOUT.body_size, 64);
+            assert_eq!(LAYOUT.properties_size, 48);
+            assert_eq!(LAYOUT.kinematics_size, 184);
+            assert_eq!(LAYOUT.contact_output_size, 80);
+            assert_eq!(LAYOUT.run_size, 200);
         }
     }
 }

@@ -1,5 +1,6 @@
-//! Whole-step cost of one law dispatched several ways, from interleaved repeated samples with
-//! 95% confidence intervals of the time ratios to the static dispatch (paired by round):
+//! Whole-step cost of one law dispatched several ways, from interleaved repeated samples: the
+//! time ratio of each to the static dispatch, paired by round, as a median with its 95%
+//! interval (and the mean with its own, and the quartiles):
 //!
 //! - `static`: every contact law called as its concrete type, no virtual call
 //!   (`Simulation::run_steps_static`);
@@ -12,7 +13,8 @@
 //!   its trait object, in the staged pair loop (one virtual call per part and run of up to 64
 //!   contacts); `loaded part` is the library's DMT normal law composed with the built-in parts.
 //!
-//! `cargo bench -p demcal-plugins --bench dispatch [-- ROUNDS STEPS N]`
+//! `cargo bench -p demcal-plugins --bench dispatch [-- ROUNDS STEPS N [hertz|dmt]]` (default 150 rounds of 100
+//! steps, 4,000 spheres)
 
 use demcal_core::contact::{Composed, NoRolling};
 use demcal_core::domain::Domain;
@@ -52,28 +54,65 @@ fn settled_bed(reg: &Registry, contact: &str, n: usize) -> State {
     sim.snapshot()
 }
 
-/// Seconds for `steps` steps from `state`, stepped by `run` (after 10 steps of warm-up: the
-/// first-step rebuild and warm caches).
-fn time_steps(state: &State, reg: &Registry, steps: u64, run: fn(&mut Simulation, u64) -> demcal_core::Result<()>) -> f64 {
-    let mut sim = Simulation::from_state(state.clone(), reg).unwrap();
-    run(&mut sim, 10).unwrap();
-    let t = Instant::now();
-    run(&mut sim, steps).unwrap();
-    t.elapsed().as_secs_f64()
-}
+/// A way of stepping a simulation.
+type Stepper = fn(&mut Simulation, u64) -> demcal_core::Result<()>;
 
 fn dynamic(sim: &mut Simulation, steps: u64) -> demcal_core::Result<()> {
     sim.run_steps(steps)
 }
 
-/// Mean and 95% half-width (t with n-1 dof, n >= 2) of the per-round ratios.
-fn ratio_ci(a: &[f64], b: &[f64]) -> (f64, f64) {
-    let r: Vec<f64> = a.iter().zip(b).map(|(x, y)| x / y).collect();
+/// Seconds per sample of `steps` steps of each variant, `rounds` samples each. Every variant
+/// keeps its own simulation from `state` (warmed up by 50 steps), and the samples go round the
+/// variants, the first of each round rotating, so that a slow spell of the machine falls on all
+/// of them. Static and dynamic dispatch of one law give the same bits, so their simulations do
+/// exactly the same work.
+fn sample(variants: &[(&State, &Registry, Stepper)], rounds: usize, steps: u64) -> Vec<Vec<f64>> {
+    let mut sims: Vec<Simulation> = variants
+        .iter()
+        .map(|(state, reg, run)| {
+            let mut sim = Simulation::from_state((*state).clone(), reg).unwrap();
+            run(&mut sim, 50).unwrap();
+            sim
+        })
+        .collect();
+    let mut samples = vec![Vec::with_capacity(rounds); variants.len()];
+    for round in 0..rounds {
+        for k in 0..variants.len() {
+            let v = (round + k) % variants.len();
+            let t = Instant::now();
+            (variants[v].2)(&mut sims[v], steps).unwrap();
+            samples[v].push(t.elapsed().as_secs_f64());
+        }
+    }
+    samples
+}
+
+/// The per-round time ratios `a / b`, sorted.
+fn sorted_ratios(a: &[f64], b: &[f64]) -> Vec<f64> {
+    let mut r: Vec<f64> = a.iter().zip(b).map(|(x, y)| x / y).collect();
+    r.sort_by(f64::total_cmp);
+    r
+}
+
+/// The median of sorted values and its distribution-free 95% interval: the order statistics
+/// at ranks n/2 -+ 1.96 sqrt(n)/2 (the binomial count of values below the median, in its
+/// normal approximation; n >= 20). The VM this runs on has slow spells that put a few
+/// samples at 1.5-2x; the median and its interval are not moved by them, a mean is.
+fn median_ci(r: &[f64]) -> (f64, f64, f64) {
+    let n = r.len();
+    let half = 0.98 * (n as f64).sqrt();
+    let lo = ((n as f64 / 2.0 - half).floor().max(0.0)) as usize;
+    let hi = ((n as f64 / 2.0 + half).ceil() as usize).min(n - 1);
+    let median = if n % 2 == 1 { r[n / 2] } else { 0.5 * (r[n / 2 - 1] + r[n / 2]) };
+    (median, r[lo], r[hi])
+}
+
+/// Mean and 95% half-width (normal approximation) of values.
+fn mean_ci(r: &[f64]) -> (f64, f64) {
     let n = r.len() as f64;
     let mean = r.iter().sum::<f64>() / n;
     let var = r.iter().map(|x| (x - mean).powi(2)).sum::<f64>() / (n - 1.0).max(1.0);
-    let t = [12.71, 4.30, 3.18, 2.78, 2.57, 2.45, 2.36, 2.31, 2.26, 2.23][((n as usize).saturating_sub(2)).min(9)];
-    (mean, t * (var / n).sqrt())
+    (mean, 1.96 * (var / n).sqrt())
 }
 
 fn dmt_library() -> Option<PathBuf> {
@@ -95,10 +134,16 @@ fn dmt_library() -> Option<PathBuf> {
 
 fn report(title: &str, names: &[&str], samples: &[Vec<f64>], n: usize, steps: u64) {
     println!("{title}");
+    println!("  {:<12} {:>9}   time ratio to {}: median [95% interval]   mean +- 95%   quartiles", "", "M p-st/s", names[0]);
     for (k, name) in names.iter().enumerate() {
-        let mean = samples[k].iter().sum::<f64>() / samples[k].len() as f64;
-        let (ratio, half) = ratio_ci(&samples[k], &samples[0]);
-        println!("  {name:<12} {:>8.3} M particle-steps/s   time ratio to {} {ratio:.4} +- {half:.4} (95%)", n as f64 * steps as f64 / mean / 1e6, names[0]);
+        let mut t = samples[k].clone();
+        t.sort_by(f64::total_cmp);
+        let r = sorted_ratios(&samples[k], &samples[0]);
+        let (median, lo, hi) = median_ci(&r);
+        let (mean, half) = mean_ci(&r);
+        let speed = n as f64 * steps as f64 / median_ci(&t).0 / 1e6;
+        let q = |f: f64| r[((r.len() - 1) as f64 * f).round() as usize];
+        println!("  {name:<12} {speed:>9.3}   {median:.4} [{lo:.4}, {hi:.4}]   {mean:.4} +- {half:.4}   {:.3} {:.3} {:.3}", q(0.25), q(0.5), q(0.75));
     }
 }
 
@@ -106,55 +151,56 @@ type FusedDmt = Composed<Dmt, Tsuji, Mindlin, NoRolling>;
 
 fn main() {
     let args: Vec<String> = std::env::args().skip(1).filter(|a| !a.starts_with('-')).collect();
-    let rounds: usize = args.first().and_then(|s| s.parse().ok()).unwrap_or(15);
-    let steps: u64 = args.get(1).and_then(|s| s.parse().ok()).unwrap_or(1000);
+    let rounds: usize = args.first().and_then(|s| s.parse().ok()).unwrap_or(150);
+    let steps: u64 = args.get(1).and_then(|s| s.parse().ok()).unwrap_or(100);
     let n: usize = args.get(2).and_then(|s| s.parse().ok()).unwrap_or(4000);
     demcal_plugins::link();
     let fused = Registry::from_inventory().unwrap();
     let mut composed = fused.clone();
     composed.set_fused_kernels(false);
 
-    let base = settled_bed(&fused, "type = \"hertz_mindlin\"", n);
-    let mut samples = vec![Vec::new(), Vec::new(), Vec::new()];
-    for _ in 0..rounds {
-        samples[0].push(time_steps(&base, &fused, steps, |s, k| s.run_steps_static::<HertzMindlinLanes>(k)));
-        samples[1].push(time_steps(&base, &fused, steps, dynamic));
-        samples[2].push(time_steps(&base, &composed, steps, dynamic));
+    let only = args.get(3).map(String::as_str);
+    if only != Some("dmt") {
+        hertz_mindlin(&fused, &composed, n, rounds, steps);
     }
-    report(&format!("hertz_mindlin, {n} spheres, {steps} steps x {rounds} interleaved rounds"), &["static", "dyn", "composed"], &samples, n, steps);
+    if only != Some("hertz") {
+        dmt(&fused, &composed, n, rounds, steps);
+    }
+}
 
+fn hertz_mindlin(fused: &Registry, composed: &Registry, n: usize, rounds: usize, steps: u64) {
+    let base = settled_bed(fused, "type = \"hertz_mindlin\"", n);
+    let variants: [(&State, &Registry, Stepper); 3] =
+        [(&base, fused, |s, k| s.run_steps_static::<HertzMindlinLanes>(k)), (&base, fused, dynamic), (&base, composed, dynamic)];
+    let samples = sample(&variants, rounds, steps);
+    report(&format!("hertz_mindlin, {n} spheres, {rounds} interleaved rounds of {steps} steps"), &["static", "dyn", "composed"], &samples, n, steps);
+}
+
+fn dmt(fused: &Registry, composed: &Registry, n: usize, rounds: usize, steps: u64) {
     let dmt = "type = \"hertz_mindlin_dmt\"\nsurface_energy_j_m2 = 0.05";
-    let dmt_state = settled_bed(&fused, dmt, n);
+    let dmt_state = settled_bed(fused, dmt, n);
+    let mut variants: Vec<(&State, &Registry, Stepper)> =
+        vec![(&dmt_state, fused, |s, k| s.run_steps_static::<FusedDmt>(k)), (&dmt_state, fused, dynamic), (&dmt_state, composed, dynamic)];
+    let mut names = vec!["static", "dyn", "composed"];
     let mut loaded = fused.clone();
-    let mut loaded_parts = loaded.clone();
-    let lib = dmt_library();
-    let mut loaded_state = None;
-    if let Some(lib) = &lib {
-        demcal_core::dynamic::load_library(&mut loaded, lib).expect("loading the DMT plugin");
-        loaded_parts = loaded.clone();
-        loaded_parts.set_fused_kernels(false);
-        // The same state with the loaded law named in place of the built-in one.
-        let mut s = dmt_state.clone();
-        for spec in &mut s.contact_specs {
-            spec.normal.name = "dmt_dynamic".into();
+    let loaded_parts: Registry;
+    let mut loaded_state = dmt_state.clone();
+    match dmt_library() {
+        Some(lib) => {
+            demcal_core::dynamic::load_library(&mut loaded, &lib).expect("loading the DMT plugin");
+            let mut parts = loaded.clone();
+            parts.set_fused_kernels(false);
+            loaded_parts = parts;
+            // The same state with the loaded law named in place of the built-in one.
+            for spec in &mut loaded_state.contact_specs {
+                spec.normal.name = "dmt_dynamic".into();
+            }
+            variants.push((&loaded_state, &loaded, dynamic));
+            variants.push((&loaded_state, &loaded_parts, dynamic));
+            names.extend(["loaded", "loaded part"]);
         }
-        loaded_state = Some(s);
+        None => eprintln!("the DMT plugin library could not be built; `loaded` skipped"),
     }
-    let mut samples = vec![Vec::new(), Vec::new(), Vec::new(), Vec::new(), Vec::new()];
-    for _ in 0..rounds {
-        samples[0].push(time_steps(&dmt_state, &fused, steps, |s, k| s.run_steps_static::<FusedDmt>(k)));
-        samples[1].push(time_steps(&dmt_state, &fused, steps, dynamic));
-        samples[2].push(time_steps(&dmt_state, &composed, steps, dynamic));
-        if let Some(s) = &loaded_state {
-            samples[3].push(time_steps(s, &loaded, steps, dynamic));
-            samples[4].push(time_steps(s, &loaded_parts, steps, dynamic));
-        }
-    }
-    let mut names = vec!["static", "dyn", "composed", "loaded", "loaded part"];
-    if loaded_state.is_none() {
-        samples.truncate(3);
-        names.truncate(3);
-        eprintln!("the DMT plugin library could not be built; `loaded` skipped");
-    }
-    report(&format!("hertz_mindlin_dmt, {n} spheres, {steps} steps x {rounds} interleaved rounds"), &names, &samples, n, steps);
+    let samples = sample(&variants, rounds, steps);
+    report(&format!("hertz_mindlin_dmt, {n} spheres, {rounds} interleaved rounds of {steps} steps"), &names, &samples, n, steps);
 }

@@ -34,7 +34,9 @@ fn build_plugin(target: &Path, features: &[&str]) -> PathBuf {
     let mut cmd = Command::new(env!("CARGO"));
     cmd.current_dir(workspace_root()).args(["build", "--release", "-p", "demcal-dmt-dynamic"]).env("CARGO_TARGET_DIR", target);
     if !features.is_empty() {
-        cmd.args(["--features", &features.join(",")]);
+        // The broken builds test refusals only: without the pair law, so without demcal's
+        // crates to compile in their own target dirs.
+        cmd.args(["--no-default-features", "--features", &features.join(",")]);
     }
     let out = cmd.output().expect("running cargo");
     assert!(out.status.success(), "building the plugin failed:\n{}", String::from_utf8_lossy(&out.stderr));
@@ -94,6 +96,9 @@ fn loaded_dmt_is_listed_chosen_and_bit_identical_to_the_builtin() {
     let (reg, loaded) = loaded_registry();
     println!("loaded {:?}", loaded);
     assert_eq!((loaded.name.as_str(), loaded.laws.len()), ("demcal-dmt-dynamic", 1));
+    // Its pair law is listed and chosen for exactly its parts, as a built-in fused kernel is.
+    assert_eq!(loaded.pair_laws.iter().map(|l| l.label()).collect::<Vec<_>>(), ["dmt_dynamic+tsuji+mindlin"]);
+    assert_eq!(reg.pair_laws().map(|l| l.path().to_path_buf()).collect::<Vec<_>>(), [plugin().to_path_buf()]);
     // Listed like a built-in, with its origin and the same parameters as the built-in `dmt`.
     assert!(reg.names(PluginKind::Normal).contains(&"dmt_dynamic".to_string()), "listed: {:?}", reg.names(PluginKind::Normal));
     let entry = reg.get(PluginKind::Normal, "dmt_dynamic").unwrap();
@@ -104,9 +109,12 @@ fn loaded_dmt_is_listed_chosen_and_bit_identical_to_the_builtin() {
     let bad = reg.resolve_contact(&"type = \"hertz_mindlin\"\nnormal = { type = \"dmt_dynamic\", surface_energy_j_m2 = -1.0 }".parse().unwrap());
     assert!(bad.unwrap_err().to_string().contains("surface_energy_j_m2"));
 
-    // The pull-off, step by step, bit for bit.
+    // The pull-off, step by step, bit for bit: the built-in fused kernel against the library's
+    // pair law (its outputs and its elastic energy too).
     let mut a = pull_off(&reg, "dmt");
     let mut b = pull_off(&reg, "dmt_dynamic");
+    assert!(a.model(0, 0).is_fused() && b.model(0, 0).is_fused());
+    assert_eq!(b.model(0, 0).spec().label(), "dmt_dynamic+tsuji+mindlin");
     let (mut separated_at, mut min_force) = (None, 0.0f64);
     for step in 0..1500 {
         a.step().unwrap();
@@ -144,19 +152,29 @@ fn dmt_bed(reg: &Registry, normal: &str) -> Simulation {
 }
 
 #[test]
-fn a_bed_through_the_batched_interface_is_bit_identical_to_the_builtin() {
-    // The built-in `dmt` runs its fused kernel, one contact at a time; the loaded law runs in
-    // the staged pair loop, runs of contacts through one C call each.
+fn a_bed_through_the_batched_interfaces_is_bit_identical_to_the_builtin() {
+    // The built-in `dmt` runs its fused kernel; the library's pair law runs each run of listed
+    // pairs in one C call (particles against the floor one contact per call), on 1 and on 2
+    // threads; the library's normal law composed with the built-in parts runs in the staged
+    // pair loop, a run of contacts per C call.
     let (reg, _) = loaded_registry();
+    let mut parts_reg = reg.clone();
+    parts_reg.set_fused_kernels(false);
     let mut a = dmt_bed(&reg, "dmt");
     let mut b = dmt_bed(&reg, "dmt_dynamic");
-    assert!(a.model(0, 0).is_fused() && !b.model(0, 0).is_fused());
+    let mut c = dmt_bed(&parts_reg, "dmt_dynamic");
+    let mut d = dmt_bed(&reg, "dmt_dynamic");
+    d.set_threads(2).unwrap();
+    assert!(a.model(0, 0).is_fused() && b.model(0, 0).is_fused() && !c.model(0, 0).is_fused());
     let mut most_contacts = 0;
     for step in 0..8000 {
-        a.step().unwrap();
-        b.step().unwrap();
+        for sim in [&mut a, &mut b, &mut c, &mut d] {
+            sim.step().unwrap();
+        }
         if step % 100 == 99 {
-            assert_eq!(bits(&a), bits(&b), "built-in and loaded DMT differ by step {step}");
+            assert_eq!(bits(&a), bits(&b), "built-in and the library's pair law differ by step {step}");
+            assert_eq!(bits(&a), bits(&c), "built-in and the library's normal law differ by step {step}");
+            assert_eq!(bits(&a), bits(&d), "the pair law on 2 threads differs by step {step}");
         }
         most_contacts = most_contacts.max(b.state.pair_active.iter().filter(|x| **x).count());
     }

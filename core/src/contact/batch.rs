@@ -207,6 +207,12 @@ impl<'a> ForceSums<'a> {
         ForceSums { force, torque, len, _arrays: std::marker::PhantomData }
     }
 
+    /// The force and torque arrays and their length (for a law of a library, which adds to
+    /// them under the contract of [`ForceSums::shared`]).
+    pub fn raw_parts(&mut self) -> (*mut Vec3, *mut Vec3, usize) {
+        (self.force, self.torque, self.len)
+    }
+
     /// The same sums, borrowed for a shorter time.
     pub fn reborrow(&mut self) -> ForceSums<'_> {
         ForceSums { force: self.force, torque: self.torque, len: self.len, _arrays: std::marker::PhantomData }

@@ -34,8 +34,10 @@ impl ContactSpec {
     }
 }
 
-/// Forces and torques of one evaluated contact.
+/// Forces and torques of one evaluated contact (laid out as the C interface's
+/// `ContactOutput`, so a library's pair law writes the engine's array).
 #[derive(Clone, Copy, Debug, Default, PartialEq, Serialize, Deserialize)]
+#[repr(C)]
 pub struct ContactOutput {
     /// Force on body i (j receives the opposite).
     pub force_i: Vec3,

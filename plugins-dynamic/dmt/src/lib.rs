@@ -5,11 +5,22 @@
 //! Parameters, in this order: `surface_energy_j_m2` (gamma of Eq. 4.1; W = 2 gamma, pull-off
 //! 4 pi gamma R*) and `cutoff_gap_m` (gap out to which the attraction acts).
 //!
+//! Two laws cross the interface:
+//! - the normal law `dmt_dynamic`, which demcal composes with any of its damping, tangential
+//!   and rolling parts (one C call per run of contacts in the staged pair loop);
+//! - with the default feature `pair-law`, the pair law `dmt_dynamic+tsuji+mindlin`
+//!   ([`pair_law`]): this DMT with demcal's Tsuji and Mindlin parts composed inside the library
+//!   as a fused kernel, which demcal picks for a contact naming exactly those parts and calls
+//!   once per run of listed pairs. Its parameters are the normal law's (Tsuji and Mindlin have
+//!   none).
+//!
 //! Features for the host's tests, each a build a correct host must refuse: `wrong-abi-version`
 //! (declares interface version + 1), `wrong-layout` (declares a larger input struct),
 //! `no-entry-point` (exports the header but not the entry point).
 
 pub mod law;
+#[cfg(feature = "pair-law")]
+pub mod pair_law;
 
 use demcal_plugin_abi::*;
 use std::cell::RefCell;
@@ -20,7 +31,7 @@ const HEADER: PluginHeader = PluginHeader::current();
 #[cfg(feature = "wrong-abi-version")]
 const HEADER: PluginHeader = PluginHeader { interface_version: INTERFACE_VERSION + 1, ..PluginHeader::current() };
 #[cfg(all(feature = "wrong-layout", not(feature = "wrong-abi-version")))]
-const HEADER: PluginHeader = PluginHeader { input_size: LAYOUT.input_size + 8, ..PluginHeader::current() };
+const HEADER: PluginHeader = PluginHeader { layout: Layout { input_size: LAYOUT.input_size + 8, ..LAYOUT }, ..PluginHeader::current() };
 
 /// Read by the host before anything is called.
 #[no_mangle]
@@ -67,11 +78,22 @@ static LAWS: [NormalLawDecl; 1] = [NormalLawDecl {
     compute: Some(dmt_compute),
 }];
 
+#[cfg(feature = "pair-law")]
+static PAIR_LAWS: [PairLawDecl; 1] = [pair_law::DECLARATION];
+#[cfg(feature = "pair-law")]
+const N_PAIR_LAWS: usize = 1;
+#[cfg(not(feature = "pair-law"))]
+static PAIR_LAWS: [PairLawDecl; 0] = [];
+#[cfg(not(feature = "pair-law"))]
+const N_PAIR_LAWS: usize = 0;
+
 static DECLARATION: PluginDeclaration = PluginDeclaration {
     plugin_name: c"demcal-dmt-dynamic".as_ptr(),
-    plugin_version: c"0.1.0".as_ptr(),
+    plugin_version: c"0.2.0".as_ptr(),
     normal_laws: LAWS.as_ptr(),
     n_normal_laws: 1,
+    pair_laws: PAIR_LAWS.as_ptr(),
+    n_pair_laws: N_PAIR_LAWS,
     last_error: Some(last_error),
 };
 
@@ -103,7 +125,7 @@ unsafe extern "C" fn last_error(buf: *mut u8, capacity: usize) -> usize {
 }
 
 /// Runs `f`, turning a panic into [`STATUS_PANIC`] with its message (never unwinds into the host).
-fn guarded(f: impl FnOnce() -> Result<(), String>) -> i32 {
+pub(crate) fn guarded(f: impl FnOnce() -> Result<(), String>) -> i32 {
     match catch_unwind(AssertUnwindSafe(f)) {
         Ok(Ok(())) => STATUS_OK,
         Ok(Err(msg)) => {
@@ -123,7 +145,7 @@ fn guarded(f: impl FnOnce() -> Result<(), String>) -> i32 {
 }
 
 /// Reads the two parameters.
-unsafe fn params(p: *const f64, n: usize) -> Result<(f64, f64), String> {
+pub(crate) unsafe fn params(p: *const f64, n: usize) -> Result<(f64, f64), String> {
     if p.is_null() || n != 2 {
         return Err(format!("dmt_dynamic takes 2 parameters, got {n}"));
     }

@@ -92,6 +92,9 @@ static DECLARATION: PluginDeclaration = PluginDeclaration {
     plugin_version: c"0.1.0".as_ptr(),
     normal_laws: LAWS.as_ptr(),
     n_normal_laws: 1,
+    // No pair law (a whole law for one combination of parts; see the guide's section on them).
+    pair_laws: std::ptr::null(),
+    n_pair_laws: 0,
     last_error: Some(last_error),
 };
 
