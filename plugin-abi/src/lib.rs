@@ -35,7 +35,8 @@
 //!   contact spec names exactly its parts, as it picks a built-in fused kernel. Per-contact
 //!   history is declared slot by slot ([`HISTORY_SCALAR`], [`HISTORY_TANGENT_VECTOR`]). A pair
 //!   law's parameters are those of its parts, concatenated in the order normal, damping,
-//!   tangential, rolling, each part's in the order it declares them.
+//!   tangential, rolling, each part's in the order it declares them (a number as it is, a flag
+//!   as 0 or 1, a word as its index among the part's choices).
 //!
 //! Interface version 2 added pair laws (version 1 had normal laws only).
 

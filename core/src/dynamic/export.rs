@@ -112,7 +112,7 @@ pub fn output_from_c(o: &abi::ContactOutput) -> ContactOutput {
 }
 
 fn aligned<T>(p: *const T, what: &str) -> Result<(), String> {
-    if p.is_null() || (p as usize) % std::mem::align_of::<T>() != 0 {
+    if p.is_null() || !p.is_aligned() {
         return Err(format!("{what} is null or not aligned to {} bytes", std::mem::align_of::<T>()));
     }
     Ok(())
