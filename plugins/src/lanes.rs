@@ -605,13 +605,14 @@ impl std::ops::DerefMut for Lanes {
 
 type Lanes3 = [Lanes; 3];
 
+/// `a` where `c`, else `b`: the bits of one or the other, blended without a branch. Written
+/// as a branch, LLVM turned some of the lane loops' selects back into control flow and then
+/// if-converted it with masked stores of whole rows of lanes, which AMD's Zen cores run
+/// microcoded (18% of the AVX2 pair loop on a Zen 3).
 #[inline(always)]
 fn select(c: bool, a: f64, b: f64) -> f64 {
-    if c {
-        a
-    } else {
-        b
-    }
+    let m = (c as u64).wrapping_neg();
+    f64::from_bits((a.to_bits() & m) | (b.to_bits() & !m))
 }
 
 /// One side (i or j) of the queued contacts, lane by lane: [`PairBody`]'s two groups of four.
