@@ -123,7 +123,8 @@ pub struct Simulation {
     inactive_history_is_zero: bool,
     /// Whether a step stores each pair contact's output (see [`Simulation::set_record_pair_outputs`]).
     record_pair_outputs: bool,
-    models: Vec<Arc<dyn ContactLaw>>,
+    /// Per material pair (shared, so a step takes them with one reference count).
+    models: Arc<[Arc<dyn ContactLaw>]>,
     /// Per material pair: a gap beyond which no model acts (quick reject).
     gap_bound: Vec<f64>,
     pool: Arc<rayon::ThreadPool>,
@@ -182,7 +183,7 @@ impl Simulation {
             wall_contact_points: Vec::new(),
             inactive_history_is_zero: false,
             record_pair_outputs: true,
-            models,
+            models: models.into(),
             gap_bound: Vec::new(),
             pool,
             last_checkpoint: None,

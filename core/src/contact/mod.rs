@@ -62,6 +62,16 @@ impl HistoryKind {
     }
 }
 
+/// Negates the tangent vectors at `offsets` of a contact's history: the same contact seen with
+/// i and j exchanged (see [`ContactLaw::flip_history`]).
+pub fn flip_tangent_vectors(offsets: &[usize], history: &mut [f64]) {
+    for &off in offsets {
+        for h in &mut history[off..off + 3] {
+            *h = -*h;
+        }
+    }
+}
+
 /// Total number of history slots of a layout.
 pub fn history_len(layout: &[HistoryKind]) -> usize {
     layout.iter().map(|k| k.len()).sum()

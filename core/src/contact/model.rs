@@ -241,11 +241,7 @@ where
     }
 
     fn flip_history(&self, history: &mut [f64]) {
-        for &off in &self.tangent_vectors {
-            for h in &mut history[off..off + 3] {
-                *h = -*h;
-            }
-        }
+        flip_tangent_vectors(&self.tangent_vectors, history)
     }
 
     #[inline(always)]

@@ -179,11 +179,7 @@ impl ContactLaw for LoadedPairLaw {
         energy
     }
     fn flip_history(&self, history: &mut [f64]) {
-        for &off in &self.tangent_vectors {
-            for h in &mut history[off..off + 3] {
-                *h = -*h;
-            }
-        }
+        crate::contact::flip_tangent_vectors(&self.tangent_vectors, history)
     }
     /// One C call for the run, over the engine's arrays as they are.
     fn evaluate_pairs(&self, batch: &PairBatch<'_>, results: &mut PairResults<'_>) {
