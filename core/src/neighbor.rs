@@ -147,7 +147,12 @@ const BLOCK_PARTICLES: usize = 2048;
 /// The phases, in order: within index blocks, across even block boundaries, across odd ones,
 /// then the same for slabs, then the pairs that fit neither (none where the slabs are as wide
 /// as the list's reach). The groups of one phase touch disjoint particles and may run in
-/// parallel; the phases run one after another; within a group the pairs are sorted.
+/// parallel; the phases run one after another; within a group the pairs are sorted by their
+/// second (larger) index, then their first ([`pair_key`]). A sweep through a group so reaches
+/// each particle first as the larger index, in storage order, where the hardware prefetches
+/// it, and its partner, lower in memory, has been touched a moment before; sorted by the
+/// smaller index, the partner would be reached ahead of the sweep, a cache miss on a bed
+/// larger than the caches.
 ///
 /// Index blocks keep the storage order: where particles that are near in space are near in
 /// memory (a bed filled layer by layer), nearly every pair falls in a block phase and the pair
@@ -176,6 +181,61 @@ impl PairSchedule {
     pub fn group_count(&self) -> usize {
         self.group_starts.len().saturating_sub(1)
     }
+
+    /// The groups of the three index-block phases ordered as `runs` sweeps over contiguous
+    /// runs of blocks, and the groups left to run after all of them. A sweep takes, for each
+    /// two blocks `b, b + 1` in turn (`b` even): both blocks, the even boundary between them,
+    /// then the odd boundary `b - 1, b` behind it; the odd boundaries between two runs are left
+    /// over. Each particle's sum still takes its block's pairs, then its even boundary's, then
+    /// its odd boundary's, as phase by phase, so the sums are the same to the bit; but a
+    /// boundary runs while its particles are still in cache, where a phase sweeps them all
+    /// (beyond the caches for a large bed) once per phase. `None` where the phases are not laid
+    /// out as [`PairList::rebuild`] lays them out.
+    pub fn block_sweeps(&self, runs: usize) -> Option<BlockSweeps> {
+        let phase_len = |p: usize| self.phase_starts.get(p + 1).zip(self.phase_starts.get(p)).map(|(b, a)| b.saturating_sub(*a) as usize);
+        let blocks = phase_len(0)?;
+        let boundaries = blocks.saturating_sub(1);
+        let even = boundaries.div_ceil(2);
+        if self.phase_starts.len() != PHASES + 1 || self.phase_starts[0] != 0 || phase_len(1)? != even || phase_len(2)? != boundaries - even {
+            return None;
+        }
+        let boundary_group = |s: usize| if s & 1 == 0 { blocks + s / 2 } else { blocks + even + s / 2 };
+        // Runs of an even number of blocks, so that the boundaries between runs are odd.
+        let per_run = blocks.div_ceil(runs.max(1)).next_multiple_of(2).max(2);
+        let mut sweeps = Vec::new();
+        let mut after = Vec::new();
+        let mut start = 0;
+        while start < blocks {
+            let end = (start + per_run).min(blocks);
+            let mut sweep = Vec::new();
+            for b in (start..end).step_by(2) {
+                sweep.push(b);
+                if b + 1 < end {
+                    sweep.extend([b + 1, boundary_group(b)]);
+                }
+                if b > start {
+                    sweep.push(boundary_group(b - 1));
+                }
+            }
+            if end < blocks {
+                after.push(boundary_group(end - 1));
+            }
+            sweeps.push(sweep);
+            start = end;
+        }
+        Some(BlockSweeps { sweeps, after, phases: 3 })
+    }
+}
+
+/// The block phases of a [`PairSchedule`] as sweeps ([`PairSchedule::block_sweeps`]): group
+/// indices, each sweep in order, the sweeps in parallel, then `after` (in parallel), then the
+/// phases from `phases` on as usual.
+#[derive(Clone, Debug, PartialEq)]
+pub struct BlockSweeps {
+    pub sweeps: Vec<Vec<usize>>,
+    pub after: Vec<usize>,
+    /// The first phase not covered.
+    pub phases: usize,
 }
 
 /// `count` labels in a row (in a ring where `ring`), and the groups of pairs they give.
@@ -260,17 +320,17 @@ fn slab_labels(domain: &Domain, particles: &Particles, min_width: f64) -> (Label
     (labelling, labels)
 }
 
-/// The indices of `pairs` in key order: bucketed by the first particle (a counting sort over
-/// the `n` particles), each bucket of a few pairs sorted by the second.
+/// The indices of `pairs` in key order ([`pair_key`]): bucketed by the second particle (a
+/// counting sort over the `n` particles), each bucket of a few pairs sorted by the first.
 fn key_order(pairs: &[[u32; 2]], n: usize) -> Vec<u32> {
-    if pairs.iter().any(|p| p[0] as usize >= n) {
+    if pairs.iter().any(|p| p[1] as usize >= n) {
         let mut order: Vec<u32> = (0..pairs.len() as u32).collect();
-        order.sort_unstable_by_key(|&k| pairs[k as usize]);
+        order.sort_unstable_by_key(|&k| pair_key(&pairs[k as usize]));
         return order;
     }
     let mut start = vec![0u32; n + 1];
     for p in pairs {
-        start[p[0] as usize + 1] += 1;
+        start[p[1] as usize + 1] += 1;
     }
     for i in 0..n {
         start[i + 1] += start[i];
@@ -278,14 +338,20 @@ fn key_order(pairs: &[[u32; 2]], n: usize) -> Vec<u32> {
     let mut fill = start.clone();
     let mut order = vec![0u32; pairs.len()];
     for (k, p) in pairs.iter().enumerate() {
-        order[fill[p[0] as usize] as usize] = k as u32;
-        fill[p[0] as usize] += 1;
+        order[fill[p[1] as usize] as usize] = k as u32;
+        fill[p[1] as usize] += 1;
     }
     drop(fill);
     for i in 0..n {
-        order[start[i] as usize..start[i + 1] as usize].sort_unstable_by_key(|&k| pairs[k as usize][1]);
+        order[start[i] as usize..start[i + 1] as usize].sort_unstable_by_key(|&k| pairs[k as usize][0]);
     }
     order
+}
+
+/// The order pairs are listed in: by the second (larger) index, then the first.
+#[inline]
+fn pair_key(p: &[u32; 2]) -> (u32, u32) {
+    (p[1], p[0])
 }
 
 /// The Verlet list of particle pairs with their per-contact history.
@@ -341,7 +407,7 @@ impl PairList {
                         for &cell in stencil.iter() {
                             for &j in &grid.sorted[grid.start[cell] as usize..grid.start[cell + 1] as usize] {
                                 let j = j as usize;
-                                if j <= i || (clump[i] != NO_CLUMP && clump[i] == clump[j]) || (fixed[i] && fixed[j]) {
+                                if j >= i || (clump[i] != NO_CLUMP && clump[i] == clump[j]) || (fixed[i] && fixed[j]) {
                                     continue;
                                 }
                                 let d = domain.minimum_image(pos[i] - pos[j]);
@@ -352,7 +418,7 @@ impl PairList {
                             }
                         }
                         found.sort_unstable();
-                        out.extend(found.iter().map(|&j| [i as u32, j]));
+                        out.extend(found.iter().map(|&j| [j, i as u32]));
                     }
                     out
                 },
@@ -366,7 +432,7 @@ impl PairList {
         if carry {
             let mut k = 0;
             for (m, p) in sorted.iter().enumerate() {
-                while k < old_order.len() && self.pairs[old_order[k] as usize] < *p {
+                while k < old_order.len() && pair_key(&self.pairs[old_order[k] as usize]) < pair_key(p) {
                     k += 1;
                 }
                 if k < old_order.len() && self.pairs[old_order[k] as usize] == *p {
@@ -491,7 +557,7 @@ impl PairList {
         let n = if self.schedule.group_count() > 0 {
             (0..self.schedule.group_count()).find_map(|g| {
                 let range = self.schedule.group(g);
-                self.pairs[range.clone()].binary_search(&key).ok().map(|k| range.start + k)
+                self.pairs[range.clone()].binary_search_by_key(&pair_key(&key), pair_key).ok().map(|k| range.start + k)
             })
         } else {
             self.pairs.iter().position(|p| *p == key)
@@ -549,7 +615,7 @@ mod tests {
         assert!(list.schedule_holds(n), "a rebuilt list's schedule holds");
         let schedule = list.schedule().expect("a rebuilt list has a schedule");
         for g in 0..schedule.group_count() {
-            assert!(list.pairs()[schedule.group(g)].windows(2).all(|w| w[0] < w[1]), "group {g} sorted");
+            assert!(list.pairs()[schedule.group(g)].windows(2).all(|w| pair_key(&w[0]) < pair_key(&w[1])), "group {g} sorted");
         }
         let per_phase: Vec<usize> = schedule.phases().map(|p| p.map(|g| schedule.group(g).len()).sum()).collect();
         assert_eq!(per_phase[PHASES - 1], 0, "no pair left over");
@@ -581,6 +647,53 @@ mod tests {
         assert!(phases[3..6].iter().all(|&p| p > 0), "{phases:?}");
         let domain = Domain::new(Vec3::zeros(), Vec3::new(0.004, 0.004, 0.004), [true; 3]);
         check(&mut list, &domain, &spheres([0.004; 3], 20, 4, false), 5);
+    }
+
+    /// For each particle, the groups that add to its sum, in the order they run.
+    fn groups_seen(list: &PairList, n: usize, order: impl IntoIterator<Item = usize>) -> Vec<Vec<usize>> {
+        let schedule = list.schedule().unwrap();
+        let mut seen = vec![Vec::new(); n];
+        for g in order {
+            for p in &list.pairs()[schedule.group(g)] {
+                for &i in p {
+                    if seen[i as usize].last() != Some(&g) {
+                        seen[i as usize].push(g);
+                    }
+                }
+            }
+        }
+        seen
+    }
+
+    #[test]
+    fn block_sweeps_give_every_particle_its_groups_in_the_order_of_the_phases() {
+        let (domain, particles) = bed(3000, 6, true);
+        let mut list = PairList::default();
+        // Blocks of 150 and 250 spheres: 20 and 12 blocks, with pairs across every boundary.
+        for block in [150, 250] {
+            let phases = check(&mut list, &domain, &particles, block);
+            assert!(phases[1] > 0 && phases[2] > 0, "{phases:?}");
+            let schedule = list.schedule().unwrap().clone();
+            let by_phase = groups_seen(&list, 3000, 0..schedule.group_count());
+            let blocks = 3000usize.div_ceil(block);
+            for runs in 1..=5 {
+                let s = schedule.block_sweeps(runs).expect("a rebuilt list's phases");
+                assert_eq!(s.phases, 3);
+                assert!(s.sweeps.len() <= runs && s.after.len() == s.sweeps.len() - 1, "{runs} runs: {s:?}");
+                // Every group of the first three phases once, and the rest in phase order.
+                let covered: Vec<usize> = s.sweeps.iter().flatten().chain(&s.after).cloned().collect();
+                let mut sorted = covered.clone();
+                sorted.sort_unstable();
+                assert_eq!(sorted, (0..blocks + blocks - 1).collect::<Vec<_>>(), "{runs} runs");
+                let rest = schedule.phases().skip(3).flatten();
+                let by_sweep = groups_seen(&list, 3000, covered.into_iter().chain(rest));
+                assert_eq!(by_sweep, by_phase, "{runs} runs, blocks of {block}");
+            }
+        }
+        // A schedule laid out otherwise has no sweeps.
+        let mut odd = list.schedule().unwrap().clone();
+        odd.phase_starts[2] += 1;
+        assert!(odd.block_sweeps(1).is_none());
     }
 
     #[test]

@@ -16,7 +16,7 @@ use crate::domain::Domain;
 use crate::error::{CoreError, Result};
 use crate::material::{MaterialTable, PairProperties};
 use crate::math::Vec3;
-use crate::neighbor::PairList;
+use crate::neighbor::{BlockSweeps, PairList};
 use crate::particles::Particles;
 use crate::registry::Registry;
 use crate::walls::{WallBody, WallMotion, WallPrimitive};
@@ -661,13 +661,39 @@ impl Simulation {
                     run_chunk(pairs, h, out_chunks.as_mut().and_then(|c| c.next()), act, group_sums);
                 }
             };
-            for phase in phases {
-                let items = &mut groups[phase];
+            // The block phases as sweeps where there are enough blocks to share between the
+            // threads (the same sums to the bit, and a large bed's particles read from memory
+            // once instead of once per phase), the other phases one after another.
+            let threads = rayon::current_num_threads();
+            let balanced = |s: &BlockSweeps| {
+                let (min, max) = s.sweeps.iter().fold((usize::MAX, 0), |(lo, hi), w| (lo.min(w.len()), hi.max(w.len())));
+                s.sweeps.len() == threads && 4 * min >= 3 * max
+            };
+            let sweeps = schedule.and_then(|sc| sc.block_sweeps(threads)).filter(|s| threads == 1 || balanced(s));
+            let mut slots: Vec<Option<&mut GroupSlices<'_>>> = groups.iter_mut().map(Some).collect();
+            let mut take = |g: usize| slots[g].take().expect("each group is run once");
+            let run_all = |mut items: Vec<&mut GroupSlices<'_>>| {
                 if single_thread || items.len() < 2 {
-                    items.iter_mut().for_each(run_group);
+                    items.into_iter().for_each(run_group);
                 } else {
-                    items.par_iter_mut().with_max_len(1).for_each(run_group);
+                    items.par_iter_mut().with_max_len(1).for_each(|g| run_group(g));
                 }
+            };
+            let first_phase = match &sweeps {
+                Some(s) => {
+                    let mut runs: Vec<Vec<&mut GroupSlices<'_>>> = s.sweeps.iter().map(|sweep| sweep.iter().map(|&g| take(g)).collect()).collect();
+                    if runs.len() == 1 {
+                        runs.pop().into_iter().flatten().for_each(run_group);
+                    } else {
+                        runs.par_iter_mut().with_max_len(1).for_each(|run| run.iter_mut().for_each(|g| run_group(g)));
+                    }
+                    run_all(s.after.iter().map(|&g| take(g)).collect());
+                    s.phases
+                }
+                None => 0,
+            };
+            for phase in phases.into_iter().skip(first_phase) {
+                run_all(phase.map(&mut take).collect());
             }
         }
         self.bodies = bodies;

@@ -29,6 +29,10 @@ use demcal_plugins::{damping::Tsuji, dmt::Dmt, lanes::HertzMindlinLanes, tangent
 use std::path::{Path, PathBuf};
 use std::time::Instant;
 
+#[path = "support/paired.rs"]
+mod paired;
+use paired::{median_ci, sorted_ratios};
+
 fn settled_bed(reg: &Registry, contact: &str, n: usize) -> State {
     let l = (n as f64 / 25.0).sqrt().ceil() * 2.5e-3;
     let domain = Domain::new(Vec3::zeros(), Vec3::new(l, l, 0.08), [true, true, false]);
@@ -88,25 +92,6 @@ fn sample(variants: &[(&State, &Registry, Stepper)], rounds: usize, steps: u64) 
 }
 
 /// The per-round time ratios `a / b`, sorted.
-fn sorted_ratios(a: &[f64], b: &[f64]) -> Vec<f64> {
-    let mut r: Vec<f64> = a.iter().zip(b).map(|(x, y)| x / y).collect();
-    r.sort_by(f64::total_cmp);
-    r
-}
-
-/// The median of sorted values and its distribution-free 95% interval: the order statistics
-/// at ranks n/2 -+ 1.96 sqrt(n)/2 (the binomial count of values below the median, in its
-/// normal approximation; n >= 20). The VM this runs on has slow spells that put a few
-/// samples at 1.5-2x; the median and its interval are not moved by them, a mean is.
-fn median_ci(r: &[f64]) -> (f64, f64, f64) {
-    let n = r.len();
-    let half = 0.98 * (n as f64).sqrt();
-    let lo = ((n as f64 / 2.0 - half).floor().max(0.0)) as usize;
-    let hi = ((n as f64 / 2.0 + half).ceil() as usize).min(n - 1);
-    let median = if n % 2 == 1 { r[n / 2] } else { 0.5 * (r[n / 2 - 1] + r[n / 2]) };
-    (median, r[lo], r[hi])
-}
-
 /// Mean and 95% half-width (normal approximation) of values.
 fn mean_ci(r: &[f64]) -> (f64, f64) {
     let n = r.len() as f64;

@@ -15,7 +15,7 @@
 //!     [--contact TOML] [--settle-ke 1e-12] [--settle-check 1000] [--settle-max 300000]
 //!     [--write-lammps-data FILE] [--write-liggghts-data FILE] [--write-only]
 //!     [--write-settled FILE] [--json] [--verbose] [--jitter 5e-5]
-//!     [--tile 2,4] [--resettle 2000] [--checkpoint FILE] [--pair-outputs]
+//!     [--tile 2,4] [--resettle 2000] [--checkpoint FILE] [--pair-outputs] [--linearity ROUNDS]
 //! ```
 //!
 //! The timed runs keep no per-pair outputs (`Simulation::set_record_pair_outputs(false)`; the
@@ -43,6 +43,13 @@
 //! velocities are copied; the tangential history starts at zero, so `--resettle` steps (default
 //! 2,000) let it build up before timing. Memory: each timed run reports the peak resident set
 //! (VmHWM) minus that at the start of the process (nothing allocated yet), per particle.
+//!
+//! `--linearity ROUNDS` (with `--tile K`): the settled bed and its K x K tiling are kept side
+//! by side and timed in turn, `ROUNDS` times each (the order swapped every round), the small
+//! bed for `--steps` steps and the tiled one for as many particle-steps; it prints the median
+//! of the paired ratios of particle-steps per second (tiled / small) with its distribution-free
+//! 95% interval. On a VM whose speed wanders by tens of percent over minutes, two separate
+//! runs minutes apart measure the VM as much as the engine; paired rounds seconds long do not.
 
 use demcal_core::contact::ContactSpec;
 use demcal_core::domain::Domain;
@@ -57,6 +64,9 @@ use demcal_core::walls::{WallBody, WallMotion, WallShape};
 use rand::Rng as _;
 use std::fmt::Write as _;
 use std::time::Instant;
+
+#[path = "../benches/support/paired.rs"]
+mod paired;
 
 const SPACING: f64 = 2.5e-3;
 const LAYERS_PER_10K: usize = 25;
@@ -86,12 +96,13 @@ struct Options {
     tiles: Vec<usize>,
     resettle: u64,
     checkpoint: Option<String>,
+    linearity: usize,
     pair_outputs: bool,
 }
 
 fn usage(msg: &str) -> ! {
     eprintln!("throughput: {msg}");
-    eprintln!("usage: throughput [--n N] [--steps S] [--threads 1,2] [--repeats K] [--variant base|jkr|rolling] [--contact TOML] [--settle-ke J] [--settle-check S] [--settle-max S] [--write-lammps-data FILE] [--write-liggghts-data FILE] [--write-only] [--write-settled FILE] [--json] [--verbose] [--jitter M] [--tile K,...] [--resettle S] [--checkpoint FILE] [--pair-outputs]");
+    eprintln!("usage: throughput [--n N] [--steps S] [--threads 1,2] [--repeats K] [--variant base|jkr|rolling] [--contact TOML] [--settle-ke J] [--settle-check S] [--settle-max S] [--write-lammps-data FILE] [--write-liggghts-data FILE] [--write-only] [--write-settled FILE] [--json] [--verbose] [--jitter M] [--tile K,...] [--resettle S] [--checkpoint FILE] [--pair-outputs] [--linearity ROUNDS]");
     std::process::exit(2)
 }
 
@@ -116,6 +127,7 @@ fn parse_args() -> Options {
         tiles: Vec::new(),
         resettle: 2000,
         checkpoint: None,
+        linearity: 0,
         pair_outputs: false,
     };
     let args: Vec<String> = std::env::args().skip(1).collect();
@@ -151,6 +163,7 @@ fn parse_args() -> Options {
             "--tile" => o.tiles = value().split(',').map(|t| num(a, t.trim().to_string())).collect(),
             "--resettle" => o.resettle = num(a, value()),
             "--checkpoint" => o.checkpoint = Some(value()),
+            "--linearity" => o.linearity = num(a, value()),
             "-h" | "--help" => usage("help"),
             s if s.starts_with("--") => usage(&format!("unknown flag {s}")),
             _ => positional.push(args[i].clone()),
@@ -326,6 +339,52 @@ fn tiled(reg: &Registry, spec: &ContactSpec, sim: &Simulation, hi: Vec3, k: usiz
     big
 }
 
+/// `--linearity`: the small and the tiled bed timed in turn, and the median ratio of their
+/// particle-steps per second with its 95% interval, per thread count.
+fn linearity(o: &Options, small: &mut Simulation, big: &mut Simulation) {
+    let (n_small, n_big) = (small.particles().len(), big.particles().len());
+    let steps_big = (o.steps * n_small as u64 / n_big as u64).max(1);
+    for &threads in &o.threads {
+        for sim in [&mut *small, &mut *big] {
+            sim.set_threads(threads).unwrap();
+            sim.set_record_pair_outputs(o.pair_outputs);
+        }
+        let mut rates = [Vec::new(), Vec::new()];
+        for round in 0..o.linearity {
+            for which in [round % 2, 1 - round % 2] {
+                let (sim, steps) = if which == 0 { (&mut *small, o.steps) } else { (&mut *big, steps_big) };
+                let t = Instant::now();
+                sim.run_steps(steps).unwrap();
+                rates[which].push((sim.particles().len() as u64 * steps) as f64 / t.elapsed().as_secs_f64());
+            }
+        }
+        let ratios = paired::sorted_ratios(&rates[1], &rates[0]);
+        let (median, lo, hi) = paired::median_ci(&ratios);
+        let median_rate = |r: &[f64]| paired::median_ci(&paired::sorted_ratios(r, &vec![1.0; r.len()])).0;
+        let (small_rate, big_rate) = (median_rate(&rates[0]), median_rate(&rates[1]));
+        if o.json {
+            println!(
+                "{}",
+                serde_json::json!({
+                    "code": "demcal", "variant": o.variant, "linearity": true, "n_small": n_small, "n_big": n_big, "threads": threads,
+                    "rounds": o.linearity, "steps_small": o.steps, "steps_big": steps_big, "ratio_median": median, "ratio_ci95": [lo, hi],
+                    "small_particle_steps_per_s_median": small_rate, "big_particle_steps_per_s_median": big_rate,
+                    "simd": demcal_plugins::lanes::simd_path().name(),
+                })
+            );
+        } else {
+            println!(
+                "linearity, threads = {threads}: N = {n_big} / N = {n_small} particle-steps per second, median of {} paired rounds {median:.3} [95% {lo:.3}, {hi:.3}] ({:.3} M vs {:.3} M; {steps_big} and {} steps a round), lanes {}",
+                o.linearity,
+                big_rate / 1e6,
+                small_rate / 1e6,
+                o.steps,
+                demcal_plugins::lanes::simd_path().name(),
+            );
+        }
+    }
+}
+
 /// Peak resident set of this process (VmHWM), bytes; None where /proc is not available.
 fn peak_rss_bytes() -> Option<f64> {
     let status = std::fs::read_to_string("/proc/self/status").ok()?;
@@ -408,6 +467,13 @@ fn main() {
     }
     if let (Some(path), false) = (checkpoint, from_checkpoint) {
         sim.save_checkpoint(path).unwrap_or_else(|e| usage(&format!("cannot write {}: {e}", path.display())));
+    }
+    if o.linearity > 0 {
+        let &[k] = &o.tiles[..] else { usage("--linearity takes one --tile factor") };
+        let mut big = tiled(&reg, &spec, &sim, hi, k, settle_threads);
+        big.run_steps(o.resettle).unwrap();
+        linearity(&o, &mut sim, &mut big);
+        return;
     }
     // Stage 1 times the settled bed itself; each `--tile` factor then tiles the previous stage's
     // bed up to that factor (2 then 4: 10,000 -> 40,000 -> 160,000) and times it again.
