@@ -318,6 +318,36 @@ def demcal_rows(cmd, work, a, logfile):
     return [json.loads(line) for line in p.stdout.splitlines() if line.startswith("{")]
 
 
+# The issue's scaling targets: 160,000 / 10,000 particle-steps per second on 1 thread, the
+# 2-thread speed-up at 40,000, and (peak resident set - empty) / N at 160,000.
+LINEARITY_MIN = 0.8
+SPEEDUP_MIN = 1.7
+BYTES_PER_PARTICLE_MAX = 1024
+
+
+def demcal_scaling(a, work, exe, checkpoint):
+    """Size and thread scaling of demcal's settled base bed, tiled in x and y (no peer has this)."""
+    common = [exe, "--n", "10000", "--checkpoint", checkpoint, "--variant", "base", "--steps", "1000", "--resettle", "1000", "--json"]
+    rows = []
+    log("demcal scaling: 160,000 / 10,000 on 1 thread, paired rounds")
+    rows += demcal_rows(common + ["--tile", "4", "--threads", "1", "--linearity", str(a.scaling)], work, a, os.path.join(work, "demcal-linearity-160k.log"))
+    log("demcal scaling: 2 threads / 1 at 40,000, paired rounds")
+    rows += demcal_rows(common + ["--tile", "2", "--threads", "1,2", "--linearity", str(a.scaling)], work, a, os.path.join(work, "demcal-speedup-40k.log"))
+    log("demcal scaling: memory at 160,000 (a process of its own)")
+    memory = [r for r in demcal_rows(common + ["--tile", "4", "--threads", "1"], work, a, os.path.join(work, "demcal-memory-160k.log")) if r["n"] == 160_000]
+    lin = next(r for r in rows if r["paired"] == "linearity" and r["n"] == [160_000, 10_000])
+    speed = next(r for r in rows if r["paired"] == "speedup" and r["n"] == 40_000)
+    figures = [
+        {"figure": "linearity", "label": "160,000 / 10,000 particle-steps per second, 1 thread", "value": lin["ratio_median"], "ci95": lin["ratio_ci95"],
+         "target": f">= {LINEARITY_MIN}", "pass": lin["ratio_median"] >= LINEARITY_MIN},
+        {"figure": "speedup", "label": "speed-up at 40,000, 2 threads / 1", "value": speed["ratio_median"], "ci95": speed["ratio_ci95"],
+         "target": f">= {SPEEDUP_MIN}", "pass": speed["ratio_median"] >= SPEEDUP_MIN},
+        {"figure": "memory", "label": "(peak RSS - empty) / N at 160,000, bytes", "value": memory[0]["peak_rss_minus_empty_bytes_per_particle"], "ci95": None,
+         "target": f"<= {BYTES_PER_PARTICLE_MAX}", "pass": memory[0]["peak_rss_minus_empty_bytes_per_particle"] <= BYTES_PER_PARTICLE_MAX},
+    ]
+    return {"rounds": a.scaling, "figures": figures, "paired": rows, "memory_run": memory}
+
+
 def settle_peer(code, variant, n, a, work, data):
     """Settles a peer's bed once (max(procs) processes) into a restart file the timed runs read."""
     exe = "lmp" if code == "lammps" else "liggghts"
@@ -463,6 +493,8 @@ def parse(argv):
     p.add_argument("--timeout", type=int, default=4 * 3600, help="seconds per external run")
     p.add_argument("--work", default=os.path.join(HERE, "work"), help="scratch folder for decks, logs, dumps, restarts")
     p.add_argument("--out", default=os.path.join(HERE, "results", "latest.json"), help="results JSON (written atomically)")
+    p.add_argument("--scaling", type=int, default=0, metavar="ROUNDS",
+                   help="also measure demcal's size and thread scaling on its settled 10,000-sphere base bed, tiled (paired rounds; 0 = off, 20 or more for a 95%% interval)")
     p.add_argument("--demcal-exe", default=None, help="the throughput example binary (the wrapper builds and passes it)")
     a = p.parse_args(argv)
     a.repeats = a.repeats if a.repeats is not None else (1 if a.quick else 3)
@@ -477,7 +509,9 @@ def parse(argv):
     for c in a.codes:
         if c not in CODES:
             p.error(f"unknown code {c}")
-    if a.repeats < 1 or a.steps < 1 or not a.procs or min(a.procs) < 1:
+    if a.scaling and not ("demcal" in a.codes and "base" in a.variants and 10_000 in a.sizes):
+        p.error("--scaling needs demcal, the base variant and N = 10000 in the run")
+    if a.repeats < 1 or a.steps < 1 or not a.procs or min(a.procs) < 1 or a.scaling < 0:
         p.error("repeats, steps and procs must be positive")
     return a
 
@@ -551,6 +585,13 @@ def main(argv):
     for r in runs:
         peers = [q["particle_steps_per_s"] for q in runs if (q["variant"], q["n"], q["procs"]) == (r["variant"], r["n"], r["procs"])]
         r["ratio_to_fastest"] = r["particle_steps_per_s"] / max(peers)
+    scaling = None
+    if a.scaling:
+        try:
+            scaling = demcal_scaling(a, os.path.join(a.work, "n10000"), exe, os.path.join(a.work, "n10000", "demcal-base.ck"))
+        except Exception as e:
+            log(f"  FAILED: {e}")
+            errors.append({"code": "demcal", "variant": "base", "n": 10_000, "error": f"scaling: {e}"[-2000:]})
     order = {c: k for k, c in enumerate(CODES)}
     runs.sort(key=lambda r: (r["n"], VARIANTS.index(r["variant"]), r["procs"], order[r["code"]]))
 
@@ -594,6 +635,7 @@ def main(argv):
         "beds": {str(n): b for n, b in beds.items()},
         "bed_check": {str(n): c for n, c in bed_checks.items()},
         "notes": notes,
+        "scaling": scaling,
         "errors": errors,
     }
     write_json_atomic(a.out, result)
@@ -603,6 +645,11 @@ def main(argv):
     if busy:
         print(f"WARNING: {len(busy)} timed runs shared the {os.cpu_count()} CPUs with other processes ('other load' = cores busy outside "
               "this benchmark during the run); their timings are not clean.")
+    if scaling:
+        print(f"\ndemcal scaling on its settled base bed tiled in x and y (median of {scaling['rounds']} paired rounds, 95% interval):")
+        for f in scaling["figures"]:
+            ci = f"  [{f['ci95'][0]:.3f}, {f['ci95'][1]:.3f}]" if f["ci95"] else ""
+            print(f"  {'PASS' if f['pass'] else 'BELOW TARGET'}  {f['label']}: {f['value']:.3f}{ci} (target {f['target']})")
     print()
     for key, s in sorted(settles.items()):
         print(f"settle {key}: {s['steps']} steps, KE/particle {s['ke_per_particle_j']:.3e} J{'' if s['settled'] else '  NOT SETTLED'} ({s['wall_s']:.0f} s, {s['procs']} procs)")

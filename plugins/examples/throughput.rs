@@ -44,12 +44,14 @@
 //! 2,000) let it build up before timing. Memory: each timed run reports the peak resident set
 //! (VmHWM) minus that at the start of the process (nothing allocated yet), per particle.
 //!
-//! `--linearity ROUNDS` (with `--tile K`): the settled bed and its K x K tiling are kept side
-//! by side and timed in turn, `ROUNDS` times each (the order swapped every round), the small
-//! bed for `--steps` steps and the tiled one for as many particle-steps; it prints the median
-//! of the paired ratios of particle-steps per second (tiled / small) with its distribution-free
-//! 95% interval. On a VM whose speed wanders by tens of percent over minutes, two separate
-//! runs minutes apart measure the VM as much as the engine; paired rounds seconds long do not.
+//! `--linearity ROUNDS` (with `--tile K`): the settled bed and its K x K tiling, each at every
+//! `--threads` count, are kept side by side and timed in turn, `ROUNDS` times each (the order
+//! rotated every round), the small bed for `--steps` steps and the tiled one for as many
+//! particle-steps. It prints the median of the paired ratios of particle-steps per second,
+//! tiled / small per thread count and each further thread count / the first per bed (the
+//! speed-up), with their distribution-free 95% intervals. On a VM whose speed wanders by tens
+//! of percent over minutes, two runs minutes apart measure the VM as much as the engine;
+//! paired rounds seconds long do not.
 
 use demcal_core::contact::ContactSpec;
 use demcal_core::domain::Domain;
@@ -339,47 +341,72 @@ fn tiled(reg: &Registry, spec: &ContactSpec, sim: &Simulation, hi: Vec3, k: usiz
     big
 }
 
-/// `--linearity`: the small and the tiled bed timed in turn, and the median ratio of their
-/// particle-steps per second with its 95% interval, per thread count.
+/// `--linearity`: the small and the tiled bed, each at every listed thread count, timed in
+/// turn (the order rotated every round); per thread count the median ratio of the tiled bed's
+/// particle-steps per second to the small bed's, and per further thread count the speed-up of
+/// each bed over the first thread count, each with its 95% interval.
 fn linearity(o: &Options, small: &mut Simulation, big: &mut Simulation) {
     let (n_small, n_big) = (small.particles().len(), big.particles().len());
     let steps_big = (o.steps * n_small as u64 / n_big as u64).max(1);
-    for &threads in &o.threads {
-        for sim in [&mut *small, &mut *big] {
+    // One simulation per bed and thread count: (bed, threads index, simulation, steps).
+    let mut runs: Vec<(usize, usize, Simulation, u64)> = Vec::new();
+    for (t, &threads) in o.threads.iter().enumerate() {
+        for (bed, sim, steps) in [(0, &*small, o.steps), (1, &*big, steps_big)] {
+            let mut sim = sim.clone();
             sim.set_threads(threads).unwrap();
             sim.set_record_pair_outputs(o.pair_outputs);
+            runs.push((bed, t, sim, steps));
         }
-        let mut rates = [Vec::new(), Vec::new()];
-        for round in 0..o.linearity {
-            for which in [round % 2, 1 - round % 2] {
-                let (sim, steps) = if which == 0 { (&mut *small, o.steps) } else { (&mut *big, steps_big) };
-                let t = Instant::now();
-                sim.run_steps(steps).unwrap();
-                rates[which].push((sim.particles().len() as u64 * steps) as f64 / t.elapsed().as_secs_f64());
-            }
+    }
+    let mut rates = vec![Vec::new(); runs.len()];
+    for round in 0..o.linearity {
+        for k in 0..runs.len() {
+            let k = (k + round) % runs.len();
+            let (_, _, sim, steps) = &mut runs[k];
+            let t = Instant::now();
+            sim.run_steps(*steps).unwrap();
+            rates[k].push((sim.particles().len() as u64 * *steps) as f64 / t.elapsed().as_secs_f64());
         }
-        let ratios = paired::sorted_ratios(&rates[1], &rates[0]);
-        let (median, lo, hi) = paired::median_ci(&ratios);
-        let median_rate = |r: &[f64]| paired::median_ci(&paired::sorted_ratios(r, &vec![1.0; r.len()])).0;
-        let (small_rate, big_rate) = (median_rate(&rates[0]), median_rate(&rates[1]));
+    }
+    let rate_of = |bed: usize, t: usize| &rates[runs.iter().position(|r| r.0 == bed && r.1 == t).unwrap()];
+    let median_rate = |r: &[f64]| paired::median_ci(&paired::sorted_ratios(r, &vec![1.0; r.len()])).0;
+    let simd = demcal_plugins::lanes::simd_path().name();
+    let report = |what: &str, label: String, a: &[f64], b: &[f64], extra: serde_json::Value| {
+        let (median, lo, hi) = paired::median_ci(&paired::sorted_ratios(a, b));
         if o.json {
-            println!(
-                "{}",
-                serde_json::json!({
-                    "code": "demcal", "variant": o.variant, "linearity": true, "n_small": n_small, "n_big": n_big, "threads": threads,
-                    "rounds": o.linearity, "steps_small": o.steps, "steps_big": steps_big, "ratio_median": median, "ratio_ci95": [lo, hi],
-                    "small_particle_steps_per_s_median": small_rate, "big_particle_steps_per_s_median": big_rate,
-                    "simd": demcal_plugins::lanes::simd_path().name(),
-                })
-            );
+            let mut line = serde_json::json!({
+                "code": "demcal", "variant": o.variant, "paired": what, "rounds": o.linearity, "ratio_median": median, "ratio_ci95": [lo, hi],
+                "particle_steps_per_s_medians": [median_rate(a), median_rate(b)], "simd": simd,
+            });
+            line.as_object_mut().unwrap().extend(extra.as_object().unwrap().clone());
+            println!("{line}");
         } else {
             println!(
-                "linearity, threads = {threads}: N = {n_big} / N = {n_small} particle-steps per second, median of {} paired rounds {median:.3} [95% {lo:.3}, {hi:.3}] ({:.3} M vs {:.3} M; {steps_big} and {} steps a round), lanes {}",
+                "{label}: median of {} paired rounds {median:.3} [95% {lo:.3}, {hi:.3}] ({:.3} M vs {:.3} M particle-steps/s), lanes {simd}",
                 o.linearity,
-                big_rate / 1e6,
-                small_rate / 1e6,
-                o.steps,
-                demcal_plugins::lanes::simd_path().name(),
+                median_rate(a) / 1e6,
+                median_rate(b) / 1e6
+            );
+        }
+    };
+    for (t, &threads) in o.threads.iter().enumerate() {
+        report(
+            "linearity",
+            format!("linearity, threads = {threads}: N = {n_big} / N = {n_small} ({steps_big} and {} steps a round)", o.steps),
+            rate_of(1, t),
+            rate_of(0, t),
+            serde_json::json!({ "n": [n_big, n_small], "threads": threads, "steps": [steps_big, o.steps] }),
+        );
+    }
+    let base = o.threads[0];
+    for (t, &threads) in o.threads.iter().enumerate().skip(1) {
+        for (bed, n) in [(0, n_small), (1, n_big)] {
+            report(
+                "speedup",
+                format!("speed-up, N = {n}: {threads} threads / {base}"),
+                rate_of(bed, t),
+                rate_of(bed, 0),
+                serde_json::json!({ "n": n, "threads": [threads, base] }),
             );
         }
     }
