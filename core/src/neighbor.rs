@@ -560,8 +560,11 @@ impl PairList {
                 self.pairs[range.clone()].binary_search_by_key(&pair_key(&key), pair_key).ok().map(|k| range.start + k)
             })
         } else {
-            self.pairs.iter().position(|p| *p == key)
-        }?;
+            None
+        }
+        // Groups sorted otherwise (a checkpoint written before pairs were sorted by the larger
+        // index, until the next rebuild), or no schedule.
+        .or_else(|| self.pairs.iter().position(|p| *p == key))?;
         Some(&self.history[n * self.stride..(n + 1) * self.stride])
     }
 }

@@ -16,7 +16,7 @@ use crate::domain::Domain;
 use crate::error::{CoreError, Result};
 use crate::material::{MaterialTable, PairProperties};
 use crate::math::Vec3;
-use crate::neighbor::{BlockSweeps, PairList};
+use crate::neighbor::PairList;
 use crate::particles::Particles;
 use crate::registry::Registry;
 use crate::walls::{WallBody, WallMotion, WallPrimitive};
@@ -661,15 +661,11 @@ impl Simulation {
                     run_chunk(pairs, h, out_chunks.as_mut().and_then(|c| c.next()), act, group_sums);
                 }
             };
-            // The block phases as sweeps where there are enough blocks to share between the
-            // threads (the same sums to the bit, and a large bed's particles read from memory
-            // once instead of once per phase), the other phases one after another.
-            let threads = rayon::current_num_threads();
-            let balanced = |s: &BlockSweeps| {
-                let (min, max) = s.sweeps.iter().fold((usize::MAX, 0), |(lo, hi), w| (lo.min(w.len()), hi.max(w.len())));
-                s.sweeps.len() == threads && 4 * min >= 3 * max
-            };
-            let sweeps = schedule.and_then(|sc| sc.block_sweeps(threads)).filter(|s| threads == 1 || balanced(s));
+            // On one thread the block phases run as one sweep (the same sums to the bit, and a
+            // large bed's particles read from memory once instead of once per phase). On
+            // several, phase by phase: a phase's many groups let the threads balance as they
+            // go, where a sweep per thread is a fixed share (measured slower on 2 threads).
+            let sweeps = schedule.filter(|_| single_thread).and_then(|sc| sc.block_sweeps(1));
             let mut slots: Vec<Option<&mut GroupSlices<'_>>> = groups.iter_mut().map(Some).collect();
             let mut take = |g: usize| slots[g].take().expect("each group is run once");
             let run_all = |mut items: Vec<&mut GroupSlices<'_>>| {
@@ -680,15 +676,9 @@ impl Simulation {
                 }
             };
             let first_phase = match &sweeps {
-                Some(s) => {
-                    let mut runs: Vec<Vec<&mut GroupSlices<'_>>> = s.sweeps.iter().map(|sweep| sweep.iter().map(|&g| take(g)).collect()).collect();
-                    if runs.len() == 1 {
-                        runs.pop().into_iter().flatten().for_each(run_group);
-                    } else {
-                        runs.par_iter_mut().with_max_len(1).for_each(|run| run.iter_mut().for_each(|g| run_group(g)));
-                    }
-                    run_all(s.after.iter().map(|&g| take(g)).collect());
-                    s.phases
+                Some(sw) => {
+                    sw.sweeps.iter().flatten().chain(&sw.after).for_each(|&g| run_group(take(g)));
+                    sw.phases
                 }
                 None => 0,
             };

@@ -358,6 +358,58 @@ fn mixed_materials_give_identical_trajectories_on_one_and_two_threads() {
     assert_eq!(bits(&a), bits(&b));
 }
 
+/// A bed of 6,000 spheres stored layer by layer (as a bed filled from a lattice is): three
+/// index blocks of the pair schedule with pairs across both block boundaries, so that one
+/// thread runs the block phases as a sweep (each boundary right after its two blocks) and two
+/// threads run them phase by phase; the trajectories must be the same to the bit.
+#[test]
+fn a_block_sweep_on_one_thread_sums_as_the_phases_on_two() {
+    let run = |threads: usize| {
+        let reg = registry();
+        let (nx, layers, spacing) = (20, 15, 2.0e-3);
+        let l = nx as f64 * spacing;
+        let domain = Domain::new(Vec3::zeros(), Vec3::new(l, l, 0.05), [true, true, false]);
+        let mut s = settings(4e-6, 2e-4, Vec3::new(0.0, 0.0, -9.81));
+        s.threads = threads;
+        let mut sim = SceneBuilder::new(domain)
+            .material(material("m", E_STAR, 0.5, 0.5))
+            .contact(contact(&reg, "type = \"hertz_mindlin\""))
+            .settings(s)
+            .wall(WallBody::new("floor", WallMotion::Fixed), vec![(WallShape::infinite_plane(Vec3::z()), Vec3::zeros(), "m")])
+            .build(&reg)
+            .unwrap();
+        let mut rng = seeded_rng(11);
+        for k in 0..layers {
+            for j in 0..nx {
+                for i in 0..nx {
+                    let position = Vec3::new((i as f64 + 0.5) * spacing, (j as f64 + 0.5) * spacing, (k as f64 + 0.55) * spacing);
+                    let velocity = Vec3::new(rng.gen_range(-0.05..0.05), rng.gen_range(-0.05..0.05), rng.gen_range(-0.05..0.05));
+                    let radius = 1e-3 * rng.gen_range(0.97..1.03);
+                    sim.particles_mut().push(demcal_core::particles::SphereSpec {
+                        position,
+                        velocity,
+                        radius,
+                        material: 0,
+                        density: 1000.0,
+                        rotation_locked: false,
+                    });
+                }
+            }
+        }
+        sim.after_particles_changed();
+        sim.run_steps(400).unwrap();
+        sim
+    };
+    let (a, b) = (run(1), run(2));
+    let schedule = a.state.pairs.schedule().expect("a scheduled list");
+    assert!(schedule.block_sweeps(1).is_some(), "block sweeps");
+    assert_eq!(schedule.phases().next().map(|blocks| blocks.len()), Some(3), "three index blocks");
+    let phases: Vec<usize> = schedule.phases().map(|p| p.map(|g| schedule.group(g).len()).sum()).collect();
+    assert!(phases[0] > 0 && phases[1] > 0 && phases[2] > 0, "pairs within blocks and across both boundaries: {phases:?}");
+    assert!(a.contact_counts().0 > 3000, "{} contacts", a.contact_counts().0);
+    assert_eq!(bits(&a), bits(&b));
+}
+
 #[test]
 fn blow_up_names_step_particle_and_cause() {
     let reg = registry();
