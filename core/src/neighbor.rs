@@ -182,16 +182,15 @@ impl PairSchedule {
         self.group_starts.len().saturating_sub(1)
     }
 
-    /// The groups of the three index-block phases ordered as `runs` sweeps over contiguous
-    /// runs of blocks, and the groups left to run after all of them. A sweep takes, for each
-    /// two blocks `b, b + 1` in turn (`b` even): both blocks, the even boundary between them,
-    /// then the odd boundary `b - 1, b` behind it; the odd boundaries between two runs are left
-    /// over. Each particle's sum still takes its block's pairs, then its even boundary's, then
-    /// its odd boundary's, as phase by phase, so the sums are the same to the bit; but a
-    /// boundary runs while its particles are still in cache, where a phase sweeps them all
-    /// (beyond the caches for a large bed) once per phase. `None` where the phases are not laid
-    /// out as [`PairList::rebuild`] lays them out.
-    pub fn block_sweeps(&self, runs: usize) -> Option<BlockSweeps> {
+    /// The groups of the three index-block phases in the order of one sweep over the blocks,
+    /// for one thread: for each two blocks `b, b + 1` in turn (`b` even), both blocks, the even
+    /// boundary between them, then the odd boundary `b - 1, b` behind it. Each particle's sum
+    /// still takes its block's pairs, then its even boundary's, then its odd boundary's, as
+    /// phase by phase, so the sums are the same to the bit; but a boundary runs while its
+    /// particles are still in cache, where a phase sweeps them all (beyond the caches for a
+    /// large bed) once per phase. The phases from [`BLOCK_PHASES`] on follow as usual. `None`
+    /// where the phases are not laid out as [`PairList::rebuild`] lays them out.
+    pub fn block_sweep(&self) -> Option<Vec<usize>> {
         let phase_len = |p: usize| self.phase_starts.get(p + 1).zip(self.phase_starts.get(p)).map(|(b, a)| b.saturating_sub(*a) as usize);
         let blocks = phase_len(0)?;
         let boundaries = blocks.saturating_sub(1);
@@ -200,43 +199,22 @@ impl PairSchedule {
             return None;
         }
         let boundary_group = |s: usize| if s & 1 == 0 { blocks + s / 2 } else { blocks + even + s / 2 };
-        // Runs of an even number of blocks, so that the boundaries between runs are odd.
-        let per_run = blocks.div_ceil(runs.max(1)).next_multiple_of(2).max(2);
-        let mut sweeps = Vec::new();
-        let mut after = Vec::new();
-        let mut start = 0;
-        while start < blocks {
-            let end = (start + per_run).min(blocks);
-            let mut sweep = Vec::new();
-            for b in (start..end).step_by(2) {
-                sweep.push(b);
-                if b + 1 < end {
-                    sweep.extend([b + 1, boundary_group(b)]);
-                }
-                if b > start {
-                    sweep.push(boundary_group(b - 1));
-                }
+        let mut sweep = Vec::with_capacity(blocks + boundaries);
+        for b in (0..blocks).step_by(2) {
+            sweep.push(b);
+            if b + 1 < blocks {
+                sweep.extend([b + 1, boundary_group(b)]);
             }
-            if end < blocks {
-                after.push(boundary_group(end - 1));
+            if b > 0 {
+                sweep.push(boundary_group(b - 1));
             }
-            sweeps.push(sweep);
-            start = end;
         }
-        Some(BlockSweeps { sweeps, after, phases: 3 })
+        Some(sweep)
     }
 }
 
-/// The block phases of a [`PairSchedule`] as sweeps ([`PairSchedule::block_sweeps`]): group
-/// indices, each sweep in order, the sweeps in parallel, then `after` (in parallel), then the
-/// phases from `phases` on as usual.
-#[derive(Clone, Debug, PartialEq)]
-pub struct BlockSweeps {
-    pub sweeps: Vec<Vec<usize>>,
-    pub after: Vec<usize>,
-    /// The first phase not covered.
-    pub phases: usize,
-}
+/// The phases a [`PairSchedule::block_sweep`] covers: those of the index blocks.
+pub const BLOCK_PHASES: usize = 3;
 
 /// `count` labels in a row (in a ring where `ring`), and the groups of pairs they give.
 #[derive(Clone, Copy)]
@@ -669,34 +647,30 @@ mod tests {
     }
 
     #[test]
-    fn block_sweeps_give_every_particle_its_groups_in_the_order_of_the_phases() {
+    fn a_block_sweep_gives_every_particle_its_groups_in_the_order_of_the_phases() {
         let (domain, particles) = bed(3000, 6, true);
         let mut list = PairList::default();
-        // Blocks of 150 and 250 spheres: 20 and 12 blocks, with pairs across every boundary.
-        for block in [150, 250] {
+        // Blocks of 150 and 231 spheres: 20 and 13 blocks (the last without a partner), with
+        // pairs across every boundary.
+        for block in [150, 231] {
             let phases = check(&mut list, &domain, &particles, block);
             assert!(phases[1] > 0 && phases[2] > 0, "{phases:?}");
             let schedule = list.schedule().unwrap().clone();
             let by_phase = groups_seen(&list, 3000, 0..schedule.group_count());
             let blocks = 3000usize.div_ceil(block);
-            for runs in 1..=5 {
-                let s = schedule.block_sweeps(runs).expect("a rebuilt list's phases");
-                assert_eq!(s.phases, 3);
-                assert!(s.sweeps.len() <= runs && s.after.len() == s.sweeps.len() - 1, "{runs} runs: {s:?}");
-                // Every group of the first three phases once, and the rest in phase order.
-                let covered: Vec<usize> = s.sweeps.iter().flatten().chain(&s.after).cloned().collect();
-                let mut sorted = covered.clone();
-                sorted.sort_unstable();
-                assert_eq!(sorted, (0..blocks + blocks - 1).collect::<Vec<_>>(), "{runs} runs");
-                let rest = schedule.phases().skip(3).flatten();
-                let by_sweep = groups_seen(&list, 3000, covered.into_iter().chain(rest));
-                assert_eq!(by_sweep, by_phase, "{runs} runs, blocks of {block}");
-            }
+            let sweep = schedule.block_sweep().expect("a rebuilt list's phases");
+            // Every group of the block phases once, and the rest in phase order.
+            let mut sorted = sweep.clone();
+            sorted.sort_unstable();
+            assert_eq!(sorted, (0..blocks + blocks - 1).collect::<Vec<_>>(), "blocks of {block}");
+            let rest = schedule.phases().skip(BLOCK_PHASES).flatten();
+            let by_sweep = groups_seen(&list, 3000, sweep.into_iter().chain(rest));
+            assert_eq!(by_sweep, by_phase, "blocks of {block}");
         }
         // A schedule laid out otherwise has no sweeps.
         let mut odd = list.schedule().unwrap().clone();
         odd.phase_starts[2] += 1;
-        assert!(odd.block_sweeps(1).is_none());
+        assert!(odd.block_sweep().is_none());
     }
 
     #[test]

@@ -16,7 +16,7 @@ use crate::domain::Domain;
 use crate::error::{CoreError, Result};
 use crate::material::{MaterialTable, PairProperties};
 use crate::math::Vec3;
-use crate::neighbor::PairList;
+use crate::neighbor::{PairList, BLOCK_PHASES};
 use crate::particles::Particles;
 use crate::registry::Registry;
 use crate::walls::{WallBody, WallMotion, WallPrimitive};
@@ -665,7 +665,7 @@ impl Simulation {
             // large bed's particles read from memory once instead of once per phase). On
             // several, phase by phase: a phase's many groups let the threads balance as they
             // go, where a sweep per thread is a fixed share (measured slower on 2 threads).
-            let sweeps = schedule.filter(|_| single_thread).and_then(|sc| sc.block_sweeps(1));
+            let sweep = schedule.filter(|_| single_thread).and_then(|sc| sc.block_sweep());
             let mut slots: Vec<Option<&mut GroupSlices<'_>>> = groups.iter_mut().map(Some).collect();
             let mut take = |g: usize| slots[g].take().expect("each group is run once");
             let run_all = |mut items: Vec<&mut GroupSlices<'_>>| {
@@ -675,10 +675,10 @@ impl Simulation {
                     items.par_iter_mut().with_max_len(1).for_each(|g| run_group(g));
                 }
             };
-            let first_phase = match &sweeps {
-                Some(sw) => {
-                    sw.sweeps.iter().flatten().chain(&sw.after).for_each(|&g| run_group(take(g)));
-                    sw.phases
+            let first_phase = match sweep {
+                Some(sweep) => {
+                    sweep.into_iter().for_each(|g| run_group(take(g)));
+                    BLOCK_PHASES
                 }
                 None => 0,
             };

@@ -369,7 +369,7 @@ fn linearity(o: &Options, small: &mut Simulation, big: &mut Simulation) {
         }
     }
     let rate_of = |bed: usize, t: usize| &rates[runs.iter().position(|r| r.0 == bed && r.1 == t).unwrap()];
-    let median_rate = |r: &[f64]| paired::median_ci(&paired::sorted_ratios(r, &vec![1.0; r.len()])).0;
+    let median_rate = |r: &[f64]| paired::median_ci(&paired::sorted(r)).0;
     let simd = demcal_plugins::lanes::simd_path().name();
     let report = |what: &str, label: String, a: &[f64], b: &[f64], extra: serde_json::Value| {
         let (median, lo, hi) = paired::median_ci(&paired::sorted_ratios(a, b));

@@ -402,7 +402,7 @@ fn a_block_sweep_on_one_thread_sums_as_the_phases_on_two() {
     };
     let (a, b) = (run(1), run(2));
     let schedule = a.state.pairs.schedule().expect("a scheduled list");
-    assert!(schedule.block_sweeps(1).is_some(), "block sweeps");
+    assert!(schedule.block_sweep().is_some(), "a block sweep");
     assert_eq!(schedule.phases().next().map(|blocks| blocks.len()), Some(3), "three index blocks");
     let phases: Vec<usize> = schedule.phases().map(|p| p.map(|g| schedule.group(g).len()).sum()).collect();
     assert!(phases[0] > 0 && phases[1] > 0 && phases[2] > 0, "pairs within blocks and across both boundaries: {phases:?}");

@@ -1,11 +1,16 @@
 //! Statistics of paired, interleaved timings, shared by the dispatch bench and the throughput
 //! example's linearity mode.
 
+/// The values, sorted.
+pub fn sorted(values: &[f64]) -> Vec<f64> {
+    let mut v = values.to_vec();
+    v.sort_by(f64::total_cmp);
+    v
+}
+
 /// The ratios `a[k] / b[k]`, sorted.
 pub fn sorted_ratios(a: &[f64], b: &[f64]) -> Vec<f64> {
-    let mut r: Vec<f64> = a.iter().zip(b).map(|(x, y)| x / y).collect();
-    r.sort_by(f64::total_cmp);
-    r
+    sorted(&a.iter().zip(b).map(|(x, y)| x / y).collect::<Vec<_>>())
 }
 
 /// The median of sorted values and its distribution-free 95% interval: the order statistics
