@@ -666,24 +666,21 @@ impl Simulation {
             // several, phase by phase: a phase's many groups let the threads balance as they
             // go, where a sweep per thread is a fixed share (measured slower on 2 threads).
             let sweep = schedule.filter(|_| single_thread).and_then(|sc| sc.block_sweep());
-            let mut slots: Vec<Option<&mut GroupSlices<'_>>> = groups.iter_mut().map(Some).collect();
-            let mut take = |g: usize| slots[g].take().expect("each group is run once");
-            let run_all = |mut items: Vec<&mut GroupSlices<'_>>| {
-                if single_thread || items.len() < 2 {
-                    items.into_iter().for_each(run_group);
-                } else {
-                    items.par_iter_mut().with_max_len(1).for_each(|g| run_group(g));
-                }
-            };
             let first_phase = match sweep {
                 Some(sweep) => {
-                    sweep.into_iter().for_each(|g| run_group(take(g)));
+                    // Each group of the block phases once (`PairSchedule::block_sweep`).
+                    sweep.into_iter().for_each(|g| run_group(&mut groups[g]));
                     BLOCK_PHASES
                 }
                 None => 0,
             };
             for phase in phases.into_iter().skip(first_phase) {
-                run_all(phase.map(&mut take).collect());
+                let items = &mut groups[phase];
+                if single_thread || items.len() < 2 {
+                    items.iter_mut().for_each(run_group);
+                } else {
+                    items.par_iter_mut().with_max_len(1).for_each(run_group);
+                }
             }
         }
         self.bodies = bodies;
