@@ -10,7 +10,8 @@ use std::path::Path;
 
 const MAGIC: &[u8; 8] = b"DEMCALCK";
 /// Bumped whenever [`State`]'s layout changes.
-pub const CHECKPOINT_VERSION: u32 = 3;
+/// Format 3, before the pair list's slots (its pairs hold particles' indices), is read as well.
+pub const CHECKPOINT_VERSION: u32 = 4;
 /// The format before the pair list's schedule, read as well: its per-particle pair index has
 /// the schedule's layout (two `Vec<u32>`) and is dropped, so the list is rebuilt, its history
 /// carried over, at the first step.
@@ -36,18 +37,34 @@ pub fn to_bytes(state: &State) -> Result<Vec<u8>> {
     Ok(out)
 }
 
+/// The state as checkpoint bytes of format 3, the last before the pair list's slots, for tests
+/// of reading older formats. An error where the list runs in a spatial order (its pairs hold
+/// slots, which format 3 cannot say).
+#[doc(hidden)]
+pub fn to_bytes_of_format_3(state: &State) -> Result<Vec<u8>> {
+    if state.pairs.slots().is_some() {
+        return Err(CoreError::Checkpoint("format 3 has no pair slots; this list runs in a spatial order".into()));
+    }
+    let mut out = MAGIC.to_vec();
+    out.extend_from_slice(&3u32.to_le_bytes());
+    crate::neighbor::in_format_without_slots(|| bincode::serialize_into(&mut out, state)).map_err(|e| CoreError::Checkpoint(e.to_string()))?;
+    Ok(out)
+}
+
 /// A state from checkpoint bytes.
 pub fn from_bytes(bytes: &[u8]) -> Result<State> {
     if bytes.len() < 12 || &bytes[..8] != MAGIC {
         return Err(CoreError::Checkpoint("not a demcal checkpoint (bad magic)".into()));
     }
     let version = u32::from_le_bytes(bytes[8..12].try_into().unwrap());
-    if version != CHECKPOINT_VERSION && version != CHECKPOINT_VERSION_UNSCHEDULED {
+    if !(CHECKPOINT_VERSION_UNSCHEDULED..=CHECKPOINT_VERSION).contains(&version) {
         return Err(CoreError::Checkpoint(format!(
-            "checkpoint format {version}, this demcal reads {CHECKPOINT_VERSION_UNSCHEDULED} and {CHECKPOINT_VERSION}; rerun with the demcal that wrote it"
+            "checkpoint format {version}, this demcal reads {CHECKPOINT_VERSION_UNSCHEDULED} to {CHECKPOINT_VERSION}; rerun with the demcal that wrote it"
         )));
     }
-    let mut state: State = bincode::deserialize(&bytes[12..]).map_err(|e| CoreError::Checkpoint(format!("corrupt checkpoint: {e}")))?;
+    let read = || bincode::deserialize::<State>(&bytes[12..]);
+    let state = if version == CHECKPOINT_VERSION { read() } else { crate::neighbor::in_format_without_slots(read) };
+    let mut state = state.map_err(|e| CoreError::Checkpoint(format!("corrupt checkpoint: {e}")))?;
     if version == CHECKPOINT_VERSION_UNSCHEDULED {
         state.pairs.forget_schedule();
     }

@@ -298,17 +298,17 @@ fn slab_labels(domain: &Domain, particles: &Particles, min_width: f64) -> (Label
     (labelling, labels)
 }
 
-/// The indices of `pairs` in key order ([`pair_key`]): bucketed by the second particle (a
-/// counting sort over the `n` particles), each bucket of a few pairs sorted by the first.
+/// The indices of `pairs` in key order ([`pair_key`]): bucketed by the larger index (a
+/// counting sort over the `n` particles), each bucket of a few pairs sorted by the smaller.
 fn key_order(pairs: &[[u32; 2]], n: usize) -> Vec<u32> {
-    if pairs.iter().any(|p| p[1] as usize >= n) {
+    if pairs.iter().any(|p| p[0].max(p[1]) as usize >= n) {
         let mut order: Vec<u32> = (0..pairs.len() as u32).collect();
         order.sort_unstable_by_key(|&k| pair_key(&pairs[k as usize]));
         return order;
     }
     let mut start = vec![0u32; n + 1];
     for p in pairs {
-        start[p[1] as usize + 1] += 1;
+        start[pair_key(p).0 as usize + 1] += 1;
     }
     for i in 0..n {
         start[i + 1] += start[i];
@@ -316,20 +316,110 @@ fn key_order(pairs: &[[u32; 2]], n: usize) -> Vec<u32> {
     let mut fill = start.clone();
     let mut order = vec![0u32; pairs.len()];
     for (k, p) in pairs.iter().enumerate() {
-        order[fill[p[1] as usize] as usize] = k as u32;
-        fill[p[1] as usize] += 1;
+        let larger = pair_key(p).0 as usize;
+        order[fill[larger] as usize] = k as u32;
+        fill[larger] += 1;
     }
     drop(fill);
     for i in 0..n {
-        order[start[i] as usize..start[i + 1] as usize].sort_unstable_by_key(|&k| pairs[k as usize][0]);
+        order[start[i] as usize..start[i + 1] as usize].sort_unstable_by_key(|&k| pair_key(&pairs[k as usize]).1);
     }
     order
 }
 
-/// The order pairs are listed in: by the second (larger) index, then the first.
+/// The order pairs are listed in: by the larger index, then the smaller (in particle order
+/// the larger is the second; in a spatial order, either).
 #[inline]
 fn pair_key(p: &[u32; 2]) -> (u32, u32) {
-    (p[1], p[0])
+    (p[0].max(p[1]), p[0].min(p[1]))
+}
+
+/// The particles' slots in the pair loop, by columns: the cells of the neighbor grid are cut
+/// into columns along the axis with the fewest cells, each column a few cells across (so one
+/// layer of a column holds about two thirds of an index block: the fewer columns, the fewer
+/// pairs across them, and a layer's pairs with the next still span two blocks at most; the
+/// best of the ratios tried on a bed 2 mm spheres, 200 mm wide), the columns taken row by row,
+/// each row in the other direction from the last (the order a DEM code sorts its atoms in,
+/// LAMMPS's `atom_modify sort`, with columns so that most pairs fall in one index block or two
+/// neighbouring ones). Within a column, cell layer by layer; within a cell, by index. A bed
+/// built from a lattice wider than a block holds its layers' neighbours a layer apart in
+/// memory, beyond the index blocks, and the pair loop reads them in this order instead.
+fn column_order(grid: &CellGrid, n: usize, block_particles: usize) -> Vec<u32> {
+    let up = (0..3).rev().min_by_key(|&a| grid.n[a]).unwrap_or(2);
+    let [a, b] = match up {
+        0 => [1, 2],
+        1 => [0, 2],
+        _ => [0, 1],
+    };
+    let per_cell = n as f64 / grid.start.len().saturating_sub(1).max(1) as f64;
+    let side = ((block_particles as f64 / 1.5 / per_cell.max(1e-9)).sqrt().floor() as usize).clamp(1, grid.n[a].max(grid.n[b]));
+    // Columns as even as the cells allow: column k of m along an axis of c cells holds cells
+    // k c / m .. (k + 1) c / m.
+    let (columns_a, columns_b) = (grid.n[a].div_ceil(side), grid.n[b].div_ceil(side));
+    let span = |k: usize, m: usize, c: usize| k * c / m..(k + 1) * c / m;
+    let mut order = Vec::with_capacity(n);
+    for row in 0..columns_b {
+        for k in 0..columns_a {
+            let column = if row & 1 == 0 { k } else { columns_a - 1 - k };
+            for cu in 0..grid.n[up] {
+                for cb in span(row, columns_b, grid.n[b]) {
+                    for ca in span(column, columns_a, grid.n[a]) {
+                        let mut c = [0usize; 3];
+                        (c[up], c[a], c[b]) = (cu, ca, cb);
+                        let cell = (c[2] * grid.n[1] + c[1]) * grid.n[0] + c[0];
+                        order.extend_from_slice(&grid.sorted[grid.start[cell] as usize..grid.start[cell + 1] as usize]);
+                    }
+                }
+            }
+        }
+    }
+    order
+}
+
+/// Whether `order` holds each of `0..order.len()` once.
+fn is_permutation(order: &[u32]) -> bool {
+    let mut seen = vec![false; order.len()];
+    order.iter().all(|&i| (i as usize) < seen.len() && !std::mem::replace(&mut seen[i as usize], true))
+}
+
+/// The inverse of a permutation of `0..n`.
+fn invert(order: &[u32]) -> Vec<u32> {
+    let mut inverse = vec![0u32; order.len()];
+    for (slot, &i) in order.iter().enumerate() {
+        inverse[i as usize] = slot as u32;
+    }
+    inverse
+}
+
+thread_local! {
+    /// Whether the checkpoint being read has the pair list's slots (format 4 on).
+    static FORMAT_HAS_SLOTS: std::cell::Cell<bool> = const { std::cell::Cell::new(true) };
+}
+
+/// Runs `io` for a checkpoint format before the pair list's slots: the list reads and writes
+/// none (its slots are the indices, as they were).
+pub(crate) fn in_format_without_slots<T>(io: impl FnOnce() -> T) -> T {
+    FORMAT_HAS_SLOTS.with(|f| f.set(false));
+    let out = io();
+    FORMAT_HAS_SLOTS.with(|f| f.set(true));
+    out
+}
+
+fn serialize_slots<S: serde::Serializer>(slots: &Vec<u32>, s: S) -> Result<S::Ok, S::Error> {
+    if FORMAT_HAS_SLOTS.with(|f| f.get()) {
+        slots.serialize(s)
+    } else {
+        // Nothing, in bincode.
+        s.serialize_unit()
+    }
+}
+
+fn deserialize_slots<'de, D: serde::Deserializer<'de>>(d: D) -> Result<Vec<u32>, D::Error> {
+    if FORMAT_HAS_SLOTS.with(|f| f.get()) {
+        Vec::deserialize(d)
+    } else {
+        Ok(Vec::new())
+    }
 }
 
 /// The Verlet list of particle pairs with their per-contact history.
@@ -343,6 +433,15 @@ pub struct PairList {
     pub history: Vec<f64>,
     #[serde(default)]
     schedule: PairSchedule,
+    /// The particle in each slot where the pair loop runs in a spatial order ([`column_order`]):
+    /// then `pairs` and the schedule hold slots, the pair loop reads its particles' copies in
+    /// slot order, and [`PairList::particle_pair`] gives the particles. Empty where the slots are
+    /// the particles' indices. A pair's first member is the one with the lower index, in either.
+    #[serde(serialize_with = "serialize_slots", deserialize_with = "deserialize_slots")]
+    slots: Vec<u32>,
+    /// The slot of each particle (the inverse of `slots`), set by [`PairList::check_schedule`].
+    #[serde(skip)]
+    slot_of: Vec<u32>,
     /// Whether `schedule` holds for `pairs`, as [`PairList::check_schedule`] last found.
     #[serde(skip)]
     scheduled: bool,
@@ -352,11 +451,12 @@ impl PairList {
     /// Rebuilds the list for particles whose surfaces are within `gap + skin`, keeping the
     /// history of pairs that persist, in the order of a new [`PairSchedule`].
     pub fn rebuild(&mut self, domain: &Domain, particles: &Particles, gap: f64, skin: f64, stride: usize) {
-        self.rebuild_with_blocks(domain, particles, gap, skin, stride, BLOCK_PARTICLES)
+        self.rebuild_with_blocks(domain, particles, gap, skin, stride, BLOCK_PARTICLES, true)
     }
 
-    /// [`PairList::rebuild`] with index blocks of about `block_particles`.
-    fn rebuild_with_blocks(&mut self, domain: &Domain, particles: &Particles, gap: f64, skin: f64, stride: usize, block_particles: usize) {
+    /// [`PairList::rebuild`] with index blocks of about `block_particles`, in column slots
+    /// where `columns` and they hold more pairs in the blocks.
+    fn rebuild_with_blocks(&mut self, domain: &Domain, particles: &Particles, gap: f64, skin: f64, stride: usize, block_particles: usize, columns: bool) {
         let r_max = particles.max_radius();
         let reach = gap + skin;
         let cut = 2.0 * r_max + reach;
@@ -366,13 +466,18 @@ impl PairList {
         let rad = &particles.radius;
         let clump = &particles.clump;
         let fixed = &particles.fixed;
-        // The old list in key order, to merge the history over (its groups are sorted each).
+        let n = particles.len();
+        // The old list in particles' indices, then in key order, to merge the history over (its
+        // groups are sorted each).
+        if !self.slots.is_empty() {
+            let slots = std::mem::take(&mut self.slots);
+            self.pairs.iter_mut().for_each(|p| *p = [slots[p[0] as usize], slots[p[1] as usize]]);
+        }
         let carry = stride > 0 && self.stride == stride && !self.pairs.is_empty();
-        let old_order: Vec<u32> = if carry { key_order(&self.pairs, particles.len()) } else { Vec::new() };
+        let old_order: Vec<u32> = if carry { key_order(&self.pairs, n) } else { Vec::new() };
         // Work items of REBUILD_CHUNK particles, each listing its pairs in order: the list is
         // their concatenation (no vector per particle, whose headers and allocations would cost
         // more than the pairs themselves).
-        let n = particles.len();
         let chunks: Vec<Vec<[u32; 2]>> = (0..n.div_ceil(REBUILD_CHUNK))
             .into_par_iter()
             .map_init(
@@ -402,8 +507,9 @@ impl PairList {
                 },
             )
             .collect();
-        let sorted = chunks.concat();
+        let mut sorted = chunks.concat();
         drop(chunks);
+        let columns = if columns { column_order(&grid, n, block_particles) } else { (0..n as u32).collect() };
         drop(grid);
         // Each new pair's place in the old list (u32::MAX for a new pair), by a merge in key order.
         let mut source = vec![u32::MAX; if carry { sorted.len() } else { 0 }];
@@ -422,10 +528,31 @@ impl PairList {
         // The old pairs are not needed past the merge: freed before the new list is laid out.
         let old_history = std::mem::take(&mut self.history);
         *self = PairList::default();
-        // The new list in groups (a counting sort, stable, so each group stays sorted).
         let blocks = Labelling { count: n.div_ceil(block_particles.max(1)).max(1), ring: false };
         let block_size = n.div_ceil(blocks.count).max(1);
-        let (slabs, slab) = slab_labels(domain, particles, cut);
+        let (slabs, mut slab) = slab_labels(domain, particles, cut);
+        // The pair loop runs in the column order where it puts a tenth of the pairs or more into
+        // the index blocks' phases that the particles' own order leaves out ([`column_order`]).
+        // A pair outside them costs about 70 ns more on a bed beyond the caches; the copies in
+        // and out of slot order about 30 ns per particle, some 4.5 pairs.
+        let slot_of = invert(&columns);
+        let near = |a: u32, b: u32| (a as usize / block_size).abs_diff(b as usize / block_size) <= 1;
+        let in_blocks_by_index = sorted.iter().filter(|p| near(p[0], p[1])).count();
+        let in_blocks_by_column = sorted.iter().filter(|p| near(slot_of[p[0] as usize], slot_of[p[1] as usize])).count();
+        let slots = if in_blocks_by_column > in_blocks_by_index + sorted.len() / 10 {
+            sorted.iter_mut().for_each(|p| *p = [slot_of[p[0] as usize], slot_of[p[1] as usize]]);
+            let by_key = key_order(&sorted, n);
+            sorted = by_key.iter().map(|&k| sorted[k as usize]).collect();
+            if carry {
+                source = by_key.iter().map(|&k| source[k as usize]).collect();
+            }
+            slab = columns.iter().map(|&i| slab[i as usize]).collect();
+            columns
+        } else {
+            Vec::new()
+        };
+        drop(slot_of);
+        // The new list in groups (a counting sort, stable, so each group stays sorted).
         let slab_groups = blocks.group_count();
         let leftover = slab_groups + slabs.group_count();
         let group_of = |p: &[u32; 2]| {
@@ -458,15 +585,41 @@ impl PairList {
         let mut phase_starts: Vec<u32> = blocks.phase_starts().iter().map(|&g| g as u32).collect();
         phase_starts.extend(slabs.phase_starts().iter().map(|&g| (slab_groups + g) as u32));
         phase_starts.extend([leftover as u32, leftover as u32 + 1]);
-        *self = PairList { pairs, stride, history, schedule: PairSchedule { group_starts, phase_starts }, scheduled: false };
+        *self = PairList { pairs, stride, history, schedule: PairSchedule { group_starts, phase_starts }, slots, ..Default::default() };
         // Checked as a list read from a checkpoint is (a pass over the pairs, small beside the
         // search): several threads rely on it, and a schedule that failed would run in order.
         self.check_schedule(n);
     }
 
-    /// The listed pairs, in the order of [`PairList::schedule`].
+    /// The listed pairs, in the order of [`PairList::schedule`], as slots of the pair loop
+    /// ([`PairList::slots`]); [`PairList::particle_pairs`] gives the particles.
     pub fn pairs(&self) -> &[[u32; 2]] {
         &self.pairs
+    }
+
+    /// The particle in each slot of the pair loop, `None` where the slots are the particles'
+    /// indices.
+    pub fn slots(&self) -> Option<&[u32]> {
+        (!self.slots.is_empty()).then_some(&self.slots[..])
+    }
+
+    /// The slot of each particle, `None` where the slots are the particles' indices.
+    pub fn slot_of(&self) -> Option<&[u32]> {
+        (!self.slot_of.is_empty()).then_some(&self.slot_of[..])
+    }
+
+    /// The particles of a listed pair (of slots), the lower index first.
+    #[inline]
+    pub fn particle_pair(&self, pair: &[u32; 2]) -> [usize; 2] {
+        match self.slots() {
+            Some(slots) => [slots[pair[0] as usize] as usize, slots[pair[1] as usize] as usize],
+            None => [pair[0] as usize, pair[1] as usize],
+        }
+    }
+
+    /// The particles of each listed pair, in list order.
+    pub fn particle_pairs(&self) -> impl Iterator<Item = [usize; 2]> + '_ {
+        self.pairs.iter().map(|p| self.particle_pair(p))
     }
 
     /// The order the pair loop may run the list in; `None` where the list has none that holds
@@ -478,7 +631,13 @@ impl PairList {
     /// Checks the schedule against the pairs of `n` particles (after each rebuild, and for a
     /// list read from a checkpoint): whether groups of one phase never share a particle. Returns
     /// whether it holds; where it does not, the list runs in order until the next rebuild.
+    /// A list whose slots are not a permutation of the particles is dropped (rebuilt at the
+    /// next step, without history).
     pub fn check_schedule(&mut self, n: usize) -> bool {
+        if !self.slots.is_empty() && (self.slots.len() != n || !is_permutation(&self.slots)) {
+            *self = PairList { stride: self.stride, ..Default::default() };
+        }
+        self.slot_of = if self.slots.is_empty() { Vec::new() } else { invert(&self.slots) };
         self.scheduled = self.schedule_holds(n);
         self.scheduled
     }
@@ -529,9 +688,13 @@ impl PairList {
     pub fn is_empty(&self) -> bool {
         self.pairs.is_empty()
     }
-    /// The history of the pair `(i, j)`, if listed.
+    /// The history of the pair of particles `(i, j)`, if listed.
     pub fn history_of(&self, i: usize, j: usize) -> Option<&[f64]> {
         let key = if i < j { [i as u32, j as u32] } else { [j as u32, i as u32] };
+        if self.slots().is_some() {
+            let n = self.particle_pairs().position(|p| p == [key[0] as usize, key[1] as usize])?;
+            return Some(&self.history[n * self.stride..(n + 1) * self.stride]);
+        }
         let n = if self.schedule.group_count() > 0 {
             (0..self.schedule.group_count()).find_map(|g| {
                 let range = self.schedule.group(g);
@@ -579,7 +742,12 @@ mod tests {
     /// The list against all pairs by brute force, each group sorted, the schedule's phases
     /// checked, no pair left over; and how many pairs each phase holds.
     fn check(list: &mut PairList, domain: &Domain, particles: &Particles, block: usize) -> Vec<usize> {
-        list.rebuild_with_blocks(domain, particles, GAP, SKIN, 3, block);
+        check_in(list, domain, particles, block, true)
+    }
+
+    /// [`check`], in the particles' own order unless `columns`.
+    fn check_in(list: &mut PairList, domain: &Domain, particles: &Particles, block: usize, columns: bool) -> Vec<usize> {
+        list.rebuild_with_blocks(domain, particles, GAP, SKIN, 3, block, columns);
         let n = particles.len();
         let mut expected = Vec::new();
         for i in 0..n {
@@ -590,7 +758,8 @@ mod tests {
                 }
             }
         }
-        let mut listed = list.pairs().to_vec();
+        let mut listed: Vec<[u32; 2]> = list.particle_pairs().map(|[i, j]| [i as u32, j as u32]).collect();
+        assert!(listed.iter().all(|p| p[0] < p[1]), "each pair's lower index first");
         listed.sort_unstable();
         assert_eq!(listed, expected, "the listed pairs");
         assert!(list.schedule_holds(n), "a rebuilt list's schedule holds");
@@ -614,7 +783,7 @@ mod tests {
         // 3.3 mm along x, periodic) the rest.
         let (domain, particles) = bed(1500, 1, false);
         let mut list = PairList::default();
-        let phases = check(&mut list, &domain, &particles, 100);
+        let phases = check_in(&mut list, &domain, &particles, 100, false);
         let total: usize = phases.iter().sum();
         assert!(phases[..3].iter().sum::<usize>() < total / 5 && phases[3..6].iter().all(|&p| p > 0), "{phases:?}");
         assert_eq!(list.schedule.group_count(), (15 + 14) + (6 + 6) + 1, "15 blocks, 6 slabs, their boundaries and the group left over");
@@ -677,19 +846,19 @@ mod tests {
     fn history_is_carried_over_a_rebuild_and_a_broken_schedule_is_refused() {
         let (domain, mut particles) = bed(800, 5, false);
         let mut list = PairList::default();
-        check(&mut list, &domain, &particles, 100);
+        check_in(&mut list, &domain, &particles, 100, false);
         for (k, h) in list.history.chunks_mut(3).enumerate() {
             h[0] = k as f64 + 0.5;
         }
-        let before: Vec<([u32; 2], f64)> = list.pairs().iter().zip(list.history.chunks(3)).map(|(p, h)| (*p, h[0])).collect();
+        let before: Vec<([usize; 2], f64)> = list.particle_pairs().zip(list.history.chunks(3)).map(|(p, h)| (p, h[0])).collect();
         // A seventh of the spheres moved by a quarter slab (across slab boundaries), then a rebuild.
         for i in (0..800).step_by(7) {
             particles.position[i].x = (particles.position[i].x + 8e-4) % 0.02;
         }
-        check(&mut list, &domain, &particles, 100);
+        check_in(&mut list, &domain, &particles, 100, false);
         let mut carried = 0;
         for (p, h) in before {
-            if let Some(now) = list.history_of(p[0] as usize, p[1] as usize) {
+            if let Some(now) = list.history_of(p[0], p[1]) {
                 assert_eq!(now[0], h, "history of {p:?}");
                 carried += 1;
             }
@@ -705,5 +874,57 @@ mod tests {
         let shared = list.pairs[g0.start][0];
         list.pairs[g1.start][0] = shared;
         assert!(!list.check_schedule(800) && list.schedule().is_none(), "a particle shared within a phase");
+    }
+
+    /// A lattice `nx` x `nx` x `layers` of spheres 2.1 mm apart, stored layer by layer.
+    fn layered_lattice(nx: usize, layers: usize) -> (Domain, Particles) {
+        let spacing = 2.1e-3;
+        let mut rng = rand::rngs::StdRng::seed_from_u64(3);
+        let mut particles = Particles::default();
+        for k in 0..layers {
+            for j in 0..nx {
+                for i in 0..nx {
+                    let position = Vec3::new((i as f64 + 0.5) * spacing, (j as f64 + 0.5) * spacing, (k as f64 + 0.5) * spacing);
+                    let radius = 1e-3 * rng.gen_range(0.95..1.05);
+                    particles.push(SphereSpec { position, velocity: Vec3::zeros(), radius, material: 0, density: 1000.0, rotation_locked: false });
+                }
+            }
+        }
+        let l = nx as f64 * spacing;
+        (Domain::new(Vec3::zeros(), Vec3::new(l, l, 0.05), [true, true, false]), particles)
+    }
+
+    /// A lattice wider than an index block, stored layer by layer: its neighbours a layer apart
+    /// are 6,400 indices apart, beyond the blocks, so the list runs in column slots and the
+    /// blocks' phases take nine pairs in ten or more; every pair is listed once, its lower index
+    /// first, and the history follows the particles over a rebuild that moves the slots. A
+    /// narrow one stays in its own order.
+    #[test]
+    fn a_wide_bed_stored_layer_by_layer_runs_in_column_slots() {
+        let (domain, mut particles) = layered_lattice(80, 3);
+        let mut list = PairList::default();
+        let phases = check(&mut list, &domain, &particles, BLOCK_PARTICLES);
+        let slots = list.slots().expect("column slots for a wide layered bed").to_vec();
+        assert!(is_permutation(&slots) && slots.len() == particles.len());
+        let total: usize = phases.iter().sum();
+        assert!(phases[..BLOCK_PHASES].iter().sum::<usize>() >= 9 * total / 10, "{phases:?}");
+        // In the particles' own order the layers' pairs fall outside the blocks.
+        let own: usize = list.particle_pairs().filter(|p| (p[0] / BLOCK_PARTICLES).abs_diff(p[1] / BLOCK_PARTICLES) <= 1).count();
+        assert!(own < 8 * total / 10, "{own} of {total} near in index");
+        for (k, h) in list.history.chunks_mut(3).enumerate() {
+            h[0] = k as f64 + 0.5;
+        }
+        let before: Vec<([usize; 2], f64)> = list.particle_pairs().zip(list.history.chunks(3)).map(|(p, h)| (p, h[0])).collect();
+        // Every fifth sphere moved by half a diameter along y: the cells, so the slots, change.
+        for i in (0..particles.len()).step_by(5) {
+            particles.position[i] = domain.wrap(particles.position[i] + Vec3::new(0.0, 1e-3, 0.0));
+        }
+        check(&mut list, &domain, &particles, BLOCK_PARTICLES);
+        assert_ne!(list.slots().expect("still in column slots"), &slots[..], "the move changes the slots");
+        let carried = before.iter().filter(|(p, h)| list.history_of(p[0], p[1]).map(|now| assert_eq!(now[0], *h, "history of {p:?}")).is_some()).count();
+        assert!(carried > before.len() / 2, "{carried} of {} pairs carried over", before.len());
+        let (domain, particles) = layered_lattice(20, 3);
+        check(&mut list, &domain, &particles, BLOCK_PARTICLES);
+        assert!(list.slots().is_none(), "a bed narrower than a block keeps its order");
     }
 }

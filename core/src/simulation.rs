@@ -116,6 +116,9 @@ pub struct Simulation {
     /// distance test, velocities and masses for the law).
     points: Vec<PairPoint>,
     bodies: Vec<PairBody>,
+    /// Scratch: the pair loop's force and torque sums by slot, where the list runs in a
+    /// spatial order ([`PairList::slots`]).
+    slot_sums: (Vec<Vec3>, Vec<Vec3>),
     /// Scratch: each wall contact's contact point, from its kinematics, for the wall's torque.
     wall_contact_points: Vec<Vec3>,
     /// The last evaluation of the current pair list left `pair_active` false only on pairs
@@ -139,6 +142,7 @@ impl Clone for Simulation {
             timings: StepTimings::default(),
             points: Vec::new(),
             bodies: Vec::new(),
+            slot_sums: Default::default(),
             wall_contact_points: Vec::new(),
             inactive_history_is_zero: false,
             record_pair_outputs: self.record_pair_outputs,
@@ -180,6 +184,7 @@ impl Simulation {
             timings: StepTimings::default(),
             points: Vec::new(),
             bodies: Vec::new(),
+            slot_sums: Default::default(),
             wall_contact_points: Vec::new(),
             inactive_history_is_zero: false,
             record_pair_outputs: true,
@@ -565,20 +570,34 @@ impl Simulation {
         active.resize(npairs, false);
         let mut bodies = std::mem::take(&mut self.bodies);
         let mut points = std::mem::take(&mut self.points);
+        // The particle in each slot of the pair loop (the list's spatial order, or the indices).
+        let slots = s.pairs.slots();
+        let particle_in = |k: usize| slots.map_or(k, |o| o[k] as usize);
         {
             let p = &s.particles;
             bodies.resize(p.len(), PairBody::default());
             points.resize(p.len(), PairPoint::default());
-            bodies.par_iter_mut().zip(points.par_iter_mut()).enumerate().with_min_len(2048).for_each(|(i, (b, x))| {
+            bodies.par_iter_mut().zip(points.par_iter_mut()).enumerate().with_min_len(2048).for_each(|(k, (b, x))| {
+                let i = particle_in(k);
                 *b = pair_body(p, i);
                 *x = PairPoint { position: p.position[i], radius: p.radius[i] };
             });
         }
         // Each particle's force sum starts from its weight and takes its pairs' outputs group
-        // by group as they are evaluated, then its walls' (below).
+        // by group as they are evaluated, then its walls' (below). In a spatial order the pairs
+        // add to sums by slot, copied to the particles' after the pairs.
         let (mut force, mut torque) = (std::mem::take(&mut s.particles.force), std::mem::take(&mut s.particles.torque));
-        force.par_iter_mut().zip(torque.par_iter_mut()).zip(s.particles.mass.par_iter()).with_min_len(4096).for_each(|((f, t), m)| {
-            *f = weight(s.settings.gravity, *m);
+        let mut slot_sums = std::mem::take(&mut self.slot_sums);
+        if slots.is_some() {
+            slot_sums.0.resize(force.len(), Vec3::zeros());
+            slot_sums.1.resize(force.len(), Vec3::zeros());
+        } else {
+            slot_sums = Default::default();
+        }
+        let (pair_force, pair_torque) = if slots.is_some() { (&mut slot_sums.0, &mut slot_sums.1) } else { (&mut force, &mut torque) };
+        let mass = &s.particles.mass;
+        pair_force.par_iter_mut().zip(pair_torque.par_iter_mut()).enumerate().with_min_len(4096).for_each(|(k, (f, t))| {
+            *f = weight(s.settings.gravity, mass[particle_in(k)]);
             *t = Vec3::zeros();
         });
         {
@@ -590,8 +609,8 @@ impl Simulation {
             // its law in one call (one run for a single material).
             let run_chunk = |pairs: &[[u32; 2]], h: &mut [f64], mut out: Option<&mut [ContactOutput]>, act: &mut [bool], mut sums: ForceSums<'_>| {
                 let saved_history = keep_pair_history.then(|| h.to_vec());
-                let material = &st.particles.material;
-                let model_of = |pair: &[u32; 2]| material[pair[0] as usize] as usize * nmat + material[pair[1] as usize] as usize;
+                let material = |k: u32| st.particles.material[particle_in(k as usize)] as usize;
+                let model_of = |pair: &[u32; 2]| material(pair[0]) * nmat + material(pair[1]);
                 let mut start = 0;
                 while start < pairs.len() {
                     let k = model_of(&pairs[start]);
@@ -650,7 +669,7 @@ impl Simulation {
                     groups.push((&st.pairs.pairs()[r.clone()], h, o, a));
                 }
             }
-            let sums = SharedSums { force: force.as_mut_ptr(), torque: torque.as_mut_ptr(), len: force.len() };
+            let sums = SharedSums { force: pair_force.as_mut_ptr(), torque: pair_torque.as_mut_ptr(), len: pair_force.len() };
             let run_group = |(pairs, h, out, act): &mut GroupSlices<'_>| {
                 let mut out_chunks = out.as_deref_mut().map(|o| o.chunks_mut(PAIR_CHUNK));
                 for ((pairs, h), act) in pairs.chunks(PAIR_CHUNK).zip(h.chunks_mut(PAIR_CHUNK * stride)).zip(act.chunks_mut(PAIR_CHUNK)) {
@@ -683,6 +702,15 @@ impl Simulation {
                 }
             }
         }
+        if slots.is_some() {
+            let slot_of = s.pairs.slot_of().expect("a list with slots has their inverse (PairList::check_schedule)");
+            let (slot_force, slot_torque) = (&slot_sums.0, &slot_sums.1);
+            force.par_iter_mut().zip(torque.par_iter_mut()).zip(slot_of.par_iter()).with_min_len(4096).for_each(|((f, t), &k)| {
+                *f = slot_force[k as usize];
+                *t = slot_torque[k as usize];
+            });
+        }
+        self.slot_sums = slot_sums;
         self.bodies = bodies;
         self.points = points;
         s.pairs.history = history;
@@ -792,9 +820,8 @@ impl Simulation {
             }
         }
         let limit = s.settings.max_overlap_fraction;
-        for (n, pair) in s.pairs.pairs().iter().enumerate() {
+        for (n, [i, j]) in s.pairs.particle_pairs().enumerate() {
             if s.pair_active.get(n).copied().unwrap_or(false) {
-                let (i, j) = (pair[0] as usize, pair[1] as usize);
                 let d = s.domain.minimum_image(p.position[i] - p.position[j]).norm();
                 let overlap = p.radius[i] + p.radius[j] - d;
                 let r = p.radius[i].min(p.radius[j]);
@@ -836,9 +863,8 @@ impl Simulation {
         let s = &self.state;
         let nmat = s.materials.len();
         let mut e = 0.0;
-        for (n, pair) in s.pairs.pairs().iter().enumerate() {
+        for (n, [i, j]) in s.pairs.particle_pairs().enumerate() {
             if s.pair_active.get(n).copied().unwrap_or(false) {
-                let (i, j) = (pair[0] as usize, pair[1] as usize);
                 let (mi, mj) = (s.particles.material[i] as usize, s.particles.material[j] as usize);
                 let (kin, _) = Self::pair_kinematics(s, i, j);
                 let h = &s.pairs.history[n * s.pairs.stride.max(1)..(n + 1) * s.pairs.stride.max(1)];
@@ -863,11 +889,11 @@ impl Simulation {
         let s = &self.state;
         let mut per = vec![0u32; s.particles.len()];
         let mut active = 0;
-        for (n, pair) in s.pairs.pairs().iter().enumerate() {
+        for (n, [i, j]) in s.pairs.particle_pairs().enumerate() {
             if s.pair_active.get(n).copied().unwrap_or(false) {
                 active += 1;
-                per[pair[0] as usize] += 1;
-                per[pair[1] as usize] += 1;
+                per[i] += 1;
+                per[j] += 1;
             }
         }
         for (c, pair) in s.wall_contacts.pairs.iter().enumerate() {
@@ -885,12 +911,10 @@ impl Simulation {
     pub fn pair_contacts(&self) -> impl Iterator<Item = (usize, usize, Vec3, &ContactOutput)> + '_ {
         self.assert_outputs_recorded();
         let s = &self.state;
-        s.pairs.pairs().iter().zip(s.pair_outputs.iter().zip(&s.pair_active)).filter_map(move |(pair, (o, active))| {
-            active.then(|| {
-                let (i, j) = (pair[0] as usize, pair[1] as usize);
-                (i, j, s.domain.minimum_image(s.particles.position[i] - s.particles.position[j]), o)
-            })
-        })
+        s.pairs
+            .particle_pairs()
+            .zip(s.pair_outputs.iter().zip(&s.pair_active))
+            .filter_map(move |([i, j], (o, active))| active.then(|| (i, j, s.domain.minimum_image(s.particles.position[i] - s.particles.position[j]), o)))
     }
 
     /// The output of the `n`-th listed pair, `None` when it is not in contact.

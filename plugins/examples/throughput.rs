@@ -16,6 +16,7 @@
 //!     [--write-lammps-data FILE] [--write-liggghts-data FILE] [--write-only]
 //!     [--write-settled FILE] [--json] [--verbose] [--jitter 5e-5]
 //!     [--tile 2,4] [--resettle 2000] [--checkpoint FILE] [--pair-outputs] [--linearity ROUNDS]
+//!     [--layered]
 //! ```
 //!
 //! The timed runs keep no per-pair outputs (`Simulation::set_record_pair_outputs(false)`; the
@@ -43,6 +44,10 @@
 //! velocities are copied; the tangential history starts at zero, so `--resettle` steps (default
 //! 2,000) let it build up before timing. Memory: each timed run reports the peak resident set
 //! (VmHWM) minus that at the start of the process (nothing allocated yet), per particle.
+//!
+//! `--layered` stores each tiled bed layer by layer across the whole box, as the bed settled from
+//! the wide lattice would be, instead of tile by tile: its neighbours a layer apart lie a wide
+//! layer apart in memory, and the pair list runs it in its column order (`PairList::slots`).
 //!
 //! `--linearity ROUNDS` (with `--tile K`): the settled bed and its K x K tiling, each at every
 //! `--threads` count, are kept side by side and timed in turn, `ROUNDS` times each (the order
@@ -99,12 +104,13 @@ struct Options {
     resettle: u64,
     checkpoint: Option<String>,
     linearity: usize,
+    layered: bool,
     pair_outputs: bool,
 }
 
 fn usage(msg: &str) -> ! {
     eprintln!("throughput: {msg}");
-    eprintln!("usage: throughput [--n N] [--steps S] [--threads 1,2] [--repeats K] [--variant base|jkr|rolling] [--contact TOML] [--settle-ke J] [--settle-check S] [--settle-max S] [--write-lammps-data FILE] [--write-liggghts-data FILE] [--write-only] [--write-settled FILE] [--json] [--verbose] [--jitter M] [--tile K,...] [--resettle S] [--checkpoint FILE] [--pair-outputs] [--linearity ROUNDS]");
+    eprintln!("usage: throughput [--n N] [--steps S] [--threads 1,2] [--repeats K] [--variant base|jkr|rolling] [--contact TOML] [--settle-ke J] [--settle-check S] [--settle-max S] [--write-lammps-data FILE] [--write-liggghts-data FILE] [--write-only] [--write-settled FILE] [--json] [--verbose] [--jitter M] [--tile K,...] [--resettle S] [--checkpoint FILE] [--pair-outputs] [--linearity ROUNDS] [--layered]");
     std::process::exit(2)
 }
 
@@ -130,6 +136,7 @@ fn parse_args() -> Options {
         resettle: 2000,
         checkpoint: None,
         linearity: 0,
+        layered: false,
         pair_outputs: false,
     };
     let args: Vec<String> = std::env::args().skip(1).collect();
@@ -166,6 +173,7 @@ fn parse_args() -> Options {
             "--resettle" => o.resettle = num(a, value()),
             "--checkpoint" => o.checkpoint = Some(value()),
             "--linearity" => o.linearity = num(a, value()),
+            "--layered" => o.layered = true,
             "-h" | "--help" => usage("help"),
             s if s.starts_with("--") => usage(&format!("unknown flag {s}")),
             _ => positional.push(args[i].clone()),
@@ -318,7 +326,7 @@ fn build(reg: &Registry, spec: &ContactSpec, hi: Vec3, threads: usize, particles
 
 /// The settled bed copied `k x k` times in x and y into the box k times wider (see the module
 /// doc), with its velocities and angular velocities.
-fn tiled(reg: &Registry, spec: &ContactSpec, sim: &Simulation, hi: Vec3, k: usize, threads: usize) -> Simulation {
+fn tiled(reg: &Registry, spec: &ContactSpec, sim: &Simulation, hi: Vec3, k: usize, threads: usize, layered: bool) -> Simulation {
     let p = sim.particles();
     let mut list = Vec::with_capacity(p.len() * k * k);
     let mut motion = Vec::with_capacity(p.len() * k * k);
@@ -330,6 +338,18 @@ fn tiled(reg: &Registry, spec: &ContactSpec, sim: &Simulation, hi: Vec3, k: usiz
                 motion.push((p.velocity[i], p.angular_velocity[i]));
             }
         }
+    }
+    if layered {
+        // Layer by layer (bins of about a diameter up, then across), as a bed settled from
+        // the wide lattice would be stored.
+        let d = 2.4e-3;
+        let mut idx: Vec<usize> = (0..list.len()).collect();
+        idx.sort_by_key(|&i| {
+            let x = list[i].0;
+            ((x.z / d) as i64, (x.y / d) as i64, (x.x * 1e6) as i64)
+        });
+        list = idx.iter().map(|&i| list[i]).collect();
+        motion = idx.iter().map(|&i| motion[i]).collect();
     }
     let mut big = build(reg, spec, Vec3::new(k as f64 * hi.x, k as f64 * hi.y, hi.z), threads, &list);
     let q = big.particles_mut();
@@ -497,7 +517,7 @@ fn main() {
     }
     if o.linearity > 0 {
         let &[k] = &o.tiles[..] else { usage("--linearity takes one --tile factor") };
-        let mut big = tiled(&reg, &spec, &sim, hi, k, settle_threads);
+        let mut big = tiled(&reg, &spec, &sim, hi, k, settle_threads, o.layered);
         big.run_steps(o.resettle).unwrap();
         linearity(&o, &mut sim, &mut big);
         return;
@@ -512,7 +532,7 @@ fn main() {
             }
             let k = stage / factor;
             let hi_now = Vec3::new(factor as f64 * hi.x, factor as f64 * hi.y, hi.z);
-            let big = tiled(&reg, &spec, &sim, hi_now, k, settle_threads);
+            let big = tiled(&reg, &spec, &sim, hi_now, k, settle_threads, o.layered);
             drop(std::mem::replace(&mut sim, big));
             factor = stage;
             sim.run_steps(o.resettle).unwrap();

@@ -253,14 +253,23 @@ fn restart_from_checkpoint_is_bit_identical() {
     let _ = std::fs::remove_dir_all(dir);
 }
 
-/// A checkpoint of the format before the pair list's schedule (version 2, whose per-particle
-/// pair index has the schedule's layout) is read, its list run in order and rebuilt at the
-/// first step with the history carried over; a later format is refused with the fix named.
+/// A checkpoint of format 3 (before the pair list's slots) resumes bit-identically. One of the
+/// format before the pair list's schedule (version 2, whose per-particle pair index has the
+/// schedule's layout) is read, its list run in order and rebuilt at the first step with the
+/// history carried over; a later format is refused with the fix named.
 #[test]
 fn a_checkpoint_from_before_the_schedule_is_read_and_its_list_rebuilt() {
     let mut a = bed(2);
     a.run_steps(15000).unwrap();
-    let mut bytes = demcal_core::checkpoint::to_bytes(&a.state).unwrap();
+    assert!(a.state.pairs.slots().is_none(), "a narrow bed runs in its own order");
+    // Format 3, before the list's slots: read as it was written, it resumes to the same bits.
+    let mut bytes = demcal_core::checkpoint::to_bytes_of_format_3(&a.state).unwrap();
+    let mut resumed = Simulation::from_state(demcal_core::checkpoint::from_bytes(&bytes).unwrap(), &registry()).unwrap();
+    let mut going_on = a.clone();
+    resumed.run_steps(300).unwrap();
+    going_on.run_steps(300).unwrap();
+    assert_eq!(bits(&resumed), bits(&going_on), "format 3 resumes bit-identically");
+    // Format 2 has format 3's layout.
     bytes[8..12].copy_from_slice(&2u32.to_le_bytes());
     let mut b = Simulation::from_state(demcal_core::checkpoint::from_bytes(&bytes).unwrap(), &registry()).unwrap();
     assert!(b.state.pairs.schedule().is_none(), "no schedule is trusted from format 2");
@@ -358,56 +367,105 @@ fn mixed_materials_give_identical_trajectories_on_one_and_two_threads() {
     assert_eq!(bits(&a), bits(&b));
 }
 
-/// A bed of 6,000 spheres stored layer by layer (as a bed filled from a lattice is): three
-/// index blocks of the pair schedule with pairs across both block boundaries, so that one
-/// thread runs the block phases as a sweep (each boundary right after its two blocks) and two
-/// threads run them phase by phase; the trajectories must be the same to the bit.
+/// A lattice of `nx` x `nx` x `layers` spheres 2 mm apart with random velocities, stored layer
+/// by layer (as a bed filled from a lattice is), over a floor.
+fn layered_bed(nx: usize, layers: usize, threads: usize) -> Simulation {
+    let reg = registry();
+    let spacing = 2.0e-3;
+    let l = nx as f64 * spacing;
+    let domain = Domain::new(Vec3::zeros(), Vec3::new(l, l, 0.05), [true, true, false]);
+    let mut s = settings(4e-6, 2e-4, Vec3::new(0.0, 0.0, -9.81));
+    s.threads = threads;
+    let mut sim = SceneBuilder::new(domain)
+        .material(material("m", E_STAR, 0.5, 0.5))
+        .contact(contact(&reg, "type = \"hertz_mindlin\""))
+        .settings(s)
+        .wall(WallBody::new("floor", WallMotion::Fixed), vec![(WallShape::infinite_plane(Vec3::z()), Vec3::zeros(), "m")])
+        .build(&reg)
+        .unwrap();
+    let mut rng = seeded_rng(11);
+    for k in 0..layers {
+        for j in 0..nx {
+            for i in 0..nx {
+                let position = Vec3::new((i as f64 + 0.5) * spacing, (j as f64 + 0.5) * spacing, (k as f64 + 0.55) * spacing);
+                let velocity = Vec3::new(rng.gen_range(-0.05..0.05), rng.gen_range(-0.05..0.05), rng.gen_range(-0.05..0.05));
+                let radius = 1e-3 * rng.gen_range(0.97..1.03);
+                sim.particles_mut().push(demcal_core::particles::SphereSpec {
+                    position,
+                    velocity,
+                    radius,
+                    material: 0,
+                    density: 1000.0,
+                    rotation_locked: false,
+                });
+            }
+        }
+    }
+    sim.after_particles_changed();
+    sim
+}
+
+/// A bed of 6,000 spheres stored layer by layer: three index blocks of the pair schedule with
+/// pairs across both block boundaries, so that one thread runs the block phases as a sweep
+/// (each boundary right after its two blocks) and two threads run them phase by phase; the
+/// trajectories must be the same to the bit.
 #[test]
 fn a_block_sweep_on_one_thread_sums_as_the_phases_on_two() {
     let run = |threads: usize| {
-        let reg = registry();
-        let (nx, layers, spacing) = (20, 15, 2.0e-3);
-        let l = nx as f64 * spacing;
-        let domain = Domain::new(Vec3::zeros(), Vec3::new(l, l, 0.05), [true, true, false]);
-        let mut s = settings(4e-6, 2e-4, Vec3::new(0.0, 0.0, -9.81));
-        s.threads = threads;
-        let mut sim = SceneBuilder::new(domain)
-            .material(material("m", E_STAR, 0.5, 0.5))
-            .contact(contact(&reg, "type = \"hertz_mindlin\""))
-            .settings(s)
-            .wall(WallBody::new("floor", WallMotion::Fixed), vec![(WallShape::infinite_plane(Vec3::z()), Vec3::zeros(), "m")])
-            .build(&reg)
-            .unwrap();
-        let mut rng = seeded_rng(11);
-        for k in 0..layers {
-            for j in 0..nx {
-                for i in 0..nx {
-                    let position = Vec3::new((i as f64 + 0.5) * spacing, (j as f64 + 0.5) * spacing, (k as f64 + 0.55) * spacing);
-                    let velocity = Vec3::new(rng.gen_range(-0.05..0.05), rng.gen_range(-0.05..0.05), rng.gen_range(-0.05..0.05));
-                    let radius = 1e-3 * rng.gen_range(0.97..1.03);
-                    sim.particles_mut().push(demcal_core::particles::SphereSpec {
-                        position,
-                        velocity,
-                        radius,
-                        material: 0,
-                        density: 1000.0,
-                        rotation_locked: false,
-                    });
-                }
-            }
-        }
-        sim.after_particles_changed();
+        let mut sim = layered_bed(20, 15, threads);
         sim.run_steps(400).unwrap();
         sim
     };
     let (a, b) = (run(1), run(2));
     let schedule = a.state.pairs.schedule().expect("a scheduled list");
+    assert!(a.state.pairs.slots().is_none(), "a bed narrower than a block runs in its own order");
     assert!(schedule.block_sweep().is_some(), "a block sweep");
     assert_eq!(schedule.phases().next().map(|blocks| blocks.len()), Some(3), "three index blocks");
     let phases: Vec<usize> = schedule.phases().map(|p| p.map(|g| schedule.group(g).len()).sum()).collect();
     assert!(phases[0] > 0 && phases[1] > 0 && phases[2] > 0, "pairs within blocks and across both boundaries: {phases:?}");
     assert!(a.contact_counts().0 > 3000, "{} contacts", a.contact_counts().0);
     assert_eq!(bits(&a), bits(&b));
+}
+
+/// A bed wider than an index block, stored layer by layer (15,552 spheres, 5,184 a layer): the
+/// pair loop runs in column slots. Each particle's force is still its own (its weight plus its
+/// pair and wall outputs, summed here from the outputs by particle), 1 and 2 threads give the
+/// same bits, and a checkpoint taken mid-run, its slots with it, resumes to the same bits.
+#[test]
+fn a_wide_layered_bed_runs_in_column_slots_and_each_particle_keeps_its_forces() {
+    let dir = std::env::temp_dir().join(format!("demcal-slots-{}", std::process::id()));
+    let path = dir.join("mid.ck");
+    let mut a = layered_bed(72, 3, 1);
+    a.run_steps(150).unwrap();
+    a.save_checkpoint(&path).unwrap();
+    a.run_steps(150).unwrap();
+    assert!(a.state.pairs.slots().is_some(), "column slots");
+    let mut b = layered_bed(72, 3, 2);
+    b.run_steps(300).unwrap();
+    assert_eq!(bits(&a), bits(&b), "1 and 2 threads");
+    let mut c = Simulation::load_checkpoint(&path, &registry()).unwrap();
+    c.run_steps(150).unwrap();
+    assert_eq!(bits(&a), bits(&c), "resumed from the checkpoint");
+    let _ = std::fs::remove_dir_all(dir);
+    let p = a.particles();
+    let gravity = Vec3::new(0.0, 0.0, -9.81);
+    let mut force: Vec<Vec3> = p.mass.iter().map(|m| gravity * *m).collect();
+    let mut contacts = 0;
+    for (i, j, _, o) in a.pair_contacts() {
+        force[i] += o.force_i;
+        force[j] -= o.force_i;
+        contacts += 1;
+    }
+    for (pair, o) in a.state.wall_contacts.pairs.iter().zip(&a.state.wall_outputs) {
+        if let Some(o) = o {
+            force[pair[0] as usize] += o.force_i;
+        }
+    }
+    assert!(contacts > 10000, "{contacts} contacts");
+    let scale = force.iter().map(|f| f.norm()).fold(0.0, f64::max);
+    let worst = force.iter().zip(&p.force).map(|(f, g)| (f - g).norm()).fold(0.0, f64::max);
+    // The same terms summed in another order: a few roundings of the largest force.
+    assert!(worst <= 1e-12 * scale, "force off by {worst:e} of {scale:e}");
 }
 
 #[test]
