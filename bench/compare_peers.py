@@ -326,20 +326,34 @@ BYTES_PER_PARTICLE_MAX = 1024
 
 
 def demcal_scaling(a, work, exe, checkpoint):
-    """Size and thread scaling of demcal's settled base bed, tiled in x and y (no peer has this)."""
+    """Size and thread scaling of demcal's settled base bed, tiled in x and y (no peer has this).
+
+    The 160,000 bed is stored three ways: tile by tile (as tiled), layer by layer across the box
+    (as the bed settled from the 80 x 80 x 25 lattice would be; the pair loop runs it in column
+    slots) and layer by layer then sorted once (Simulation::sort_particles_spatially, as a user
+    does after filling a wide bed)."""
     common = [exe, "--n", "10000", "--checkpoint", checkpoint, "--variant", "base", "--steps", "1000", "--resettle", "1000", "--json"]
     rows = []
-    log("demcal scaling: 160,000 / 10,000 on 1 thread, paired rounds")
-    rows += demcal_rows(common + ["--tile", "4", "--threads", "1", "--linearity", str(a.scaling)], work, a, os.path.join(work, "demcal-linearity-160k.log"))
+    linearity = {}
+    for storage, flags in [("tile by tile", []), ("layer by layer, sorted once", ["--layered", "--sorted"]), ("layer by layer, in column slots", ["--layered"])]:
+        log(f"demcal scaling: 160,000 ({storage}) / 10,000 on 1 thread, paired rounds")
+        name = "demcal-linearity-160k" + "".join(f.replace("--", "-") for f in flags) + ".log"
+        found = demcal_rows(common + ["--tile", "4", "--threads", "1", "--linearity", str(a.scaling)] + flags, work, a, os.path.join(work, name))
+        for r in found:
+            r["storage"] = storage
+        rows += found
+        linearity[storage] = next(r for r in found if r["paired"] == "linearity" and r["n"] == [160_000, 10_000])
     log("demcal scaling: 2 threads / 1 at 40,000, paired rounds")
     rows += demcal_rows(common + ["--tile", "2", "--threads", "1,2", "--linearity", str(a.scaling)], work, a, os.path.join(work, "demcal-speedup-40k.log"))
     log("demcal scaling: memory at 160,000 (a process of its own)")
     memory = [r for r in demcal_rows(common + ["--tile", "4", "--threads", "1"], work, a, os.path.join(work, "demcal-memory-160k.log")) if r["n"] == 160_000]
-    lin = next(r for r in rows if r["paired"] == "linearity" and r["n"] == [160_000, 10_000])
     speed = next(r for r in rows if r["paired"] == "speedup" and r["n"] == 40_000)
     figures = [
-        {"figure": "linearity", "label": "160,000 / 10,000 particle-steps per second, 1 thread", "value": lin["ratio_median"], "ci95": lin["ratio_ci95"],
-         "target": f">= {LINEARITY_MIN}", "pass": lin["ratio_median"] >= LINEARITY_MIN},
+        {"figure": "linearity", "storage": storage, "label": f"160,000 ({storage}) / 10,000 particle-steps per second, 1 thread", "value": lin["ratio_median"],
+         "ci95": lin["ratio_ci95"], "target": f">= {LINEARITY_MIN}", "pass": lin["ratio_median"] >= LINEARITY_MIN}
+        for storage, lin in linearity.items()
+    ]
+    figures += [
         {"figure": "speedup", "label": "speed-up at 40,000, 2 threads / 1", "value": speed["ratio_median"], "ci95": speed["ratio_ci95"],
          "target": f">= {SPEEDUP_MIN}", "pass": speed["ratio_median"] >= SPEEDUP_MIN},
         {"figure": "memory", "label": "(peak RSS - empty) / N at 160,000, bytes", "value": memory[0]["peak_rss_minus_empty_bytes_per_particle"], "ci95": None,

@@ -382,8 +382,15 @@ fn is_permutation(order: &[u32]) -> bool {
     order.iter().all(|&i| (i as usize) < seen.len() && !std::mem::replace(&mut seen[i as usize], true))
 }
 
+/// The particles in column order ([`column_order`]) on a neighbor grid for pairs within
+/// `reach` of touching, with index blocks of the list's size.
+pub(crate) fn spatial_order(domain: &Domain, particles: &Particles, reach: f64) -> Vec<u32> {
+    let grid = CellGrid::new(domain, particles, 2.0 * particles.max_radius() + reach);
+    column_order(&grid, particles.len(), BLOCK_PARTICLES)
+}
+
 /// The inverse of a permutation of `0..n`.
-fn invert(order: &[u32]) -> Vec<u32> {
+pub(crate) fn invert(order: &[u32]) -> Vec<u32> {
     let mut inverse = vec![0u32; order.len()];
     for (slot, &i) in order.iter().enumerate() {
         inverse[i as usize] = slot as u32;
@@ -589,6 +596,13 @@ impl PairList {
         // Checked as a list read from a checkpoint is (a pass over the pairs, small beside the
         // search): several threads rely on it, and a schedule that failed would run in order.
         self.check_schedule(n);
+    }
+
+    /// A list of the given pairs of particles (the lower index first) and their history, with
+    /// no schedule: it runs in order until it is rebuilt.
+    pub(crate) fn unscheduled(pairs: Vec<[u32; 2]>, stride: usize, history: Vec<f64>) -> PairList {
+        assert!(pairs.iter().all(|p| p[0] < p[1]) && history.len() == pairs.len() * stride);
+        PairList { pairs, stride, history, ..Default::default() }
     }
 
     /// The listed pairs, in the order of [`PairList::schedule`], as slots of the pair loop

@@ -85,6 +85,26 @@ impl Particles {
         filter(&mut self.clump, keep);
     }
 
+    /// Reorders the particles: the one at index `order[k]` moves to `k` (`order` a permutation).
+    pub fn permute(&mut self, order: &[usize]) {
+        fn gather<T: Clone>(v: &mut Vec<T>, order: &[usize]) {
+            *v = order.iter().map(|&i| v[i].clone()).collect();
+        }
+        assert_eq!(order.len(), self.len(), "a permutation of every particle");
+        gather(&mut self.position, order);
+        gather(&mut self.velocity, order);
+        gather(&mut self.angular_velocity, order);
+        gather(&mut self.force, order);
+        gather(&mut self.torque, order);
+        gather(&mut self.radius, order);
+        gather(&mut self.mass, order);
+        gather(&mut self.inertia, order);
+        gather(&mut self.material, order);
+        gather(&mut self.rotation_locked, order);
+        gather(&mut self.fixed, order);
+        gather(&mut self.clump, order);
+    }
+
     pub fn max_radius(&self) -> f64 {
         self.radius.iter().cloned().fold(0.0, f64::max)
     }

@@ -285,6 +285,76 @@ impl Simulation {
         self.invalidate_neighbors();
     }
 
+    /// Renumbers the particles in the pair list's column order, once (LAMMPS's `atom_modify
+    /// sort`, which sorts its atoms in memory as it goes): a bed filled layer by layer over a
+    /// box wider than an index block is then stored column by column, and the pair loop reads it
+    /// in storage order, without the copies in and out of slot order that it makes for a bed
+    /// stored otherwise ([`PairList::slots`]). Returns the old index of each particle, in the new
+    /// order. Everything the simulation holds is renumbered with the particles (contacts with
+    /// their history, clumps), so a run goes on as it would have, up to rounding; a rig, an
+    /// output or a caller that holds particle indices must map them through the returned order,
+    /// so call it before they are taken.
+    pub fn sort_particles_spatially(&mut self) -> Vec<usize> {
+        let reach = self.max_gap() + self.state.settings.skin;
+        let order: Vec<usize> = crate::neighbor::spatial_order(&self.state.domain, &self.state.particles, reach).into_iter().map(|i| i as usize).collect();
+        let new_of = crate::neighbor::invert(&order.iter().map(|&i| i as u32).collect::<Vec<_>>());
+        let nmat = self.state.materials.len();
+        // A list built for the current step is rebuilt at once, so the step goes on with the
+        // forces it has (a rebuild at the next step would evaluate them again, at the full
+        // step's velocities); before the first step, the first step builds it.
+        let listed = self.state.reference_positions.len() == self.state.particles.len();
+        let s = &mut self.state;
+        // Pairs by particle, the lower new index first; a pair whose roles swap has its history
+        // turned over by its law.
+        let stride = s.pairs.stride;
+        let (mut pairs, mut history) = (Vec::with_capacity(s.pairs.len()), Vec::with_capacity(s.pairs.history.len()));
+        for (n, [i, j]) in s.pairs.particle_pairs().enumerate() {
+            let (a, b) = (new_of[i], new_of[j]);
+            let mut h = s.pairs.history[n * stride..(n + 1) * stride].to_vec();
+            if a > b {
+                let (mi, mj) = (s.particles.material[i] as usize, s.particles.material[j] as usize);
+                self.models[mi * nmat + mj].flip_history(&mut h);
+            }
+            pairs.push([a.min(b), a.max(b)]);
+            history.extend(h);
+        }
+        s.pairs = PairList::unscheduled(pairs, stride, history);
+        // Wall contacts by particle, in the order their list keeps (particle, primitive).
+        let wstride = s.wall_contacts.stride;
+        let mut walls: Vec<([u32; 2], &[f64])> = s
+            .wall_contacts
+            .pairs
+            .iter()
+            .enumerate()
+            .map(|(c, p)| ([new_of[p[0] as usize], p[1]], &s.wall_contacts.history[c * wstride..(c + 1) * wstride]))
+            .collect();
+        walls.sort_by_key(|(p, _)| *p);
+        let wpairs: Vec<[u32; 2]> = walls.iter().map(|(p, _)| *p).collect();
+        let whistory: Vec<f64> = walls.iter().flat_map(|(_, h)| h.iter().copied()).collect();
+        let n = s.particles.len();
+        let mut offsets = vec![0u32; n + 1];
+        for p in &wpairs {
+            offsets[p[0] as usize + 1] += 1;
+        }
+        for i in 0..n {
+            offsets[i + 1] += offsets[i];
+        }
+        s.wall_contacts = WallContactList { pairs: wpairs, stride: wstride, history: whistory, offsets };
+        s.particles.permute(&order);
+        for b in &mut s.clumps.bodies {
+            b.members.iter_mut().for_each(|m| *m = new_of[*m as usize]);
+        }
+        s.pair_outputs.clear();
+        s.pair_active.clear();
+        s.wall_outputs.clear();
+        if listed {
+            self.rebuild();
+        } else {
+            self.invalidate_neighbors();
+        }
+        order
+    }
+
     /// Removes particles (ids are renumbered and all contact history is dropped).
     pub fn remove_particles(&mut self, keep: &[bool]) {
         // A clump goes as a whole when any of its spheres goes.

@@ -16,7 +16,7 @@
 //!     [--write-lammps-data FILE] [--write-liggghts-data FILE] [--write-only]
 //!     [--write-settled FILE] [--json] [--verbose] [--jitter 5e-5]
 //!     [--tile 2,4] [--resettle 2000] [--checkpoint FILE] [--pair-outputs] [--linearity ROUNDS]
-//!     [--layered]
+//!     [--layered] [--sorted]
 //! ```
 //!
 //! The timed runs keep no per-pair outputs (`Simulation::set_record_pair_outputs(false)`; the
@@ -48,6 +48,8 @@
 //! `--layered` stores each tiled bed layer by layer across the whole box, as the bed settled from
 //! the wide lattice would be, instead of tile by tile: its neighbours a layer apart lie a wide
 //! layer apart in memory, and the pair list runs it in its column order (`PairList::slots`).
+//! `--sorted` renumbers each tiled bed in that order once (`Simulation::sort_particles_spatially`)
+//! before it is resettled, as a user does after filling a bed.
 //!
 //! `--linearity ROUNDS` (with `--tile K`): the settled bed and its K x K tiling, each at every
 //! `--threads` count, are kept side by side and timed in turn, `ROUNDS` times each (the order
@@ -105,12 +107,13 @@ struct Options {
     checkpoint: Option<String>,
     linearity: usize,
     layered: bool,
+    sorted: bool,
     pair_outputs: bool,
 }
 
 fn usage(msg: &str) -> ! {
     eprintln!("throughput: {msg}");
-    eprintln!("usage: throughput [--n N] [--steps S] [--threads 1,2] [--repeats K] [--variant base|jkr|rolling] [--contact TOML] [--settle-ke J] [--settle-check S] [--settle-max S] [--write-lammps-data FILE] [--write-liggghts-data FILE] [--write-only] [--write-settled FILE] [--json] [--verbose] [--jitter M] [--tile K,...] [--resettle S] [--checkpoint FILE] [--pair-outputs] [--linearity ROUNDS] [--layered]");
+    eprintln!("usage: throughput [--n N] [--steps S] [--threads 1,2] [--repeats K] [--variant base|jkr|rolling] [--contact TOML] [--settle-ke J] [--settle-check S] [--settle-max S] [--write-lammps-data FILE] [--write-liggghts-data FILE] [--write-only] [--write-settled FILE] [--json] [--verbose] [--jitter M] [--tile K,...] [--resettle S] [--checkpoint FILE] [--pair-outputs] [--linearity ROUNDS] [--layered] [--sorted]");
     std::process::exit(2)
 }
 
@@ -137,6 +140,7 @@ fn parse_args() -> Options {
         checkpoint: None,
         linearity: 0,
         layered: false,
+        sorted: false,
         pair_outputs: false,
     };
     let args: Vec<String> = std::env::args().skip(1).collect();
@@ -174,6 +178,7 @@ fn parse_args() -> Options {
             "--checkpoint" => o.checkpoint = Some(value()),
             "--linearity" => o.linearity = num(a, value()),
             "--layered" => o.layered = true,
+            "--sorted" => o.sorted = true,
             "-h" | "--help" => usage("help"),
             s if s.starts_with("--") => usage(&format!("unknown flag {s}")),
             _ => positional.push(args[i].clone()),
@@ -326,7 +331,7 @@ fn build(reg: &Registry, spec: &ContactSpec, hi: Vec3, threads: usize, particles
 
 /// The settled bed copied `k x k` times in x and y into the box k times wider (see the module
 /// doc), with its velocities and angular velocities.
-fn tiled(reg: &Registry, spec: &ContactSpec, sim: &Simulation, hi: Vec3, k: usize, threads: usize, layered: bool) -> Simulation {
+fn tiled(reg: &Registry, spec: &ContactSpec, sim: &Simulation, hi: Vec3, k: usize, threads: usize, layered: bool, sorted: bool) -> Simulation {
     let p = sim.particles();
     let mut list = Vec::with_capacity(p.len() * k * k);
     let mut motion = Vec::with_capacity(p.len() * k * k);
@@ -358,6 +363,9 @@ fn tiled(reg: &Registry, spec: &ContactSpec, sim: &Simulation, hi: Vec3, k: usiz
         q.angular_velocity[i] = w;
     }
     big.after_particles_changed();
+    if sorted {
+        big.sort_particles_spatially();
+    }
     big
 }
 
@@ -517,7 +525,7 @@ fn main() {
     }
     if o.linearity > 0 {
         let &[k] = &o.tiles[..] else { usage("--linearity takes one --tile factor") };
-        let mut big = tiled(&reg, &spec, &sim, hi, k, settle_threads, o.layered);
+        let mut big = tiled(&reg, &spec, &sim, hi, k, settle_threads, o.layered, o.sorted);
         big.run_steps(o.resettle).unwrap();
         linearity(&o, &mut sim, &mut big);
         return;
@@ -532,7 +540,7 @@ fn main() {
             }
             let k = stage / factor;
             let hi_now = Vec3::new(factor as f64 * hi.x, factor as f64 * hi.y, hi.z);
-            let big = tiled(&reg, &spec, &sim, hi_now, k, settle_threads, o.layered);
+            let big = tiled(&reg, &spec, &sim, hi_now, k, settle_threads, o.layered, o.sorted);
             drop(std::mem::replace(&mut sim, big));
             factor = stage;
             sim.run_steps(o.resettle).unwrap();

@@ -468,6 +468,36 @@ fn a_wide_layered_bed_runs_in_column_slots_and_each_particle_keeps_its_forces() 
     assert!(worst <= 1e-12 * scale, "force off by {worst:e} of {scale:e}");
 }
 
+/// Sorting the wide layered bed's particles in column order mid-run renumbers it and changes
+/// nothing else: every particle goes on where its unsorted self goes, to rounding (the sums
+/// run in another order), with the same contacts and elastic energy (the tangential springs
+/// kept, turned over where a pair's roles swap); the list then runs in storage order, without
+/// slots.
+#[test]
+fn sorting_the_particles_spatially_renumbers_the_run_and_changes_nothing_else() {
+    let mut a = layered_bed(72, 3, 2);
+    a.run_steps(150).unwrap();
+    let mut b = a.clone();
+    let order = b.sort_particles_spatially();
+    let n = order.len();
+    let mut seen = order.clone();
+    seen.sort_unstable();
+    assert_eq!(seen, (0..n).collect::<Vec<_>>(), "a permutation");
+    assert!(order.windows(2).filter(|w| w[1] != w[0] + 1).count() > n / 100, "renumbered");
+    a.run_steps(150).unwrap();
+    b.run_steps(150).unwrap();
+    assert!(a.state.pairs.slots().is_some() && b.state.pairs.slots().is_none(), "slots before the sort, storage order after");
+    let (pa, pb) = (a.particles(), b.particles());
+    let worst = (0..n).map(|k| a.state.domain.minimum_image(pb.position[k] - pa.position[order[k]]).norm()).fold(0.0, f64::max);
+    // Rounding only (3e-17 m measured), where a step evaluated at another velocity (a forced
+    // rebuild's) moves spheres by microns: 1e-15 m is 1e-12 of a diameter.
+    assert!(worst < 1e-15, "a particle {worst:e} m from its unsorted self");
+    assert!(pb.radius.iter().enumerate().all(|(k, r)| *r == pa.radius[order[k]]), "radii renumbered");
+    assert_eq!(a.contact_counts().0, b.contact_counts().0, "contacts");
+    let (ea, eb) = (a.elastic_energy(), b.elastic_energy());
+    assert!(ea > 0.0 && (ea - eb).abs() <= 1e-9 * ea, "elastic energy {ea:e} against {eb:e}");
+}
+
 #[test]
 fn blow_up_names_step_particle_and_cause() {
     let reg = registry();
