@@ -643,16 +643,6 @@ impl Simulation {
         // The particle in each slot of the pair loop (the list's spatial order, or the indices).
         let slots = s.pairs.slots();
         let particle_in = |k: usize| slots.map_or(k, |o| o[k] as usize);
-        {
-            let p = &s.particles;
-            bodies.resize(p.len(), PairBody::default());
-            points.resize(p.len(), PairPoint::default());
-            bodies.par_iter_mut().zip(points.par_iter_mut()).enumerate().with_min_len(2048).for_each(|(k, (b, x))| {
-                let i = particle_in(k);
-                *b = pair_body(p, i);
-                *x = PairPoint { position: p.position[i], radius: p.radius[i] };
-            });
-        }
         // Each particle's force sum starts from its weight and takes its pairs' outputs group
         // by group as they are evaluated, then its walls' (below). In a spatial order the pairs
         // add to sums by slot, copied to the particles' after the pairs.
@@ -665,11 +655,26 @@ impl Simulation {
             slot_sums = Default::default();
         }
         let (pair_force, pair_torque) = if slots.is_some() { (&mut slot_sums.0, &mut slot_sums.1) } else { (&mut force, &mut torque) };
-        let mass = &s.particles.mass;
-        pair_force.par_iter_mut().zip(pair_torque.par_iter_mut()).enumerate().with_min_len(4096).for_each(|(k, (f, t))| {
-            *f = weight(s.settings.gravity, mass[particle_in(k)]);
-            *t = Vec3::zeros();
-        });
+        {
+            // The copies and the sums' start, in one pass.
+            let p = &s.particles;
+            let gravity = s.settings.gravity;
+            bodies.resize(p.len(), PairBody::default());
+            points.resize(p.len(), PairPoint::default());
+            bodies
+                .par_iter_mut()
+                .zip(points.par_iter_mut())
+                .zip(pair_force.par_iter_mut().zip(pair_torque.par_iter_mut()))
+                .enumerate()
+                .with_min_len(2048)
+                .for_each(|(k, ((b, x), (f, t)))| {
+                    let i = particle_in(k);
+                    *b = pair_body(p, i);
+                    *x = PairPoint { position: p.position[i], radius: p.radius[i] };
+                    *f = weight(gravity, p.mass[i]);
+                    *t = Vec3::zeros();
+                });
+        }
         {
             let st: &State = s;
             let (bodies, points) = (&bodies[..], &points[..]);
