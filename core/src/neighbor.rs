@@ -429,6 +429,14 @@ fn deserialize_slots<'de, D: serde::Deserializer<'de>>(d: D) -> Result<Vec<u32>,
     }
 }
 
+/// How a rebuild lays the list out: index blocks of about `block_particles`, in column slots
+/// where `columns` and they hold more pairs in the blocks.
+#[derive(Clone, Copy)]
+struct Layout {
+    block_particles: usize,
+    columns: bool,
+}
+
 /// The Verlet list of particle pairs with their per-contact history.
 #[derive(Clone, Debug, Default, Serialize, Deserialize)]
 pub struct PairList {
@@ -458,12 +466,12 @@ impl PairList {
     /// Rebuilds the list for particles whose surfaces are within `gap + skin`, keeping the
     /// history of pairs that persist, in the order of a new [`PairSchedule`].
     pub fn rebuild(&mut self, domain: &Domain, particles: &Particles, gap: f64, skin: f64, stride: usize) {
-        self.rebuild_with_blocks(domain, particles, gap, skin, stride, BLOCK_PARTICLES, true)
+        self.rebuild_with_blocks(domain, particles, gap, skin, stride, Layout { block_particles: BLOCK_PARTICLES, columns: true })
     }
 
-    /// [`PairList::rebuild`] with index blocks of about `block_particles`, in column slots
-    /// where `columns` and they hold more pairs in the blocks.
-    fn rebuild_with_blocks(&mut self, domain: &Domain, particles: &Particles, gap: f64, skin: f64, stride: usize, block_particles: usize, columns: bool) {
+    /// [`PairList::rebuild`] laid out as `layout` says.
+    fn rebuild_with_blocks(&mut self, domain: &Domain, particles: &Particles, gap: f64, skin: f64, stride: usize, layout: Layout) {
+        let Layout { block_particles, columns } = layout;
         let r_max = particles.max_radius();
         let reach = gap + skin;
         let cut = 2.0 * r_max + reach;
@@ -761,7 +769,7 @@ mod tests {
 
     /// [`check`], in the particles' own order unless `columns`.
     fn check_in(list: &mut PairList, domain: &Domain, particles: &Particles, block: usize, columns: bool) -> Vec<usize> {
-        list.rebuild_with_blocks(domain, particles, GAP, SKIN, 3, block, columns);
+        list.rebuild_with_blocks(domain, particles, GAP, SKIN, 3, Layout { block_particles: block, columns });
         let n = particles.len();
         let mut expected = Vec::new();
         for i in 0..n {

@@ -331,7 +331,7 @@ fn build(reg: &Registry, spec: &ContactSpec, hi: Vec3, threads: usize, particles
 
 /// The settled bed copied `k x k` times in x and y into the box k times wider (see the module
 /// doc), with its velocities and angular velocities.
-fn tiled(reg: &Registry, spec: &ContactSpec, sim: &Simulation, hi: Vec3, k: usize, threads: usize, layered: bool, sorted: bool) -> Simulation {
+fn tiled(reg: &Registry, spec: &ContactSpec, sim: &Simulation, hi: Vec3, k: usize, threads: usize, o: &Options) -> Simulation {
     let p = sim.particles();
     let mut list = Vec::with_capacity(p.len() * k * k);
     let mut motion = Vec::with_capacity(p.len() * k * k);
@@ -344,7 +344,7 @@ fn tiled(reg: &Registry, spec: &ContactSpec, sim: &Simulation, hi: Vec3, k: usiz
             }
         }
     }
-    if layered {
+    if o.layered {
         // Layer by layer (bins of about a diameter up, then across), as a bed settled from
         // the wide lattice would be stored.
         let d = 2.4e-3;
@@ -363,7 +363,7 @@ fn tiled(reg: &Registry, spec: &ContactSpec, sim: &Simulation, hi: Vec3, k: usiz
         q.angular_velocity[i] = w;
     }
     big.after_particles_changed();
-    if sorted {
+    if o.sorted {
         big.sort_particles_spatially();
     }
     big
@@ -525,7 +525,7 @@ fn main() {
     }
     if o.linearity > 0 {
         let &[k] = &o.tiles[..] else { usage("--linearity takes one --tile factor") };
-        let mut big = tiled(&reg, &spec, &sim, hi, k, settle_threads, o.layered, o.sorted);
+        let mut big = tiled(&reg, &spec, &sim, hi, k, settle_threads, &o);
         big.run_steps(o.resettle).unwrap();
         linearity(&o, &mut sim, &mut big);
         return;
@@ -540,7 +540,7 @@ fn main() {
             }
             let k = stage / factor;
             let hi_now = Vec3::new(factor as f64 * hi.x, factor as f64 * hi.y, hi.z);
-            let big = tiled(&reg, &spec, &sim, hi_now, k, settle_threads, o.layered, o.sorted);
+            let big = tiled(&reg, &spec, &sim, hi_now, k, settle_threads, &o);
             drop(std::mem::replace(&mut sim, big));
             factor = stage;
             sim.run_steps(o.resettle).unwrap();
