@@ -331,14 +331,7 @@ impl Simulation {
         walls.sort_by_key(|(p, _)| *p);
         let wpairs: Vec<[u32; 2]> = walls.iter().map(|(p, _)| *p).collect();
         let whistory: Vec<f64> = walls.iter().flat_map(|(_, h)| h.iter().copied()).collect();
-        let n = s.particles.len();
-        let mut offsets = vec![0u32; n + 1];
-        for p in &wpairs {
-            offsets[p[0] as usize + 1] += 1;
-        }
-        for i in 0..n {
-            offsets[i + 1] += offsets[i];
-        }
+        let offsets = wall_contact_offsets(&wpairs, s.particles.len());
         s.wall_contacts = WallContactList { pairs: wpairs, stride: wstride, history: whistory, offsets };
         s.particles.permute(&order);
         for b in &mut s.clumps.bodies {
@@ -1119,6 +1112,18 @@ fn effective_mass(p: &Particles, i: usize) -> f64 {
     }
 }
 
+/// The per-particle CSR offsets of wall contacts sorted by particle ([`WallContactList::offsets`]).
+fn wall_contact_offsets(pairs: &[[u32; 2]], n: usize) -> Vec<u32> {
+    let mut offsets = vec![0u32; n + 1];
+    for p in pairs {
+        offsets[p[0] as usize + 1] += 1;
+    }
+    for i in 0..n {
+        offsets[i + 1] += offsets[i];
+    }
+    offsets
+}
+
 fn rebuild_wall_contacts(s: &mut State, gap: f64, stride: usize) {
     let reach = gap + s.settings.skin;
     let prims = &s.primitives;
@@ -1154,13 +1159,7 @@ fn rebuild_wall_contacts(s: &mut State, gap: f64, stride: usize) {
     let old = std::mem::take(&mut s.wall_contacts);
     let pairs = chunks.concat();
     drop(chunks);
-    let mut offsets = vec![0u32; n + 1];
-    for p in &pairs {
-        offsets[p[0] as usize + 1] += 1;
-    }
-    for i in 0..n {
-        offsets[i + 1] += offsets[i];
-    }
+    let offsets = wall_contact_offsets(&pairs, n);
     let mut history = vec![0.0; pairs.len() * stride];
     if old.stride == stride {
         let mut k = 0;
