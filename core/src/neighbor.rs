@@ -712,22 +712,21 @@ impl PairList {
     }
     /// The history of the pair of particles `(i, j)`, if listed.
     pub fn history_of(&self, i: usize, j: usize) -> Option<&[f64]> {
-        let key = if i < j { [i as u32, j as u32] } else { [j as u32, i as u32] };
-        if self.slots().is_some() {
-            let n = self.particle_pairs().position(|p| p == [key[0] as usize, key[1] as usize])?;
-            return Some(&self.history[n * self.stride..(n + 1) * self.stride]);
-        }
+        let key = pair_key(&match self.slot_of() {
+            Some(slot_of) => [slot_of[i], slot_of[j]],
+            None => [i as u32, j as u32],
+        });
         let n = if self.schedule.group_count() > 0 {
             (0..self.schedule.group_count()).find_map(|g| {
                 let range = self.schedule.group(g);
-                self.pairs[range.clone()].binary_search_by_key(&pair_key(&key), pair_key).ok().map(|k| range.start + k)
+                self.pairs[range.clone()].binary_search_by_key(&key, pair_key).ok().map(|k| range.start + k)
             })
         } else {
             None
         }
         // Groups sorted otherwise (a checkpoint written before pairs were sorted by the larger
         // index, until the next rebuild), or no schedule.
-        .or_else(|| self.pairs.iter().position(|p| *p == key))?;
+        .or_else(|| self.pairs.iter().position(|p| pair_key(p) == key))?;
         Some(&self.history[n * self.stride..(n + 1) * self.stride])
     }
 }

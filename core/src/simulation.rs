@@ -296,8 +296,9 @@ impl Simulation {
     /// so call it before they are taken.
     pub fn sort_particles_spatially(&mut self) -> Vec<usize> {
         let reach = self.max_gap() + self.state.settings.skin;
-        let order: Vec<usize> = crate::neighbor::spatial_order(&self.state.domain, &self.state.particles, reach).into_iter().map(|i| i as usize).collect();
-        let new_of = crate::neighbor::invert(&order.iter().map(|&i| i as u32).collect::<Vec<_>>());
+        let columns = crate::neighbor::spatial_order(&self.state.domain, &self.state.particles, reach);
+        let new_of = crate::neighbor::invert(&columns);
+        let order: Vec<usize> = columns.into_iter().map(|i| i as usize).collect();
         let nmat = self.state.materials.len();
         // A list built for the current step is rebuilt at once, so the step goes on with the
         // forces it has (a rebuild at the next step would evaluate them again, at the full
