@@ -1,4 +1,5 @@
-//! Bad input gets an error that names the problem (and the line of the config).
+//! Bad input gets an error that names the problem (and the line of the config); a scene's
+//! options reach the run.
 
 use std::path::PathBuf;
 use std::process::Command;
@@ -28,7 +29,7 @@ fn unknown_law_name_lists_the_registered_ones_and_the_line() {
 #[test]
 fn negative_modulus_is_refused_naming_the_parameter() {
     let (ok, err) = run_config("modulus", &example().replace("youngs_modulus_pa = 1.82e7", "youngs_modulus_pa = -1.82e7"));
-    assert!(!ok && err.contains("material `glass`") && err.contains("youngs_modulus_pa") && err.contains("line 15"), "{err}");
+    assert!(!ok && err.contains("material `glass`") && err.contains("youngs_modulus_pa") && err.contains("line 16"), "{err}");
 }
 
 #[test]
@@ -64,4 +65,35 @@ fn registry_has_every_builtin_name() {
     for n in ["hertz", "linear_spring", "tsuji", "linear_viscous", "mindlin", "linear_history", "hertz_mindlin", "linear_spring_dashpot"] {
         assert!(names.contains(&n), "{n} missing from {names:?}");
     }
+}
+
+/// The ids of the particles in a VTK snapshot, in point order.
+fn vtk_ids(path: &std::path::Path) -> Vec<u64> {
+    let text = std::fs::read_to_string(path).unwrap();
+    let start = text.find("SCALARS id long 1\nLOOKUP_TABLE default\n").expect("an id array") + "SCALARS id long 1\nLOOKUP_TABLE default\n".len();
+    text[start..].lines().take_while(|l| !l.starts_with("SCALARS")).map(|l| l.parse().unwrap()).collect()
+}
+
+/// `demcal run` sorts the particles spatially every 1000 steps unless `sort_every_steps`
+/// says otherwise (0: never), and its snapshots carry each particle's id, so a particle is
+/// followed across sorts; a negative period is refused naming the line.
+#[test]
+fn run_sorts_the_particles_by_default_and_its_snapshots_carry_their_ids() {
+    let short = example().replace("duration_s = 0.15", "duration_s = 0.03").replace("every_s = 0.01", "every_s = 0.03");
+    assert!(short.contains("sort_every_steps = 1000"), "the example shows the setting");
+    let (ok, err) = run_config("sorted", &short);
+    assert!(ok, "{err}");
+    let dir = std::env::temp_dir().join(format!("demcal-cli-errors-{}", std::process::id()));
+    let ids = vtk_ids(&dir.join("sorted").join("particles_00001.vtk"));
+    let n = ids.len() as u64;
+    assert!(n > 100, "{n} particles");
+    let mut seen = ids.clone();
+    seen.sort_unstable();
+    assert_eq!(seen, (0..n).collect::<Vec<_>>(), "every id once");
+    assert!(ids.windows(2).any(|w| w[1] != w[0] + 1), "renumbered by the sort");
+    let (ok, err) = run_config("unsorted", &short.replace("sort_every_steps = 1000", "sort_every_steps = 0"));
+    assert!(ok, "{err}");
+    assert_eq!(vtk_ids(&dir.join("unsorted").join("particles_00001.vtk")), (0..n).collect::<Vec<_>>(), "in the order they were added");
+    let (ok, err) = run_config("negative-sort", &short.replace("sort_every_steps = 1000", "sort_every_steps = -5"));
+    assert!(!ok && err.contains("sort_every_steps") && err.contains("line "), "{err}");
 }

@@ -10,8 +10,9 @@ use std::path::Path;
 
 const MAGIC: &[u8; 8] = b"DEMCALCK";
 /// Bumped whenever [`State`]'s layout changes.
-/// Format 3, before the pair list's slots (its pairs hold particles' indices), is read as well.
-pub const CHECKPOINT_VERSION: u32 = 4;
+/// Formats 3 (before the pair list's slots: its pairs hold particles' indices) and 4 (before
+/// the particles' ids and the spatial sort's settings) are read as well.
+pub const CHECKPOINT_VERSION: u32 = 5;
 /// The format before the pair list's schedule, read as well: its per-particle pair index has
 /// the schedule's layout (two `Vec<u32>`) and is dropped, so the list is rebuilt, its history
 /// carried over, at the first step.
@@ -37,18 +38,63 @@ pub fn to_bytes(state: &State) -> Result<Vec<u8>> {
     Ok(out)
 }
 
-/// The state as checkpoint bytes of format 3, the last before the pair list's slots, for tests
-/// of reading older formats. An error where the list runs in a spatial order (its pairs hold
-/// slots, which format 3 cannot say).
+/// The state as checkpoint bytes of an older format (3: before the pair list's slots; 4:
+/// before the particles' ids), for tests of reading older formats. An error for another
+/// format, or for format 3 where the list runs in a spatial order (its pairs hold slots, which
+/// format 3 cannot say).
 #[doc(hidden)]
-pub fn to_bytes_of_format_3(state: &State) -> Result<Vec<u8>> {
-    if state.pairs.slots().is_some() {
+pub fn to_bytes_of_format(state: &State, version: u32) -> Result<Vec<u8>> {
+    if !(3..CHECKPOINT_VERSION).contains(&version) {
+        return Err(CoreError::Checkpoint(format!("format {version} is not an older format this demcal writes (3 to {})", CHECKPOINT_VERSION - 1)));
+    }
+    if version < 4 && state.pairs.slots().is_some() {
         return Err(CoreError::Checkpoint("format 3 has no pair slots; this list runs in a spatial order".into()));
     }
     let mut out = MAGIC.to_vec();
-    out.extend_from_slice(&3u32.to_le_bytes());
-    crate::neighbor::in_format_without_slots(|| bincode::serialize_into(&mut out, state)).map_err(|e| CoreError::Checkpoint(e.to_string()))?;
+    out.extend_from_slice(&version.to_le_bytes());
+    in_format(version, || bincode::serialize_into(&mut out, state)).map_err(|e| CoreError::Checkpoint(e.to_string()))?;
     Ok(out)
+}
+
+thread_local! {
+    /// The format of the checkpoint being read or written on this thread.
+    static FORMAT: std::cell::Cell<u32> = const { std::cell::Cell::new(CHECKPOINT_VERSION) };
+}
+
+/// Runs `io` (a checkpoint's serialization) in format `version`: the fields added after it
+/// are neither written nor read (read as their defaults).
+pub(crate) fn in_format<T>(version: u32, io: impl FnOnce() -> T) -> T {
+    FORMAT.with(|f| f.set(version));
+    let out = io();
+    FORMAT.with(|f| f.set(CHECKPOINT_VERSION));
+    out
+}
+
+/// Whether the checkpoint being read or written has the fields added in format `version`.
+pub(crate) fn format_has(version: u32) -> bool {
+    FORMAT.with(|f| f.get()) >= version
+}
+
+/// `#[serde(with = ...)]` for a field added in format 5: nothing is written or read in an older
+/// format (bincode writes a unit as no bytes), and it reads as its default.
+pub(crate) mod since_format_5 {
+    use serde::{Deserialize, Deserializer, Serialize, Serializer};
+
+    pub fn serialize<T: Serialize, S: Serializer>(value: &T, s: S) -> Result<S::Ok, S::Error> {
+        if super::format_has(5) {
+            value.serialize(s)
+        } else {
+            s.serialize_unit()
+        }
+    }
+
+    pub fn deserialize<'de, T: Deserialize<'de> + Default, D: Deserializer<'de>>(d: D) -> Result<T, D::Error> {
+        if super::format_has(5) {
+            T::deserialize(d)
+        } else {
+            Ok(T::default())
+        }
+    }
 }
 
 /// A state from checkpoint bytes.
@@ -62,11 +108,16 @@ pub fn from_bytes(bytes: &[u8]) -> Result<State> {
             "checkpoint format {version}, this demcal reads {CHECKPOINT_VERSION_UNSCHEDULED} to {CHECKPOINT_VERSION}; rerun with the demcal that wrote it"
         )));
     }
-    let read = || bincode::deserialize::<State>(&bytes[12..]);
-    let state = if version == CHECKPOINT_VERSION { read() } else { crate::neighbor::in_format_without_slots(read) };
+    // Format 2 has format 3's layout.
+    let layout = version.max(3);
+    let state = in_format(layout, || bincode::deserialize::<State>(&bytes[12..]));
     let mut state = state.map_err(|e| CoreError::Checkpoint(format!("corrupt checkpoint: {e}")))?;
     if version == CHECKPOINT_VERSION_UNSCHEDULED {
         state.pairs.forget_schedule();
+    }
+    if version < 5 {
+        // Before the ids, a particle's index was its identity.
+        state.particles.number_in_order();
     }
     Ok(state)
 }

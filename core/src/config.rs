@@ -100,6 +100,10 @@ pub struct SimulationConfig {
     pub threads: usize,
     #[serde(default = "default_overlap")]
     pub max_overlap_fraction: f64,
+    /// Steps between spatial sorts of the particles, 0 for none (LAMMPS's `atom_modify sort`,
+    /// whose default is also 1000): [`Settings::sort_every`].
+    #[serde(default = "default_sort_every")]
+    pub sort_every_steps: u64,
 }
 
 fn auto_dt() -> TimeStep {
@@ -119,6 +123,9 @@ fn default_threads() -> usize {
 }
 fn default_overlap() -> f64 {
     0.25
+}
+fn default_sort_every() -> u64 {
+    1000
 }
 
 #[derive(Debug, Deserialize)]
@@ -332,6 +339,7 @@ pub fn build_scene(cfg: &SceneConfig, text: &str, registry: &Registry) -> Result
         max_overlap_fraction: s.max_overlap_fraction,
         check_every: 100,
         threads: s.threads.max(1),
+        sort_every: s.sort_every_steps,
     });
     for m in &cfg.materials {
         m.get_ref().validate().map_err(|e| at(m.span(), e))?;

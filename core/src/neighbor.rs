@@ -398,22 +398,8 @@ pub(crate) fn invert(order: &[u32]) -> Vec<u32> {
     inverse
 }
 
-thread_local! {
-    /// Whether the checkpoint being read has the pair list's slots (format 4 on).
-    static FORMAT_HAS_SLOTS: std::cell::Cell<bool> = const { std::cell::Cell::new(true) };
-}
-
-/// Runs `io` for a checkpoint format before the pair list's slots: the list reads and writes
-/// none (its slots are the indices, as they were).
-pub(crate) fn in_format_without_slots<T>(io: impl FnOnce() -> T) -> T {
-    FORMAT_HAS_SLOTS.with(|f| f.set(false));
-    let out = io();
-    FORMAT_HAS_SLOTS.with(|f| f.set(true));
-    out
-}
-
 fn serialize_slots<S: serde::Serializer>(slots: &Vec<u32>, s: S) -> Result<S::Ok, S::Error> {
-    if FORMAT_HAS_SLOTS.with(|f| f.get()) {
+    if crate::checkpoint::format_has(4) {
         slots.serialize(s)
     } else {
         // Nothing, in bincode.
@@ -422,7 +408,7 @@ fn serialize_slots<S: serde::Serializer>(slots: &Vec<u32>, s: S) -> Result<S::Ok
 }
 
 fn deserialize_slots<'de, D: serde::Deserializer<'de>>(d: D) -> Result<Vec<u32>, D::Error> {
-    if FORMAT_HAS_SLOTS.with(|f| f.get()) {
+    if crate::checkpoint::format_has(4) {
         Vec::deserialize(d)
     } else {
         Ok(Vec::new())

@@ -6,7 +6,10 @@ use serde::{Deserialize, Serialize};
 /// No clump: the sphere is a free body.
 pub const NO_CLUMP: u32 = u32::MAX;
 
-/// Per-sphere state, one vector per field (index = particle id, stable for the run).
+/// Per-sphere state, one vector per field. A particle's index is stable unless particles are
+/// removed or sorted ([`crate::simulation::Simulation::sort_particles_spatially`], and the
+/// periodic sort of [`crate::simulation::Settings::sort_every`]); its `id` is stable for the
+/// run whatever happens.
 #[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
 pub struct Particles {
     pub position: Vec<Vec3>,
@@ -25,6 +28,13 @@ pub struct Particles {
     pub fixed: Vec<bool>,
     /// The rigid clump the sphere belongs to, or [`NO_CLUMP`].
     pub clump: Vec<u32>,
+    /// Each particle's identity: given in the order particles are added, kept when they are
+    /// sorted or others removed (LAMMPS's atom ID; outputs write it).
+    #[serde(with = "crate::checkpoint::since_format_5")]
+    pub id: Vec<u64>,
+    /// The id the next particle added gets.
+    #[serde(with = "crate::checkpoint::since_format_5")]
+    pub next_id: u64,
 }
 
 /// What is needed to add one sphere.
@@ -61,10 +71,32 @@ impl Particles {
         self.rotation_locked.push(s.rotation_locked);
         self.fixed.push(false);
         self.clump.push(NO_CLUMP);
+        self.id.push(self.next_id);
+        self.next_id += 1;
         self.len() - 1
     }
 
-    /// Keeps only the particles for which `keep` is true (ids are renumbered; only valid
+    /// Ids in index order, `0..n` (a state from before the ids, whose indices were identities).
+    pub(crate) fn number_in_order(&mut self) {
+        self.id = (0..self.len() as u64).collect();
+        self.next_id = self.len() as u64;
+    }
+
+    /// Ids for particles added to the vectors without [`Particles::push`], from `next_id` on.
+    pub(crate) fn give_ids_to_new(&mut self) {
+        while self.id.len() < self.len() {
+            self.id.push(self.next_id);
+            self.next_id += 1;
+        }
+        self.id.truncate(self.len());
+    }
+
+    /// The index of each id, for a caller that follows particles by id across sorts.
+    pub fn index_by_id(&self) -> std::collections::HashMap<u64, usize> {
+        self.id.iter().enumerate().map(|(i, &id)| (id, i)).collect()
+    }
+
+    /// Keeps only the particles for which `keep` is true (indices are renumbered, ids kept; only valid
     /// before contacts exist, or followed by a neighbor rebuild that drops the history).
     pub fn retain(&mut self, keep: &[bool]) {
         fn filter<T: Clone>(v: &mut Vec<T>, keep: &[bool]) {
@@ -83,6 +115,7 @@ impl Particles {
         filter(&mut self.rotation_locked, keep);
         filter(&mut self.fixed, keep);
         filter(&mut self.clump, keep);
+        filter(&mut self.id, keep);
     }
 
     /// Reorders the particles: the one at index `order[k]` moves to `k` (`order` a permutation).
@@ -103,6 +136,7 @@ impl Particles {
         gather(&mut self.rotation_locked, order);
         gather(&mut self.fixed, order);
         gather(&mut self.clump, order);
+        gather(&mut self.id, order);
     }
 
     pub fn max_radius(&self) -> f64 {
@@ -117,5 +151,37 @@ impl Particles {
     }
     pub fn volume(&self, i: usize) -> f64 {
         4.0 / 3.0 * std::f64::consts::PI * self.radius[i].powi(3)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn sphere(x: f64) -> SphereSpec {
+        SphereSpec { position: Vec3::new(x, 0.0, 0.0), velocity: Vec3::zeros(), radius: 1e-3, material: 0, density: 1000.0, rotation_locked: false }
+    }
+
+    /// Ids are given in the order particles are added and follow them through a reordering
+    /// and a removal; a particle added after a removal gets a new id, not a freed one.
+    #[test]
+    fn ids_follow_the_particles_through_sorts_and_removals() {
+        let mut p = Particles::default();
+        for k in 0..5 {
+            p.push(sphere(k as f64));
+        }
+        assert_eq!(p.id, [0, 1, 2, 3, 4]);
+        p.permute(&[4, 2, 0, 1, 3]);
+        assert_eq!(p.id, [4, 2, 0, 1, 3]);
+        assert!(p.id.iter().zip(&p.position).all(|(id, x)| x.x == *id as f64), "each id with its particle");
+        p.retain(&[true, false, true, true, false]);
+        assert_eq!(p.id, [4, 0, 1]);
+        assert_eq!(p.push(sphere(9.0)), 3);
+        assert_eq!(p.id, [4, 0, 1, 5]);
+        assert_eq!(p.index_by_id()[&5], 3);
+        // Pushed to the vectors directly: ids from `next_id` on.
+        p.position.push(Vec3::zeros());
+        p.give_ids_to_new();
+        assert_eq!(p.id, [4, 0, 1, 5, 6]);
     }
 }

@@ -113,6 +113,7 @@ impl SceneBuilder {
             pair_active: Vec::new(),
             wall_outputs: Vec::new(),
             clumps: Default::default(),
+            sorted_at_step: None,
         };
         Simulation::from_state(state, registry)
     }

@@ -39,11 +39,20 @@ pub struct Settings {
     pub check_every: u64,
     /// Worker threads (0: rayon's default).
     pub threads: usize,
+    /// Steps between spatial sorts of the particles (0: never), LAMMPS's `atom_modify sort`:
+    /// at the first step and then at the first neighbor rebuild this many steps after the last
+    /// sort, the particles are renumbered in the pair list's column order
+    /// ([`Simulation::sort_particles_spatially`]), so that a bed filled layer by layer over a
+    /// wide box is stored column by column. Particles keep their [`Particles::id`]; their
+    /// indices change. Off by default in the library, whose rigs and callers may hold indices;
+    /// `demcal run` sorts every 1000 steps unless its config says otherwise.
+    #[serde(with = "crate::checkpoint::since_format_5")]
+    pub sort_every: u64,
 }
 
 impl Default for Settings {
     fn default() -> Self {
-        Settings { dt: 1e-6, skin: 0.0, gravity: Vec3::new(0.0, 0.0, -9.81), max_overlap_fraction: 0.25, check_every: 100, threads: 1 }
+        Settings { dt: 1e-6, skin: 0.0, gravity: Vec3::new(0.0, 0.0, -9.81), max_overlap_fraction: 0.25, check_every: 100, threads: 1, sort_every: 0 }
     }
 }
 
@@ -83,6 +92,9 @@ pub struct State {
     pub pair_active: Vec<bool>,
     pub wall_outputs: Vec<Option<ContactOutput>>,
     pub clumps: crate::clump::Clumps,
+    /// The step of the last spatial sort ([`Settings::sort_every`]), if any.
+    #[serde(with = "crate::checkpoint::since_format_5")]
+    pub sorted_at_step: Option<u64>,
 }
 
 /// Wall-clock seconds spent in each phase of the step since the last reset: LAMMPS's timing
@@ -281,6 +293,7 @@ impl Simulation {
         let p = &mut self.state.particles;
         p.force.resize(n, Vec3::zeros());
         p.torque.resize(n, Vec3::zeros());
+        p.give_ids_to_new();
         self.update_gap_bounds();
         self.invalidate_neighbors();
     }
@@ -341,6 +354,7 @@ impl Simulation {
         s.pair_outputs.clear();
         s.pair_active.clear();
         s.wall_outputs.clear();
+        s.sorted_at_step = Some(s.step);
         if listed {
             self.rebuild();
         } else {
@@ -349,7 +363,14 @@ impl Simulation {
         order
     }
 
-    /// Removes particles (ids are renumbered and all contact history is dropped).
+    /// Whether [`Settings::sort_every`] asks for a sort at this step's rebuild.
+    fn sort_due(&self) -> bool {
+        let s = &self.state;
+        let every = s.settings.sort_every;
+        every > 0 && s.particles.len() > 1 && s.sorted_at_step.is_none_or(|last| s.step >= last.saturating_add(every))
+    }
+
+    /// Removes particles (indices are renumbered, ids kept, and all contact history is dropped).
     pub fn remove_particles(&mut self, keep: &[bool]) {
         // A clump goes as a whole when any of its spheres goes.
         let keep = &crate::clump::whole_clumps(&self.state, keep);
@@ -462,6 +483,9 @@ impl Simulation {
         if self.state.reference_positions.len() != self.state.particles.len() {
             // First step (or particles changed): forces at the current positions. The history
             // is restored so this evaluation does not advance the tangential springs twice.
+            if self.sort_due() {
+                self.sort_particles_spatially();
+            }
             self.rebuild();
             let w = self.state.wall_contacts.history.clone();
             self.evaluate_forces(laws, true);
@@ -475,7 +499,12 @@ impl Simulation {
         }
         let t1 = std::time::Instant::now();
         if self.needs_rebuild() {
-            self.rebuild();
+            if self.sort_due() {
+                // Renumbers everything and rebuilds the list.
+                self.sort_particles_spatially();
+            } else {
+                self.rebuild();
+            }
         }
         self.timings.integrate_s += (t1 - t0).as_secs_f64();
         self.timings.neighbor_s += t1.elapsed().as_secs_f64();

@@ -7,8 +7,8 @@ use std::fmt::Write as _;
 use std::path::Path;
 
 impl Simulation {
-    /// Writes the particles as VTK polydata with radius, velocity, angular velocity, force and
-    /// material id per point.
+    /// Writes the particles as VTK polydata with radius, id, material id, velocity, angular
+    /// velocity and force per point.
     pub fn write_vtk(&self, path: &Path) -> Result<()> {
         let p = self.particles();
         let n = p.len();
@@ -24,6 +24,11 @@ impl Simulation {
         let _ = writeln!(s, "POINT_DATA {n}\nSCALARS radius double 1\nLOOKUP_TABLE default");
         for r in &p.radius {
             let _ = writeln!(s, "{r:.9e}");
+        }
+        // The particle's id, stable across sorts (a point's index is not).
+        let _ = writeln!(s, "SCALARS id long 1\nLOOKUP_TABLE default");
+        for id in &p.id {
+            let _ = writeln!(s, "{id}");
         }
         let _ = writeln!(s, "SCALARS material int 1\nLOOKUP_TABLE default");
         for m in &p.material {

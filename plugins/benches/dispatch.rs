@@ -38,7 +38,8 @@ fn settled_bed(reg: &Registry, contact: &str, n: usize) -> State {
     let domain = Domain::new(Vec3::zeros(), Vec3::new(l, l, 0.08), [true, true, false]);
     let m = Material::from_pair_modulus("m", 1000.0, 1e7, 0.3, 0.9, 0.4, 0.1);
     let spec = reg.resolve_contact(&contact.parse().unwrap()).unwrap();
-    let settings = Settings { dt: 8e-6, skin: 4e-4, gravity: Vec3::new(0.0, 0.0, -9.81), max_overlap_fraction: 0.3, check_every: 1000, threads: 1 };
+    let settings =
+        Settings { dt: 8e-6, skin: 4e-4, gravity: Vec3::new(0.0, 0.0, -9.81), max_overlap_fraction: 0.3, check_every: 1000, threads: 1, sort_every: 0 };
     let mut sim = SceneBuilder::new(domain)
         .material(m)
         .contact(spec)

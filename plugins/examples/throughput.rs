@@ -16,7 +16,7 @@
 //!     [--write-lammps-data FILE] [--write-liggghts-data FILE] [--write-only]
 //!     [--write-settled FILE] [--json] [--verbose] [--jitter 5e-5]
 //!     [--tile 2,4] [--resettle 2000] [--checkpoint FILE] [--pair-outputs] [--linearity ROUNDS]
-//!     [--layered] [--sorted]
+//!     [--layered] [--sorted] [--sort-every 1000]
 //! ```
 //!
 //! The timed runs keep no per-pair outputs (`Simulation::set_record_pair_outputs(false)`; the
@@ -49,7 +49,11 @@
 //! the wide lattice would be, instead of tile by tile: its neighbours a layer apart lie a wide
 //! layer apart in memory, and the pair list runs it in its column order (`PairList::slots`).
 //! `--sorted` renumbers each tiled bed in that order once (`Simulation::sort_particles_spatially`)
-//! before it is resettled, as a user does after filling a bed.
+//! before it is resettled. `--sort-every S` (default 1000, as `demcal run`; 0 = never) is the
+//! engine's periodic sort (`Settings::sort_every`, LAMMPS's `atom_modify sort`, whose default is
+//! also 1000 steps): every bed built here is sorted at its first step and then at the first
+//! rebuild S steps after the last sort, so a `--layered` bed runs in storage order unless
+//! `--sort-every 0` leaves it to the column slots.
 //!
 //! `--linearity ROUNDS` (with `--tile K`): the settled bed and its K x K tiling, each at every
 //! `--threads` count, are kept side by side and timed in turn, `ROUNDS` times each (the order
@@ -108,12 +112,13 @@ struct Options {
     linearity: usize,
     layered: bool,
     sorted: bool,
+    sort_every: u64,
     pair_outputs: bool,
 }
 
 fn usage(msg: &str) -> ! {
     eprintln!("throughput: {msg}");
-    eprintln!("usage: throughput [--n N] [--steps S] [--threads 1,2] [--repeats K] [--variant base|jkr|rolling] [--contact TOML] [--settle-ke J] [--settle-check S] [--settle-max S] [--write-lammps-data FILE] [--write-liggghts-data FILE] [--write-only] [--write-settled FILE] [--json] [--verbose] [--jitter M] [--tile K,...] [--resettle S] [--checkpoint FILE] [--pair-outputs] [--linearity ROUNDS] [--layered] [--sorted]");
+    eprintln!("usage: throughput [--n N] [--steps S] [--threads 1,2] [--repeats K] [--variant base|jkr|rolling] [--contact TOML] [--settle-ke J] [--settle-check S] [--settle-max S] [--write-lammps-data FILE] [--write-liggghts-data FILE] [--write-only] [--write-settled FILE] [--json] [--verbose] [--jitter M] [--tile K,...] [--resettle S] [--checkpoint FILE] [--pair-outputs] [--linearity ROUNDS] [--layered] [--sorted] [--sort-every S]");
     std::process::exit(2)
 }
 
@@ -141,6 +146,7 @@ fn parse_args() -> Options {
         linearity: 0,
         layered: false,
         sorted: false,
+        sort_every: 1000,
         pair_outputs: false,
     };
     let args: Vec<String> = std::env::args().skip(1).collect();
@@ -179,6 +185,7 @@ fn parse_args() -> Options {
             "--linearity" => o.linearity = num(a, value()),
             "--layered" => o.layered = true,
             "--sorted" => o.sorted = true,
+            "--sort-every" => o.sort_every = num(a, value()),
             "-h" | "--help" => usage("help"),
             s if s.starts_with("--") => usage(&format!("unknown flag {s}")),
             _ => positional.push(args[i].clone()),
@@ -283,7 +290,7 @@ fn write_settled(path: &str, sim: &Simulation, hi: Vec3) {
     let _ = writeln!(s, "ITEM: ATOMS id x y z radius");
     for i in 0..p.len() {
         let x = sim.state.domain.wrap(p.position[i]);
-        let _ = writeln!(s, "{} {:.12e} {:.12e} {:.12e} {:.12e}", i + 1, x.x, x.y, x.z, p.radius[i]);
+        let _ = writeln!(s, "{} {:.12e} {:.12e} {:.12e} {:.12e}", p.id[i] + 1, x.x, x.y, x.z, p.radius[i]);
     }
     write_atomic(path, &s);
 }
@@ -295,7 +302,7 @@ fn write_atomic(path: &str, text: &str) {
 }
 
 /// The reference scene: the box `hi` (periodic in x and y) over a floor, with these spheres at rest.
-fn build(reg: &Registry, spec: &ContactSpec, hi: Vec3, threads: usize, particles: &[(Vec3, f64)]) -> Simulation {
+fn build(reg: &Registry, spec: &ContactSpec, hi: Vec3, threads: usize, sort_every: u64, particles: &[(Vec3, f64)]) -> Simulation {
     let domain = Domain::new(Vec3::zeros(), hi, [true, true, false]);
     let m = Material {
         name: "m".into(),
@@ -306,8 +313,7 @@ fn build(reg: &Registry, spec: &ContactSpec, hi: Vec3, threads: usize, particles
         sliding_friction: 0.4,
         rolling_friction: 0.1,
     };
-    let settings =
-        Settings { dt: 8e-6, skin: 4e-4, gravity: Vec3::new(0.0, 0.0, -9.81), max_overlap_fraction: 0.3, check_every: 1000, threads, ..Default::default() };
+    let settings = Settings { dt: 8e-6, skin: 4e-4, gravity: Vec3::new(0.0, 0.0, -9.81), max_overlap_fraction: 0.3, check_every: 1000, threads, sort_every };
     let mut sim = SceneBuilder::new(domain)
         .material(m)
         .contact(spec.clone())
@@ -356,7 +362,7 @@ fn tiled(reg: &Registry, spec: &ContactSpec, sim: &Simulation, hi: Vec3, k: usiz
         list = idx.iter().map(|&i| list[i]).collect();
         motion = idx.iter().map(|&i| motion[i]).collect();
     }
-    let mut big = build(reg, spec, Vec3::new(k as f64 * hi.x, k as f64 * hi.y, hi.z), threads, &list);
+    let mut big = build(reg, spec, Vec3::new(k as f64 * hi.x, k as f64 * hi.y, hi.z), threads, o.sort_every, &list);
     let q = big.particles_mut();
     for (i, (v, w)) in motion.into_iter().enumerate() {
         q.velocity[i] = v;
@@ -480,10 +486,11 @@ fn main() {
             ));
         }
         sim.set_threads(settle_threads).unwrap();
+        sim.state.settings.sort_every = o.sort_every;
         sim
     });
     let from_checkpoint = restored.is_some();
-    let mut sim = restored.unwrap_or_else(|| build(&reg, &spec, hi, settle_threads, &particles));
+    let mut sim = restored.unwrap_or_else(|| build(&reg, &spec, hi, settle_threads, o.sort_every, &particles));
 
     let t = Instant::now();
     let mut settle_steps = 0;

@@ -253,22 +253,31 @@ fn restart_from_checkpoint_is_bit_identical() {
     let _ = std::fs::remove_dir_all(dir);
 }
 
-/// A checkpoint of format 3 (before the pair list's slots) resumes bit-identically. One of the
-/// format before the pair list's schedule (version 2, whose per-particle pair index has the
-/// schedule's layout) is read, its list run in order and rebuilt at the first step with the
-/// history carried over; a later format is refused with the fix named.
+/// Checkpoints of formats 3 (before the pair list's slots) and 4 (before the particles' ids)
+/// resume bit-identically, their particles numbered in order. One of the format before the
+/// pair list's schedule (version 2, whose per-particle pair index has the schedule's layout) is
+/// read, its list run in order and rebuilt at the first step with the history carried over; a
+/// later format is refused with the fix named.
 #[test]
 fn a_checkpoint_from_before_the_schedule_is_read_and_its_list_rebuilt() {
     let mut a = bed(2);
     a.run_steps(15000).unwrap();
     assert!(a.state.pairs.slots().is_none(), "a narrow bed runs in its own order");
-    // Format 3, before the list's slots: read as it was written, it resumes to the same bits.
-    let mut bytes = demcal_core::checkpoint::to_bytes_of_format_3(&a.state).unwrap();
-    let mut resumed = Simulation::from_state(demcal_core::checkpoint::from_bytes(&bytes).unwrap(), &registry()).unwrap();
+    let n = a.particles().len() as u64;
+    assert_eq!(a.particles().id, (0..n).collect::<Vec<_>>(), "ids in the order the particles were added");
+    // Formats 3 and 4, read as they were written, resume to the same bits.
     let mut going_on = a.clone();
-    resumed.run_steps(300).unwrap();
     going_on.run_steps(300).unwrap();
-    assert_eq!(bits(&resumed), bits(&going_on), "format 3 resumes bit-identically");
+    for version in [3, 4] {
+        let bytes = demcal_core::checkpoint::to_bytes_of_format(&a.state, version).unwrap();
+        let mut resumed = Simulation::from_state(demcal_core::checkpoint::from_bytes(&bytes).unwrap(), &registry()).unwrap();
+        assert!(resumed.particles().id == a.particles().id && resumed.particles().next_id == n, "format {version}: ids by index");
+        resumed.run_steps(300).unwrap();
+        assert_eq!(bits(&resumed), bits(&going_on), "format {version} resumes bit-identically");
+    }
+    let err = demcal_core::checkpoint::to_bytes_of_format(&a.state, 5).unwrap_err().to_string();
+    assert!(err.contains("format 5 is not an older format"), "{err}");
+    let mut bytes = demcal_core::checkpoint::to_bytes_of_format(&a.state, 3).unwrap();
     // Format 2 has format 3's layout.
     bytes[8..12].copy_from_slice(&2u32.to_le_bytes());
     let mut b = Simulation::from_state(demcal_core::checkpoint::from_bytes(&bytes).unwrap(), &registry()).unwrap();
@@ -496,6 +505,55 @@ fn sorting_the_particles_spatially_renumbers_the_run_and_changes_nothing_else() 
     assert_eq!(a.contact_counts().0, b.contact_counts().0, "contacts");
     let (ea, eb) = (a.elastic_energy(), b.elastic_energy());
     assert!(ea > 0.0 && (ea - eb).abs() <= 1e-9 * ea, "elastic energy {ea:e} against {eb:e}");
+}
+
+/// The engine's periodic sort (`Settings::sort_every`, LAMMPS's `atom_modify sort`): the wide
+/// layered bed is sorted at its first step and again at the first rebuild the period allows,
+/// each particle keeps its id and goes on where its unsorted self goes (to rounding); the list
+/// runs in storage order, without slots; 1 and 2 threads give the same bits, and a checkpoint
+/// taken between sorts resumes to the same bits, its next sort included.
+#[test]
+fn the_periodic_sort_keeps_every_particles_id_and_its_trajectory() {
+    let dir = std::env::temp_dir().join(format!("demcal-sort-{}", std::process::id()));
+    let path = dir.join("mid.ck");
+    let mut plain = layered_bed(72, 3, 2);
+    let sorted_bed = |threads: usize| {
+        let mut sim = layered_bed(72, 3, threads);
+        sim.state.settings.sort_every = 100;
+        sim
+    };
+    let mut a = sorted_bed(1);
+    a.run_steps(1).unwrap();
+    assert_eq!(a.state.sorted_at_step, Some(0), "sorted at the first step");
+    let first: Vec<u64> = a.particles().id.clone();
+    a.run_steps(149).unwrap();
+    a.save_checkpoint(&path).unwrap();
+    a.run_steps(250).unwrap();
+    plain.run_steps(400).unwrap();
+    let rebuilds = a.state.rebuilds;
+    let last = a.state.sorted_at_step.expect("sorted");
+    assert!(last > 150 && rebuilds >= 2, "sorted again at a rebuild: step {last}, {rebuilds} rebuilds");
+    assert_ne!(a.particles().id, first, "the second sort renumbered the particles that had moved");
+    assert!(a.state.pairs.slots().is_none() && plain.state.pairs.slots().is_some(), "storage order when sorted, slots when not");
+    let n = plain.particles().len();
+    let mut ids = a.particles().id.clone();
+    ids.sort_unstable();
+    assert_eq!(ids, (0..n as u64).collect::<Vec<_>>(), "every id once");
+    let index = a.particles().index_by_id();
+    let (pa, pp) = (a.particles(), plain.particles());
+    let worst = (0..n).map(|i| a.state.domain.minimum_image(pa.position[index[&(i as u64)]] - pp.position[i]).norm()).fold(0.0, f64::max);
+    // Rounding only (2.4e-16 m measured after 4 sorts), as for one sort
+    // (`sorting_the_particles_spatially_...`).
+    assert!(worst < 1e-15, "a particle {worst:e} m from its unsorted self");
+    assert_eq!(a.contact_counts().0, plain.contact_counts().0, "contacts");
+    let mut b = sorted_bed(2);
+    b.run_steps(400).unwrap();
+    assert_eq!(bits(&a), bits(&b), "1 and 2 threads");
+    assert_eq!(a.particles().id, b.particles().id, "the same order on 2 threads");
+    let mut c = Simulation::load_checkpoint(&path, &registry()).unwrap();
+    c.run_steps(250).unwrap();
+    assert_eq!((bits(&a), &a.particles().id, a.state.sorted_at_step), (bits(&c), &c.particles().id, c.state.sorted_at_step), "resumed from the checkpoint");
+    let _ = std::fs::remove_dir_all(dir);
 }
 
 #[test]

@@ -32,7 +32,7 @@ pub fn material(name: &str, e_star: f64, restitution: f64, friction: f64) -> Mat
 }
 
 pub fn settings(dt: f64, skin: f64, gravity: Vec3) -> Settings {
-    Settings { dt, skin, gravity, max_overlap_fraction: 0.5, check_every: 1000, threads: 1 }
+    Settings { dt, skin, gravity, max_overlap_fraction: 0.5, check_every: 1000, threads: 1, sort_every: 0 }
 }
 
 pub fn sphere(sim: &mut Simulation, x: Vec3, v: Vec3, r: f64, locked: bool) -> usize {

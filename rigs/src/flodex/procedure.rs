@@ -141,6 +141,7 @@ pub fn build(cfg: &FlodexConfig, dims: &Dimensions, orifice: f64, registry: &Reg
         max_overlap_fraction: 0.3,
         check_every: 200,
         threads: threads.max(1),
+        sort_every: 0,
     };
     let hole = 0.5 * orifice;
     // The cylinder extends from the plate to the top of the factory (so a raised factory's

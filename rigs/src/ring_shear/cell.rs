@@ -101,6 +101,7 @@ impl Cell {
             max_overlap_fraction: 0.3,
             check_every: 200,
             threads: threads.max(1),
+            sort_every: 0,
         };
         let mut sim = SceneBuilder::new(domain)
             .material(particle_material(cfg))
