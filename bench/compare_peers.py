@@ -328,16 +328,23 @@ BYTES_PER_PARTICLE_MAX = 1024
 def demcal_scaling(a, work, exe, checkpoint):
     """Size and thread scaling of demcal's settled base bed, tiled in x and y (no peer has this).
 
-    The 160,000 bed is stored three ways: tile by tile (as tiled), layer by layer across the box
-    (as the bed settled from the 80 x 80 x 25 lattice would be; the pair loop runs it in column
-    slots) and layer by layer then sorted once (Simulation::sort_particles_spatially, as a user
-    does after filling a wide bed)."""
+    The 160,000 bed is stored layer by layer across the box, as the bed settled from the
+    80 x 80 x 25 lattice would be, and run as demcal runs it by default: sorted spatially at
+    its first step and every 1000 steps after (Settings::sort_every, LAMMPS's atom_modify sort,
+    whose default is the same). Two unsorted storages show what the sort is worth: the same bed
+    with --sort-every 0 (the pair loop runs it in column slots) and the bed tile by tile, as
+    tiled."""
     common = [exe, "--n", "10000", "--checkpoint", checkpoint, "--variant", "base", "--steps", "1000", "--resettle", "1000", "--json"]
     rows = []
     linearity = {}
-    for storage, flags in [("tile by tile", []), ("layer by layer, sorted once", ["--layered", "--sorted"]), ("layer by layer, in column slots", ["--layered"])]:
+    storages = [
+        ("layer by layer, sorted every 1000 steps (the default)", ["--layered"]),
+        ("layer by layer, never sorted: column slots", ["--layered", "--sort-every", "0"]),
+        ("tile by tile, never sorted", ["--sort-every", "0"]),
+    ]
+    for storage, flags in storages:
         log(f"demcal scaling: 160,000 ({storage}) / 10,000 on 1 thread, paired rounds")
-        name = "demcal-linearity-160k" + "".join(f.replace("--", "-") for f in flags) + ".log"
+        name = "demcal-linearity-160k" + "".join("-" + f.lstrip("-") for f in flags) + ".log"
         found = demcal_rows(common + ["--tile", "4", "--threads", "1", "--linearity", str(a.scaling)] + flags, work, a, os.path.join(work, name))
         for r in found:
             r["storage"] = storage

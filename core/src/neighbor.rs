@@ -191,6 +191,34 @@ impl PairSchedule {
     /// large bed) once per phase. The phases from [`BLOCK_PHASES`] on follow as usual. `None`
     /// where the phases are not laid out as [`PairList::rebuild`] lays them out.
     pub fn block_sweep(&self) -> Option<Vec<usize>> {
+        let tasks = self.block_pair_tasks()?;
+        let (blocks, even) = self.block_layout()?;
+        let mut sweep = Vec::with_capacity(self.phase_starts[BLOCK_PHASES] as usize);
+        for (t, task) in tasks.into_iter().enumerate() {
+            let b = 2 * t;
+            sweep.extend(task);
+            if b > 0 {
+                sweep.push(Self::boundary_group(blocks, even, b - 1));
+            }
+        }
+        Some(sweep)
+    }
+
+    /// The groups of the first two index-block phases as tasks for several threads: for each
+    /// two blocks `b, b + 1` in turn (`b` even), both blocks, then the even boundary between
+    /// them. The tasks touch disjoint particles, so they run in parallel, and each particle's
+    /// sum takes its block's pairs and then its even boundary's, as phase by phase; the odd
+    /// boundaries (phase 2) follow as a phase of their own. One barrier and one pass over the
+    /// particles fewer than the two phases, and each boundary runs while its two blocks are in
+    /// cache. `None` where the phases are not laid out as [`PairList::rebuild`] lays them out.
+    pub fn block_pair_tasks(&self) -> Option<Vec<Vec<usize>>> {
+        let (blocks, even) = self.block_layout()?;
+        Some((0..blocks).step_by(2).map(|b| if b + 1 < blocks { vec![b, b + 1, Self::boundary_group(blocks, even, b)] } else { vec![b] }).collect())
+    }
+
+    /// The number of index blocks and of even block boundaries, where the phases are laid out
+    /// as [`PairList::rebuild`] lays them out.
+    fn block_layout(&self) -> Option<(usize, usize)> {
         let phase_len = |p: usize| self.phase_starts.get(p + 1).zip(self.phase_starts.get(p)).map(|(b, a)| b.saturating_sub(*a) as usize);
         let blocks = phase_len(0)?;
         let boundaries = blocks.saturating_sub(1);
@@ -198,18 +226,16 @@ impl PairSchedule {
         if self.phase_starts.len() != PHASES + 1 || self.phase_starts[0] != 0 || phase_len(1)? != even || phase_len(2)? != boundaries - even {
             return None;
         }
-        let boundary_group = |s: usize| if s & 1 == 0 { blocks + s / 2 } else { blocks + even + s / 2 };
-        let mut sweep = Vec::with_capacity(blocks + boundaries);
-        for b in (0..blocks).step_by(2) {
-            sweep.push(b);
-            if b + 1 < blocks {
-                sweep.extend([b + 1, boundary_group(b)]);
-            }
-            if b > 0 {
-                sweep.push(boundary_group(b - 1));
-            }
+        Some((blocks, even))
+    }
+
+    /// The group of the boundary between blocks `s` and `s + 1`.
+    fn boundary_group(blocks: usize, even: usize, s: usize) -> usize {
+        if s & 1 == 0 {
+            blocks + s / 2
+        } else {
+            blocks + even + s / 2
         }
-        Some(sweep)
     }
 }
 
@@ -823,7 +849,7 @@ mod tests {
     }
 
     #[test]
-    fn a_block_sweep_gives_every_particle_its_groups_in_the_order_of_the_phases() {
+    fn a_block_sweep_and_the_block_pair_tasks_give_every_particle_its_groups_in_the_order_of_the_phases() {
         let (domain, particles) = bed(3000, 6, true);
         let mut list = PairList::default();
         // Blocks of 150 and 231 spheres: 20 and 13 blocks (the last without a partner), with
@@ -842,11 +868,33 @@ mod tests {
             let rest = schedule.phases().skip(BLOCK_PHASES).flatten();
             let by_sweep = groups_seen(&list, 3000, sweep.into_iter().chain(rest));
             assert_eq!(by_sweep, by_phase, "blocks of {block}");
+            // The tasks for several threads: the groups of the first two phases, each once,
+            // tasks touching disjoint particles, and in any order of the tasks each particle
+            // meets its groups as phase by phase.
+            let tasks = schedule.block_pair_tasks().expect("a rebuilt list's phases");
+            assert_eq!(tasks.len(), blocks.div_ceil(2), "blocks of {block}");
+            let mut sorted: Vec<usize> = tasks.iter().flatten().copied().collect();
+            sorted.sort_unstable();
+            let first_two = schedule.phases().take(2).flatten().collect::<Vec<_>>();
+            assert_eq!(sorted, first_two, "blocks of {block}");
+            let mut owner = vec![usize::MAX; 3000];
+            for (t, task) in tasks.iter().enumerate() {
+                for &g in task {
+                    for &i in list.pairs()[schedule.group(g)].iter().flatten() {
+                        assert!(owner[i as usize] == usize::MAX || owner[i as usize] == t, "particle {i} in two tasks");
+                        owner[i as usize] = t;
+                    }
+                }
+            }
+            let odd_phase = schedule.phases().nth(2).unwrap();
+            let later = odd_phase.chain(schedule.phases().skip(BLOCK_PHASES).flatten());
+            let by_tasks = groups_seen(&list, 3000, tasks.into_iter().rev().flatten().chain(later));
+            assert_eq!(by_tasks, by_phase, "blocks of {block}");
         }
-        // A schedule laid out otherwise has no sweeps.
+        // A schedule laid out otherwise has neither.
         let mut odd = list.schedule().unwrap().clone();
         odd.phase_starts[2] += 1;
-        assert!(odd.block_sweep().is_none());
+        assert!(odd.block_sweep().is_none() && odd.block_pair_tasks().is_none());
     }
 
     #[test]

@@ -780,15 +780,29 @@ impl Simulation {
             };
             // On one thread the block phases run as one sweep (the same sums to the bit, and a
             // large bed's particles read from memory once instead of once per phase). On
-            // several, phase by phase: a phase's many groups let the threads balance as they
-            // go, where a sweep per thread is a fixed share (measured slower on 2 threads).
-            let sweep = schedule.filter(|_| single_thread).and_then(|sc| sc.block_sweep());
-            let first_phase = match sweep {
-                Some(sweep) => {
-                    // Each group of the block phases once (`PairSchedule::block_sweep`).
-                    sweep.into_iter().for_each(|g| run_group(&mut groups[g]));
-                    BLOCK_PHASES
-                }
+            // several, as tasks of a few groups each, which let the threads balance as they go,
+            // where a sweep per thread is a fixed share (measured slower on 2 threads).
+            // On several, the first two block phases run as one, two blocks and the even
+            // boundary between them a task (`PairSchedule::block_pair_tasks`, the same bits).
+            let first_phase = match schedule {
+                Some(sc) if single_thread => match sc.block_sweep() {
+                    Some(sweep) => {
+                        // Each group of the block phases once (`PairSchedule::block_sweep`).
+                        sweep.into_iter().for_each(|g| run_group(&mut groups[g]));
+                        BLOCK_PHASES
+                    }
+                    None => 0,
+                },
+                Some(sc) => match sc.block_pair_tasks() {
+                    Some(tasks) => {
+                        let mut each: Vec<Option<&mut GroupSlices<'_>>> = groups.iter_mut().map(Some).collect();
+                        let mut tasks: Vec<Vec<&mut GroupSlices<'_>>> =
+                            tasks.iter().map(|t| t.iter().map(|&g| each[g].take().expect("a group in one task")).collect()).collect();
+                        tasks.par_iter_mut().with_max_len(1).for_each(|task| task.iter_mut().for_each(|g| run_group(g)));
+                        BLOCK_PHASES - 1
+                    }
+                    None => 0,
+                },
                 None => 0,
             };
             for phase in phases.into_iter().skip(first_phase) {
