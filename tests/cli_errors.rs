@@ -74,26 +74,33 @@ fn vtk_ids(path: &std::path::Path) -> Vec<u64> {
     text[start..].lines().take_while(|l| !l.starts_with("SCALARS")).map(|l| l.parse().unwrap()).collect()
 }
 
-/// `demcal run` sorts the particles spatially every 1000 steps unless `sort_every_steps`
-/// says otherwise (0: never), and its snapshots carry each particle's id, so a particle is
-/// followed across sorts; a negative period is refused naming the line.
+/// `demcal run` sorts the particles spatially (every 1000 steps, at a rebuild whose list would
+/// otherwise run in column slots) unless `sort_every_steps` says otherwise (0: never), and its
+/// snapshots carry each particle's id, so a particle is followed across sorts; a negative
+/// period is refused naming the line. The scene: the example's bed, 6,000 spheres inserted at
+/// random over a box three times as wide, so that their storage order serves the list badly.
 #[test]
 fn run_sorts_the_particles_by_default_and_its_snapshots_carry_their_ids() {
-    let short = example().replace("duration_s = 0.15", "duration_s = 0.03").replace("every_s = 0.01", "every_s = 0.03");
-    assert!(short.contains("sort_every_steps = 1000"), "the example shows the setting");
-    let (ok, err) = run_config("sorted", &short);
+    let wide = example()
+        .replace("duration_s = 0.15", "duration_s = 0.002")
+        .replace("every_s = 0.01", "every_s = 0.002")
+        .replace("count = 600", "count = 6000")
+        .replace("hi_m = [0.02, 0.02, 0.06]", "hi_m = [0.06, 0.06, 0.06]")
+        .replace("hi = [0.02, 0.02, 0.06]", "hi = [0.06, 0.06, 0.06]");
+    assert!(wide.contains("sort_every_steps = 1000") && wide.contains("count = 6000") && wide.contains("hi = [0.06, 0.06, 0.06]"), "the example's settings");
+    let (ok, err) = run_config("sorted", &wide);
     assert!(ok, "{err}");
     let dir = std::env::temp_dir().join(format!("demcal-cli-errors-{}", std::process::id()));
     let ids = vtk_ids(&dir.join("sorted").join("particles_00001.vtk"));
     let n = ids.len() as u64;
-    assert!(n > 100, "{n} particles");
+    assert_eq!(n, 6000);
     let mut seen = ids.clone();
     seen.sort_unstable();
     assert_eq!(seen, (0..n).collect::<Vec<_>>(), "every id once");
-    assert!(ids.windows(2).any(|w| w[1] != w[0] + 1), "renumbered by the sort");
-    let (ok, err) = run_config("unsorted", &short.replace("sort_every_steps = 1000", "sort_every_steps = 0"));
+    assert!(ids.windows(2).filter(|w| w[1] != w[0] + 1).count() > 1000, "renumbered by the sort");
+    let (ok, err) = run_config("unsorted", &wide.replace("sort_every_steps = 1000", "sort_every_steps = 0"));
     assert!(ok, "{err}");
     assert_eq!(vtk_ids(&dir.join("unsorted").join("particles_00001.vtk")), (0..n).collect::<Vec<_>>(), "in the order they were added");
-    let (ok, err) = run_config("negative-sort", &short.replace("sort_every_steps = 1000", "sort_every_steps = -5"));
+    let (ok, err) = run_config("negative-sort", &wide.replace("sort_every_steps = 1000", "sort_every_steps = -5"));
     assert!(!ok && err.contains("sort_every_steps") && err.contains("line "), "{err}");
 }

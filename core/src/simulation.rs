@@ -40,12 +40,15 @@ pub struct Settings {
     /// Worker threads (0: rayon's default).
     pub threads: usize,
     /// Steps between spatial sorts of the particles (0: never), LAMMPS's `atom_modify sort`:
-    /// at the first step and then at the first neighbor rebuild this many steps after the last
-    /// sort, the particles are renumbered in the pair list's column order
-    /// ([`Simulation::sort_particles_spatially`]), so that a bed filled layer by layer over a
-    /// wide box is stored column by column. Particles keep their [`Particles::id`]; their
-    /// indices change. Off by default in the library, whose rigs and callers may hold indices;
-    /// `demcal run` sorts every 1000 steps unless its config says otherwise.
+    /// at the first step, and then at the first neighbor rebuild this many steps after the last
+    /// sort, where the rebuilt list runs in column slots (its column order puts a tenth more
+    /// pairs in index blocks than storage order: a bed filled layer by layer over a box wider
+    /// than an index block, or one whose particles have mixed), the particles are renumbered in
+    /// that order ([`Simulation::sort_particles_spatially`]) and the list runs in storage order.
+    /// A bed whose storage order serves as well is left as it is. Particles keep their
+    /// [`Particles::id`]; their indices change. Off by default in the library, whose rigs and
+    /// callers may hold indices; `demcal run` sorts every 1000 steps unless its config says
+    /// otherwise.
     #[serde(with = "crate::checkpoint::since_format_5")]
     pub sort_every: u64,
 }
@@ -363,6 +366,16 @@ impl Simulation {
         order
     }
 
+    /// A neighbor rebuild; where [`Settings::sort_every`] asks for a sort and the new list runs
+    /// in column slots (its column order puts a tenth more pairs in index blocks than storage
+    /// order), the particles are renumbered in that order, and the list rebuilt in it.
+    fn rebuild_and_sort_if_due(&mut self) {
+        self.rebuild();
+        if self.state.pairs.slots().is_some() && self.sort_due() {
+            self.sort_particles_spatially();
+        }
+    }
+
     /// Whether [`Settings::sort_every`] asks for a sort at this step's rebuild.
     fn sort_due(&self) -> bool {
         let s = &self.state;
@@ -483,10 +496,7 @@ impl Simulation {
         if self.state.reference_positions.len() != self.state.particles.len() {
             // First step (or particles changed): forces at the current positions. The history
             // is restored so this evaluation does not advance the tangential springs twice.
-            if self.sort_due() {
-                self.sort_particles_spatially();
-            }
-            self.rebuild();
+            self.rebuild_and_sort_if_due();
             let w = self.state.wall_contacts.history.clone();
             self.evaluate_forces(laws, true);
             self.state.wall_contacts.history = w;
@@ -499,12 +509,7 @@ impl Simulation {
         }
         let t1 = std::time::Instant::now();
         if self.needs_rebuild() {
-            if self.sort_due() {
-                // Renumbers everything and rebuilds the list.
-                self.sort_particles_spatially();
-            } else {
-                self.rebuild();
-            }
+            self.rebuild_and_sort_if_due();
         }
         self.timings.integrate_s += (t1 - t0).as_secs_f64();
         self.timings.neighbor_s += t1.elapsed().as_secs_f64();

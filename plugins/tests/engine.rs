@@ -507,47 +507,55 @@ fn sorting_the_particles_spatially_renumbers_the_run_and_changes_nothing_else() 
     assert!(ea > 0.0 && (ea - eb).abs() <= 1e-9 * ea, "elastic energy {ea:e} against {eb:e}");
 }
 
-/// The engine's periodic sort (`Settings::sort_every`, LAMMPS's `atom_modify sort`): the wide
-/// layered bed is sorted at its first step and again at the first rebuild the period allows,
-/// each particle keeps its id and goes on where its unsorted self goes (to rounding); the list
-/// runs in storage order, without slots; 1 and 2 threads give the same bits, and a checkpoint
-/// taken between sorts resumes to the same bits, its next sort included.
+/// The engine's periodic sort (`Settings::sort_every`, LAMMPS's `atom_modify sort`): a wide
+/// layered bed, whose list runs in column slots, is sorted at its first step, or, with the sort
+/// switched on mid-run, at its next rebuild; each particle keeps its id and goes on where its
+/// unsorted self goes (to rounding); the list then runs in storage order, without slots; 1 and
+/// 2 threads give the same bits, and a checkpoint taken before the sort resumes to the same
+/// bits, the sort included. A bed whose own order serves the list is never sorted.
 #[test]
 fn the_periodic_sort_keeps_every_particles_id_and_its_trajectory() {
     let dir = std::env::temp_dir().join(format!("demcal-sort-{}", std::process::id()));
     let path = dir.join("mid.ck");
-    let mut plain = layered_bed(72, 3, 2);
-    let sorted_bed = |threads: usize| {
+    let mut first = layered_bed(72, 3, 1);
+    first.state.settings.sort_every = 100;
+    first.run_steps(1).unwrap();
+    assert_eq!(first.state.sorted_at_step, Some(0), "sorted at the first step");
+    assert!(first.state.pairs.slots().is_none(), "then in storage order");
+    let mut narrow = layered_bed(20, 15, 1);
+    narrow.state.settings.sort_every = 100;
+    narrow.run_steps(300).unwrap();
+    let n_narrow = narrow.particles().len() as u64;
+    assert!(narrow.state.sorted_at_step.is_none() && narrow.particles().id == (0..n_narrow).collect::<Vec<_>>(), "a narrow bed keeps its order");
+    // Unsorted for 150 steps (in column slots), then with the sort on: sorted at the next rebuild.
+    let sorted_later = |threads: usize, path: Option<&std::path::Path>| {
         let mut sim = layered_bed(72, 3, threads);
+        sim.run_steps(150).unwrap();
+        assert!(sim.state.pairs.slots().is_some(), "column slots");
         sim.state.settings.sort_every = 100;
+        if let Some(path) = path {
+            sim.save_checkpoint(path).unwrap();
+        }
+        sim.run_steps(250).unwrap();
         sim
     };
-    let mut a = sorted_bed(1);
-    a.run_steps(1).unwrap();
-    assert_eq!(a.state.sorted_at_step, Some(0), "sorted at the first step");
-    let first: Vec<u64> = a.particles().id.clone();
-    a.run_steps(149).unwrap();
-    a.save_checkpoint(&path).unwrap();
-    a.run_steps(250).unwrap();
+    let a = sorted_later(1, Some(&path));
+    let mut plain = layered_bed(72, 3, 2);
     plain.run_steps(400).unwrap();
-    let rebuilds = a.state.rebuilds;
     let last = a.state.sorted_at_step.expect("sorted");
-    assert!(last > 150 && rebuilds >= 2, "sorted again at a rebuild: step {last}, {rebuilds} rebuilds");
-    assert_ne!(a.particles().id, first, "the second sort renumbered the particles that had moved");
-    assert!(a.state.pairs.slots().is_none() && plain.state.pairs.slots().is_some(), "storage order when sorted, slots when not");
+    assert!(last > 150 && a.state.pairs.slots().is_none(), "sorted at a rebuild after the switch (step {last}), then in storage order");
     let n = plain.particles().len();
     let mut ids = a.particles().id.clone();
     ids.sort_unstable();
     assert_eq!(ids, (0..n as u64).collect::<Vec<_>>(), "every id once");
+    assert!(a.particles().id.windows(2).filter(|w| w[1] != w[0] + 1).count() > n / 100, "renumbered");
     let index = a.particles().index_by_id();
     let (pa, pp) = (a.particles(), plain.particles());
     let worst = (0..n).map(|i| a.state.domain.minimum_image(pa.position[index[&(i as u64)]] - pp.position[i]).norm()).fold(0.0, f64::max);
-    // Rounding only (2.4e-16 m measured after 4 sorts), as for one sort
-    // (`sorting_the_particles_spatially_...`).
+    // Rounding only, as for one sort (`sorting_the_particles_spatially_...`).
     assert!(worst < 1e-15, "a particle {worst:e} m from its unsorted self");
     assert_eq!(a.contact_counts().0, plain.contact_counts().0, "contacts");
-    let mut b = sorted_bed(2);
-    b.run_steps(400).unwrap();
+    let b = sorted_later(2, None);
     assert_eq!(bits(&a), bits(&b), "1 and 2 threads");
     assert_eq!(a.particles().id, b.particles().id, "the same order on 2 threads");
     let mut c = Simulation::load_checkpoint(&path, &registry()).unwrap();
