@@ -179,7 +179,7 @@ fn make_pool(threads: usize) -> Result<Arc<rayon::ThreadPool>> {
 
 impl Simulation {
     /// A simulation from a complete state; models are built from their names by `registry`.
-    pub fn from_state(state: State, registry: &Registry) -> Result<Self> {
+    pub fn from_state(mut state: State, registry: &Registry) -> Result<Self> {
         let n = state.materials.len();
         if state.contact_specs.len() != n * n {
             return Err(CoreError::config(format!("{} contact models for {} materials; expected {}", state.contact_specs.len(), n, n * n)));
@@ -194,6 +194,8 @@ impl Simulation {
             }
         }
         let pool = make_pool(state.settings.threads)?;
+        // A state put together by hand may lack ids for some particles.
+        state.particles.give_ids_to_new();
         let mut sim = Simulation {
             state,
             timings: StepTimings::default(),
