@@ -329,8 +329,9 @@ def demcal_scaling(a, work, exe, checkpoint):
     """Size and thread scaling of demcal's settled base bed, tiled in x and y (no peer has this).
 
     The 160,000 bed is stored layer by layer across the box, as the bed settled from the
-    80 x 80 x 25 lattice would be, and run as demcal runs it by default: sorted spatially at
-    its first step and every 1000 steps after (Settings::sort_every, LAMMPS's atom_modify sort,
+    80 x 80 x 25 lattice would be, and run as demcal runs it by default: sorted spatially,
+    where its list would otherwise run in column slots, at its first step and at the first such
+    rebuild 1000 steps after the last sort (Settings::sort_every, LAMMPS's atom_modify sort,
     whose default is the same). Two unsorted storages show what the sort is worth: the same bed
     with --sort-every 0 (the pair loop runs it in column slots) and the bed tile by tile, as
     tiled."""

@@ -382,7 +382,7 @@ impl Simulation {
     fn sort_due(&self) -> bool {
         let s = &self.state;
         let every = s.settings.sort_every;
-        every > 0 && s.particles.len() > 1 && s.sorted_at_step.is_none_or(|last| s.step >= last.saturating_add(every))
+        every > 0 && s.sorted_at_step.is_none_or(|last| s.step >= last.saturating_add(every))
     }
 
     /// Removes particles (indices are renumbered, ids kept, and all contact history is dropped).
@@ -787,10 +787,10 @@ impl Simulation {
             };
             // On one thread the block phases run as one sweep (the same sums to the bit, and a
             // large bed's particles read from memory once instead of once per phase). On
-            // several, as tasks of a few groups each, which let the threads balance as they go,
-            // where a sweep per thread is a fixed share (measured slower on 2 threads).
-            // On several, the first two block phases run as one, two blocks and the even
-            // boundary between them a task (`PairSchedule::block_pair_tasks`, the same bits).
+            // several, the first two run as tasks of two blocks and the even boundary between
+            // them (`PairSchedule::block_pair_tasks`, the same bits), which let the threads
+            // balance as they go, where a sweep per thread is a fixed share (measured slower on
+            // 2 threads).
             let first_phase = match schedule {
                 Some(sc) if single_thread => match sc.block_sweep() {
                     Some(sweep) => {

@@ -51,9 +51,9 @@
 //! `--sorted` renumbers each tiled bed in that order once (`Simulation::sort_particles_spatially`)
 //! before it is resettled. `--sort-every S` (default 1000, as `demcal run`; 0 = never) is the
 //! engine's periodic sort (`Settings::sort_every`, LAMMPS's `atom_modify sort`, whose default is
-//! also 1000 steps): every bed built here is sorted at its first step and then at the first
-//! rebuild S steps after the last sort, so a `--layered` bed runs in storage order unless
-//! `--sort-every 0` leaves it to the column slots.
+//! also 1000 steps): a bed built here whose list would run in column slots is sorted at its
+//! first step, and again at the first such rebuild S steps after the last sort, so a `--layered`
+//! bed runs in storage order unless `--sort-every 0` leaves it to the column slots.
 //!
 //! `--linearity ROUNDS` (with `--tile K`): the settled bed and its K x K tiling, each at every
 //! `--threads` count, are kept side by side and timed in turn, `ROUNDS` times each (the order
