@@ -318,7 +318,7 @@ def demcal_rows(cmd, work, a, logfile):
     return [json.loads(line) for line in p.stdout.splitlines() if line.startswith("{")]
 
 
-# The scaling targets: 160,000 / 10,000 particle-steps per second on 1 thread, the
+# The scaling targets: 160,000 / 10,000 particle-steps per second on 1 thread, the
 # 2-thread speed-up at 40,000, and (peak resident set - empty) / N at 160,000.
 LINEARITY_MIN = 0.8
 SPEEDUP_MIN = 1.7

@@ -298,7 +298,7 @@ fn eepa_cohesion_grows_with_the_consolidation_stress_more_than_jkr_cohesion() {
     );
 }
 
-/// The condition on the parameters: both laws give a bulk cohesion well above the seed
+/// The condition for comparing the laws at all: both give a bulk cohesion well above the seed
 /// scatter at 2 kPa (six more full runs, about 200 CPU-s): `cargo test --release --test
 /// model_extensions -- --ignored --nocapture`.
 #[test]

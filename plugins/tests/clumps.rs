@@ -60,7 +60,7 @@ fn union_volume_and_inertia_are_exact_for_two_three_and_five_spheres() {
             "{name}: V = {:.6e} m^3, I_axial/rho = {:.6e}, I_perp/rho = {:.6e} m^5; rel errors V {:.1e}, I_ax {:.1e}, I_perp {:.1e}, centre {:.1e}",
             u.volume, u.inertia_axial, u.inertia_perpendicular, errs[0], errs[1], errs[2], errs[3]
         );
-        // The bound is 1e-3; the piecewise Gauss rule is exact, so this is rounding.
+        // 1e-3 would do for a DEM mass property; the piecewise Gauss rule is exact, so this is rounding.
         assert!(errs.iter().all(|e| *e < 1e-3), "{name}: errors {errs:?}");
         assert!(errs.iter().all(|e| *e < 1e-10), "{name}: the integration should be exact, errors {errs:?}");
         // The tensor in the input frame: axial about z, perpendicular about x and y.

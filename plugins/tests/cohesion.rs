@@ -172,7 +172,7 @@ fn jkr_quasi_static_pull_off_is_three_pi_gamma_r() {
     let load = detach_load.expect("the sphere must come off below 1.2 F_po");
     let err = (load - pull_off) / pull_off;
     println!("JKR pull-off: load at detachment {load:.6e} N, 3 pi gamma R* = {pull_off:.6e} N, rel err {err:+.2e}");
-    // Within 1% (the bound). The load keeps growing while the sphere escapes from the
+    // Within 1%: the conventions in use (3 and 1.5 pi gamma R*) differ twofold. The load keeps growing while the sphere escapes from the
     // fold (F = -F_po) to -delta_c, so the detachment load exceeds F_po by a delay that scales
     // as the ramp rate^(2/3): +0.55% at a 0.02 s ramp, +0.3% at this one.
     assert!(err.abs() < 0.01, "pull-off {load} vs 3 pi gamma R* = {pull_off} ({err:+.3e})");

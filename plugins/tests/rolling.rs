@@ -63,7 +63,7 @@ fn type_a_rolling_sphere_decelerates_at_five_sevenths_mu_r_g() {
     let a = rolling_deceleration("constant_torque");
     let err = (a - expected) / expected;
     println!("type A: deceleration {a:.5} m/s^2, (5/7) mu_r g = {expected:.5}, rel err {err:+.2e}");
-    // 2% (the bound); the lever R - delta and the tangential spring's transients are
+    // 2%, within the spread of measured rolling decelerations; the lever R - delta and the tangential spring's transients are
     // below 0.2% here.
     assert!(err.abs() < 0.02, "type A deceleration {a} vs {expected}");
 }
