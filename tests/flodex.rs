@@ -107,6 +107,7 @@ fn passes_at_10d_and_jams_at_2d() {
 /// rolled around its outer rim to the outside of the cylinder; the skirt below the plate closes
 /// that path (rigs/src/flodex/mod.rs).
 #[test]
+#[ignore = "validation tier: discharge over a tenfold range of surface energy, six Flodex trials"]
 fn cohesion_reduces_discharge() {
     let reg = registry();
     let gammas = [0.01, 0.0316, 0.1];

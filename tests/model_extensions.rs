@@ -1,9 +1,11 @@
-//! The model extensions of issue 7 in the ring shear rig, against the seed-to-seed scatter the
+//! The model extensions in the ring shear rig, against the seed-to-seed scatter the
 //! tests measure: EEPA's cohesion grows with the consolidation stress more than JKR's (the stress
 //! dependence the thesis's calibrated surface energy shows and JKR lacks, sections 6.4 and 8),
 //! free capsules of aspect ratio 2 and rolling resistance raise the critical state angle of free
 //! spheres. Every run is made once, in parallel, and shared: `cargo test --release --test
-//! model_extensions -- --nocapture` prints the runs and a table of the arms.
+//! model_extensions -- --ignored --nocapture` prints the runs and a table of the arms. These
+//! are the validation tier (`cargo test --release --workspace -- --ignored`); the law-level
+//! physics of EEPA, clumps and rolling resistance is tested in the fast tier (plugins/tests).
 //!
 //! Runs (3 seeds per arm; 520 to 560 CPU-s measured, some 4.5 to 5 minutes on 2 free cores):
 //! - `jkr-400`, `jkr-4000`, `eepa-400`, `eepa-4000`: the `quick` cell (12 x 12 x 10 d,
@@ -261,6 +263,7 @@ fn row(label: &str, v: &[f64]) {
 }
 
 #[test]
+#[ignore = "validation tier: EEPA vs JKR cohesion at 0.4 and 4 kPa, three seeds each"]
 fn eepa_cohesion_grows_with_the_consolidation_stress_more_than_jkr_cohesion() {
     let c = |law: &str, sigma: f64| arm(&format!("{law}-{sigma:.0}"), "cohesion_pa");
     let (jl, jh, el, eh) = (c("jkr", SIGMA_LO), c("jkr", SIGMA_HI), c("eepa", SIGMA_LO), c("eepa", SIGMA_HI));
@@ -302,7 +305,7 @@ fn eepa_cohesion_grows_with_the_consolidation_stress_more_than_jkr_cohesion() {
 /// scatter at 2 kPa (six more full runs, about 200 CPU-s): `cargo test --release --test
 /// model_extensions -- --ignored --nocapture`.
 #[test]
-#[ignore = "six more full ring shear runs at 2 kPa; run with --ignored"]
+#[ignore = "validation tier: JKR and EEPA cohesion at 2 kPa, six more full runs"]
 fn both_laws_are_cohesive_well_beyond_the_seed_scatter_at_2_kpa() {
     let (j, e) = (arm("jkr-2000", "cohesion_pa"), arm("eepa-2000", "cohesion_pa"));
     let scatter = pooled(&j, &e);
@@ -316,6 +319,7 @@ fn both_laws_are_cohesive_well_beyond_the_seed_scatter_at_2_kpa() {
 }
 
 #[test]
+#[ignore = "validation tier: capsules vs spheres phi_crit, three seeds each"]
 fn free_capsules_of_aspect_ratio_two_have_a_larger_critical_state_angle_than_free_spheres() {
     let (s, c) = (arm("sphere", "phi_crit_deg"), arm("capsule", "phi_crit_deg"));
     // Five spheres per capsule: about 300 bodies.
@@ -333,6 +337,7 @@ fn free_capsules_of_aspect_ratio_two_have_a_larger_critical_state_angle_than_fre
 }
 
 #[test]
+#[ignore = "validation tier: EPSD rolling resistance vs none, three seeds each"]
 fn rolling_resistance_raises_the_critical_state_angle_of_free_spheres() {
     let (s, r) = (arm("sphere", "phi_crit_deg"), arm("rolling", "phi_crit_deg"));
     let scatter = pooled(&s, &r);

@@ -1,5 +1,12 @@
 //! The ring shear rig against the trends the thesis and the literature establish, at the
 //! `quick` profile. Every run the tests need is made once, in parallel, and shared.
+//!
+//! Two tiers. The reduced tests (four runs, one seed) run with `cargo test --release`: phi_crit
+//! rises with friction and the cohesion with the surface energy by margins an order of magnitude
+//! beyond the seed scatter the full study measures (1.7 deg, tens of Pa), and the servo holds.
+//! The full study (19 runs, three seeds per arm: the seed scatter itself, and the dimensional
+//! analysis of section 5.1) is the validation tier:
+//! `cargo test --release --test ring_shear -- --ignored --nocapture`.
 
 use demcal_core::rig::{RigContext, RigOutput};
 use rayon::prelude::*;
@@ -107,6 +114,50 @@ fn runs() -> &'static BTreeMap<String, RigOutput> {
     RUNS.get_or_init(|| run_cases(cases()))
 }
 
+/// The reduced tier's four runs, seed 1: phi_crit at mu = 0.1 and 0.5 (pre-shear only), the
+/// cohesion at gamma = 0 and 0.5 J/m^2 (mu = 0.3, full locus).
+fn reduced_runs() -> &'static BTreeMap<String, RigOutput> {
+    static RUNS: OnceLock<BTreeMap<String, RigOutput>> = OnceLock::new();
+    RUNS.get_or_init(|| {
+        run_cases(vec![
+            ("mu0.1".into(), config(0.1, 0.0, 2e-3, 9.81, 1, false)),
+            ("mu0.5".into(), config(0.5, 0.0, 2e-3, 9.81, 1, false)),
+            ("gamma0".into(), config(0.3, 0.0, 2e-3, 9.81, 1, true)),
+            ("gamma0.5".into(), config(0.3, 0.5, 2e-3, 9.81, 1, true)),
+        ])
+    })
+}
+
+fn reduced(name: &str, response: &str) -> f64 {
+    let r = reduced_runs().get(name).unwrap_or_else(|| panic!("no run {name}"));
+    r.response(response).unwrap_or_else(|| panic!("{name} has no {response}"))
+}
+
+/// phi_crit at mu = 0.1 and 0.5 (measured 22.7 and 44.4 deg over three seeds, scatter 1.7 deg):
+/// one seed each must differ by far more than five times that scatter.
+#[test]
+fn reduced_critical_state_angle_rises_with_friction() {
+    let (lo, hi) = (reduced("mu0.1", "phi_crit_deg"), reduced("mu0.5", "phi_crit_deg"));
+    eprintln!("phi_crit at mu 0.1 and 0.5: {lo:.2}, {hi:.2} deg");
+    assert!(hi - lo > 10.0, "phi_crit rises by only {:.2} deg from mu 0.1 to 0.5", hi - lo);
+    assert!(lo > 10.0 && hi < 60.0, "phi_crit {lo:.2} / {hi:.2} deg outside any granular range");
+}
+
+/// The cohesion is nil without surface energy (within 3% of sigma_end, the locus fit's scatter)
+/// and rises well above it at gamma = 0.5 J/m^2 (measured 482 Pa).
+#[test]
+fn reduced_cohesion_is_nil_without_surface_energy_and_rises_with_it() {
+    let (c0, c05) = (reduced("gamma0", "cohesion_pa"), reduced("gamma0.5", "cohesion_pa"));
+    eprintln!("cohesion at gamma 0 and 0.5 J/m^2: {c0:.1}, {c05:.1} Pa");
+    assert!(c0.abs() < 0.03 * 2000.0, "c = {c0} Pa at gamma = 0");
+    assert!(c05 > c0 + 0.05 * 2000.0, "cohesion at gamma 0.5 ({c05:.1} Pa) is not above gamma 0 ({c0:.1} Pa)");
+}
+
+#[test]
+fn reduced_servo_holds_the_normal_stress_within_two_percent_while_shearing() {
+    check_servo(reduced_runs());
+}
+
 fn get(name: &str, response: &str) -> f64 {
     let r = runs().get(name).unwrap_or_else(|| panic!("no run {name}"));
     r.response(response).unwrap_or_else(|| panic!("{name} has no {response}"))
@@ -127,6 +178,7 @@ fn arm(prefix: &str, response: &str) -> Vec<f64> {
 }
 
 #[test]
+#[ignore = "validation tier: phi_crit over mu, three seeds each, against the measured seed scatter"]
 fn critical_state_angle_rises_with_friction_beyond_the_seed_scatter() {
     let groups: Vec<Vec<f64>> = [0.1, 0.3, 0.5].iter().map(|mu| arm(&format!("mu{mu}"), "phi_crit_deg")).collect();
     // Pooled seed-to-seed standard deviation: the repeatability of phi_crit at `quick`.
@@ -140,6 +192,7 @@ fn critical_state_angle_rises_with_friction_beyond_the_seed_scatter() {
 }
 
 #[test]
+#[ignore = "validation tier: the cohesion at gamma 0, 0.1 and 0.5 J/m^2 from the full study's runs"]
 fn cohesion_is_nil_without_surface_energy_and_rises_with_it() {
     let sigma_end = 2000.0;
     let c0 = get("mu0.3-s1", "cohesion_pa");
@@ -151,8 +204,13 @@ fn cohesion_is_nil_without_surface_energy_and_rises_with_it() {
 }
 
 #[test]
+#[ignore = "validation tier: the servo over every run of the full study"]
 fn servo_holds_the_normal_stress_within_two_percent_while_shearing() {
-    for (name, r) in runs() {
+    check_servo(runs());
+}
+
+fn check_servo(runs: &BTreeMap<String, RigOutput>) {
+    for (name, r) in runs {
         let Some(e) = r.response("servo_error") else { continue };
         assert!(e < 0.02, "{name}: window mean strays {:.2}% from sigma_end", 100.0 * e);
         let bed = r.response("bed_weight_ratio").unwrap();
@@ -163,6 +221,7 @@ fn servo_holds_the_normal_stress_within_two_percent_while_shearing() {
 /// Section 5.1: every Pi group of Table 5.2 and the bed weight ratio held, the responses agree
 /// within the seed scatter; the negative control (gamma / (E' d) doubled) does not.
 #[test]
+#[ignore = "validation tier: the dimensional analysis of section 5.1, nine full runs"]
 fn scaling_that_holds_every_pi_group_leaves_the_responses_unchanged() {
     // Two-sided Student t at 1% with 4 degrees of freedom (3 seeds per arm): the difference of
     // two arm means is compared with t times its standard error, per response.
