@@ -52,6 +52,9 @@ fn run_rig(table: &toml::Table, origin: &str, out: &Path, threads: usize, regist
     bar.finish_and_clear();
     write_rig_output(&result, out)?;
     println!("{}", response_table(&result));
+    for w in &result.warnings {
+        println!("warning: {w}");
+    }
     println!("results written to {}", out.join("results.json").display());
     Ok(())
 }
@@ -62,7 +65,18 @@ pub fn write_rig_output(result: &RigOutput, out: &Path) -> Result<(), String> {
     for r in &result.responses {
         responses.insert(r.name.clone(), serde_json::json!(r.value));
     }
-    let json = serde_json::json!({ "responses": responses, "units": result.responses.iter().map(|r| (r.name.clone(), serde_json::json!(r.unit))).collect::<serde_json::Map<_, _>>(), "details": result.details });
+    let mut json = serde_json::json!({ "responses": responses, "units": result.responses.iter().map(|r| (r.name.clone(), serde_json::json!(r.unit))).collect::<serde_json::Map<_, _>>(), "details": result.details });
+    // Undefined responses (null above) with their reasons, warnings and stage times, where the
+    // rig gives them.
+    if !result.undefined.is_empty() {
+        json["undefined"] = serde_json::json!(result.undefined);
+    }
+    if !result.warnings.is_empty() {
+        json["warnings"] = serde_json::json!(result.warnings);
+    }
+    if !result.stage_times.is_empty() {
+        json["stage_times"] = serde_json::json!(result.stage_times);
+    }
     write_atomic(&out.join("results.json"), serde_json::to_string_pretty(&json).unwrap().as_bytes()).map_err(|e| e.to_string())?;
     for s in &result.series {
         let mut csv = format!("{}_{},{}_{}\n", s.x_name, sanitize(&s.x_unit), s.name, sanitize(&s.unit));
@@ -82,7 +96,14 @@ pub fn response_table(result: &RigOutput) -> String {
     let w = result.responses.iter().map(|r| r.name.len()).max().unwrap_or(8).max(8);
     let mut s = format!("{:<w$}  {:>14}  unit\n", "response", "value");
     for r in &result.responses {
-        let _ = writeln!(s, "{:<w$}  {:>14.6}  {}", r.name, r.value, r.unit);
+        if result.undefined.contains_key(&r.name) {
+            let _ = writeln!(s, "{:<w$}  {:>14}  {}", r.name, "undefined", r.unit);
+        } else {
+            let _ = writeln!(s, "{:<w$}  {:>14.6}  {}", r.name, r.value, r.unit);
+        }
+    }
+    for (name, why) in &result.undefined {
+        let _ = writeln!(s, "{name} is undefined: {why}");
     }
     s
 }

@@ -4,6 +4,7 @@
 use crate::error::Result;
 use crate::registry::Registry;
 use serde::{Deserialize, Serialize};
+use std::collections::BTreeMap;
 use std::path::PathBuf;
 
 /// One scalar result of a rig, with its unit (`phi_crit_deg`, `deg`).
@@ -25,6 +26,17 @@ pub struct TimeSeries {
     pub values: Vec<f64>,
 }
 
+/// The CPU time of one stage of a rig run (fill, consolidation, a shear point, ...).
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct StageTime {
+    pub stage: String,
+    /// CPU seconds of the thread that ran the stage: the stage's whole CPU time where its
+    /// simulation runs on one thread (as campaign cases do); worker threads of a simulation on
+    /// more threads are not counted.
+    pub cpu_s: f64,
+    pub wall_s: f64,
+}
+
 /// Everything a rig run returns.
 #[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
 pub struct RigOutput {
@@ -33,6 +45,18 @@ pub struct RigOutput {
     /// Rig-specific details (locus points, per-stage figures), as JSON.
     #[serde(default)]
     pub details: serde_json::Value,
+    /// Responses this run leaves undefined, by name, with the reason: their value is NaN
+    /// (`null` in JSON) and the run is otherwise complete (a derived quantity such as phi_e
+    /// that the measured locus does not define).
+    #[serde(default, skip_serializing_if = "BTreeMap::is_empty")]
+    pub undefined: BTreeMap<String, String>,
+    /// What the user must know to trust the responses (a pre-shear that did not reach steady
+    /// state), one sentence each.
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub warnings: Vec<String>,
+    /// The CPU time of each stage, in the order they ran.
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub stage_times: Vec<StageTime>,
 }
 
 impl RigOutput {
@@ -41,6 +65,88 @@ impl RigOutput {
     }
     pub fn push(&mut self, name: &str, unit: &str, value: f64) {
         self.responses.push(Response { name: name.into(), unit: unit.into(), value });
+    }
+    /// Adds a response the run does not define: NaN, with `reason` in [`RigOutput::undefined`].
+    pub fn push_undefined(&mut self, name: &str, unit: &str, reason: &str) {
+        self.push(name, unit, f64::NAN);
+        self.undefined.insert(name.into(), reason.into());
+    }
+    /// Why `name` is undefined, where the run says so.
+    pub fn undefined_reason(&self, name: &str) -> Option<&str> {
+        self.undefined.get(name).map(String::as_str)
+    }
+}
+
+/// CPU seconds the calling thread has used (POSIX `CLOCK_THREAD_CPUTIME_ID` on 64-bit Linux and
+/// macOS; elsewhere, or where the clock fails, wall seconds since the first call).
+pub fn thread_cpu_seconds() -> f64 {
+    thread_clock::seconds()
+}
+
+#[cfg(all(any(target_os = "linux", target_os = "macos"), target_pointer_width = "64"))]
+mod thread_clock {
+    #[repr(C)]
+    struct Timespec {
+        tv_sec: i64,
+        tv_nsec: i64,
+    }
+    extern "C" {
+        fn clock_gettime(clock: i32, tp: *mut Timespec) -> i32;
+    }
+    #[cfg(target_os = "linux")]
+    const CLOCK_THREAD_CPUTIME_ID: i32 = 3;
+    #[cfg(target_os = "macos")]
+    const CLOCK_THREAD_CPUTIME_ID: i32 = 16;
+    pub fn seconds() -> f64 {
+        let mut t = Timespec { tv_sec: 0, tv_nsec: 0 };
+        // SAFETY: clock_gettime writes one timespec through a valid pointer.
+        let rc = unsafe { clock_gettime(CLOCK_THREAD_CPUTIME_ID, &mut t) };
+        if rc == 0 {
+            t.tv_sec as f64 + 1e-9 * t.tv_nsec as f64
+        } else {
+            super::wall_clock::seconds()
+        }
+    }
+}
+
+#[cfg(not(all(any(target_os = "linux", target_os = "macos"), target_pointer_width = "64")))]
+mod thread_clock {
+    pub fn seconds() -> f64 {
+        super::wall_clock::seconds()
+    }
+}
+
+mod wall_clock {
+    pub fn seconds() -> f64 {
+        static START: std::sync::OnceLock<std::time::Instant> = std::sync::OnceLock::new();
+        START.get_or_init(std::time::Instant::now).elapsed().as_secs_f64()
+    }
+}
+
+/// Measures the stages of a rig run: [`StageClock::lap`] closes the stage that ran since the
+/// last lap (or the start) on the calling thread.
+pub struct StageClock {
+    cpu: f64,
+    wall: std::time::Instant,
+}
+
+impl Default for StageClock {
+    fn default() -> Self {
+        Self::start()
+    }
+}
+
+impl StageClock {
+    pub fn start() -> Self {
+        StageClock { cpu: thread_cpu_seconds(), wall: std::time::Instant::now() }
+    }
+    /// The stage that ran since the last lap, named `stage`; the clock restarts.
+    pub fn lap(&mut self, stage: &str) -> StageTime {
+        let (cpu, wall) = (thread_cpu_seconds(), std::time::Instant::now());
+        let t = StageTime { stage: stage.into(), cpu_s: (cpu - self.cpu).max(0.0), wall_s: (wall - self.wall).as_secs_f64() };
+        self.cpu = cpu;
+        self.wall = wall;
+        t
     }
 }
 
@@ -81,4 +187,42 @@ pub trait Rig: Send + Sync {
     /// The responses `run` returns.
     fn response_specs(&self) -> Vec<ResponseSpec>;
     fn run(&self, ctx: &RigContext<'_>) -> Result<RigOutput>;
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn thread_cpu_time_counts_work_on_this_thread_only() {
+        let t0 = thread_cpu_seconds();
+        let mut x = 0u64;
+        for i in 0..20_000_000u64 {
+            x = x.wrapping_mul(6364136223846793005).wrapping_add(i);
+        }
+        std::hint::black_box(x);
+        let busy = thread_cpu_seconds() - t0;
+        assert!(busy > 0.0, "{busy}");
+        let t1 = thread_cpu_seconds();
+        std::thread::sleep(std::time::Duration::from_millis(200));
+        let asleep = thread_cpu_seconds() - t1;
+        assert!(asleep < 0.1, "a sleeping thread used {asleep} s of CPU");
+    }
+
+    #[test]
+    fn undefined_responses_are_nan_with_a_reason_and_round_trip() {
+        let mut out = RigOutput::default();
+        out.push("a", "-", 1.0);
+        out.push_undefined("phi_e_deg", "deg", "the circle reaches into tension");
+        assert!(out.response("phi_e_deg").unwrap().is_nan());
+        assert_eq!(out.undefined_reason("phi_e_deg"), Some("the circle reaches into tension"));
+        assert_eq!(out.undefined_reason("a"), None);
+        let json = serde_json::to_value(&out).unwrap();
+        assert!(json["responses"][1]["value"].is_null());
+        assert_eq!(json["undefined"]["phi_e_deg"], "the circle reaches into tension");
+        // An output without the new fields reads as before.
+        let old: RigOutput = serde_json::from_str(r#"{"responses": [], "series": []}"#).unwrap();
+        assert!(old.undefined.is_empty() && old.warnings.is_empty() && old.stage_times.is_empty());
+        assert!(serde_json::to_value(&old).unwrap().get("warnings").is_none());
+    }
 }

@@ -520,3 +520,52 @@ fn locus_plot_is_written_atomically() {
     }
     std::fs::remove_dir_all(&dir).ok();
 }
+
+#[test]
+fn a_circle_in_tension_is_kept_with_phi_e_alone_undefined() {
+    // High cohesion at a low pre-shear stress, as the thesis's design gives at gamma = 0.5 J/m^2
+    // and sigma_end = 0.4 kPa: the consolidation circle through P reaches past the origin.
+    let (phi, c, sp, tp) = (35.0, 300.0, 400.0, 500.0);
+    let pts = locus_points(phi, c, sp);
+    let pre = StressPoint::new(sp, tp);
+    let (centre, radius) = tangent_circle_by_bisection(phi, c, pre);
+    assert!(centre - radius < 0.0, "premise: sigma_2 = {} < 0", centre - radius);
+    assert!(matches!(evaluate_locus(pre, &pts, LocusFit::ShearPointsOnly, Some(500.0)), Err(LocusError::MinorStressNotCompressive { .. })));
+    let p = evaluate_locus_keeping_defined(pre, &pts, LocusFit::ShearPointsOnly, Some(500.0)).unwrap();
+    let e = &p.evaluation;
+    assert!(e.phi_e_deg.is_nan());
+    assert_eq!(p.undefined.keys().map(String::as_str).collect::<Vec<_>>(), ["phi_e_deg"]);
+    let reason = &p.undefined["phi_e_deg"];
+    assert!(reason.contains("reaches into tension") && reason.contains("exceeds 1"), "{reason}");
+    assert!(p.tension.is_some());
+    // Everything else as the geometry gives it.
+    assert_rel("phi_lin", e.phi_lin_deg, phi, 1e-12);
+    assert_rel("c", e.cohesion_pa, c, 1e-12);
+    assert_rel("sigma_1", e.sigma_1_pa, centre + radius, 1e-9);
+    assert_rel("sigma_2", e.sigma_2_pa, centre - radius, 1e-8);
+    assert_rel("f_c", e.f_c_pa, unconfined_by_bisection(phi, c), 1e-9);
+    assert_rel("ff_c", e.ff_c, e.sigma_1_pa / e.f_c_pa, 1e-15);
+    assert_rel("phi_sf", e.phi_sf_deg, (tp / sp).atan().to_degrees(), 1e-14);
+    assert_rel("ff_rho", e.ff_rho.unwrap(), e.ff_c * 0.5, 1e-15);
+    // JSON writes the undefined angle as null.
+    assert!(serde_json::to_value(e).unwrap()["phi_e_deg"].is_null());
+    // Where the circle is in compression both functions agree bit for bit.
+    let pre = StressPoint::new(2000.0, 1700.0);
+    let pts = locus_points(34.7, 461.0, 2000.0);
+    let strict = evaluate_locus(pre, &pts, LocusFit::ShearPointsOnly, Some(600.0)).unwrap();
+    let kept = evaluate_locus_keeping_defined(pre, &pts, LocusFit::ShearPointsOnly, Some(600.0)).unwrap();
+    assert_eq!(kept.evaluation, strict);
+    assert!(kept.undefined.is_empty() && kept.tension.is_none());
+}
+
+#[test]
+fn phi_sf_is_the_pre_shear_point_through_the_origin() {
+    // A cohesive locus: phi_sf = atan(tau_pre / sigma_pre) (contact-models.md), which is Eq. 2.1's
+    // phi_crit of the same point; it lies between the locus slope phi_lin and phi_e.
+    let pre = StressPoint::new(2000.0, 1400.0);
+    let e = evaluate_locus(pre, &locus_points(30.0, 500.0, 2000.0), LocusFit::ShearPointsOnly, None).unwrap();
+    assert_rel("phi_sf", e.phi_sf_deg, 0.7f64.atan().to_degrees(), 1e-14);
+    assert_eq!(e.phi_sf_deg, steady_state_flow_angle_deg(pre));
+    assert_rel("Eq. 2.1", critical_state_angle_deg(pre.tau_pa, pre.sigma_pa), e.phi_sf_deg, 1e-15);
+    assert!(e.phi_sf_deg - e.phi_lin_deg > 4.0 && e.phi_e_deg - e.phi_sf_deg > 4.0, "{} {} {}", e.phi_lin_deg, e.phi_sf_deg, e.phi_e_deg);
+}

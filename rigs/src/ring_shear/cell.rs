@@ -7,6 +7,7 @@ use demcal_core::insertion::{fill_to_height, seeded_rng, InsertSpec, Region, Siz
 use demcal_core::material::Material;
 use demcal_core::math::Vec3;
 use demcal_core::registry::Registry;
+use demcal_core::rig::{StageClock, StageTime};
 use demcal_core::scene::SceneBuilder;
 use demcal_core::simulation::{Settings, Simulation};
 use demcal_core::walls::{Servo, WallBody, WallMotion, WallShape};
@@ -44,7 +45,7 @@ fn particle_material(cfg: &RingShearConfig) -> Material {
 /// of E'); the integral time, 400 steps, is some twenty response times of the plate-bed loop, so
 /// the plate follows the bed's dilation during shear without a standing error. It approaches
 /// an untouched bed at 20 d/s.
-fn servo(cfg: &RingShearConfig, dims: &Resolved, target_force: f64, dt: f64) -> Servo {
+pub fn servo(cfg: &RingShearConfig, dims: &Resolved, target_force: f64, dt: f64) -> Servo {
     let sigma = target_force / (dims.length * dims.width);
     let kp = 0.25 * sigma * dims.separation / (cfg.particles.effective_modulus_pa * dt);
     let ki = kp / (400.0 * dt);
@@ -55,6 +56,15 @@ impl Cell {
     /// Builds the cell with the top plate raised, fills it until the settled bed reaches the
     /// plate separation, and settles.
     pub fn fill(cfg: &RingShearConfig, registry: &Registry, threads: usize) -> Result<Cell> {
+        Self::fill_timed(cfg, registry, threads, &mut Vec::new())
+    }
+
+    /// [`Cell::fill`], adding the CPU times of its stages to `times`: `fill` (insertion, the
+    /// trim to the plate separation and the seating of the top plate) and `settle` (the settling
+    /// after each insertion round).
+    pub fn fill_timed(cfg: &RingShearConfig, registry: &Registry, threads: usize, times: &mut Vec<StageTime>) -> Result<Cell> {
+        let mut whole = StageClock::start();
+        let mut settle_time = StageTime { stage: "settle".into(), cpu_s: 0.0, wall_s: 0.0 };
         let dims = cfg.resolve();
         let d = dims.d;
         let (l, w, sep) = (dims.length, dims.width, dims.separation);
@@ -130,7 +140,14 @@ impl Cell {
         let mut rng = seeded_rng(cfg.seed);
         let g = cfg.protocol.gravity_m_s2.max(1e-12);
         let ke_fraction = cfg.protocol.settle_energy_fraction;
-        let mut settle = |sim: &mut Simulation| settle(sim, g, d, ke_fraction);
+        let mut settle = |sim: &mut Simulation| {
+            let mut clock = StageClock::start();
+            let r = settle(sim, g, d, ke_fraction);
+            let t = clock.lap("settle");
+            settle_time.cpu_s += t.cpu_s;
+            settle_time.wall_s += t.wall_s;
+            r
+        };
         if cfg.particles.shape == "capsule" {
             fill_capsules(&mut sim, cfg, &spec, sep, &mut rng, &mut settle)?;
         } else {
@@ -139,15 +156,41 @@ impl Cell {
         // Keep the particles below the separation (the column "matches" the plate separation).
         let keep: Vec<bool> = sim.particles().position.iter().map(|p| p.z <= sep).collect();
         sim.remove_particles(&keep);
-        // Bring the raised top plate down to just above the bed (its fins clear of the
-        // particles) so the servo does not spend its time on an empty approach.
+        // Seat the top plate on the bed with its fins in it, as the lid of a ring shear cell
+        // rests on the sample with its bars pressed in: the plate face goes to the bed top and
+        // the particles in the fins' slots (a clump as a whole) are taken out. A plate lowered
+        // onto the bed fin tips first never reaches it with its face where the bed is
+        // cohesive: the fin tips (1/12 of the plate area at `quick`) then carry the whole
+        // load, at 12 sigma_end, and the spheres under them take static overlaps of 0.3 of
+        // their radius at sigma_end / E' = 6.9e-4 with capsules (the bearing capacity of a
+        // strip 0.5 d wide in a bed of c = 600 Pa and phi = 45 deg is some 100 kPa).
         let bed_top = sim.bed_top(2);
-        let drop = top0 - (bed_top + dims.fin_height + 0.05 * d);
+        let drop = top0 - bed_top;
         if drop > 0.0 {
             sim.body_mut(TOP)?.displacement.z = -drop;
+            let clearance = 0.05 * d;
+            let top = sim.body_index(TOP)?;
+            let shift = sim.state.bodies[top].displacement;
+            let fins: Vec<(WallShape, Vec3)> =
+                sim.state.primitives.iter().filter(|q| q.body == top && matches!(q.shape, WallShape::Box { .. })).map(|q| (q.shape.clone(), q.origin + shift)).collect();
+            let domain = sim.state.domain;
+            let p = sim.particles();
+            let keep: Vec<bool> = (0..p.len())
+                .map(|i| {
+                    fins.iter().all(|(shape, origin)| {
+                        shape.closest(&domain.minimum_image(p.position[i] - origin)).is_none_or(|s| s.distance >= p.radius[i] + clearance)
+                    })
+                })
+                .collect();
+            sim.remove_particles(&keep);
             sim.invalidate_neighbors();
         }
         let area = l * w;
+        let mut fill_time = whole.lap("fill");
+        fill_time.cpu_s = (fill_time.cpu_s - settle_time.cpu_s).max(0.0);
+        fill_time.wall_s = (fill_time.wall_s - settle_time.wall_s).max(0.0);
+        times.push(fill_time);
+        times.push(settle_time);
         Ok(Cell { sim, dims, area })
     }
 

@@ -360,6 +360,14 @@ pub fn unconfined_yield_strength_pa(phi_lin_deg: f64, cohesion_pa: f64) -> f64 {
     2.0 * cohesion_pa * (1.0 + phi.sin()) / phi.cos()
 }
 
+/// [`unconfined_yield_strength_pa`] of a fitted line, from its slope (the form the evaluation
+/// uses): `f_c = 2 tau_c (1 + sin phi) / cos phi`, `cos phi = 1 / sqrt(1 + slope^2)`.
+pub fn unconfined_yield_strength_of_line(line: &LineFit) -> f64 {
+    let cos = 1.0 / (1.0 + line.slope * line.slope).sqrt();
+    let sin = line.slope * cos;
+    2.0 * line.intercept_pa * (1.0 + sin) / cos
+}
+
 /// The Mohr circle through `pre_shear` tangent to the locus `tau = cohesion + slope sigma`
 /// (the smaller of the two), and whether a rounding-level negative discriminant was clamped.
 fn consolidation_circle_slope(pre: StressPoint, slope: f64, cohesion_pa: f64) -> Result<(MohrCircle, bool), LocusError> {
@@ -443,13 +451,47 @@ pub fn fit_locus(pre_shear: StressPoint, shear_points: &[StressPoint], fit: Locu
 ///
 /// Errors: those of [`fit_locus`], a non-positive bulk density, a pre-shear point above the
 /// extended locus ([`LocusError::PreShearAboveLocus`], which carries the fitted phi_lin and
-/// tau_c), a consolidation circle reaching into tension.
+/// tau_c), a consolidation circle reaching into tension. [`evaluate_locus_keeping_defined`]
+/// keeps the evaluation in that last case with phi_e alone undefined.
 pub fn evaluate_locus(
     pre_shear: StressPoint,
     shear_points: &[StressPoint],
     fit: LocusFit,
     bulk_density_kg_m3: Option<f64>,
 ) -> Result<LocusEvaluation, LocusError> {
+    let partial = evaluate_locus_keeping_defined(pre_shear, shear_points, fit, bulk_density_kg_m3)?;
+    match partial.tension {
+        Some(e) => Err(e),
+        None => Ok(partial.evaluation),
+    }
+}
+
+/// A locus evaluation with the quantities the locus does not define named, not fatal.
+#[derive(Clone, Debug, PartialEq, Serialize)]
+pub struct PartialEvaluation {
+    /// The evaluation; an undefined quantity is NaN (`null` in JSON).
+    pub evaluation: LocusEvaluation,
+    /// The undefined quantities by their [`LocusEvaluation`] field name (`phi_e_deg`), with the
+    /// reason.
+    pub undefined: std::collections::BTreeMap<String, String>,
+    /// The error [`evaluate_locus`] gives for a consolidation circle reaching into tension.
+    #[serde(skip)]
+    pub tension: Option<LocusError>,
+}
+
+/// [`evaluate_locus`] for a caller that keeps what the locus defines: a consolidation circle
+/// reaching into tension (`sigma_2 < 0`: a large cohesion at a low pre-shear stress) defines
+/// phi_lin, tau_c, f_c, sigma_1, sigma_2, ff_c and phi_sf but not phi_e, whose
+/// `sin(phi_e) = (sigma_1 - sigma_2) / (sigma_1 + sigma_2)` then exceeds 1: phi_e is NaN and
+/// named in [`PartialEvaluation::undefined`] with the reason.
+///
+/// Errors: those of [`evaluate_locus`] except the circle in tension.
+pub fn evaluate_locus_keeping_defined(
+    pre_shear: StressPoint,
+    shear_points: &[StressPoint],
+    fit: LocusFit,
+    bulk_density_kg_m3: Option<f64>,
+) -> Result<PartialEvaluation, LocusError> {
     let line = fit_locus(pre_shear, shear_points, fit)?;
     if let Some(rho) = bulk_density_kg_m3 {
         check_positive(|| "the bulk density".into(), rho)?;
@@ -462,16 +504,23 @@ pub fn evaluate_locus(
         other => other,
     })?;
     let (s1, s2) = (circle.sigma_1_pa(), circle.sigma_2_pa());
-    if s2.is_nan() || s2 < 0.0 {
-        return Err(LocusError::MinorStressNotCompressive { sigma_1_pa: s1, sigma_2_pa: s2 });
-    }
-    let cos = 1.0 / (1.0 + line.slope * line.slope).sqrt();
-    let sin = line.slope * cos;
-    let f_c = 2.0 * c * (1.0 + sin) / cos;
+    let tension = (s2.is_nan() || s2 < 0.0).then_some(LocusError::MinorStressNotCompressive { sigma_1_pa: s1, sigma_2_pa: s2 });
+    let f_c = unconfined_yield_strength_of_line(&line);
     let ff_c = if f_c > 0.0 { s1 / f_c } else { f64::INFINITY };
-    let phi_e = ((s1 - s2) / (s1 + s2)).clamp(-1.0, 1.0).asin().to_degrees();
-    let phi_sf = (pre_shear.tau_pa / pre_shear.sigma_pa).atan().to_degrees();
-    Ok(LocusEvaluation {
+    let phi_e = if tension.is_some() { f64::NAN } else { ((s1 - s2) / (s1 + s2)).clamp(-1.0, 1.0).asin().to_degrees() };
+    let mut undefined = std::collections::BTreeMap::new();
+    if tension.is_some() {
+        undefined.insert(
+            "phi_e_deg".to_string(),
+            format!(
+                "the consolidation Mohr circle (sigma_1 = {s1:.1} Pa, sigma_2 = {s2:.1} Pa) reaches into tension, so \
+                 sin(phi_e) = (sigma_1 - sigma_2) / (sigma_1 + sigma_2) = {:.4} exceeds 1: phi_e is undefined (the \
+                 cohesion is large against the pre-shear stress)",
+                (s1 - s2) / (s1 + s2)
+            ),
+        );
+    }
+    let evaluation = LocusEvaluation {
         fit,
         sigma_pre_pa: pre_shear.sigma_pa,
         tau_pre_pa: pre_shear.tau_pa,
@@ -485,11 +534,19 @@ pub fn evaluate_locus(
         ff_c,
         flow_class: FlowClass::from_ff_c(ff_c),
         phi_e_deg: phi_e,
-        phi_sf_deg: phi_sf,
+        phi_sf_deg: steady_state_flow_angle_deg(pre_shear),
         bulk_density_kg_m3,
         ff_rho: bulk_density_kg_m3.map(|rho| ff_c * rho / 1000.0),
         discriminant_clamped: clamped,
-    })
+    };
+    Ok(PartialEvaluation { evaluation, undefined, tension })
+}
+
+/// The angle of internal friction at steady-state flow, `phi_sf = atan(tau_pre / sigma_pre)`
+/// (Schulze; contact-models.md): the slope of the line from the origin through the pre-shear
+/// point. It needs the pre-shear point alone (no locus).
+pub fn steady_state_flow_angle_deg(pre_shear: StressPoint) -> f64 {
+    (pre_shear.tau_pa / pre_shear.sigma_pa).atan().to_degrees()
 }
 
 /// The critical state angle of internal friction, thesis Eq. 2.1: `atan(tau_ss / sigma_end)` in
