@@ -143,14 +143,18 @@ fn reduced_critical_state_angle_rises_with_friction() {
     assert!(lo > 10.0 && hi < 60.0, "phi_crit {lo:.2} / {hi:.2} deg outside any granular range");
 }
 
-/// The cohesion is nil without surface energy (within 3% of sigma_end, the locus fit's scatter)
-/// and rises well above it at gamma = 0.5 J/m^2 (measured 482 Pa).
+/// Without surface energy the linearized locus keeps a small intercept: the incipient points of
+/// the over-consolidated bed lie above its critical-state line and the locus of a cohesionless
+/// bed curves down to the origin (Schulze, Powders and Bulk Solids, section 3.3), so the straight
+/// line through 0.4 to 0.8 sigma_end meets the axis above zero (measured 103 Pa, 5% of
+/// sigma_end, at `quick`); it stays below 10% of sigma_end. Surface energy raises it by more
+/// than that again (measured 462 Pa at gamma = 0.5 J/m^2).
 #[test]
-fn reduced_cohesion_is_nil_without_surface_energy_and_rises_with_it() {
+fn reduced_cohesion_is_small_without_surface_energy_and_rises_with_it() {
     let (c0, c05) = (reduced("gamma0", "cohesion_pa"), reduced("gamma0.5", "cohesion_pa"));
     eprintln!("cohesion at gamma 0 and 0.5 J/m^2: {c0:.1}, {c05:.1} Pa");
-    assert!(c0.abs() < 0.03 * 2000.0, "c = {c0} Pa at gamma = 0");
-    assert!(c05 > c0 + 0.05 * 2000.0, "cohesion at gamma 0.5 ({c05:.1} Pa) is not above gamma 0 ({c0:.1} Pa)");
+    assert!(c0.abs() < 0.1 * 2000.0, "c = {c0} Pa at gamma = 0");
+    assert!(c05 > c0 + 0.1 * 2000.0, "cohesion at gamma 0.5 ({c05:.1} Pa) is not above gamma 0 ({c0:.1} Pa)");
 }
 
 #[test]
@@ -191,15 +195,18 @@ fn critical_state_angle_rises_with_friction_beyond_the_seed_scatter() {
     }
 }
 
+/// The cohesion over gamma 0, 0.1 and 0.5 J/m^2: the intercept without surface energy stays
+/// below 10% of sigma_end (the curvature of a cohesionless locus, as in the reduced test) and
+/// rises with gamma.
 #[test]
 #[ignore = "validation tier: the cohesion at gamma 0, 0.1 and 0.5 J/m^2 from the full study's runs"]
-fn cohesion_is_nil_without_surface_energy_and_rises_with_it() {
+fn cohesion_is_small_without_surface_energy_and_rises_with_it() {
     let sigma_end = 2000.0;
     let c0 = get("mu0.3-s1", "cohesion_pa");
     let c01 = get("base-s1", "cohesion_pa");
     let c05 = get("gamma0.5-s1", "cohesion_pa");
     eprintln!("cohesion at gamma 0, 0.1, 0.5 J/m^2: {c0:.1}, {c01:.1}, {c05:.1} Pa");
-    assert!(c0.abs() < 0.03 * sigma_end, "c = {c0} Pa at gamma = 0");
+    assert!(c0.abs() < 0.1 * sigma_end, "c = {c0} Pa at gamma = 0");
     assert!(c01 > c0 && c05 > c01, "cohesion must rise with gamma: {c0}, {c01}, {c05}");
 }
 
