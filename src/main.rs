@@ -3,6 +3,7 @@ use std::path::PathBuf;
 
 mod calibration_cli;
 mod locus_cli;
+mod memory;
 mod plugins_cli;
 mod run;
 
@@ -76,7 +77,7 @@ fn registry(plugins: &[PathBuf]) -> Result<demcal_core::registry::Registry, Stri
 }
 
 fn main() {
-    demcal_core::memory::return_large_blocks_to_the_system();
+    memory::return_large_blocks_to_the_system();
     let cli = Cli::parse();
     let plugins = cli.plugins;
     let result = match cli.command {

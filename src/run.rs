@@ -112,7 +112,7 @@ fn run_scene(text: &str, origin: &str, out: &Path, threads: Option<usize>, regis
     }
     csv.push('\n');
     let bar = progress_bar(steps, "simulating");
-    let mut frame = 0;
+    let mut vtk = demcal_core::vtk::VtkSeries::new(out);
     let mut record = |sim: &demcal_core::Simulation, csv: &mut String| -> Result<(), String> {
         let _ = write!(csv, "{:.9e},{:.9e},{:.6}", sim.time(), sim.kinetic_energy(), sim.coordination_number());
         for b in &sim.state.bodies {
@@ -120,8 +120,7 @@ fn run_scene(text: &str, origin: &str, out: &Path, threads: Option<usize>, regis
         }
         csv.push('\n');
         if plan.vtk {
-            sim.write_vtk(&out.join(format!("particles_{frame:05}.vtk"))).map_err(|e| e.to_string())?;
-            frame += 1;
+            vtk.write_frame(sim).map_err(|e| e.to_string())?;
         }
         Ok(())
     };

@@ -67,11 +67,12 @@ fn registry_has_every_builtin_name() {
     }
 }
 
-/// The ids of the particles in a VTK snapshot, in point order.
+/// The ids of the particles in a VTK XML snapshot, in point order.
 fn vtk_ids(path: &std::path::Path) -> Vec<u64> {
     let text = std::fs::read_to_string(path).unwrap();
-    let start = text.find("SCALARS id long 1\nLOOKUP_TABLE default\n").expect("an id array") + "SCALARS id long 1\nLOOKUP_TABLE default\n".len();
-    text[start..].lines().take_while(|l| !l.starts_with("SCALARS")).map(|l| l.parse().unwrap()).collect()
+    let open = "<DataArray type=\"Int64\" Name=\"id\" NumberOfComponents=\"1\" format=\"ascii\">\n";
+    let start = text.find(open).expect("an id array") + open.len();
+    text[start..].lines().take_while(|l| !l.starts_with("</DataArray>")).map(|l| l.parse().unwrap()).collect()
 }
 
 /// `demcal run` sorts the particles spatially (every 1000 steps, at a rebuild whose list would
@@ -91,7 +92,7 @@ fn run_sorts_the_particles_by_default_and_its_snapshots_carry_their_ids() {
     let (ok, err) = run_config("sorted", &wide);
     assert!(ok, "{err}");
     let dir = std::env::temp_dir().join(format!("demcal-cli-errors-{}", std::process::id()));
-    let ids = vtk_ids(&dir.join("sorted").join("particles_00001.vtk"));
+    let ids = vtk_ids(&dir.join("sorted").join("particles_00001.vtp"));
     let n = ids.len() as u64;
     assert_eq!(n, 6000);
     let mut seen = ids.clone();
@@ -100,7 +101,7 @@ fn run_sorts_the_particles_by_default_and_its_snapshots_carry_their_ids() {
     assert!(ids.windows(2).filter(|w| w[1] != w[0] + 1).count() > 1000, "renumbered by the sort");
     let (ok, err) = run_config("unsorted", &wide.replace("sort_every_steps = 1000", "sort_every_steps = 0"));
     assert!(ok, "{err}");
-    assert_eq!(vtk_ids(&dir.join("unsorted").join("particles_00001.vtk")), (0..n).collect::<Vec<_>>(), "in the order they were added");
+    assert_eq!(vtk_ids(&dir.join("unsorted").join("particles_00001.vtp")), (0..n).collect::<Vec<_>>(), "in the order they were added");
     let (ok, err) = run_config("negative-sort", &wide.replace("sort_every_steps = 1000", "sort_every_steps = -5"));
     assert!(!ok && err.contains("sort_every_steps") && err.contains("line "), "{err}");
 }

@@ -17,7 +17,6 @@ use demcal_core::rig::RigContext;
 use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 use std::collections::BTreeMap;
-use std::io::Write;
 use std::path::{Path, PathBuf};
 
 pub const CONFIG_SCHEMA: &str = "demcal-campaign/1";
@@ -110,24 +109,8 @@ pub fn fingerprint(text: &str) -> String {
     format!("{h:016x}")
 }
 
-/// Writes `bytes` to `path` atomically: a temp file in the same folder, fsync, rename, and an
-/// fsync of the folder.
-pub fn write_atomic(path: &Path, bytes: &[u8]) -> Result<()> {
-    let dir = path.parent().filter(|p| !p.as_os_str().is_empty()).unwrap_or(Path::new("."));
-    static COUNTER: std::sync::atomic::AtomicUsize = std::sync::atomic::AtomicUsize::new(0);
-    let name = path.file_name().map(|n| n.to_string_lossy().into_owned()).unwrap_or_default();
-    let tmp = dir.join(format!(".{name}.tmp-{}-{}", std::process::id(), COUNTER.fetch_add(1, std::sync::atomic::Ordering::Relaxed)));
-    let ctx = |what: &str| format!("{what} {}", tmp.display());
-    let mut f = std::fs::File::create(&tmp).map_err(|e| CalibError::io(ctx("creating"), e))?;
-    f.write_all(bytes).map_err(|e| CalibError::io(ctx("writing"), e))?;
-    f.sync_all().map_err(|e| CalibError::io(ctx("syncing"), e))?;
-    drop(f);
-    std::fs::rename(&tmp, path).map_err(|e| CalibError::io(format!("renaming {} to {}", tmp.display(), path.display()), e))?;
-    if let Ok(d) = std::fs::File::open(dir) {
-        let _ = d.sync_all();
-    }
-    Ok(())
-}
+/// Writes a result file atomically (the engine's [`demcal_core::io::write_atomic`]).
+pub use demcal_core::io::write_atomic;
 
 /// What happened to one case in a run.
 #[derive(Clone, Debug, PartialEq)]

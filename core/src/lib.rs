@@ -6,7 +6,7 @@
 //! contact laws as composable trait-object parts ([`contact`], see its docs for the order in
 //! which parts are called and how history is kept), the one registry of plugin names
 //! ([`registry`]), the rig interface ([`rig`]), insertion ([`insertion`]), observables,
-//! VTK snapshots ([`vtk`]), checkpoints ([`checkpoint`]), rigid clumps of spheres ([`clump`]) and
+//! VTK snapshots and ParaView series ([`vtk`]), checkpoints ([`checkpoint`]), atomic result files ([`io`]), rigid clumps of spheres ([`clump`]) and
 //! contact laws loaded from libraries at run time ([`dynamic`]).
 //!
 //! Units are SI everywhere inside; config keys carry their unit in the name.
@@ -20,6 +20,7 @@ pub mod domain;
 pub mod dynamic;
 pub mod error;
 pub mod insertion;
+pub mod io;
 pub mod material;
 pub mod math;
 pub mod memory;

@@ -424,23 +424,6 @@ pub(crate) fn invert(order: &[u32]) -> Vec<u32> {
     inverse
 }
 
-fn serialize_slots<S: serde::Serializer>(slots: &Vec<u32>, s: S) -> Result<S::Ok, S::Error> {
-    if crate::checkpoint::format_has(4) {
-        slots.serialize(s)
-    } else {
-        // Nothing, in bincode.
-        s.serialize_unit()
-    }
-}
-
-fn deserialize_slots<'de, D: serde::Deserializer<'de>>(d: D) -> Result<Vec<u32>, D::Error> {
-    if crate::checkpoint::format_has(4) {
-        Vec::deserialize(d)
-    } else {
-        Ok(Vec::new())
-    }
-}
-
 /// How a rebuild lays the list out: index blocks of about `block_particles`, in column slots
 /// where `columns` and they hold more pairs in the blocks.
 #[derive(Clone, Copy)]
@@ -464,7 +447,6 @@ pub struct PairList {
     /// then `pairs` and the schedule hold slots, the pair loop reads its particles' copies in
     /// slot order, and [`PairList::particle_pair`] gives the particles. Empty where the slots are
     /// the particles' indices. A pair's first member is the one with the lower index, in either.
-    #[serde(serialize_with = "serialize_slots", deserialize_with = "deserialize_slots")]
     slots: Vec<u32>,
     /// The slot of each particle (the inverse of `slots`), set by [`PairList::check_schedule`].
     #[serde(skip)]
@@ -623,6 +605,19 @@ impl PairList {
     pub(crate) fn unscheduled(pairs: Vec<[u32; 2]>, stride: usize, history: Vec<f64>) -> PairList {
         assert!(pairs.iter().all(|p| p[0] < p[1]) && history.len() == pairs.len() * stride);
         PairList { pairs, stride, history, ..Default::default() }
+    }
+
+    /// The list's stored parts: pairs, history stride, history, schedule and slots (for a
+    /// layout of an older format to be read and written as it was).
+    pub(crate) fn into_stored_parts(self) -> (Vec<[u32; 2]>, usize, Vec<f64>, PairSchedule, Vec<u32>) {
+        (self.pairs, self.stride, self.history, self.schedule, self.slots)
+    }
+
+    /// A list from its stored parts ([`PairList::into_stored_parts`]), as one read from a
+    /// stored state: its schedule is checked ([`PairList::check_schedule`]) when it becomes a
+    /// simulation's.
+    pub(crate) fn from_stored_parts(pairs: Vec<[u32; 2]>, stride: usize, history: Vec<f64>, schedule: PairSchedule, slots: Vec<u32>) -> PairList {
+        PairList { pairs, stride, history, schedule, slots, ..Default::default() }
     }
 
     /// The listed pairs, in the order of [`PairList::schedule`], as slots of the pair loop

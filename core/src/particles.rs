@@ -30,10 +30,8 @@ pub struct Particles {
     pub clump: Vec<u32>,
     /// Each particle's identity: given in the order particles are added, kept when they are
     /// sorted or others removed (LAMMPS's atom ID; outputs write it).
-    #[serde(with = "crate::checkpoint::since_format_5")]
     pub id: Vec<u64>,
     /// The id the next particle added gets.
-    #[serde(with = "crate::checkpoint::since_format_5")]
     pub next_id: u64,
 }
 

@@ -49,7 +49,6 @@ pub struct Settings {
     /// [`Particles::id`]; their indices change. Off by default in the library, whose rigs and
     /// callers may hold indices; `demcal run` sorts every 1000 steps unless its config says
     /// otherwise.
-    #[serde(with = "crate::checkpoint::since_format_5")]
     pub sort_every: u64,
 }
 
@@ -96,7 +95,6 @@ pub struct State {
     pub wall_outputs: Vec<Option<ContactOutput>>,
     pub clumps: crate::clump::Clumps,
     /// The step of the last spatial sort ([`Settings::sort_every`]), if any.
-    #[serde(with = "crate::checkpoint::since_format_5")]
     pub sorted_at_step: Option<u64>,
 }
 

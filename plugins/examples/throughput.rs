@@ -78,6 +78,10 @@ use rand::Rng as _;
 use std::fmt::Write as _;
 use std::time::Instant;
 
+/// The process's allocator policy, shared with the CLI.
+#[path = "../../src/memory.rs"]
+mod memory;
+
 #[path = "../benches/support/paired.rs"]
 mod paired;
 
@@ -296,9 +300,7 @@ fn write_settled(path: &str, sim: &Simulation, hi: Vec3) {
 }
 
 fn write_atomic(path: &str, text: &str) {
-    let tmp = format!("{path}.tmp{}", std::process::id());
-    std::fs::write(&tmp, text).unwrap_or_else(|e| panic!("cannot write {tmp}: {e}"));
-    std::fs::rename(&tmp, path).unwrap_or_else(|e| panic!("cannot rename {tmp} to {path}: {e}"));
+    demcal_core::io::write_atomic(std::path::Path::new(path), text.as_bytes()).unwrap_or_else(|e| panic!("cannot write {path}: {e}"));
 }
 
 /// The reference scene: the box `hi` (periodic in x and y) over a floor, with these spheres at rest.
@@ -454,7 +456,7 @@ fn peak_rss_bytes() -> Option<f64> {
 }
 
 fn main() {
-    demcal_core::memory::return_large_blocks_to_the_system();
+    memory::return_large_blocks_to_the_system();
     let rss_empty = peak_rss_bytes();
     let o = parse_args();
     let n = o.n;

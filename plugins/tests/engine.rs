@@ -253,8 +253,9 @@ fn restart_from_checkpoint_is_bit_identical() {
     let _ = std::fs::remove_dir_all(dir);
 }
 
-/// Checkpoints of formats 3 (before the pair list's slots) and 4 (before the particles' ids)
-/// resume bit-identically, their particles numbered in order. One of the format before the
+/// Checkpoints of formats 3 (before the pair list's slots), 4 (before the particles' ids) and
+/// 5 (before the checksum) resume bit-identically, their particles numbered in order where they
+/// had no ids. One of the format before the
 /// pair list's schedule (version 2, whose per-particle pair index has the schedule's layout) is
 /// read, its list run in order and rebuilt at the first step with the history carried over; a
 /// later format is refused with the fix named.
@@ -265,18 +266,18 @@ fn a_checkpoint_from_before_the_schedule_is_read_and_its_list_rebuilt() {
     assert!(a.state.pairs.slots().is_none(), "a narrow bed runs in its own order");
     let n = a.particles().len() as u64;
     assert_eq!(a.particles().id, (0..n).collect::<Vec<_>>(), "ids in the order the particles were added");
-    // Formats 3 and 4, read as they were written, resume to the same bits.
+    // Formats 3, 4 and 5, read as they were written, resume to the same bits.
     let mut going_on = a.clone();
     going_on.run_steps(300).unwrap();
-    for version in [3, 4] {
+    for version in [3, 4, 5] {
         let bytes = demcal_core::checkpoint::to_bytes_of_format(&a.state, version).unwrap();
         let mut resumed = Simulation::from_state(demcal_core::checkpoint::from_bytes(&bytes).unwrap(), &registry()).unwrap();
         assert!(resumed.particles().id == a.particles().id && resumed.particles().next_id == n, "format {version}: ids by index");
         resumed.run_steps(300).unwrap();
         assert_eq!(bits(&resumed), bits(&going_on), "format {version} resumes bit-identically");
     }
-    let err = demcal_core::checkpoint::to_bytes_of_format(&a.state, 5).unwrap_err().to_string();
-    assert!(err.contains("format 5 is not an older format"), "{err}");
+    let err = demcal_core::checkpoint::to_bytes_of_format(&a.state, 6).unwrap_err().to_string();
+    assert!(err.contains("format 6 is not an older format"), "{err}");
     let mut bytes = demcal_core::checkpoint::to_bytes_of_format(&a.state, 3).unwrap();
     // Format 2 has format 3's layout.
     bytes[8..12].copy_from_slice(&2u32.to_le_bytes());
@@ -290,6 +291,98 @@ fn a_checkpoint_from_before_the_schedule_is_read_and_its_list_rebuilt() {
     bytes[8..12].copy_from_slice(&9u32.to_le_bytes());
     let err = demcal_core::checkpoint::from_bytes(&bytes).unwrap_err().to_string();
     assert!(err.contains("format 9") && err.contains("rerun with the demcal that wrote it"), "{err}");
+}
+
+/// A checkpoint with any one byte changed (the header, the state, the checksum) is refused as
+/// corrupt, naming its path, and never loaded; the file as written loads.
+#[test]
+fn a_checkpoint_with_a_flipped_byte_is_refused_as_corrupt() {
+    let dir = std::env::temp_dir().join(format!("demcal-corrupt-{}", std::process::id()));
+    let path = dir.join("state.ckpt");
+    let mut a = bed(1);
+    a.run_steps(2000).unwrap();
+    a.save_checkpoint(&path).unwrap();
+    let good = std::fs::read(&path).unwrap();
+    assert_eq!(&good[..8], b"DEMCKSUM");
+    assert_eq!(u32::from_le_bytes(good[8..12].try_into().unwrap()), demcal_core::checkpoint::CHECKPOINT_VERSION);
+    Simulation::load_checkpoint(&path, &registry()).unwrap();
+    let mut rng = seeded_rng(29);
+    // The magic, the format, the last bytes (the checksum) and bytes drawn across the state.
+    let mut places: Vec<usize> = vec![0, 7, 8, 11, 12, good.len() - 8, good.len() - 1];
+    places.extend((0..40).map(|_| rng.gen_range(0..good.len())));
+    for at in places {
+        let mut bytes = good.clone();
+        bytes[at] ^= 1 << rng.gen_range(0..8);
+        let bad = dir.join("flipped.ckpt");
+        std::fs::write(&bad, &bytes).unwrap();
+        let err = Simulation::load_checkpoint(&bad, &registry()).err().unwrap_or_else(|| panic!("byte {at} flipped: loaded")).to_string();
+        assert!(err.contains("corrupt checkpoint") && err.contains(&bad.display().to_string()), "byte {at} of {}: {err}", good.len());
+    }
+    // Cut short.
+    let bad = dir.join("short.ckpt");
+    std::fs::write(&bad, &good[..good.len() / 2]).unwrap();
+    let err = Simulation::load_checkpoint(&bad, &registry()).err().expect("a checkpoint cut short is refused").to_string();
+    assert!(err.contains("corrupt checkpoint") && err.contains("short.ckpt"), "{err}");
+    let _ = std::fs::remove_dir_all(dir);
+}
+
+/// A state that cannot be run is refused when read, whatever the format, naming what is wrong.
+#[test]
+fn a_checkpoint_of_an_invalid_state_is_refused_naming_what_is_wrong() {
+    use demcal_core::checkpoint::{from_bytes, to_bytes, to_bytes_of_format};
+    let mut a = bed(1);
+    a.run_steps(200).unwrap();
+    let refused = |state: &demcal_core::simulation::State| {
+        let mut errs = vec![from_bytes(&to_bytes(state).unwrap()).err().expect("refused").to_string()];
+        for version in [3, 4, 5] {
+            errs.push(from_bytes(&to_bytes_of_format(state, version).unwrap()).err().expect("refused in an older format").to_string());
+        }
+        for e in &errs[1..] {
+            assert_eq!(e, &errs[0], "the same refusal in every format");
+        }
+        errs.swap_remove(0)
+    };
+    let mut s = a.state.clone();
+    s.domain.hi.y = f64::NAN;
+    let err = refused(&s);
+    assert!(err.contains("invalid state") && err.contains("domain: y bounds") && err.contains("not finite"), "{err}");
+    let mut s = a.state.clone();
+    s.domain.lo.z = s.domain.hi.z;
+    assert!(refused(&s).contains("lo must be below hi"));
+    let mut s = a.state.clone();
+    s.particles.radius[12] = -1e-3;
+    let err = refused(&s);
+    assert!(err.contains("particle 12: radius -1e-3 m"), "{err}");
+    let mut s = a.state.clone();
+    s.particles.mass[3] = 0.0;
+    assert!(refused(&s).contains("particle 3: mass 0e0 kg"));
+    let mut s = a.state.clone();
+    s.particles.velocity[5].x = f64::INFINITY;
+    assert!(refused(&s).contains("particle 5: velocity (inf"));
+    let mut s = a.state.clone();
+    s.particles.angular_velocity[7].z = f64::NAN;
+    assert!(refused(&s).contains("particle 7: angular velocity"));
+    let mut s = a.state.clone();
+    s.bodies[1].displacement.z = f64::NAN;
+    assert!(refused(&s).contains("wall `lid`"));
+    let mut s = a.state.clone();
+    s.wall_contacts.pairs[0][1] = 7;
+    assert!(refused(&s).contains("wall contact 0: particle"));
+    let mut s = a.state.clone();
+    s.particles.material[0] = 9;
+    assert!(refused(&s).contains("particle 0: material 9 of 1"));
+    let mut s = a.state.clone();
+    s.particles.clump[2] = 4;
+    assert!(refused(&s).contains("particle 2: clump 4 of 0"));
+    // Half the particles gone, the contacts of the others name particles past the last.
+    let mut s = a.state.clone();
+    assert!(s.pairs.len() > 10, "a bed in contact");
+    let n = s.particles.len();
+    s.particles.retain(&(0..n).map(|i| i < n / 2).collect::<Vec<_>>());
+    let err = refused(&s);
+    assert!(err.contains("pair contact") && err.contains(&format!("({} particles)", n / 2)), "{err}");
+    // The untouched state loads.
+    assert!(from_bytes(&to_bytes(&a.state).unwrap()).is_ok());
 }
 
 #[test]
