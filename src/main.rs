@@ -23,11 +23,25 @@ enum Command {
     Run {
         config: PathBuf,
         /// Output folder (default: out/<config stem>).
-        #[arg(long)]
+        #[arg(long, conflicts_with = "resume")]
         output: Option<PathBuf>,
-        /// Worker threads for the simulation.
-        #[arg(long)]
+        /// Worker threads for the simulation; 0 means all cores. Without it: RAYON_NUM_THREADS
+        /// if set, else a scene's `[simulation] threads` (default 1), a rig's 2. The results
+        /// are the same bits whatever the count.
+        #[arg(long, value_name = "N")]
         threads: Option<usize>,
+        /// Continue a scene run from the checkpoint in its output folder DIR (written every
+        /// `[output] checkpoint_every_s` and at the end), bit for bit as if never stopped; the
+        /// observables are cut back to the checkpoint's frame and continued.
+        #[arg(long, value_name = "DIR")]
+        resume: Option<PathBuf>,
+        /// Allow a scene run to write more frames than `[output] max_frames` (default 10000).
+        #[arg(long, value_name = "N")]
+        max_frames: Option<u64>,
+        /// Where stderr is not a terminal (nohup, a batch job), a progress line every this many
+        /// seconds instead of the bar.
+        #[arg(long, value_name = "S", default_value_t = run::DEFAULT_PROGRESS_EVERY_S)]
+        progress_every_s: f64,
     },
     /// The registry of contact laws, presets and rigs.
     Plugins {
@@ -80,7 +94,14 @@ fn main() {
     let cli = Cli::parse();
     let plugins = cli.plugins;
     let result = match cli.command {
-        Command::Run { config, output, threads } => registry(&plugins).and_then(|r| run::run(&config, output, threads, &r)),
+        Command::Run { config, output, threads, resume, max_frames, progress_every_s } => {
+            if !(progress_every_s > 0.0 && progress_every_s.is_finite()) {
+                eprintln!("error: --progress-every-s {progress_every_s}: give a positive number of seconds");
+                std::process::exit(2);
+            }
+            let options = run::RunOptions { output, threads, resume, max_frames, progress_every_s };
+            registry(&plugins).and_then(|r| run::run(&config, options, &r))
+        }
         Command::Plugins { command: PluginsCommand::List { json } } => registry(&plugins).map(|r| print!("{}", plugins_cli::list(&r, json))),
         Command::Locus { command: LocusCommand::Evaluate { file, json, with_preshear } } => {
             locus_cli::evaluate(&file, json, with_preshear).map(|s| print!("{s}"))

@@ -26,10 +26,105 @@ fn unknown_law_name_lists_the_registered_ones_and_the_line() {
     assert!(!ok && err.contains("unknown contact model `hertz_mindlinn`") && err.contains("hertz_mindlin"), "{err}");
 }
 
+/// The 1-based line of the first line of `text` that starts with `start`.
+fn line_starting(text: &str, start: &str) -> usize {
+    text.lines().position(|l| l.starts_with(start)).unwrap_or_else(|| panic!("no line starts with {start:?}")) + 1
+}
+
 #[test]
-fn negative_modulus_is_refused_naming_the_parameter() {
-    let (ok, err) = run_config("modulus", &example().replace("youngs_modulus_pa = 1.82e7", "youngs_modulus_pa = -1.82e7"));
-    assert!(!ok && err.contains("material `glass`") && err.contains("youngs_modulus_pa") && err.contains("line 16"), "{err}");
+fn negative_modulus_is_refused_naming_the_parameter_and_its_line() {
+    let text = example().replace("youngs_modulus_pa = 1.82e7", "youngs_modulus_pa = -1.82e7");
+    let (ok, err) = run_config("modulus", &text);
+    let line = format!("line {}:", line_starting(&text, "youngs_modulus_pa = -1.82e7"));
+    assert_eq!(line, "line 19:", "the key's line, not its [[material]] header's (16)");
+    assert!(!ok && err.contains("material `glass`") && err.contains("youngs_modulus_pa") && err.contains(&line), "{err}");
+}
+
+/// Every number of a scene config is finite and in its range, else refused before the run
+/// with the key, its line and what is expected; NaN gravity is named as gravity, not as a
+/// time step.
+#[test]
+fn non_finite_and_out_of_range_numbers_are_refused_with_their_key_and_line() {
+    // (replaced, replacement, the key as the error names it, what it expects, the line's start)
+    let cases = [
+        ("duration_s = 0.15", "duration_s = inf", "simulation.duration_s = inf", "positive, finite", "duration_s"),
+        ("duration_s = 0.15", "duration_s = -1.0", "simulation.duration_s = -1", "positive, finite", "duration_s"),
+        ("every_s = 0.01", "every_s = nan", "output.every_s = NaN", "positive, finite", "every_s"),
+        ("every_s = 0.01", "every_s = -0.01", "output.every_s = -0.01", "positive, finite", "every_s"),
+        ("every_s = 0.01", "every_s = 0.01\ncheckpoint_every_s = -1.0", "output.checkpoint_every_s = -1", "positive, finite", "checkpoint_every_s"),
+        ("every_s = 0.01", "every_s = 0.01\ncheckpoint_every_s = inf", "output.checkpoint_every_s = inf", "positive, finite", "checkpoint_every_s"),
+        ("gravity_m_s2 = [0.0, 0.0, -9.81]", "gravity_m_s2 = [0.0, 0.0, nan]", "simulation.gravity_m_s2 = [0, 0, NaN]", "finite", "gravity_m_s2"),
+        ("dt_fraction = 0.2", "dt_fraction = 1.5", "simulation.dt_fraction = 1.5", "(0, 1]", "dt_fraction"),
+        ("dt = \"auto\"", "dt = -1e-5", "simulation.dt = -1e-5", "positive, finite", "dt = "),
+        ("hi_m = [0.02, 0.02, 0.06]", "hi_m = [0.02, 0.02, -0.06]", "domain.hi_m", "hi_m[2] > lo_m[2]", "hi_m"),
+        ("mean = 0.002, std", "mean = nan, std", "sizes.mean = NaN", "positive, finite", "sizes = "),
+        ("normal = [0.0, 0.0, 1.0]", "normal = [0.0, 0.0, 0.0]", "wall `floor` normal", "non-zero", "normal = "),
+    ];
+    for (k, (from, to, key, expected, start)) in cases.iter().enumerate() {
+        let text = example().replacen(from, to, 1);
+        assert_ne!(text, example(), "{from}");
+        let (ok, err) = run_config(&format!("range-{k}"), &text);
+        let line = format!("line {}:", line_starting(&text, start));
+        assert!(!ok, "{to}: accepted");
+        assert!(err.contains(key) && err.contains(expected) && err.contains(&line) && !err.contains("time step"), "{to}: {err}");
+    }
+}
+
+/// A count written as a float is refused as "not an integer", not in serde's Rust terms; a
+/// count whose spheres would not fit in the machine's memory is refused before anything is
+/// allocated, naming the estimate.
+#[test]
+fn counts_must_be_integers_and_fit_in_memory() {
+    let (ok, err) = run_config("count-float", &example().replace("count = 600", "count = 1e9"));
+    assert!(!ok && err.contains("non-negative integer") && !err.contains("usize"), "{err}");
+    let text = example().replace("count = 600", "count = 1000000000");
+    let available_kib: f64 = std::fs::read_to_string("/proc/meminfo")
+        .ok()
+        .and_then(|m| m.lines().find(|l| l.starts_with("MemAvailable:")).and_then(|l| l.split_whitespace().nth(1)?.parse().ok()))
+        .unwrap_or(0.0);
+    if !(available_kib > 0.0 && available_kib * 1024.0 < 870e9) {
+        println!("skipped: this machine reports {available_kib} KiB available, enough for 1e9 spheres (or no /proc/meminfo)");
+        return;
+    }
+    let started = std::time::Instant::now();
+    let (ok, err) = run_config("count-memory", &text);
+    let line = format!("line {}:", line_starting(&text, "count = 1000000000"));
+    assert!(!ok && err.contains("870.0 GB") && err.contains("MemAvailable") && err.contains(&line), "{err}");
+    assert!(started.elapsed().as_secs() < 60, "refused before inserting");
+}
+
+/// A run that would write more frames than `max_frames` (default 10,000) is refused before it
+/// starts, naming the estimate, and runs once they are allowed.
+#[test]
+fn too_many_frames_need_an_explicit_allowance() {
+    let (ok, err) = run_config("frames-default", &example().replace("every_s = 0.01", "every_s = 1e-300"));
+    let frames: u64 = err.split(" frames (").next().and_then(|h| h.rsplit(' ').next()).and_then(|n| n.parse().ok()).unwrap_or(0);
+    assert!(!ok && frames > 10_000 && err.contains("max_frames = 10000") && err.contains("--max-frames"), "{err}");
+    // Some 39 steps of about 1.28e-5 s, a frame each.
+    let short = example()
+        .replace("duration_s = 0.15", "duration_s = 0.0005")
+        .replace("every_s = 0.01", "every_s = 1e-300\nmax_frames = 10")
+        .replace("vtk = true", "vtk = false");
+    let (ok, err) = run_config("frames-limit", &short);
+    let frames: u64 = err.split(" frames (").next().and_then(|h| h.rsplit(' ').next()).and_then(|n| n.parse().ok()).unwrap_or(0);
+    assert!(
+        !ok && (30..50).contains(&frames) && err.contains("a frame every 1 step of") && err.contains(&format!("line {}:", line_starting(&short, "every_s"))),
+        "{err}"
+    );
+    let (ok, err) = run_config("frames-allowed", &short.replace("max_frames = 10", &format!("max_frames = {frames}")));
+    assert!(ok, "{err}");
+}
+
+/// The time step is checked against the critical ones before the run: the example's
+/// `dt = "auto"` passes with the figures printed; four times the Rayleigh time is warned.
+#[test]
+fn a_time_step_above_the_critical_one_is_warned_before_the_run() {
+    let short =
+        example().replace("duration_s = 0.15", "duration_s = 0.0002").replace("every_s = 0.01", "every_s = 0.0001").replace("vtk = true", "vtk = false");
+    let (ok, err) = run_config("dt-auto", &short);
+    assert!(ok && err.contains("of the mean sphere's Rayleigh time") && err.contains("Hertz collision") && !err.contains("warning"), "{err}");
+    let (_, err) = run_config("dt-large", &short.replace("dt = \"auto\"", "dt = 2.5e-4"));
+    assert!(err.contains("warning: the time step 2.500e-4 s is") && err.contains("Rayleigh time (limit 0.4)") && err.contains("dt_fraction <="), "{err}");
 }
 
 #[test]

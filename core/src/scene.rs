@@ -143,6 +143,44 @@ impl Simulation {
         Some(crate::timestep::rayleigh_time(p.mean_radius(), self.state.materials.get(m)))
     }
 
+    /// The critical time steps against the current one: the Rayleigh time of the mean and of
+    /// the smallest sphere, and the shortest Hertz collision (Johnson 11.2, [`crate::timestep::hertz_contact_time`])
+    /// of each material's smallest sphere with its twin (`m* = m/2`, `R* = r/2`, at
+    /// `particle_speed_m_s`) and with each wall material (`m* = m`, `R* = r`, at
+    /// `wall_speed_m_s`). `None` without particles.
+    pub fn critical_time_steps(&self, particle_speed_m_s: f64, wall_speed_m_s: f64) -> Option<crate::timestep::CriticalTimeSteps> {
+        use crate::timestep::{hertz_contact_time, rayleigh_time, CriticalTimeSteps};
+        let p = self.particles();
+        let rayleigh_mean_s = self.rayleigh_time_of_mean_particle()?;
+        let materials = &self.state.materials;
+        let mut rayleigh_min_s = f64::INFINITY;
+        // The smallest sphere of each material: (radius, mass).
+        let mut smallest: Vec<Option<(f64, f64)>> = vec![None; materials.len()];
+        for i in 0..p.len() {
+            let m = p.material[i] as usize;
+            rayleigh_min_s = rayleigh_min_s.min(rayleigh_time(p.radius[i], materials.get(m)));
+            if smallest[m].map_or(true, |(r, _)| p.radius[i] < r) {
+                smallest[m] = Some((p.radius[i], p.mass[i]));
+            }
+        }
+        let mut hertz_s = f64::INFINITY;
+        let mut impact_speed_m_s = particle_speed_m_s;
+        for (m, s) in smallest.iter().enumerate() {
+            let Some((r, mass)) = *s else { continue };
+            let t = hertz_contact_time(0.5 * mass, 0.5 * r, materials.pair(m, m).e_star, particle_speed_m_s);
+            if t < hertz_s {
+                (hertz_s, impact_speed_m_s) = (t, particle_speed_m_s);
+            }
+            for w in &self.state.primitives {
+                let t = hertz_contact_time(mass, r, materials.pair(m, w.material as usize).e_star, wall_speed_m_s);
+                if t < hertz_s {
+                    (hertz_s, impact_speed_m_s) = (t, wall_speed_m_s);
+                }
+            }
+        }
+        Some(CriticalTimeSteps { dt_s: self.dt(), rayleigh_mean_s, rayleigh_min_s, hertz_s, impact_speed_m_s })
+    }
+
     /// `dt = "auto"`: a fraction of the Rayleigh time of the mean particle.
     pub fn set_auto_dt(&mut self, fraction: f64) -> Result<f64> {
         let t = self.rayleigh_time_of_mean_particle().ok_or_else(|| CoreError::config("dt = \"auto\" needs particles to size the step"))?;
@@ -151,7 +189,9 @@ impl Simulation {
         Ok(dt)
     }
 
-    /// Sets the Verlet skin (default: 10% of the mean diameter when left at zero).
+    /// Sets the Verlet skin. Nothing is defaulted here: a zero skin rebuilds the neighbor list
+    /// at every step in which anything moved (a scene config defaults it to 10% of the mean
+    /// diameter, `simulation.skin_m`).
     pub fn set_skin(&mut self, skin: f64) {
         self.state.settings.skin = skin;
         self.invalidate_neighbors();
