@@ -288,6 +288,30 @@ impl VtkSeries {
         Self::with_stems(dir, "particles", "walls")
     }
 
+    /// The series in `dir` (stems `particles` and `walls`) of a run resumed after its first
+    /// `frames` frames, their times read from the `particles.pvd` that run wrote: the next
+    /// frame written is number `frames`. Errors where the collection lists fewer frames.
+    pub fn resume(dir: &Path, frames: usize) -> Result<Self> {
+        let mut series = Self::new(dir);
+        let (path, _) = series.collection_paths();
+        let text = std::fs::read_to_string(&path).map_err(|e| CoreError::io(format!("cannot resume the series {}", path.display()), e))?;
+        let times: Vec<f64> = text
+            .split("timestep=\"")
+            .skip(1)
+            .map_while(|rest| rest.split('"').next().and_then(|t| t.parse().ok()))
+            .take(frames)
+            .collect();
+        if times.len() < frames {
+            return Err(CoreError::Config(format!(
+                "{} lists {} frames, the checkpoint comes after {frames}: rerun from the start",
+                path.display(),
+                times.len()
+            )));
+        }
+        series.times = times;
+        Ok(series)
+    }
+
     /// A series in `dir` whose files start with the given stems.
     pub fn with_stems(dir: &Path, particles_stem: &str, walls_stem: &str) -> Self {
         VtkSeries { dir: dir.to_path_buf(), particles_stem: particles_stem.into(), walls_stem: walls_stem.into(), times: Vec::new() }
