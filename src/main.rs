@@ -62,9 +62,15 @@ enum LocusCommand {
 enum PluginsCommand {
     /// Print every registered plugin with its parameters, units and ranges.
     List {
-        /// Machine-readable output.
+        /// Machine-readable output (the same as `--format json`).
         #[arg(long)]
         json: bool,
+        /// `text`, `json`, or `markdown` (the tables of docs/contact-laws.md and docs/rig-reference.md).
+        #[arg(long, default_value = "text")]
+        format: String,
+        /// With `--format markdown`: `laws` or `rigs` only.
+        #[arg(long)]
+        kind: Option<String>,
     },
 }
 
@@ -81,7 +87,23 @@ fn main() {
     let plugins = cli.plugins;
     let result = match cli.command {
         Command::Run { config, output, threads } => registry(&plugins).and_then(|r| run::run(&config, output, threads, &r)),
-        Command::Plugins { command: PluginsCommand::List { json } } => registry(&plugins).map(|r| print!("{}", plugins_cli::list(&r, json))),
+        Command::Plugins { command: PluginsCommand::List { json, format, kind } } => {
+            let section = match kind.as_deref() {
+                None => Ok(plugins_cli::Section::All),
+                Some("laws") => Ok(plugins_cli::Section::Laws),
+                Some("rigs") => Ok(plugins_cli::Section::Rigs),
+                Some(other) => Err(format!("--kind {other}: use `laws` or `rigs`")),
+            };
+            section.and_then(|section| {
+                let r = registry(&plugins)?;
+                match (json, format.as_str()) {
+                    (true, _) | (false, "json") => Ok(print!("{}", plugins_cli::list(&r, true))),
+                    (false, "text") => Ok(print!("{}", plugins_cli::list(&r, false))),
+                    (false, "markdown") => Ok(print!("{}", plugins_cli::markdown(&r, section))),
+                    (false, other) => Err(format!("--format {other}: use `text`, `json` or `markdown`")),
+                }
+            })
+        }
         Command::Locus { command: LocusCommand::Evaluate { file, json, with_preshear } } => {
             locus_cli::evaluate(&file, json, with_preshear).map(|s| print!("{s}"))
         }

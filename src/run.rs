@@ -34,14 +34,22 @@ pub fn run(config: &Path, output: Option<PathBuf>, threads: Option<usize>, regis
     let out = output_dir(config, output);
     std::fs::create_dir_all(&out).map_err(|e| format!("cannot create {}: {e}", out.display()))?;
     if table.contains_key("type") {
-        run_rig(&table, &origin, &out, threads.unwrap_or(2), registry)
+        run_rig(&table, &text, &origin, &out, threads.unwrap_or(2), registry)
     } else {
         run_scene(&text, &origin, &out, threads, registry)
     }
 }
 
-fn run_rig(table: &toml::Table, origin: &str, out: &Path, threads: usize, registry: &Registry) -> Result<(), String> {
-    let rig = registry.build_rig(table).map_err(|e| format!("{origin}: {e}"))?;
+/// An error of a config, at the line of the key it is about where it names one.
+pub fn located(text: &str, origin: &str, e: &demcal_core::error::CoreError) -> String {
+    match e.key().and_then(|k| demcal_core::params::line_of_key(text, k)) {
+        Some(line) => format!("{origin}: line {line}: {e}"),
+        None => format!("{origin}: {e}"),
+    }
+}
+
+fn run_rig(table: &toml::Table, text: &str, origin: &str, out: &Path, threads: usize, registry: &Registry) -> Result<(), String> {
+    let rig = registry.build_rig(table).map_err(|e| located(text, origin, &e))?;
     let bar = progress_bar(1000, "rig");
     let report = |f: f64, stage: &str| {
         bar.set_position((f * 1000.0) as u64);

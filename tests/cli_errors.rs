@@ -104,3 +104,28 @@ fn run_sorts_the_particles_by_default_and_its_snapshots_carry_their_ids() {
     let (ok, err) = run_config("negative-sort", &wide.replace("sort_every_steps = 1000", "sort_every_steps = -5"));
     assert!(!ok && err.contains("sort_every_steps") && err.contains("line "), "{err}");
 }
+
+/// A rig config's errors name the line of the offending key in the user's file: a wrong type,
+/// a value out of range, an unknown key (with the table's known keys), a missing key of an
+/// optional table, and a check across keys; each written on a known line, some after comments
+/// and blank lines that a re-serialized copy would lose.
+#[test]
+fn rig_config_errors_name_the_line_of_the_key() {
+    let cases = [
+        ("rs-type", "type = \"ring_shear\"\nprofile = \"quick\"\n[particles]\nmean_diameter_m = \"big\"\n", 4, "wrong type"),
+        ("rs-range", "type = \"ring_shear\"\n# the baseline\n\n[particles]\nsliding_friction = 0.4\nrestitution = 1.5\n", 6, "(0, 1]"),
+        (
+            "rs-unknown",
+            "type = \"ring_shear\"\nseed = 1\n[particles]\nrestitution = 0.9\n\n[protocol]\nsigma_end_pa = 2000.0\n# the locus\nlocus_fractions = [0.4, 0.6]\n\n\n\n\nsigma_edn_pa = 3.0\n[output]\nplot = true\n",
+            14,
+            "unknown parameter `sigma_edn_pa`",
+        ),
+        ("rs-list", "type = \"ring_shear\"\nprotocol.locus_fractions = [0.4]\n", 2, "at least 2"),
+        ("fx-stress", "type = \"flodex\"\n\n[stress]\nname = \"gamma_star\"\nsigma_end_pa = [400.0, 2000.0]\nvalues = [1e-3]\n", 6, "one value per sigma_end"),
+        ("fx-missing", "type = \"flodex\"\nseed = 2\n[stress]\nname = \"gamma_star\"\n", 3, "missing parameter `stress.sigma_end_pa`"),
+    ];
+    for (name, text, line, what) in cases {
+        let (ok, err) = run_config(name, text);
+        assert!(!ok && err.contains(&format!(".toml: line {line}: ")) && err.contains(what), "{name}: expected line {line} and `{what}`: {err}");
+    }
+}

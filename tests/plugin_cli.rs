@@ -47,3 +47,21 @@ fn plugin_flag_lists_the_loaded_law_and_a_config_chooses_it() {
     let out = Command::new(env!("CARGO_BIN_EXE_demcal")).args(["plugins", "list"]).output().unwrap();
     assert!(!String::from_utf8_lossy(&out.stdout).contains("dmt_dynamic"));
 }
+
+/// docs/contact-laws.md and docs/rig-reference.md are what `plugins list --format markdown`
+/// prints from the registry; a stale copy fails with the command that regenerates it.
+#[test]
+fn committed_references_match_the_registry() {
+    for (kind, doc) in [("laws", "docs/contact-laws.md"), ("rigs", "docs/rig-reference.md")] {
+        let out = Command::new(env!("CARGO_BIN_EXE_demcal")).args(["plugins", "list", "--format", "markdown", "--kind", kind]).output().unwrap();
+        assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+        let printed = String::from_utf8(out.stdout).unwrap();
+        let committed = std::fs::read_to_string(Path::new(env!("CARGO_MANIFEST_DIR")).join(doc)).unwrap_or_default();
+        assert!(
+            printed == committed,
+            "{doc} is stale (or missing); regenerate it with\n    cargo run --release -- plugins list --format markdown --kind {kind} > {doc}"
+        );
+    }
+    let text = String::from_utf8(Command::new(env!("CARGO_BIN_EXE_demcal")).args(["plugins", "list"]).output().unwrap().stdout).unwrap();
+    assert!(text.contains("particles.mean_diameter_m") && text.contains("geometry.cylinder_diameter_m") && text.contains("unset: profile: quick 12"), "{text}");
+}

@@ -221,6 +221,7 @@ pub fn load_library(registry: &mut Registry, path: &Path) -> Result<LoadedPlugin
                 description: Cow::Owned(pdesc),
                 kind: crate::params::ParamKind::Number { min: p.min, max: p.max, min_inclusive: p.min_inclusive != 0, max_inclusive: p.max_inclusive != 0 },
                 default: (p.has_default != 0).then_some(ParamValue::Number(p.default_value)),
+                derived: None,
             });
         }
         if laws.iter().any(|l: &LoadedLaw| l.inner.name == law_name) {

@@ -46,6 +46,11 @@ pub enum CoreError {
 
     #[error("rig `{rig}`: {message}")]
     Rig { rig: String, message: String },
+
+    /// An error about one key of a config table, by its dotted name (`particles.restitution`),
+    /// so that whoever holds the config's text can name the key's line.
+    #[error("{source}")]
+    AtKey { key: String, source: Box<CoreError> },
 }
 
 pub type Result<T, E = CoreError> = std::result::Result<T, E>;
@@ -56,5 +61,19 @@ impl CoreError {
     }
     pub fn config(msg: impl Into<String>) -> Self {
         CoreError::Config(msg.into())
+    }
+    /// This error, about the config key `key` (dotted); an error already about a key keeps its own.
+    pub fn at_key(self, key: &str) -> Self {
+        match self {
+            e @ CoreError::AtKey { .. } => e,
+            e => CoreError::AtKey { key: key.to_string(), source: Box::new(e) },
+        }
+    }
+    /// The dotted config key this error is about, if any.
+    pub fn key(&self) -> Option<&str> {
+        match self {
+            CoreError::AtKey { key, .. } => Some(key),
+            _ => None,
+        }
     }
 }

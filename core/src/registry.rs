@@ -296,8 +296,9 @@ impl Registry {
                     crate::params::ParamKind::Bool => part.params.flag(&p.name) as u8 as f64,
                     crate::params::ParamKind::Choice(words) => {
                         let w = part.params.text(&p.name);
-                        words.iter().position(|c| c.as_ref() == w).unwrap_or(usize::MAX) as f64
+                        words.iter().position(|c| c == w).unwrap_or(usize::MAX) as f64
                     }
+                    other => return Err(CoreError::config(format!("{kind} `{}`: parameter `{}` is {other:?}, not a number, flag or word", part.name, p.name))),
                 });
             }
         }

@@ -44,6 +44,7 @@ fn guess(p: &ParamSpec) -> Option<toml::Value> {
         }
         ParamKind::Bool => Some(toml::Value::Boolean(false)),
         ParamKind::Choice(c) => c.first().map(|w| toml::Value::String(w.to_string())),
+        _ => None,
     }
 }
 

@@ -48,17 +48,8 @@ impl NormalModel for Dmt {
 
 /// The same parameters, in the same order, as the loadable `dmt_dynamic`.
 const PARAMS: &[ParamSpec] = &[
-    ParamSpec::range(
-        "surface_energy_j_m2",
-        "J/m^2",
-        "surface energy gamma of Eq. 4.1 (work of adhesion W = 2 gamma; pull-off 4 pi gamma R*)",
-        0.0,
-        f64::INFINITY,
-        true,
-        false,
-        None,
-    ),
-    ParamSpec::range("cutoff_gap_m", "m", "gap out to which the constant DMT attraction acts", 0.0, f64::INFINITY, true, false, Some(1e-9)),
+    ParamSpec::number("surface_energy_j_m2", "J/m^2", "surface energy gamma of Eq. 4.1 (work of adhesion W = 2 gamma; pull-off 4 pi gamma R*)").at_least(0.0),
+    ParamSpec::number("cutoff_gap_m", "m", "gap out to which the constant DMT attraction acts").at_least(0.0).default(1e-9),
 ];
 
 pub(crate) fn make(p: &Params) -> Result<Dmt> {

@@ -287,29 +287,17 @@ impl TangentialModel for MindlinScaled {
 }
 
 const PARAMS: &[ParamSpec] = &[
-    ParamSpec::range(
+    ParamSpec::number(
         "surface_energy_j_m2",
         "J/m^2",
         "surface energy Delta_gamma: f_min = 1.5 pi Delta_gamma a_p with a_p the intersection radius at the plastic overlap (about sqrt(2 R* delta_p))",
-        0.0,
-        f64::INFINITY,
-        true,
-        false,
-        Some(0.0),
-    ),
-    ParamSpec::range("plasticity_ratio", "-", "plasticity ratio lambda_p = 1 - k1/k2 (0 is elastic)", 0.0, 1.0, true, false, Some(0.5)),
+    )
+    .at_least(0.0)
+    .default(0.0),
+    ParamSpec::number("plasticity_ratio", "-", "plasticity ratio lambda_p = 1 - k1/k2 (0 is elastic)").at_least(0.0).below(1.0).default(0.5),
     ParamSpec::number_or("exponent", "-", "exponent n of the loading and unloading branches: 1.5 (Hertz-like) or 1 (linear)", 1.0, 1.5, 1.5),
-    ParamSpec::range("adhesion_exponent", "-", "exponent chi of the adhesive branch -k_adh delta^chi", 1.0, 10.0, true, true, Some(1.5)),
-    ParamSpec::range(
-        "constant_pull_off_n",
-        "N",
-        "magnitude of the constant attraction f0 (f0 = -value) while in contact",
-        0.0,
-        f64::INFINITY,
-        true,
-        false,
-        Some(0.0),
-    ),
+    ParamSpec::number("adhesion_exponent", "-", "exponent chi of the adhesive branch -k_adh delta^chi").at_least(1.0).at_most(10.0).default(1.5),
+    ParamSpec::number("constant_pull_off_n", "N", "magnitude of the constant attraction f0 (f0 = -value) while in contact").at_least(0.0).default(0.0),
     ParamSpec::flag(
         "coulomb_includes_adhesion",
         "the Coulomb limit is mu |F_n + 2 F_po| with F_po the largest adhesive force (true), or mu |F_n| (false)",
@@ -317,19 +305,14 @@ const PARAMS: &[ParamSpec] = &[
     ),
 ];
 
-const LINEAR_PARAMS: &[ParamSpec] = &[ParamSpec::range(
-    "plasticity_ratio",
-    "-",
-    "plasticity ratio lambda_p = 1 - k1/k2 (restitution sqrt(1 - lambda_p) without a dashpot)",
-    0.0,
-    1.0,
-    true,
-    false,
-    Some(0.5),
-)];
+const LINEAR_PARAMS: &[ParamSpec] =
+    &[ParamSpec::number("plasticity_ratio", "-", "plasticity ratio lambda_p = 1 - k1/k2 (restitution sqrt(1 - lambda_p) without a dashpot)")
+        .at_least(0.0)
+        .below(1.0)
+        .default(0.5)];
 
 const SCALED_PARAMS: &[ParamSpec] =
-    &[ParamSpec::range("stiffness_multiplier", "-", "multiplier on the Mindlin stiffness 8 G* a (EEPA: 0.3 to 1)", 0.0, 10.0, false, true, Some(1.0))];
+    &[ParamSpec::number("stiffness_multiplier", "-", "multiplier on the Mindlin stiffness 8 G* a (EEPA: 0.3 to 1)").above(0.0).at_most(10.0).default(1.0)];
 
 pub(crate) fn make(p: &Params) -> Result<Eepa> {
     let exponent = p.number("exponent");

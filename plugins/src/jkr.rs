@@ -169,16 +169,7 @@ impl NormalModel for Jkr {
 }
 
 const PARAMS: &[ParamSpec] = &[
-    ParamSpec::range(
-        "surface_energy_j_m2",
-        "J/m^2",
-        "surface energy gamma of Eq. 4.1 (work of adhesion W = 2 gamma; pull-off 3 pi gamma R*)",
-        0.0,
-        f64::INFINITY,
-        true,
-        false,
-        None,
-    ),
+    ParamSpec::number("surface_energy_j_m2", "J/m^2", "surface energy gamma of Eq. 4.1 (work of adhesion W = 2 gamma; pull-off 3 pi gamma R*)").at_least(0.0),
     ParamSpec::flag("hysteretic", "bond forms only at first touch (otherwise pairs within delta_c attract, as in EDEM)", false),
 ];
 

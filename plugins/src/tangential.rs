@@ -84,7 +84,7 @@ impl TangentialModel for NoTangential {
 }
 
 const LINEAR_PARAMS: &[ParamSpec] =
-    &[ParamSpec::range("stiffness_ratio", "-", "tangential over normal stiffness k_t / k_n", 0.0, 10.0, false, true, Some(2.0 / 7.0))];
+    &[ParamSpec::number("stiffness_ratio", "-", "tangential over normal stiffness k_t / k_n").above(0.0).at_most(10.0).default(2.0 / 7.0)];
 
 fn build_mindlin(_: &Params) -> Result<Arc<dyn TangentialModel>> {
     Ok(Arc::new(Mindlin))

@@ -22,7 +22,7 @@ use std::io::Write;
 
 const PARAMS: &[ParamSpec] = &[
     ParamSpec::number_or("sliding_friction", "-", "particle-particle sliding friction mu", 0.0, 10.0, 0.4),
-    ParamSpec::range("surface_energy_j_m2", "J/m^2", "surface energy gamma", 0.0, f64::INFINITY, true, false, Some(0.05)),
+    ParamSpec::number("surface_energy_j_m2", "J/m^2", "surface energy gamma").at_least(0.0).default(0.05),
     ParamSpec::positive_or("effective_modulus_pa", "Pa", "pair modulus E' (Eq. 4.3)", 5.76e6),
     ParamSpec::positive_or("mean_diameter_m", "m", "mean particle diameter d", 2e-3),
     ParamSpec::number_or("psd_relative_std", "-", "relative standard deviation of the size distribution", 0.0, 1.0, 0.1),

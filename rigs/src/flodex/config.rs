@@ -11,8 +11,14 @@
 //! commonly quoted for Hanson's Flodex cylinder, not checked against the Hanson manual (which is
 //! not in this repository), and the thesis does not print them. Override with
 //! `geometry.cylinder_diameter_m` and `geometry.cylinder_height_m`.
+//!
+//! Every key is a registered parameter ([`PARAMS`], `demcal plugins list`). A key given in the
+//! config always wins; a geometry key in metres wins over the same key in particle diameters;
+//! a key marked "profile" takes the geometry profile's value when unset.
 
+use crate::common::{self, Particles, RigDefaults, WallMaterial};
 use demcal_core::error::{CoreError, Result};
+use demcal_core::params::ParamSpec;
 use serde::{Deserialize, Serialize};
 
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
@@ -36,343 +42,164 @@ pub enum Mode {
     Curve,
 }
 
+/// The Flodex rig's own keys (besides the shared particles, wall and simulation settings).
+const OWN_PARAMS: [ParamSpec; 44] = [
+    ParamSpec::choice("mode", "-", "single: one run; index: the Hanson index search; curve: the percent-success curve", &["single", "index", "curve"])
+        .default_word("single"),
+    ParamSpec::choice("geometry.profile", "-", "geometry profile: device (57 x 70 mm, assumed) or reduced (12 d x 15 d)", &["device", "reduced"]).default_word("reduced"),
+    ParamSpec::number("geometry.cylinder_diameter_m", "m", "cylinder inner diameter").above(0.0).derived("cylinder_diameter_d x d; else profile: device 0.057, reduced 12 d"),
+    ParamSpec::number("geometry.cylinder_diameter_d", "d", "cylinder inner diameter in mean diameters").above(0.0).derived("see cylinder_diameter_m"),
+    ParamSpec::number("geometry.cylinder_height_m", "m", "cylinder height").above(0.0).derived("cylinder_height_d x d; else profile: device 0.070, reduced 15 d"),
+    ParamSpec::number("geometry.cylinder_height_d", "d", "cylinder height in mean diameters").above(0.0).derived("see cylinder_height_m"),
+    ParamSpec::number("geometry.orifice_diameter_m", "m", "the orifice of a single run").above(0.0).derived("orifice_diameter_d x d; else the start disk, index.start_mm x disk_unit_m"),
+    ParamSpec::number("geometry.orifice_diameter_d", "d", "the orifice of a single run in mean diameters").above(0.0).derived("see orifice_diameter_m"),
+    ParamSpec::number("geometry.disk_unit_m", "m", "length of one \"Hanson mm\" of the disk scale").above(0.0).derived("profile: device 1e-3, reduced d / 4"),
+    ParamSpec::number("geometry.factory_diameter_fraction", "-", "factory diameter over the cylinder diameter (factories 1 and 3 of Fig. 6.17: 1 and 0.5)")
+        .above(0.0)
+        .at_most(1.0)
+        .default(1.0),
+    ParamSpec::number("geometry.factory_raise_m", "m", "height of the factory's base above the cylinder's top (factory 3: 0.02)").at_least(0.0).default(0.0),
+    ParamSpec::number("geometry.factory_height_m", "m", "factory height").above(0.0).derived("factory_height_d x d; else profile: device 0.010, reduced 10 d"),
+    ParamSpec::number("geometry.factory_height_d", "d", "factory height in mean diameters").above(0.0).derived("see factory_height_m"),
+    ParamSpec::number("geometry.stopper_gap_d", "d", "gap between the orifice plate and the stopper below it").above(0.0).default(0.05),
+    ParamSpec::number("protocol.fill_fraction", "-", "fill to this fraction of the cylinder height (thesis section 4.3)").above(0.0).at_most(1.0).default(2.0 / 3.0),
+    ParamSpec::number("protocol.fill_solid_fraction", "-", "solid fraction assumed to size the fill (random packing)").above(0.0).below(1.0).default(0.6),
+    ParamSpec::number("protocol.settle_time_s", "s", "settling time after the last particle has landed (the thesis's DEM: 1 s)").at_least(0.0).default(1.0),
+    ParamSpec::number("protocol.flow_time_limit_s", "s", "longest discharge after opening").above(0.0).default(5.0),
+    ParamSpec::number("protocol.stall_time_s", "s", "the flow has stopped when less than one mean particle mass was discharged over this long").above(0.0).default(0.2),
+    ParamSpec::number("protocol.sample_interval_s", "s", "discharge sampling interval").above(0.0).default(5e-3),
+    ParamSpec::number("protocol.remove_below_d", "d", "particles falling this many d below the plate are removed (or recycled)").above(0.0).default(3.0),
+    ParamSpec::flag(
+        "protocol.recycle",
+        "put a particle that falls remove_below_d below the plate back, at rest, on top of the bed, so the head stays constant (Beverloo's law); its mass keeps counting as discharged",
+        false,
+    ),
+    ParamSpec::number("protocol.recycle_layer_d", "d", "thickness of the recycling layer").at_least(1.0).default(3.0),
+    ParamSpec::number("protocol.coverage_threshold", "-", "a pass leaves less than this fraction of the orifice covered seen from above").above(0.0).below(1.0).default(0.1),
+    ParamSpec::number(
+        "protocol.coverage_inset_d",
+        "d",
+        "the coverage is measured over the orifice disk inset by this much (a sphere resting on the rim overhangs the hole by up to d/2)",
+    )
+    .at_least(0.0)
+    .default(0.5),
+    ParamSpec::integer("protocol.coverage_grid", "-", "sample points across the orifice diameter").at_least(1.0).default_int(60),
+    ParamSpec::number("protocol.dt_fraction", "-", "time step as a fraction of the Rayleigh time").above(0.0).at_most(1.0).default(0.2),
+    common::gravity_spec(),
+    ParamSpec::number("protocol.stress_window_s", "s", "the bottom forces are averaged over this window at the end of settling").above(0.0).default(0.02),
+    ParamSpec::numbers("index.disks_mm", "mm", "disks on Hanson's scale, scaled by geometry.disk_unit_m").above(0.0).min_len(1).derived("Hanson's 19 disks, 4 to 34 mm"),
+    ParamSpec::number("index.start_mm", "mm", "the disk the search starts from").above(0.0).default(16.0),
+    ParamSpec::integer("index.confirmations", "-", "passes in a row that confirm the index").at_least(1.0).default_int(3),
+    ParamSpec::integer("index.max_runs", "-", "most runs of the search").at_least(1.0).default_int(60),
+    ParamSpec::numbers("curve.disks_mm", "mm", "disks on Hanson's scale, scaled by geometry.disk_unit_m").above(0.0).min_len(1).derived("Hanson's 19 disks, 4 to 34 mm"),
+    ParamSpec::integer("curve.trials", "-", "trials per disk").at_least(1.0).default_int(10),
+    ParamSpec::number("curve.confidence", "-", "confidence level of the d50 interval").above(0.0).below(1.0).default(0.95),
+    ParamSpec::text("stress.name", "a stress-dependent calibrated parameter to evaluate at the bed's bottom stress (section 6.5), e.g. gamma_star = gamma / (E' d)"),
+    ParamSpec::numbers("stress.sigma_end_pa", "Pa", "the sigma_end values it was calibrated at, ascending").above(0.0).min_len(1),
+    ParamSpec::numbers("stress.values", "-", "its value at each sigma_end"),
+    ParamSpec::choice("stress.policy", "-", "outside the calibrated range: the end value (clamp) or linear in ln sigma (extrapolate), with a warning", &["clamp", "extrapolate"])
+        .default_word("clamp"),
+    ParamSpec::flag("output.vtk", "VTK snapshots after settling and at the end of each run", false),
+    ParamSpec::flag("output.plot", "the percent-success curve SVG", true),
+    ParamSpec::flag("output.side_view", "a side view SVG of the bed at the end of each run", true),
+    ParamSpec::number("output.slab_half_d", "d", "half thickness of the side view's slab through the axis").above(0.0).default(1.0),
+];
+
+/// Every key of a Flodex config, registered with the rig.
+pub const PARAMS: [ParamSpec; 59] =
+    common::concat(common::simulation_specs(), common::particle_specs(RigDefaults::Flodex), common::wall_specs(RigDefaults::Flodex), OWN_PARAMS);
+
+/// Geometry; unset keys take the profile's default (see [`PARAMS`]).
 #[derive(Clone, Debug, Serialize, Deserialize)]
-#[serde(deny_unknown_fields)]
-pub struct ParticlesConfig {
-    /// Mean diameter d (default 1 mm: the thesis's reduced Flodex particle, section 6.5).
-    #[serde(default = "d_d")]
-    pub mean_diameter_m: f64,
-    /// sigma_d / d (default 0: monodisperse).
-    #[serde(default)]
-    pub psd_relative_std: f64,
-    /// Particle density (default 1000 kg/m^3, the thesis's fixed value).
-    #[serde(default = "d_rho")]
-    pub density_kg_m3: f64,
-    /// The particle pair modulus E' (default 5e6 Pa, assumed).
-    #[serde(default = "d_estar")]
-    pub effective_modulus_pa: f64,
-    #[serde(default = "d_nu")]
-    pub poisson_ratio: f64,
-    /// Coefficient of restitution (default 0.5, assumed).
-    #[serde(default = "d_e")]
-    pub restitution: f64,
-    /// Particle-particle sliding friction (default 0.5, assumed).
-    #[serde(default = "d_mu")]
-    pub sliding_friction: f64,
-    #[serde(default)]
-    pub rolling_friction: f64,
-    #[serde(default)]
-    pub rotation_locked: bool,
-}
-
-fn d_d() -> f64 {
-    1e-3
-}
-fn d_rho() -> f64 {
-    1000.0
-}
-fn d_estar() -> f64 {
-    5e6
-}
-fn d_nu() -> f64 {
-    0.3
-}
-fn d_e() -> f64 {
-    0.5
-}
-fn d_mu() -> f64 {
-    0.5
-}
-impl Default for ParticlesConfig {
-    fn default() -> Self {
-        toml::from_str("").unwrap()
-    }
-}
-
-/// The wall material; the particle-wall pair takes `sliding_friction` and `restitution` as given
-/// (an interaction override), so `sliding_friction = 0` makes frictionless walls.
-#[derive(Clone, Debug, Serialize, Deserialize)]
-#[serde(deny_unknown_fields)]
-pub struct WallConfig {
-    /// Default: the particles' Young's modulus (E'_wall pair = E'_particle pair x 2).
-    pub youngs_modulus_pa: Option<f64>,
-    #[serde(default = "d_nu")]
-    pub poisson_ratio: f64,
-    #[serde(default = "d_e")]
-    pub restitution: f64,
-    /// Particle-wall sliding friction (default 0.3, assumed for polished steel).
-    #[serde(default = "d_wmu")]
-    pub sliding_friction: f64,
-}
-fn d_wmu() -> f64 {
-    0.3
-}
-impl Default for WallConfig {
-    fn default() -> Self {
-        toml::from_str("").unwrap()
-    }
-}
-
-/// Geometry; a key in metres wins over the same key in particle diameters; unset keys take the
-/// profile's default.
-#[derive(Clone, Debug, Default, Serialize, Deserialize)]
-#[serde(deny_unknown_fields)]
 pub struct GeometryConfig {
-    #[serde(default)]
     pub profile: GeometryProfile,
     pub cylinder_diameter_m: Option<f64>,
     pub cylinder_diameter_d: Option<f64>,
     pub cylinder_height_m: Option<f64>,
     pub cylinder_height_d: Option<f64>,
-    /// The orifice of a `single` run (default: the start disk, 16 mm on Hanson's scale).
     pub orifice_diameter_m: Option<f64>,
     pub orifice_diameter_d: Option<f64>,
-    /// Length of one "Hanson mm" of the disk scale (device: 1e-3 m; reduced: d / 4).
     pub disk_unit_m: Option<f64>,
-    /// Factory diameter as a fraction of the cylinder diameter (1: factory 1 and 3 of Fig. 6.17
-    /// use 1 and 0.5; default 1).
-    pub factory_diameter_fraction: Option<f64>,
-    /// Height of the factory's base above the cylinder's top (factory 3: 0.02 m; default 0).
-    pub factory_raise_m: Option<f64>,
-    /// Factory height (device 10 mm, reduced 10 d).
+    pub factory_diameter_fraction: f64,
+    pub factory_raise_m: f64,
     pub factory_height_m: Option<f64>,
     pub factory_height_d: Option<f64>,
-    /// Gap between the orifice plate and the stopper below it (default 0.05 d).
-    pub stopper_gap_d: Option<f64>,
+    pub stopper_gap_d: f64,
 }
 
 #[derive(Clone, Debug, Serialize, Deserialize)]
-#[serde(deny_unknown_fields)]
 pub struct ProtocolConfig {
-    /// Fill to this fraction of the cylinder height (default 2/3, thesis section 4.3).
-    #[serde(default = "d_fill")]
     pub fill_fraction: f64,
-    /// Solid fraction assumed to size the fill (default 0.6, random packing).
-    #[serde(default = "d_phi")]
     pub fill_solid_fraction: f64,
-    /// Settling time after the last particle has landed (default 1 s, the thesis's DEM).
-    #[serde(default = "d_settle")]
     pub settle_time_s: f64,
-    /// Longest discharge after opening (default 5 s).
-    #[serde(default = "d_flow")]
     pub flow_time_limit_s: f64,
-    /// The flow has stopped when less than one mean particle mass was discharged over this long
-    /// (default 0.2 s).
-    #[serde(default = "d_stall")]
     pub stall_time_s: f64,
-    /// Discharge sampling interval (default 5 ms).
-    #[serde(default = "d_sample")]
     pub sample_interval_s: f64,
-    /// Particles falling this many d below the plate are removed (default 3).
-    #[serde(default = "d_remove")]
     pub remove_below_d: f64,
-    /// Recycle instead of remove (default false): a particle that falls `remove_below_d` below
-    /// the plate is put back, at rest, at a random free position in a layer `recycle_layer_d`
-    /// thick just above the settled bed's highest sphere, so the head stays constant and the
-    /// discharge reaches a steady rate (Beverloo's law; `rigs/src/flodex/beverloo.rs`). Its mass
-    /// keeps counting in the discharged mass. Unlike removal, recycling keeps every contact's
-    /// history.
-    #[serde(default)]
+    /// Recycling keeps every contact's history, unlike removal (`rigs/src/flodex/beverloo.rs`).
     pub recycle: bool,
-    /// Thickness of the recycling layer in d (default 3).
-    #[serde(default = "d_recycle_layer")]
     pub recycle_layer_d: f64,
-    /// A pass leaves less than this fraction of the orifice covered seen from above (default 0.1).
-    #[serde(default = "d_cover")]
     pub coverage_threshold: f64,
-    /// The coverage is measured over the orifice disk inset by this many d (default 0.5: a sphere
-    /// resting on the plate at the rim overhangs the hole by up to d/2 without blocking the view).
-    #[serde(default = "d_inset")]
     pub coverage_inset_d: f64,
-    /// Sample points across the orifice diameter (default 60).
-    #[serde(default = "d_grid")]
     pub coverage_grid: usize,
-    /// Time step as a fraction of the Rayleigh time (default 0.2).
-    #[serde(default = "d_dt")]
     pub dt_fraction: f64,
-    #[serde(default = "d_g")]
     pub gravity_m_s2: f64,
-    /// The bottom forces are averaged over this window at the end of settling (default 0.02 s).
-    #[serde(default = "d_window")]
     pub stress_window_s: f64,
-}
-fn d_fill() -> f64 {
-    2.0 / 3.0
-}
-fn d_phi() -> f64 {
-    0.6
-}
-fn d_settle() -> f64 {
-    1.0
-}
-fn d_flow() -> f64 {
-    5.0
-}
-fn d_stall() -> f64 {
-    0.2
-}
-fn d_sample() -> f64 {
-    5e-3
-}
-fn d_remove() -> f64 {
-    3.0
-}
-fn d_recycle_layer() -> f64 {
-    3.0
-}
-fn d_cover() -> f64 {
-    0.1
-}
-fn d_inset() -> f64 {
-    0.5
-}
-fn d_grid() -> usize {
-    60
-}
-fn d_dt() -> f64 {
-    0.2
-}
-fn d_g() -> f64 {
-    9.81
-}
-fn d_window() -> f64 {
-    0.02
-}
-impl Default for ProtocolConfig {
-    fn default() -> Self {
-        toml::from_str("").unwrap()
-    }
 }
 
 /// The index search (mode `index`).
 #[derive(Clone, Debug, Serialize, Deserialize)]
-#[serde(deny_unknown_fields)]
 pub struct IndexConfig {
-    /// Disks on Hanson's scale in mm (default Hanson's 19 disks), scaled by `geometry.disk_unit_m`.
     pub disks_mm: Option<Vec<f64>>,
-    #[serde(default = "d_start")]
     pub start_mm: f64,
-    #[serde(default = "d_conf")]
     pub confirmations: usize,
-    #[serde(default = "d_runs")]
     pub max_runs: usize,
-}
-fn d_start() -> f64 {
-    16.0
-}
-fn d_conf() -> usize {
-    3
-}
-fn d_runs() -> usize {
-    60
-}
-impl Default for IndexConfig {
-    fn default() -> Self {
-        toml::from_str("").unwrap()
-    }
 }
 
 /// The percent-success curve (mode `curve`).
 #[derive(Clone, Debug, Serialize, Deserialize)]
-#[serde(deny_unknown_fields)]
 pub struct CurveConfig {
-    /// Disks on Hanson's scale in mm (default: Hanson's disks).
     pub disks_mm: Option<Vec<f64>>,
-    /// Trials per disk (default 10).
-    #[serde(default = "d_trials")]
     pub trials: usize,
-    /// Confidence level of the d50 interval (default 0.95).
-    #[serde(default = "d_confidence")]
     pub confidence: f64,
-}
-fn d_trials() -> usize {
-    10
-}
-fn d_confidence() -> f64 {
-    0.95
-}
-impl Default for CurveConfig {
-    fn default() -> Self {
-        toml::from_str("").unwrap()
-    }
 }
 
 /// A stress-dependent calibrated parameter to evaluate at the bed's bottom stress (section 6.5).
 #[derive(Clone, Debug, Serialize, Deserialize)]
-#[serde(deny_unknown_fields)]
 pub struct StressConfig {
-    /// The parameter's name (e.g. `gamma_star`, gamma / (E' d)).
     pub name: String,
-    /// The sigma_end values it was calibrated at (Pa), ascending.
     pub sigma_end_pa: Vec<f64>,
     pub values: Vec<f64>,
-    /// `clamp` (default: the end value, with a warning outside the range) or `extrapolate`
-    /// (linear in ln sigma from the two end points, with a warning).
-    #[serde(default = "d_policy")]
+    /// `clamp` or `extrapolate`.
     pub policy: String,
 }
-fn d_policy() -> String {
-    "clamp".into()
-}
 
 #[derive(Clone, Debug, Serialize, Deserialize)]
-#[serde(deny_unknown_fields)]
 pub struct OutputConfig {
-    /// VTK snapshots after settling and at the end of each run (default false).
-    #[serde(default)]
     pub vtk: bool,
-    /// The percent-success curve SVG (default true).
-    #[serde(default = "d_true")]
     pub plot: bool,
-    /// A side view SVG of the bed at the end of each run (default true).
-    #[serde(default = "d_true")]
     pub side_view: bool,
-    /// Half thickness of the side view's slab through the axis, in d (default 1).
-    #[serde(default = "d_slab")]
     pub slab_half_d: f64,
 }
-fn d_true() -> bool {
-    true
-}
-fn d_slab() -> f64 {
-    1.0
-}
-impl Default for OutputConfig {
-    fn default() -> Self {
-        toml::from_str("").unwrap()
-    }
-}
 
+/// A Flodex config, every key in [`PARAMS`] (see there for meanings and defaults).
 #[derive(Clone, Debug, Serialize, Deserialize)]
-#[serde(deny_unknown_fields)]
 pub struct FlodexConfig {
     #[serde(rename = "type")]
     pub rig_type: String,
-    #[serde(default)]
     pub mode: Mode,
-    #[serde(default = "d_seed")]
     pub seed: u64,
-    #[serde(default)]
-    pub particles: ParticlesConfig,
+    pub particles: Particles,
     /// The contact model by name (default `hertz_mindlin`), e.g.
     /// `{ type = "hertz_mindlin_jkr", surface_energy_j_m2 = 0.01 }`.
     pub contact: Option<toml::Table>,
-    #[serde(default)]
-    pub wall: WallConfig,
-    #[serde(default)]
+    pub wall: WallMaterial,
     pub geometry: GeometryConfig,
-    #[serde(default)]
     pub protocol: ProtocolConfig,
-    #[serde(default)]
     pub index: IndexConfig,
-    #[serde(default)]
     pub curve: CurveConfig,
     pub stress: Option<StressConfig>,
-    #[serde(default)]
     pub output: OutputConfig,
-}
-fn d_seed() -> u64 {
-    1
 }
 
 /// Every dimension resolved, in SI.
@@ -394,55 +221,48 @@ pub(crate) fn rig_err(m: impl std::fmt::Display) -> CoreError {
 }
 
 impl FlodexConfig {
+    /// Reads a Flodex config table: checked against [`PARAMS`], defaults filled in; an error
+    /// names its key ([`CoreError::key`]).
     pub fn from_table(table: &toml::Table) -> Result<Self> {
-        let text = toml::to_string(table).map_err(|e| CoreError::config(e.to_string()))?;
-        let cfg: FlodexConfig = toml::from_str(&text).map_err(|e| rig_err(e.to_string().trim_end()))?;
+        let cfg: FlodexConfig = common::read_config("flodex", &PARAMS, table)?;
         cfg.validate()?;
         Ok(cfg)
     }
 
+    /// What the parameters' ranges cannot say: the stress table's points, the orifice and the
+    /// disks against the cylinder.
     fn validate(&self) -> Result<()> {
-        let p = &self.particles;
-        if !(p.mean_diameter_m > 0.0 && p.psd_relative_std >= 0.0 && p.psd_relative_std < 0.5 && p.effective_modulus_pa > 0.0 && p.density_kg_m3 > 0.0) {
-            return Err(rig_err("particles: mean_diameter_m, effective_modulus_pa and density_kg_m3 must be positive and psd_relative_std in [0, 0.5)"));
-        }
-        let pr = &self.protocol;
-        if !(pr.fill_fraction > 0.0 && pr.fill_fraction <= 1.0) || !(pr.coverage_threshold > 0.0 && pr.coverage_threshold < 1.0) {
-            return Err(rig_err("protocol: fill_fraction must be in (0, 1] and coverage_threshold in (0, 1)"));
-        }
-        if !(pr.settle_time_s >= 0.0 && pr.flow_time_limit_s > 0.0 && pr.sample_interval_s > 0.0 && pr.stall_time_s > 0.0 && pr.dt_fraction > 0.0) {
-            return Err(rig_err("protocol: times and dt_fraction must be positive"));
-        }
-        if pr.recycle && !(pr.recycle_layer_d >= 1.0) {
-            return Err(rig_err("protocol: recycle_layer_d must be at least 1 (one particle diameter)"));
-        }
-        if self.curve.trials == 0 || !(self.curve.confidence > 0.0 && self.curve.confidence < 1.0) {
-            return Err(rig_err("curve: trials must be at least 1 and confidence in (0, 1)"));
-        }
         if let Some(s) = &self.stress {
-            if s.sigma_end_pa.is_empty()
-                || s.sigma_end_pa.len() != s.values.len()
-                || s.sigma_end_pa.windows(2).any(|w| !(w[0] < w[1]))
-                || s.sigma_end_pa[0] <= 0.0
-            {
-                return Err(rig_err("stress: sigma_end_pa must be positive and ascending, one value each"));
+            if s.sigma_end_pa.windows(2).any(|w| !(w[0] < w[1])) {
+                return Err(rig_err("stress.sigma_end_pa must be ascending").at_key("stress.sigma_end_pa"));
             }
-            if !["clamp", "extrapolate"].contains(&s.policy.as_str()) {
-                return Err(rig_err(format!("stress.policy = \"{}\": use \"clamp\" or \"extrapolate\"", s.policy)));
+            if s.sigma_end_pa.len() != s.values.len() {
+                return Err(
+                    rig_err(format!("stress.values needs one value per sigma_end ({}, not {})", s.sigma_end_pa.len(), s.values.len())).at_key("stress.values")
+                );
             }
         }
         let dims = self.resolve();
         if dims.orifice_diameter >= 2.0 * dims.cylinder_radius {
+            let g = &self.geometry;
+            let key = match (g.orifice_diameter_m, g.orifice_diameter_d) {
+                (Some(_), _) => "geometry.orifice_diameter_m",
+                (None, Some(_)) => "geometry.orifice_diameter_d",
+                (None, None) => "geometry",
+            };
             return Err(rig_err(format!(
                 "the orifice ({:.4} m) must be smaller than the cylinder diameter ({:.4} m)",
                 dims.orifice_diameter,
                 2.0 * dims.cylinder_radius
-            )));
+            ))
+            .at_key(key));
         }
         let disks = if self.mode == Mode::Single { Vec::new() } else { self.disks(self.mode) };
         for disk in &disks {
             if disk * dims.disk_unit >= 2.0 * dims.cylinder_radius {
-                return Err(rig_err(format!("disk {disk} (x {} m) does not fit the cylinder of diameter {:.4} m", dims.disk_unit, 2.0 * dims.cylinder_radius)));
+                let key = if self.mode == Mode::Curve { "curve.disks_mm" } else { "index.disks_mm" };
+                return Err(rig_err(format!("disk {disk} (x {} m) does not fit the cylinder of diameter {:.4} m", dims.disk_unit, 2.0 * dims.cylinder_radius))
+                    .at_key(key));
             }
         }
         Ok(())
@@ -477,10 +297,44 @@ impl FlodexConfig {
             cylinder_height: height,
             orifice_diameter: orifice,
             disk_unit,
-            factory_radius: 0.5 * diameter * g.factory_diameter_fraction.unwrap_or(1.0),
-            factory_base: height + g.factory_raise_m.unwrap_or(0.0),
+            factory_radius: 0.5 * diameter * g.factory_diameter_fraction,
+            factory_base: height + g.factory_raise_m,
             factory_height,
-            stopper_gap: g.stopper_gap_d.unwrap_or(0.05) * d,
+            stopper_gap: g.stopper_gap_d * d,
         }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn cfg(text: &str) -> Result<FlodexConfig> {
+        FlodexConfig::from_table(&format!("type = \"flodex\"\n{text}").parse().unwrap())
+    }
+
+    #[test]
+    fn every_default_is_in_its_own_range() {
+        for spec in PARAMS.iter() {
+            if let Some(d) = &spec.default {
+                spec.check("flodex", d).unwrap();
+            }
+        }
+    }
+
+    /// The stress table is optional as a whole, its keys required once it is given; the checks
+    /// the ranges cannot make name their key.
+    #[test]
+    fn stress_table_and_cross_checks_name_their_key() {
+        assert!(cfg("").unwrap().stress.is_none());
+        let s = cfg("[stress]\nname = \"g\"\nsigma_end_pa = [1.0, 2.0]\nvalues = [1, 2]").unwrap().stress.unwrap();
+        assert_eq!((s.policy.as_str(), s.values), ("clamp", vec![1.0, 2.0]));
+        let key = |text: &str| cfg(text).unwrap_err().key().map(str::to_string);
+        assert_eq!(key("[stress]\nname = \"g\"").as_deref(), Some("stress"));
+        assert_eq!(key("[stress]\nname = \"g\"\nsigma_end_pa = [2.0, 1.0]\nvalues = [1, 2]").as_deref(), Some("stress.sigma_end_pa"));
+        assert_eq!(key("[geometry]\norifice_diameter_d = 40").as_deref(), Some("geometry.orifice_diameter_d"));
+        assert_eq!(key("mode = \"curve\"\n[curve]\ndisks_mm = [100.0]").as_deref(), Some("curve.disks_mm"));
+        assert_eq!(key("[curve]\ntrials = 0").as_deref(), Some("curve.trials"));
+        assert_eq!(cfg("[output]\n").unwrap().output.side_view, cfg("").unwrap().output.side_view);
     }
 }

@@ -399,7 +399,7 @@ inventory::submit! {
     Registration {
         name: "flodex",
         description: "Flodex flow through an orifice: clear-hole pass/fail, Hanson flowability index, percent-success curve with d50, bottom stress",
-        params: &[],
+        params: &config::PARAMS,
         builder: StaticBuilder::Rig(build),
     }
 }

@@ -4,15 +4,16 @@
 //! judge the clear hole.
 
 use super::config::{rig_err, Dimensions, FlodexConfig};
+use crate::common;
 use demcal_core::domain::Domain;
 use demcal_core::error::Result;
 use demcal_core::insertion::{insert_random, seeded_rng, InsertSpec, Region, SizeDistribution};
-use demcal_core::material::{InteractionOverride, Material};
+use demcal_core::material::InteractionOverride;
 use demcal_core::math::Vec3;
 use demcal_core::plot::{Plot, Style};
 use demcal_core::registry::Registry;
 use demcal_core::scene::SceneBuilder;
-use demcal_core::simulation::{Settings, Simulation};
+use demcal_core::simulation::Simulation;
 use demcal_core::walls::{WallBody, WallMotion, WallShape};
 use serde::Serialize;
 use std::path::PathBuf;
@@ -93,11 +94,6 @@ pub struct RunOptions<'a> {
     pub open: bool,
 }
 
-fn particle_material(cfg: &FlodexConfig) -> Material {
-    let p = &cfg.particles;
-    Material::from_pair_modulus("powder", p.density_kg_m3, p.effective_modulus_pa, p.poisson_ratio, p.restitution, p.sliding_friction, p.rolling_friction)
-}
-
 /// Builds the empty device: the cylinder (inner surface), the orifice plate at z = 0, the
 /// stopper (a square plate just below the orifice, covering it) and a skirt (the cylinder's
 /// surface continued below the plate down to the removal level).
@@ -113,36 +109,17 @@ pub fn build(cfg: &FlodexConfig, dims: &Dimensions, orifice: f64, registry: &Reg
     let top = dims.factory_base + dims.factory_height;
     let below = cfg.protocol.remove_below_d * d + 2.0 * d;
     let domain = Domain::new(Vec3::new(-r - 2.0 * d, -r - 2.0 * d, -below), Vec3::new(r + 2.0 * d, r + 2.0 * d, top + 2.0 * d), [false; 3]);
-    let contact = match &cfg.contact {
-        Some(t) => registry.resolve_contact(t)?,
-        None => registry.resolve_contact(&toml::toml! { type = "hertz_mindlin" })?,
-    };
-    let pm = particle_material(cfg);
+    let contact = common::contact(cfg.contact.as_ref(), registry)?;
+    let pm = cfg.particles.material();
     let w = &cfg.wall;
-    let wall = Material {
-        name: "wall".into(),
-        density_kg_m3: 7800.0,
-        youngs_modulus_pa: w.youngs_modulus_pa.unwrap_or(pm.youngs_modulus_pa),
-        poisson_ratio: w.poisson_ratio,
-        restitution: w.restitution,
-        sliding_friction: w.sliding_friction,
-        rolling_friction: 0.0,
-    };
+    let wall = w.material(&pm);
     let over = InteractionOverride {
         materials: ["powder".into(), "wall".into()],
         restitution: Some(w.restitution),
         sliding_friction: Some(w.sliding_friction),
         rolling_friction: Some(0.0),
     };
-    let settings = Settings {
-        dt: 1.0,
-        skin: 0.15 * d,
-        gravity: Vec3::new(0.0, 0.0, -cfg.protocol.gravity_m_s2),
-        max_overlap_fraction: 0.3,
-        check_every: 200,
-        threads: threads.max(1),
-        sort_every: 0,
-    };
+    let settings = common::settings(d, cfg.protocol.gravity_m_s2, threads);
     let hole = 0.5 * orifice;
     // The cylinder extends from the plate to the top of the factory (so a raised factory's
     // particles cannot miss it); its height for the fill is `dims.cylinder_height`.

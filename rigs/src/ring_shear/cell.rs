@@ -1,14 +1,14 @@
 //! The periodic finned-plate cell (thesis section 4.2, Fig. 4.2) and its stages.
 
 use super::config::{Resolved, RingShearConfig};
+use crate::common;
 use demcal_core::domain::Domain;
 use demcal_core::error::{CoreError, Result};
 use demcal_core::insertion::{fill_to_height, seeded_rng, InsertSpec, Region, SizeDistribution};
-use demcal_core::material::Material;
 use demcal_core::math::Vec3;
 use demcal_core::registry::Registry;
 use demcal_core::scene::SceneBuilder;
-use demcal_core::simulation::{Settings, Simulation};
+use demcal_core::simulation::Simulation;
 use demcal_core::walls::{Servo, WallBody, WallMotion, WallShape};
 
 pub const BOTTOM: &str = "bottom_plate";
@@ -34,11 +34,6 @@ pub struct Cell {
     pub area: f64,
 }
 
-fn particle_material(cfg: &RingShearConfig) -> Material {
-    let p = &cfg.particles;
-    Material::from_pair_modulus("powder", p.density_kg_m3, p.effective_modulus_pa, p.poisson_ratio, p.restitution, p.sliding_friction, p.rolling_friction)
-}
-
 /// The top plate's servo (PI). The proportional gain keeps the loop gain `kp dt K / F` near
 /// 0.05 for a bed stiffness `K = 0.2 E' A / H` (a dense bed's constrained modulus is a fraction
 /// of E'); the integral time, 400 steps, is some twenty response times of the plate-bed loop, so
@@ -60,10 +55,7 @@ impl Cell {
         let (l, w, sep) = (dims.length, dims.width, dims.separation);
         let top0 = 2.6 * sep + dims.fin_height;
         let domain = Domain::new(Vec3::zeros(), Vec3::new(l, w, top0 + 2.0 * d), [true, true, false]);
-        let contact = match &cfg.contact {
-            Some(t) => registry.resolve_contact(t)?,
-            None => registry.resolve_contact(&toml::toml! { type = "hertz_mindlin" })?,
-        };
+        let contact = common::contact(cfg.contact.as_ref(), registry)?;
         if cfg.particles.rolling_friction > 0.0 && contact.rolling.is_none() {
             return Err(CoreError::Rig {
                 rig: "ring_shear".into(),
@@ -73,16 +65,8 @@ impl Cell {
                 ),
             });
         }
-        let wm = &cfg.wall;
-        let wall_material = Material {
-            name: "wall".into(),
-            density_kg_m3: 7800.0,
-            youngs_modulus_pa: wm.youngs_modulus_pa,
-            poisson_ratio: wm.poisson_ratio,
-            restitution: wm.restitution,
-            sliding_friction: wm.sliding_friction,
-            rolling_friction: 0.0,
-        };
+        let particle_material = cfg.particles.material();
+        let wall_material = cfg.wall.material(&particle_material);
         let pitch = l / dims.fin_count as f64;
         let half_fin = Vec3::new(0.5 * dims.fin_thickness, w, 0.5 * dims.fin_height);
         let mut bottom = vec![(WallShape::infinite_plane(Vec3::z()), Vec3::new(0.5 * l, 0.5 * w, 0.0), "wall")];
@@ -94,17 +78,9 @@ impl Cell {
             let xt = (x + 0.5 * pitch) % l;
             top.push((WallShape::Box { half: half_fin }, Vec3::new(xt, 0.5 * w, top0 - 0.5 * dims.fin_height), "wall"));
         }
-        let settings = Settings {
-            dt: 1.0,
-            skin: 0.15 * d,
-            gravity: Vec3::new(0.0, 0.0, -cfg.protocol.gravity_m_s2),
-            max_overlap_fraction: 0.3,
-            check_every: 200,
-            threads: threads.max(1),
-            sort_every: 0,
-        };
+        let settings = common::settings(d, cfg.protocol.gravity_m_s2, threads);
         let mut sim = SceneBuilder::new(domain)
-            .material(particle_material(cfg))
+            .material(particle_material)
             .material(wall_material)
             .contact(contact)
             .settings(settings)

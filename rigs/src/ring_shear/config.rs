@@ -1,6 +1,14 @@
-//! The ring shear rig's config, with the defaults of each fidelity profile.
+//! The ring shear rig's config: its parameters ([`PARAMS`], registered with the rig) and the
+//! defaults of each fidelity profile.
+//!
+//! A key given in the config always wins; a key marked "profile" in `demcal plugins list` (the
+//! cell, the travels, the windows, the time step, the wall speed) takes the profile's value when
+//! unset; every other key takes its registered default. The `[output]` table's absence and an
+//! empty `[output]` mean the same.
 
-use demcal_core::error::{CoreError, Result};
+use crate::common::{self, Particles, RigDefaults, WallMaterial};
+use demcal_core::error::Result;
+use demcal_core::params::ParamSpec;
 use serde::{Deserialize, Serialize};
 
 /// Fidelity profiles. Dimensions are in mean particle diameters d.
@@ -22,260 +30,177 @@ pub enum Profile {
     Thesis,
 }
 
+/// The ring shear rig's own keys (besides the shared particles, wall and simulation settings).
+const OWN_PARAMS: [ParamSpec; 32] = [
+    ParamSpec::choice("profile", "-", "fidelity profile (cell size, travels, windows, time step)", &["quick", "standard", "thesis"]).default_word("quick"),
+    ParamSpec::choice("particles.distribution", "-", "diameter distribution (normal truncated at 2 sigma)", &["normal", "log_normal"]).default_word("normal"),
+    ParamSpec::choice(
+        "particles.shape",
+        "-",
+        "glued spheres in a row for capsules (section 6.4); the size distribution is the volume-equivalent diameter's",
+        &["sphere", "capsule"],
+    )
+    .default_word("sphere"),
+    ParamSpec::number("particles.aspect_ratio", "-", "capsule aspect ratio A_r (length over width)").at_least(1.0).default(2.0),
+    ParamSpec::integer("particles.spheres_per_capsule", "-", "spheres per capsule (5 for A_r = 2, Fig. 6.13)").at_least(2.0).default_int(5),
+    ParamSpec::number("cell.length_d", "d", "cell length in mean diameters").above(0.0).derived("profile: quick 12, standard 20, thesis 24"),
+    ParamSpec::number("cell.width_d", "d", "cell width in mean diameters").above(0.0).derived("profile: quick 12, standard 20, thesis 20"),
+    ParamSpec::number("cell.separation_d", "d", "plate separation the fill reaches before consolidation")
+        .above(0.0)
+        .derived("profile: quick 10, standard 12, thesis 12"),
+    ParamSpec::number("cell.fin_height_d", "d", "fin height").above(0.0).default(1.5),
+    ParamSpec::number("cell.fin_thickness_d", "d", "fin thickness").above(0.0).default(0.5),
+    ParamSpec::integer("cell.fin_count", "-", "fins per plate (the pitch length / count lets a fin leaving the periodic boundary re-enter)")
+        .at_least(1.0)
+        .derived("profile: quick 2, standard 3, thesis 4"),
+    ParamSpec::number("protocol.sigma_end_pa", "Pa", "end consolidation stress sigma_end").above(0.0).default(2000.0),
+    common::gravity_spec(),
+    ParamSpec::number("protocol.wall_speed_m_s", "m/s", "bottom plate speed")
+        .above(0.0)
+        .derived("profile: thesis 3e-3 (Table 5.3); quick and standard from protocol.target_inertial_number at the lowest locus stress"),
+    ParamSpec::numbers("protocol.locus_fractions", "-", "normal stresses of the yield locus as fractions of sigma_end")
+        .above(0.0)
+        .below(1.0)
+        .min_len(2)
+        .default_numbers(&[0.4, 0.6, 0.8]),
+    ParamSpec::flag(
+        "protocol.gravity_during_shear",
+        "keep gravity on while shearing (the thesis's); off removes the bed weight from the shear plane's normal stress",
+        true,
+    ),
+    ParamSpec::number("protocol.preshear_travel_d", "d", "pre-shear travel before the first steady-state check")
+        .above(0.0)
+        .derived("profile: quick 2.5, standard 6, thesis 7.5"),
+    ParamSpec::number(
+        "protocol.preshear_max_travel_d",
+        "d",
+        "the pre-shear goes on past preshear_travel_d, 1 d at a time, until the steady state holds (section 5.2), up to this travel",
+    )
+    .above(0.0)
+    .derived("profile: quick preshear_travel_d (fixed travel), standard 40, thesis 40; never below preshear_travel_d"),
+    ParamSpec::number("protocol.shear_travel_d", "d", "shear-point travel before the first failure check")
+        .above(0.0)
+        .derived("profile: quick 1, standard 2, thesis 3"),
+    ParamSpec::number(
+        "protocol.shear_max_travel_d",
+        "d",
+        "a shear point goes on past shear_travel_d, 1 d at a time, until its smoothed series has peaked and dropped by peak_drop_fraction, up to this travel",
+    )
+    .above(0.0)
+    .derived("profile: quick shear_travel_d, standard 10, thesis 10; never below shear_travel_d"),
+    ParamSpec::number("protocol.window_travel_d", "d", "window of the moving mean (the thesis's 1 s at 3 mm/s = 1.5 d)")
+        .above(0.0)
+        .derived("profile: quick 0.3, standard 1.5, thesis 1.5"),
+    ParamSpec::integer("protocol.samples_per_window", "-", "stress samples per moving-mean window").at_least(1.0).default_int(100),
+    ParamSpec::number("protocol.steady_travel_d", "d", "the steady state is the mean over this last travel (the thesis's 2 s = 3 d)")
+        .above(0.0)
+        .derived("profile: quick 1, standard 3, thesis 3"),
+    ParamSpec::number("protocol.steady_tolerance", "-", "relative tolerance of the steady state (section 5.2)").above(0.0).default(0.05),
+    ParamSpec::number("protocol.peak_drop_fraction", "-", "a failure peak must be followed by a drop of this fraction of the peak")
+        .at_least(0.0)
+        .below(1.0)
+        .default(0.02),
+    ParamSpec::choice(
+        "protocol.locus_fit",
+        "-",
+        "points of the locus fit: shear_points (Schulze's convention) or with_preshear (the thesis's)",
+        &["shear_points", "with_preshear"],
+    )
+    .default_word("shear_points"),
+    ParamSpec::number("protocol.dt_fraction", "-", "time step as a fraction of the Rayleigh time of the mean particle")
+        .above(0.0)
+        .at_most(1.0)
+        .derived("profile: quick 0.35, standard 0.25, thesis 0.25"),
+    ParamSpec::number("protocol.settle_energy_fraction", "-", "settled when the mean kinetic energy per particle falls below this fraction of m g d")
+        .above(0.0)
+        .default(1e-4),
+    ParamSpec::number("protocol.target_inertial_number", "-", "inertial number the automatic wall speed aims at, at the lowest normal stress")
+        .above(0.0)
+        .default(1.8e-3),
+    ParamSpec::flag("protocol.yield_locus", "shear the locus points (false: the critical state only)", true),
+    ParamSpec::flag("output.vtk", "VTK snapshots at the end of each stage", false),
+    ParamSpec::flag("output.plot", "a yield locus plot with its Mohr circles (yield_locus.svg)", true),
+];
+
+/// Every key of a ring shear config, registered with the rig.
+pub const PARAMS: [ParamSpec; 47] =
+    common::concat(common::simulation_specs(), common::particle_specs(RigDefaults::RingShear), common::wall_specs(RigDefaults::RingShear), OWN_PARAMS);
+
+/// `[particles]`: the shared keys and the ring shear's shapes and distributions.
 #[derive(Clone, Debug, Serialize, Deserialize)]
-#[serde(deny_unknown_fields)]
 pub struct ParticlesConfig {
-    #[serde(default = "d_mean")]
-    pub mean_diameter_m: f64,
-    /// sigma_d / d of the diameter distribution (a Pi group of Table 5.2).
-    #[serde(default = "d_psd")]
-    pub psd_relative_std: f64,
+    #[serde(flatten)]
+    pub base: Particles,
     /// `normal` (truncated at 2 sigma) or `log_normal`.
-    #[serde(default = "d_dist")]
     pub distribution: String,
-    #[serde(default = "d_rho")]
-    pub density_kg_m3: f64,
-    /// The pair modulus E' (Eq. 4.3); Young's modulus is derived with the Poisson ratio.
-    #[serde(default = "d_estar")]
-    pub effective_modulus_pa: f64,
-    #[serde(default = "d_nu")]
-    pub poisson_ratio: f64,
-    #[serde(default = "d_e")]
-    pub restitution: f64,
-    #[serde(default = "d_mu")]
-    pub sliding_friction: f64,
-    /// Rolling friction coefficient mu_r, read by the contact model's rolling part, which is
-    /// chosen by name in `[contact]`: `rolling = "epsd"` (type C, elastic-plastic
-    /// spring-dashpot) or `rolling = "constant_torque"` (type A), for example
-    /// `[contact] type = "hertz_mindlin"` with `rolling = "epsd"`. A positive value without a
-    /// rolling part is an error (it would do nothing). Acts only on free rotation
-    /// (`rotation_locked = false`).
-    #[serde(default)]
-    pub rolling_friction: f64,
-    /// Thesis section 4.1: rotation frozen to stand in for shape.
-    #[serde(default = "d_true")]
-    pub rotation_locked: bool,
-    /// `sphere` or `capsule` (glued spheres in a row, thesis section 6.4). For capsules the
-    /// size distribution applies to the volume-equivalent diameter, which is the d of the Pi
-    /// groups.
-    #[serde(default = "d_shape")]
+    /// `sphere` or `capsule`.
     pub shape: String,
-    /// Capsule aspect ratio A_r (length over width).
-    #[serde(default = "d_ar")]
     pub aspect_ratio: f64,
-    /// Spheres per capsule (5 for A_r = 2, Fig. 6.13).
-    #[serde(default = "d_nspheres")]
     pub spheres_per_capsule: usize,
 }
 
-fn d_shape() -> String {
-    "sphere".into()
-}
-fn d_ar() -> f64 {
-    2.0
-}
-fn d_nspheres() -> usize {
-    5
-}
-
-fn d_mean() -> f64 {
-    2e-3
-}
-fn d_psd() -> f64 {
-    0.1
-}
-fn d_dist() -> String {
-    "normal".into()
-}
-fn d_rho() -> f64 {
-    1000.0
-}
-fn d_estar() -> f64 {
-    5.76e6
-}
-fn d_nu() -> f64 {
-    0.3
-}
-fn d_e() -> f64 {
-    0.9
-}
-fn d_mu() -> f64 {
-    0.4
-}
-fn d_true() -> bool {
-    true
-}
-
-impl Default for ParticlesConfig {
-    fn default() -> Self {
-        toml::from_str("").unwrap()
-    }
-}
-
-/// The plates' material (steel-like by default).
-#[derive(Clone, Debug, Serialize, Deserialize)]
-#[serde(deny_unknown_fields)]
-pub struct WallMaterialConfig {
-    #[serde(default = "w_e")]
-    pub youngs_modulus_pa: f64,
-    #[serde(default = "d_nu")]
-    pub poisson_ratio: f64,
-    #[serde(default = "d_e")]
-    pub restitution: f64,
-    #[serde(default = "w_mu")]
-    pub sliding_friction: f64,
-}
-fn w_e() -> f64 {
-    2e11
-}
-fn w_mu() -> f64 {
-    0.5
-}
-impl Default for WallMaterialConfig {
-    fn default() -> Self {
-        toml::from_str("").unwrap()
+impl std::ops::Deref for ParticlesConfig {
+    type Target = Particles;
+    fn deref(&self) -> &Particles {
+        &self.base
     }
 }
 
 /// Cell dimensions in mean particle diameters; unset values come from the profile.
-#[derive(Clone, Debug, Default, Serialize, Deserialize)]
-#[serde(deny_unknown_fields)]
+#[derive(Clone, Debug, Serialize, Deserialize)]
 pub struct CellConfig {
     pub length_d: Option<f64>,
     pub width_d: Option<f64>,
-    /// Plate separation the fill reaches before consolidation.
     pub separation_d: Option<f64>,
-    pub fin_height_d: Option<f64>,
-    pub fin_thickness_d: Option<f64>,
-    /// Fins per plate; the pitch length / count lets a fin leaving the periodic boundary
-    /// re-enter on the other side.
+    pub fin_height_d: f64,
+    pub fin_thickness_d: f64,
     pub fin_count: Option<usize>,
 }
 
 /// The protocol; unset values come from the profile. Windows and limits are in wall travel.
 #[derive(Clone, Debug, Serialize, Deserialize)]
-#[serde(deny_unknown_fields)]
 pub struct ProtocolConfig {
-    #[serde(default = "p_sigma")]
     pub sigma_end_pa: f64,
     pub wall_speed_m_s: Option<f64>,
-    /// Normal stresses of the yield locus as fractions of sigma_end.
-    #[serde(default = "p_fractions")]
     pub locus_fractions: Vec<f64>,
-    #[serde(default = "p_g")]
     pub gravity_m_s2: f64,
-    /// Keep gravity on while shearing (the thesis's); off removes the bed weight from the
-    /// shear plane's normal stress.
-    #[serde(default = "d_true")]
     pub gravity_during_shear: bool,
-    /// Pre-shear travel before the first steady-state check.
     pub preshear_travel_d: Option<f64>,
-    /// The pre-shear goes on past `preshear_travel_d`, 1 d at a time, until the steady state
-    /// holds (the last `steady_travel_d` within `steady_tolerance`, section 5.2), up to this
-    /// travel; then it stops with `preshear_converged = 0`. Default: `preshear_travel_d` at
-    /// `quick` (fixed travel), 40 d at `standard` and `thesis`.
     pub preshear_max_travel_d: Option<f64>,
-    /// Shear-point travel before the first failure check.
     pub shear_travel_d: Option<f64>,
-    /// A shear point goes on past `shear_travel_d`, 1 d at a time, until its smoothed series
-    /// has peaked and dropped by `peak_drop_fraction` (failure), up to this travel. Default:
-    /// `shear_travel_d` at `quick`, 10 d at `standard` and `thesis`.
     pub shear_max_travel_d: Option<f64>,
-    /// Window of the moving mean (the thesis's 1 s at 3 mm/s = 3 mm = 1.5 d; 0.3 d at `quick`).
     pub window_travel_d: Option<f64>,
-    #[serde(default = "p_samples")]
     pub samples_per_window: usize,
-    /// The steady state is the mean over this last travel (the thesis's 2 s = 6 mm = 3 d).
     pub steady_travel_d: Option<f64>,
-    #[serde(default = "p_tol")]
     pub steady_tolerance: f64,
-    /// A failure peak must be followed by a drop of this fraction of the peak.
-    #[serde(default = "p_drop")]
     pub peak_drop_fraction: f64,
-    /// `shear_points` (Schulze's convention) or `with_preshear` (the thesis's).
-    #[serde(default = "p_fit")]
     pub locus_fit: String,
-    /// Time step as a fraction of the Rayleigh time of the mean particle (0.35 at `quick`,
-    /// 0.25 otherwise).
     pub dt_fraction: Option<f64>,
-    /// Settled when the mean kinetic energy per particle falls below this fraction of m g d.
-    #[serde(default = "p_ke")]
     pub settle_energy_fraction: f64,
-    /// Inertial number the automatic wall speed aims at, at the lowest normal stress.
-    #[serde(default = "p_inertial")]
     pub target_inertial_number: f64,
-    /// Shear the locus points (false: the critical state only).
-    #[serde(default = "d_true")]
     pub yield_locus: bool,
-}
-fn p_sigma() -> f64 {
-    2000.0
-}
-fn p_fractions() -> Vec<f64> {
-    vec![0.4, 0.6, 0.8]
-}
-fn p_g() -> f64 {
-    9.81
-}
-fn p_samples() -> usize {
-    100
-}
-fn p_tol() -> f64 {
-    0.05
-}
-fn p_drop() -> f64 {
-    0.02
-}
-fn p_fit() -> String {
-    "shear_points".into()
-}
-fn p_ke() -> f64 {
-    1e-4
-}
-fn p_inertial() -> f64 {
-    1.8e-3
-}
-impl Default for ProtocolConfig {
-    fn default() -> Self {
-        toml::from_str("").unwrap()
-    }
-}
-
-#[derive(Clone, Debug, Default, Serialize, Deserialize)]
-#[serde(deny_unknown_fields)]
-pub struct OutputConfig {
-    /// VTK snapshots at the end of each stage.
-    #[serde(default)]
-    pub vtk: bool,
-    /// A yield locus plot with its Mohr circles.
-    #[serde(default = "d_true")]
-    pub plot: bool,
 }
 
 #[derive(Clone, Debug, Serialize, Deserialize)]
-#[serde(deny_unknown_fields)]
+pub struct OutputConfig {
+    pub vtk: bool,
+    pub plot: bool,
+}
+
+/// A ring shear config, every key in [`PARAMS`] (see there for meanings and defaults).
+#[derive(Clone, Debug, Serialize, Deserialize)]
 pub struct RingShearConfig {
     #[serde(rename = "type")]
     pub rig_type: String,
-    #[serde(default)]
     pub profile: Profile,
-    #[serde(default = "seed")]
     pub seed: u64,
-    #[serde(default)]
     pub particles: ParticlesConfig,
     /// The contact model by name (default `hertz_mindlin`); see `demcal plugins list`.
     pub contact: Option<toml::Table>,
-    #[serde(default)]
-    pub wall: WallMaterialConfig,
-    #[serde(default)]
+    pub wall: WallMaterial,
     pub cell: CellConfig,
-    #[serde(default)]
     pub protocol: ProtocolConfig,
-    #[serde(default)]
     pub output: OutputConfig,
-}
-fn seed() -> u64 {
-    1
 }
 
 /// Every dimension and limit resolved, in SI.
@@ -299,55 +224,10 @@ pub struct Resolved {
 }
 
 impl RingShearConfig {
+    /// Reads a ring shear config table: checked against [`PARAMS`], defaults filled in; an
+    /// error names its key ([`demcal_core::error::CoreError::key`]).
     pub fn from_table(table: &toml::Table) -> Result<Self> {
-        let text = toml::to_string(table).map_err(|e| CoreError::config(e.to_string()))?;
-        let cfg: RingShearConfig =
-            toml::from_str(&text).map_err(|e| CoreError::Rig { rig: "ring_shear".into(), message: e.to_string().trim_end().to_string() })?;
-        cfg.validate()?;
-        Ok(cfg)
-    }
-
-    fn validate(&self) -> Result<()> {
-        let bad = |m: String| Err(CoreError::Rig { rig: "ring_shear".into(), message: m });
-        let p = &self.particles;
-        if !(p.mean_diameter_m > 0.0) || !(p.psd_relative_std >= 0.0 && p.psd_relative_std < 0.5) {
-            return bad("particles: mean_diameter_m must be positive and psd_relative_std in [0, 0.5)".into());
-        }
-        if !(p.effective_modulus_pa > 0.0) {
-            return bad("particles.effective_modulus_pa must be positive".into());
-        }
-        let pr = &self.protocol;
-        if !(pr.sigma_end_pa > 0.0) {
-            return bad("protocol.sigma_end_pa must be positive".into());
-        }
-        if pr.locus_fractions.len() < 2 || pr.locus_fractions.iter().any(|f| !(*f > 0.0 && *f < 1.0)) {
-            return bad("protocol.locus_fractions needs at least two fractions of sigma_end in (0, 1)".into());
-        }
-        for (name, v) in [
-            ("preshear_travel_d", pr.preshear_travel_d),
-            ("preshear_max_travel_d", pr.preshear_max_travel_d),
-            ("shear_travel_d", pr.shear_travel_d),
-            ("shear_max_travel_d", pr.shear_max_travel_d),
-        ] {
-            if let Some(v) = v {
-                if !(v > 0.0 && v.is_finite()) {
-                    return bad(format!("protocol.{name} = {v}: a travel in mean diameters must be positive"));
-                }
-            }
-        }
-        if !["shear_points", "with_preshear"].contains(&pr.locus_fit.as_str()) {
-            return bad(format!("protocol.locus_fit = \"{}\": use \"shear_points\" or \"with_preshear\"", pr.locus_fit));
-        }
-        if !["sphere", "capsule"].contains(&p.shape.as_str()) {
-            return bad(format!("particles.shape = \"{}\": use \"sphere\" or \"capsule\"", p.shape));
-        }
-        if p.shape == "capsule" && !(p.aspect_ratio >= 1.0 && p.spheres_per_capsule >= 2) {
-            return bad("particles: a capsule needs aspect_ratio >= 1 and spheres_per_capsule >= 2".into());
-        }
-        if !["normal", "log_normal"].contains(&p.distribution.as_str()) {
-            return bad(format!("particles.distribution = \"{}\": use \"normal\" or \"log_normal\"", p.distribution));
-        }
-        Ok(())
+        common::read_config("ring_shear", &PARAMS, table)
     }
 
     /// Dimensions and limits in SI, from the profile and any overrides.
@@ -375,8 +255,8 @@ impl RingShearConfig {
             length: c.length_d.unwrap_or(l) * d,
             width: c.width_d.unwrap_or(w) * d,
             separation,
-            fin_height: c.fin_height_d.unwrap_or(1.5) * d,
-            fin_thickness: c.fin_thickness_d.unwrap_or(0.5) * d,
+            fin_height: c.fin_height_d * d,
+            fin_thickness: c.fin_thickness_d * d,
             fin_count: c.fin_count.unwrap_or(fins).max(1),
             wall_speed,
             preshear_travel: pre_travel * d,
@@ -396,5 +276,81 @@ impl RingShearConfig {
                 _ => 3.0,
             }) * d,
         }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn cfg(text: &str) -> Result<RingShearConfig> {
+        RingShearConfig::from_table(&format!("type = \"ring_shear\"\n{text}").parse().unwrap())
+    }
+
+    /// The README's yield-locus plot: an absent `[output]` and an empty one both plot.
+    #[test]
+    fn absent_and_empty_output_tables_mean_the_same() {
+        for text in ["", "[output]\n"] {
+            let o = cfg(text).unwrap().output;
+            assert!(o.plot && !o.vtk, "{text:?}");
+        }
+        assert!(!cfg("[output]\nplot = false").unwrap().output.plot);
+    }
+
+    /// Every derived default's words name the value `resolve` takes for each profile.
+    #[test]
+    fn profile_words_match_the_resolved_profile() {
+        let mut checked = 0;
+        for spec in PARAMS.iter() {
+            let Some(how) = spec.derived.as_deref().and_then(|h| h.strip_prefix("profile: ")) else { continue };
+            for words in ["quick", "standard", "thesis"] {
+                let Some(value) = how.split(", ").find_map(|w| w.strip_prefix(&format!("{words} "))).and_then(|v| v.split(' ').next()?.parse::<f64>().ok())
+                else {
+                    continue;
+                };
+                let c = cfg(&format!("profile = \"{words}\"")).unwrap();
+                let r = c.resolve();
+                let got = match spec.name.as_ref() {
+                    "cell.length_d" => r.length / r.d,
+                    "cell.width_d" => r.width / r.d,
+                    "cell.separation_d" => r.separation / r.d,
+                    "cell.fin_count" => r.fin_count as f64,
+                    "protocol.preshear_travel_d" => r.preshear_travel / r.d,
+                    "protocol.preshear_max_travel_d" => r.preshear_max_travel / r.d,
+                    "protocol.shear_travel_d" => r.shear_travel / r.d,
+                    "protocol.shear_max_travel_d" => r.shear_max_travel / r.d,
+                    "protocol.window_travel_d" => r.window_travel / r.d,
+                    "protocol.steady_travel_d" => r.steady_travel / r.d,
+                    "protocol.dt_fraction" => r.dt_fraction,
+                    "protocol.wall_speed_m_s" => r.wall_speed,
+                    other => panic!("no resolved value for {other}"),
+                };
+                assert!((got - value).abs() <= 1e-12 * value, "{}: {words} {value} in the words, {got} resolved", spec.name);
+                checked += 1;
+            }
+        }
+        assert!(checked >= 30, "{checked} profile values checked");
+    }
+
+    #[test]
+    fn every_default_is_in_its_own_range() {
+        for spec in PARAMS.iter() {
+            if let Some(d) = &spec.default {
+                spec.check("ring_shear", d).unwrap();
+            }
+        }
+    }
+
+    /// Errors name the key they are about, so the CLI can name its line.
+    #[test]
+    fn errors_name_their_key() {
+        let key = |text: &str| cfg(text).unwrap_err().key().map(str::to_string);
+        assert_eq!(key("[particles]\nrestitution = 1.5").as_deref(), Some("particles.restitution"));
+        assert_eq!(key("[protocol]\nlocus_fractions = [0.5]").as_deref(), Some("protocol.locus_fractions"));
+        assert_eq!(key("[cell]\nfin_count = 2.5").as_deref(), Some("cell.fin_count"));
+        assert_eq!(key("[particles]\nshape = \"cube\"").as_deref(), Some("particles.shape"));
+        assert_eq!(key("profle = \"quick\"").as_deref(), Some("profle"));
+        let e = cfg("[particles]\nsphere_per_capsule = 3").unwrap_err().to_string();
+        assert!(e.contains("unknown parameter `sphere_per_capsule`") && e.contains("spheres_per_capsule"), "{e}");
     }
 }

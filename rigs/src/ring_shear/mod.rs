@@ -310,7 +310,7 @@ inventory::submit! {
     Registration {
         name: "ring_shear",
         description: "periodic finned-plate section of a Schulze ring shear cell: yield locus (phi_inc, c) and critical state (phi_crit)",
-        params: &[],
+        params: &config::PARAMS,
         builder: StaticBuilder::Rig(build),
     }
 }
