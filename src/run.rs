@@ -155,7 +155,7 @@ pub fn run(config: &Path, options: RunOptions, registry: &Registry) -> Result<()
         }
         std::fs::create_dir_all(&out).map_err(|e| format!("cannot create {}: {e}", out.display()))?;
         let threads = resolve_threads(options.threads, None, 2)?;
-        run_rig(&table, &origin, &out, threads, options.progress_every_s, registry)
+        run_rig(&table, &text, &origin, &out, threads, options.progress_every_s, registry)
     } else {
         if resume.is_none() {
             std::fs::create_dir_all(&out).map_err(|e| format!("cannot create {}: {e}", out.display()))?;
@@ -164,8 +164,16 @@ pub fn run(config: &Path, options: RunOptions, registry: &Registry) -> Result<()
     }
 }
 
-fn run_rig(table: &toml::Table, origin: &str, out: &Path, threads: usize, progress_every_s: f64, registry: &Registry) -> Result<(), String> {
-    let rig = registry.build_rig(table).map_err(|e| format!("{origin}: {e}"))?;
+/// An error of a config, at the line of the key it is about where it names one.
+pub fn located(text: &str, origin: &str, e: &demcal_core::error::CoreError) -> String {
+    match e.key().and_then(|k| demcal_core::params::line_of_key(text, k)) {
+        Some(line) => format!("{origin}: line {line}: {e}"),
+        None => format!("{origin}: {e}"),
+    }
+}
+
+fn run_rig(table: &toml::Table, text: &str, origin: &str, out: &Path, threads: usize, progress_every_s: f64, registry: &Registry) -> Result<(), String> {
+    let rig = registry.build_rig(table).map_err(|e| located(text, origin, &e))?;
     let progress = Progress::new(1000, "rig", progress_every_s, 0);
     let report = |f: f64, stage: &str| progress.rig(f, stage);
     let ctx = RigContext { registry, output_dir: Some(out.to_path_buf()), threads, progress: Some(&report) };

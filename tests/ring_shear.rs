@@ -301,3 +301,46 @@ steady_travel_d = 0.5
         out.details["shear_points"].as_array().unwrap().iter().filter(|p| p["peak_followed_by_drop"] == true).count()
     );
 }
+
+/// The most demanding beds the rig accepts: rotation-locked capsules at the largest aspect
+/// ratio and sphere count (A_r = 3, 8 spheres), cohesive (JKR, gamma = 0.03 J/m^2), at the
+/// thesis's highest consolidation stress and twice it, three seeds each, with the yield locus.
+/// Every case runs to the end (none blows up, as a plate lowered onto a cohesive capsule bed
+/// fin tips first did at 4 kPa), and the servo holds sigma_end within 2%.
+#[test]
+#[ignore = "validation tier: six capsule runs at A_r = 3, 4 and 8 kPa"]
+fn the_most_demanding_capsule_beds_run_to_the_end() {
+    let mut cases = Vec::new();
+    for sigma_end in [4000.0, 8000.0] {
+        for seed in [11, 12, 13] {
+            let text = format!(
+                r#"type = "ring_shear"
+profile = "quick"
+seed = {seed}
+[particles]
+mean_diameter_m = 0.002
+effective_modulus_pa = 5.76e6
+sliding_friction = 0.45
+rotation_locked = true
+shape = "capsule"
+aspect_ratio = 3.0
+spheres_per_capsule = 8
+[contact]
+type = "hertz_mindlin_jkr"
+surface_energy_j_m2 = 0.03
+[protocol]
+sigma_end_pa = {sigma_end:.1}
+"#
+            );
+            cases.push((format!("caps{:.0}kPa-s{seed}", sigma_end / 1000.0), text.parse().unwrap()));
+        }
+    }
+    let runs = run_cases(cases);
+    assert_eq!(runs.len(), 6);
+    for (name, r) in &runs {
+        for k in ["phi_inc_deg", "cohesion_pa", "phi_crit_deg"] {
+            assert!(r.response(k).is_some_and(f64::is_finite), "{name}: {k} = {:?}", r.response(k));
+        }
+    }
+    check_servo(&runs);
+}
