@@ -322,11 +322,11 @@ fn main() {
     std::fs::write(o.out.join("summary.json"), serde_json::to_string_pretty(&summary).unwrap()).unwrap();
     for (i, t, _) in &runs {
         if let Some(svg) = &t.side_view_svg {
-            std::fs::write(o.out.join(format!("side_view_{}d.svg", o.orifices_d[*i])), svg).unwrap();
+            svg.write(&o.out.join(format!("side_view_{}d.svg", o.orifices_d[*i]))).unwrap();
         }
     }
     let Some(fit) = fit else { return };
-    use demcal::core::plot::{Plot, Style};
+    use demcal::plot::{Plot, Style};
     let mut p = Plot::new(&format!("Beverloo: C = {:.3}, k = {:.2}", fit.c, fit.k), "D / d", "W^(2/5) ((kg/s)^(2/5))");
     let xd: Vec<f64> = dd.iter().map(|x| x / o.d).collect();
     let y: Vec<f64> = w.iter().map(|x| x.powf(0.4)).collect();
@@ -335,5 +335,5 @@ fn main() {
     let y_line: Vec<f64> = x_line.iter().map(|x| fit.slope * x * o.d + fit.intercept).collect();
     p.line(&x_line, &y_line, Style::color(1), Some("least squares"));
     p.x_range(0.0, x_line[1]);
-    p.save(&o.out.join("beverloo.svg")).unwrap();
+    p.write(&o.out.join("beverloo.svg")).unwrap();
 }

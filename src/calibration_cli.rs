@@ -357,11 +357,11 @@ fn calibrate(a: CalibrateArgs) -> Result<(), String> {
             println!("  warning: {w}");
         }
         let svg = cal::plots::calibration_front_svg(&r.calibration, &format!("{} at {} kPa", material.name, r.sigma_end_kpa), &target_names);
-        cal::campaign::write_atomic(&out.join(format!("front-{}kPa.svg", r.sigma_end_kpa)), svg.as_bytes()).map_err(e2s)?;
+        svg.write(&out.join(format!("front-{}kPa.svg", r.sigma_end_kpa))).map_err(e2s)?;
     }
     for v in &settings.variables {
         let pts: Vec<(f64, f64)> = report.rows.iter().map(|r| (r.sigma_end_kpa, r.calibration.best().values[v])).collect();
-        cal::campaign::write_atomic(&out.join(format!("{v}-over-sigma_end.svg")), cal::plots::over_sigma_svg(v, &pts).as_bytes()).map_err(e2s)?;
+        cal::plots::over_sigma_svg(v, &pts).write(&out.join(format!("{v}-over-sigma_end.svg"))).map_err(e2s)?;
     }
     for (v, i) in &report.interpolations {
         println!(

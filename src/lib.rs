@@ -3,6 +3,7 @@
 
 pub use demcal_calibration as calibration;
 pub use demcal_core as core;
+pub use demcal_plot as plot;
 pub use demcal_plugins as plugins;
 pub use demcal_rigs as rigs;
 

@@ -74,7 +74,7 @@ fn passes_at_10d_and_jams_at_2d() {
             "orifice {k} d: n {} pass {} coverage {:.3} discharged {:.3} stopped {} after {:.3} s, rate {:.2e} kg/s, fill {:.2}",
             t.particle_count, t.pass, t.coverage_fraction, t.discharged_fraction, t.flow_stopped, t.flow_time_s, t.mass_flow_rate_kg_s, t.fill_height_ratio
         );
-        std::fs::write(out_dir().join(format!("side_view_{k}d.svg")), t.side_view_svg.as_ref().unwrap()).unwrap();
+        t.side_view_svg.as_ref().unwrap().write(&out_dir().join(format!("side_view_{k}d.svg"))).unwrap();
     }
     eprintln!("wall time {:.1} s", clock.elapsed().as_secs_f64());
     let (big, small) = (&runs[0], &runs[1]);
@@ -132,7 +132,7 @@ fn cohesion_reduces_discharge() {
     eprintln!("wall time {:.1} s; means {:?}, largest seed spread {:.3}", clock.elapsed().as_secs_f64(), mean, spread);
     for (j, t) in jobs.iter().zip(&runs) {
         if j.1 == seeds[0] {
-            std::fs::write(out_dir().join(format!("side_view_gamma{}.svg", gammas[j.0])), t.side_view_svg.as_ref().unwrap()).unwrap();
+            t.side_view_svg.as_ref().unwrap().write(&out_dir().join(format!("side_view_gamma{}.svg", gammas[j.0]))).unwrap();
         }
     }
     // Monotone in the seed means, and the drop over the tenfold range is larger than twice the
@@ -264,7 +264,7 @@ fn logistic_fit_of_the_percent_success_curve() {
     assert!(s.separated && s.d50 == 19.0 && s.ci_low == 18.0 && s.ci_high == 20.0);
     // All passes: no fit.
     assert!(fit_logistic(&sep[2..], 0.95).is_none());
-    let svg = demcal::rigs::flodex::curve::curve_svg(&few, Some(&g), "mm");
+    let svg = demcal::rigs::flodex::curve::curve_svg(&few, Some(&g), "mm").to_svg();
     assert!(svg.contains("<svg") && svg.contains("d50"));
 }
 

@@ -1,10 +1,10 @@
-//! SVG charts of the analyses (via `demcal_core::plot`): main effects as box plots, two-factor
+//! Charts of the analyses (via `demcal_plot`, written as SVG and PNG): main effects as box plots, two-factor
 //! interaction lines, the Pareto of standardized effects with its critical line, the Pareto
 //! front of a calibration, and a calibrated value over sigma_end.
 
 use crate::calibrate::Calibration;
 use crate::factorial::{interaction_means, Anova, Dataset, MainEffect};
-use demcal_core::plot::{grid_svg, BoxStats, Plot, Style};
+use demcal_plot::{BoxStats, Figure, Plot, Style};
 
 fn fmt_level(v: f64) -> String {
     if v != 0.0 && (v.abs() < 1e-2 || v.abs() >= 1e4) {
@@ -15,7 +15,7 @@ fn fmt_level(v: f64) -> String {
 }
 
 /// Figure 6.3 / 6.5 / 6.7: one box plot per factor (mean as x, outliers as circles).
-pub fn main_effects_svg(effects: &[MainEffect], response: &str) -> String {
+pub fn main_effects_svg(effects: &[MainEffect], response: &str) -> Figure {
     let plots: Vec<Plot> = effects
         .iter()
         .map(|e| {
@@ -43,11 +43,11 @@ pub fn main_effects_svg(effects: &[MainEffect], response: &str) -> String {
             p
         })
         .collect();
-    grid_svg(&plots, 2)
+    Figure::grid(plots, 2)
 }
 
 /// Figure 6.2: mean response over the levels of one factor, a line per level of the other.
-pub fn interactions_svg(data: &Dataset, response: &str) -> String {
+pub fn interactions_svg(data: &Dataset, response: &str) -> Figure {
     let mut plots = Vec::new();
     for a in 0..data.factors.len() {
         for b in a + 1..data.factors.len() {
@@ -66,22 +66,22 @@ pub fn interactions_svg(data: &Dataset, response: &str) -> String {
             plots.push(p);
         }
     }
-    grid_svg(&plots, 3)
+    Figure::grid(plots, 3)
 }
 
 /// Figure 6.4 / 6.6 / 6.8: |t| of every effect, largest first, with the critical line.
-pub fn pareto_svg(anova: &Anova) -> String {
+pub fn pareto_svg(anova: &Anova) -> Figure {
     let mut p = Plot::new(&format!("Pareto of standardized effects: {}", anova.response), "|t| (standardized effect)", "");
     p.height = 60.0 + 22.0 * anova.pareto.len() as f64;
     let labels: Vec<String> = anova.pareto.iter().map(|e| e.name.clone()).collect();
     let values: Vec<f64> = anova.pareto.iter().map(|e| e.t.abs()).collect();
     p.bars(&labels, &values, Style::color(0));
     p.vline(anova.t_critical, Style::named("red").dashed(), Some(&format!("t crit = {:.3} ({} dof)", anova.t_critical, anova.df_resid)));
-    p.to_svg()
+    p.into()
 }
 
 /// The calibration's Pareto front (Eq. 6.5 against Eq. 6.6) and its solutions.
-pub fn calibration_front_svg(c: &Calibration, title: &str, names: &[String]) -> String {
+pub fn calibration_front_svg(c: &Calibration, title: &str, names: &[String]) -> Figure {
     let (x_name, y_name) = (names.first().cloned().unwrap_or_default(), names.get(1).cloned().unwrap_or_default());
     let mut p = Plot::new(title, &format!("relative error of {x_name} (%)"), &format!("relative error of {y_name} (%)"));
     let fx: Vec<f64> = c.pareto.iter().map(|s| 100.0 * s.errors[0]).collect();
@@ -90,15 +90,15 @@ pub fn calibration_front_svg(c: &Calibration, title: &str, names: &[String]) -> 
     let sx: Vec<f64> = c.solutions.iter().map(|s| 100.0 * s.errors[0]).collect();
     let sy: Vec<f64> = c.solutions.iter().map(|s| 100.0 * s.errors.get(1).copied().unwrap_or(0.0)).collect();
     p.scatter(&sx, &sy, Style { radius: 5.0, ..Style::color(1) }, Some("polished solutions"));
-    p.to_svg()
+    p.into()
 }
 
 /// A calibrated value against sigma_end (kPa), with its interpolation lines.
-pub fn over_sigma_svg(name: &str, points: &[(f64, f64)]) -> String {
+pub fn over_sigma_svg(name: &str, points: &[(f64, f64)]) -> Figure {
     let mut p = Plot::new(&format!("calibrated {name} over sigma_end"), "sigma_end (kPa)", name);
     let x: Vec<f64> = points.iter().map(|p| p.0).collect();
     let y: Vec<f64> = points.iter().map(|p| p.1).collect();
     p.line(&x, &y, Style::color(0), Some("linear interpolation"));
     p.scatter(&x, &y, Style::color(1), Some("calibrated"));
-    p.to_svg()
+    p.into()
 }

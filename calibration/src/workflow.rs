@@ -42,7 +42,7 @@ pub fn analyze(data: &Dataset, responses: &[String], opts: &AnovaOptions, out_di
         let selected = a.selected();
         let model = fit_model(data, r, &selected, &[], &BTreeMap::new())?;
         if let Some(d) = out_dir {
-            let w = |name: String, svg: String| crate::campaign::write_atomic(&d.join(name), svg.as_bytes());
+            let w = |name: String, figure: demcal_plot::Figure| figure.write(&d.join(name));
             w(format!("main-effects-{r}.svg"), crate::plots::main_effects_svg(&main_effects(data, r)?, r))?;
             w(format!("interactions-{r}.svg"), crate::plots::interactions_svg(data, r))?;
             w(format!("pareto-{r}.svg"), crate::plots::pareto_svg(&a))?;

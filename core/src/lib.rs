@@ -27,7 +27,6 @@ pub mod neighbor;
 pub mod observables;
 pub mod params;
 pub mod particles;
-pub mod plot;
 pub mod registry;
 pub mod rig;
 pub mod scene;

@@ -512,6 +512,8 @@ fn locus_plot_is_written_atomically() {
     assert!(svg.matches("<polyline").count() >= 4);
     // Four data markers (3 shear points, 1 pre-shear) at least.
     assert!(svg.matches("<circle").count() >= 4);
+    let png = std::fs::read(dir.join("yield_locus.png")).unwrap();
+    assert!(png.starts_with(b"\x89PNG\r\n\x1a\n"), "a PNG beside the SVG");
     let leftovers: Vec<_> = std::fs::read_dir(&dir).unwrap().filter_map(|e| e.ok()).filter(|e| e.file_name().to_string_lossy().contains("tmp")).collect();
     assert!(leftovers.is_empty());
     // DEMCAL_KEEP_SVG=path keeps a copy to look at.

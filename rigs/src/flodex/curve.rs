@@ -5,7 +5,7 @@
 //! maximum-likelihood slope is infinite: then d50 is the midpoint of the gap between the largest
 //! all-fail and the smallest all-pass disk, the interval is that gap, and `separated` is true.
 
-use demcal_core::plot::{Plot, Style};
+use demcal_plot::{Figure, Plot, Style};
 use serde::Serialize;
 
 /// Outcomes at one disk.
@@ -202,7 +202,7 @@ pub fn fit_logistic(data: &[DiskTrials], confidence: f64) -> Option<LogisticFit>
 }
 
 /// The curve as an SVG chart: success fractions, the fitted logistic, d50 and its interval.
-pub fn curve_svg(data: &[DiskTrials], fit: Option<&LogisticFit>, unit: &str) -> String {
+pub fn curve_svg(data: &[DiskTrials], fit: Option<&LogisticFit>, unit: &str) -> Figure {
     let mut plot = Plot::new("Flodex percent-success curve", &format!("orifice diameter ({unit})"), "success fraction");
     let x: Vec<f64> = data.iter().map(|t| t.diameter).collect();
     let y: Vec<f64> = data.iter().map(|t| t.fraction()).collect();
@@ -224,5 +224,5 @@ pub fn curve_svg(data: &[DiskTrials], fit: Option<&LogisticFit>, unit: &str) -> 
             }
         }
     }
-    plot.to_svg()
+    plot.into()
 }

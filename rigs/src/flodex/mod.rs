@@ -79,7 +79,7 @@ pub mod procedure;
 
 use config::{rig_err, FlodexConfig, Mode};
 use curve::DiskTrials;
-use demcal_core::error::{CoreError, Result};
+use demcal_core::error::Result;
 use demcal_core::registry::{Registration, Registry, StaticBuilder};
 use demcal_core::rig::{ResponseSpec, Rig, RigContext, RigOutput, TimeSeries};
 use procedure::{RunOptions, Trial};
@@ -223,10 +223,6 @@ fn discharge_series(t: &Trial, name: &str) -> TimeSeries {
     }
 }
 
-fn write(path: std::path::PathBuf, text: &str) -> Result<()> {
-    std::fs::write(&path, text).map_err(|e| CoreError::io(&format!("flodex output {}", path.display()), e))
-}
-
 impl FlodexRig {
     fn push_stress(&self, out: &mut RigOutput, t: &Trial, gamma: f64) -> Option<Interpolated> {
         let s = &t.stress;
@@ -270,7 +266,7 @@ impl Rig for FlodexRig {
         let opts = |stem: String, threads: usize| RunOptions { registry: ctx.registry, threads, vtk: ctx.output_dir.clone().map(|d| (d, stem)), open: true };
         let save_view = |t: &Trial, stem: &str| -> Result<()> {
             if let (Some(dir), Some(svg)) = (&ctx.output_dir, &t.side_view_svg) {
-                write(dir.join(format!("{stem}_side_view.svg")), svg)?;
+                svg.write(&dir.join(format!("{stem}_side_view.svg")))?;
             }
             Ok(())
         };
@@ -367,7 +363,7 @@ impl Rig for FlodexRig {
                 }
                 if let Some(dir) = &ctx.output_dir {
                     if cfg.output.plot {
-                        write(dir.join("percent_success.svg"), &curve::curve_svg(&data, fit.as_ref(), "Hanson mm"))?;
+                        curve::curve_svg(&data, fit.as_ref(), "Hanson mm").write(&dir.join("percent_success.svg"))?;
                     }
                     for (&(i, k), t) in jobs.iter().zip(&trials) {
                         if k == 0 {

@@ -9,7 +9,7 @@ use demcal_core::error::Result;
 use demcal_core::insertion::{insert_random, seeded_rng, InsertSpec, Region, SizeDistribution};
 use demcal_core::material::{InteractionOverride, Material};
 use demcal_core::math::Vec3;
-use demcal_core::plot::{Plot, Style};
+use demcal_plot::{Figure, Plot, Style};
 use demcal_core::registry::Registry;
 use demcal_core::scene::SceneBuilder;
 use demcal_core::simulation::{Settings, Simulation};
@@ -80,7 +80,7 @@ pub struct Trial {
     pub stress: BottomStress,
     pub discharge: Vec<DischargeSample>,
     #[serde(skip)]
-    pub side_view_svg: Option<String>,
+    pub side_view_svg: Option<Figure>,
 }
 
 /// What a run needs besides the config.
@@ -391,7 +391,7 @@ pub fn orifice_coverage(sim: &Simulation, hole_radius: f64, inset: f64, grid: us
 
 /// A side view of the bed: the circles of the spheres cut by a slab |y| < `slab` through the axis
 /// (their section radius), the cylinder, the plate and (if closed) the stopper.
-pub fn side_view_svg(sim: &Simulation, dims: &Dimensions, hole_radius: f64, slab: f64, title: &str) -> String {
+pub fn side_view_svg(sim: &Simulation, dims: &Dimensions, hole_radius: f64, slab: f64, title: &str) -> Figure {
     let p = sim.particles();
     let mut plot = Plot::new(title, "x (m)", "z (m)");
     plot.equal_aspect = true;
@@ -414,7 +414,7 @@ pub fn side_view_svg(sim: &Simulation, dims: &Dimensions, hole_radius: f64, slab
     }
     plot.x_range(-r - dims.d, r + dims.d);
     plot.y_range(-(2.0 * dims.d), h + dims.d);
-    plot.to_svg()
+    plot.into()
 }
 
 /// One complete run through an orifice of diameter `orifice` with fill seed `seed`.

@@ -843,8 +843,8 @@ fn half_circle_kpa(circle: MohrCircle) -> (Vec<f64>, Vec<f64>) {
 /// the linearized locus (solid up to the consolidation circle's tangent point, dashed beyond), the
 /// unconfined yield strength circle (through 0) and the major consolidation circle (through the
 /// pre-shear point).
-pub fn locus_svg(pre_shear: StressPoint, shear_points: &[StressPoint], eval: &LocusEvaluation) -> String {
-    use demcal_core::plot::{Plot, Style};
+pub fn locus_svg(pre_shear: StressPoint, shear_points: &[StressPoint], eval: &LocusEvaluation) -> demcal_plot::Figure {
+    use demcal_plot::{Plot, Style};
     let title =
         format!("Yield locus: phi_lin = {:.1} deg, c = {:.3} kPa, ff_c = {:.2} ({})", eval.phi_lin_deg, eval.cohesion_pa / 1000.0, eval.ff_c, eval.flow_class);
     let mut p = Plot::new(&title, "normal stress sigma (kPa)", "shear stress tau (kPa)");
@@ -883,16 +883,11 @@ pub fn locus_svg(pre_shear: StressPoint, shear_points: &[StressPoint], eval: &Lo
     let mut pre_style = Style::color(1);
     pre_style.radius = 4.5;
     p.scatter(&[pre_shear.sigma_pa / 1000.0], &[pre_shear.tau_pa / 1000.0], pre_style, Some("pre-shear point"));
-    p.to_svg()
+    p.into()
 }
 
-/// Writes [`locus_svg`] to `path` atomically (a temporary file in the same folder, then a rename).
-pub fn write_locus_svg(path: &Path, pre_shear: StressPoint, shear_points: &[StressPoint], eval: &LocusEvaluation) -> std::io::Result<()> {
-    let svg = locus_svg(pre_shear, shear_points, eval);
-    let name = path.file_name().map(|n| n.to_string_lossy().into_owned()).unwrap_or_else(|| "locus.svg".into());
-    let tmp = path.with_file_name(format!(".{name}.tmp-{}", std::process::id()));
-    std::fs::write(&tmp, svg)?;
-    std::fs::rename(&tmp, path).inspect_err(|_| {
-        let _ = std::fs::remove_file(&tmp);
-    })
+/// Writes [`locus_svg`] as `path` (`.svg`) and beside it as `.png`, each atomically (a temporary
+/// file in the same folder, then a rename).
+pub fn write_locus_svg(path: &Path, pre_shear: StressPoint, shear_points: &[StressPoint], eval: &LocusEvaluation) -> demcal_core::Result<()> {
+    locus_svg(pre_shear, shear_points, eval).write(path)
 }

@@ -221,7 +221,7 @@ impl Rig for RingShearRig {
         let line = evaluation::fit_locus(pre_point, &points, fit).map_err(rig_error)?;
         if let Some(dir) = &ctx.output_dir {
             if let (true, Some(eval)) = (cfg.output.plot, &eval) {
-                evaluation::write_locus_svg(&dir.join("yield_locus.svg"), pre_point, &points, eval).map_err(|e| CoreError::io("yield locus plot", e))?;
+                evaluation::write_locus_svg(&dir.join("yield_locus.svg"), pre_point, &points, eval)?;
             }
         }
         let mut out = RigOutput::default();
