@@ -304,14 +304,15 @@ steady_travel_d = 0.5
 
 /// The most demanding beds the rig accepts: rotation-locked capsules at the largest aspect
 /// ratio and sphere count (A_r = 3, 8 spheres), cohesive (JKR, gamma = 0.03 J/m^2), at the
-/// thesis's highest consolidation stress and twice it, three seeds each, with the yield locus.
-/// Every case runs to the end (none blows up, as a plate lowered onto a cohesive capsule bed
-/// fin tips first did at 4 kPa), and the servo holds sigma_end within 2%.
+/// thesis's highest consolidation stress (4 kPa, sigma_end / E' = 6.94e-4) and at twice it on
+/// stiffer particles (8 kPa, E' doubled: the largest sigma_end / E' the rig accepts is 1e-3),
+/// three seeds each, with the yield locus. Every case runs to the end, and the servo holds
+/// sigma_end within 2%.
 #[test]
 #[ignore = "validation tier: six capsule runs at A_r = 3, 4 and 8 kPa"]
 fn the_most_demanding_capsule_beds_run_to_the_end() {
     let mut cases = Vec::new();
-    for sigma_end in [4000.0, 8000.0] {
+    for (sigma_end, modulus) in [(4000.0, 5.76e6), (8000.0, 1.152e7)] {
         for seed in [11, 12, 13] {
             let text = format!(
                 r#"type = "ring_shear"
@@ -319,7 +320,7 @@ profile = "quick"
 seed = {seed}
 [particles]
 mean_diameter_m = 0.002
-effective_modulus_pa = 5.76e6
+effective_modulus_pa = {modulus:e}
 sliding_friction = 0.45
 rotation_locked = true
 shape = "capsule"

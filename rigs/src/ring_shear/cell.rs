@@ -97,9 +97,16 @@ impl Cell {
             .wall(WallBody::new(BOTTOM, WallMotion::Fixed), bottom)
             .wall(WallBody::new(TOP, WallMotion::Fixed), top)
             .build(registry)?;
-        // The time step from the mean particle (its Rayleigh time), set before any particle
-        // exists from the material directly.
-        let dt = dims.dt_fraction * demcal_core::timestep::rayleigh_time(0.5 * d, sim.state.materials.get(0));
+        // The time step from the Rayleigh time of the spheres that touch: the mean particle's,
+        // or for capsules their member spheres' (0.63 d at A_r = 3: a step from the
+        // volume-equivalent diameter is too long for the spheres in contact), set before any
+        // particle exists from the material directly.
+        let contact_diameter = if cfg.particles.shape == "capsule" {
+            demcal_core::clump_insertion::capsule_sphere_diameter(cfg.particles.spheres_per_capsule, cfg.particles.aspect_ratio, d)?
+        } else {
+            d
+        };
+        let dt = dims.dt_fraction * demcal_core::timestep::rayleigh_time(0.5 * contact_diameter, sim.state.materials.get(0));
         sim.set_dt(dt)?;
         let sd = cfg.particles.psd_relative_std * d;
         let sizes = match cfg.particles.distribution.as_str() {

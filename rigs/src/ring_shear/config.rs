@@ -7,7 +7,7 @@
 //! empty `[output]` mean the same.
 
 use crate::common::{self, Particles, RigDefaults, WallMaterial};
-use demcal_core::error::Result;
+use demcal_core::error::{CoreError, Result};
 use demcal_core::params::ParamSpec;
 use serde::{Deserialize, Serialize};
 
@@ -223,11 +223,35 @@ pub struct Resolved {
     pub dt_fraction: f64,
 }
 
+/// The largest `sigma_end / E'` a ring shear run accepts (the thesis's design ends at 6.94e-4).
+pub const MAX_SIGMA_OVER_MODULUS: f64 = 1.0e-3;
+
 impl RingShearConfig {
     /// Reads a ring shear config table: checked against [`PARAMS`], defaults filled in; an
     /// error names its key ([`demcal_core::error::CoreError::key`]).
     pub fn from_table(table: &toml::Table) -> Result<Self> {
-        common::read_config("ring_shear", &PARAMS, table)
+        let cfg: Self = common::read_config("ring_shear", &PARAMS, table)?;
+        cfg.check_stress_over_stiffness()?;
+        Ok(cfg)
+    }
+
+    /// The consolidation stress the particles' stiffness carries: `sigma_end / E'` at most
+    /// [`MAX_SIGMA_OVER_MODULUS`]. Above it the static overlaps of the stiffest force chains
+    /// reach the engine's limit of 0.3 radius (capsules of A_r = 3 at 8 kPa and E' = 5.76 MPa,
+    /// sigma_end / E' = 1.4e-3, do at every time step tried), so the run would stop part way.
+    fn check_stress_over_stiffness(&self) -> Result<()> {
+        let (sigma, e) = (self.protocol.sigma_end_pa, self.particles.effective_modulus_pa);
+        if sigma / e > MAX_SIGMA_OVER_MODULUS {
+            return Err(CoreError::config(format!(
+                "ring_shear: sigma_end / E' = {sigma} Pa / {e:e} Pa = {:.3e} exceeds {MAX_SIGMA_OVER_MODULUS:e}: the particles' overlaps \
+                 would pass 0.3 of their radius; raise particles.effective_modulus_pa to at least {:e} Pa (the Pi group \
+                 sigma_end / E' of the thesis's design reaches 6.94e-4) or lower protocol.sigma_end_pa",
+                sigma / e,
+                sigma / MAX_SIGMA_OVER_MODULUS
+            ))
+            .at_key("protocol.sigma_end_pa"));
+        }
+        Ok(())
     }
 
     /// Dimensions and limits in SI, from the profile and any overrides.
@@ -352,5 +376,18 @@ mod tests {
         assert_eq!(key("profle = \"quick\"").as_deref(), Some("profle"));
         let e = cfg("[particles]\nsphere_per_capsule = 3").unwrap_err().to_string();
         assert!(e.contains("unknown parameter `sphere_per_capsule`") && e.contains("spheres_per_capsule"), "{e}");
+    }
+
+    #[test]
+    fn a_stress_the_stiffness_cannot_carry_is_refused_naming_the_fix() {
+        let table = |text: &str| -> toml::Table { text.parse().unwrap() };
+        let e = RingShearConfig::from_table(&table("type = \"ring_shear\"\n[particles]\neffective_modulus_pa = 5.76e6\n[protocol]\nsigma_end_pa = 8000.0"))
+            .unwrap_err();
+        assert_eq!(e.key(), Some("protocol.sigma_end_pa"));
+        let text = e.to_string();
+        assert!(text.contains("1.389e-3") && text.contains("raise particles.effective_modulus_pa to at least 8e6"), "{text}");
+        // The thesis's highest stress, and the same Pi group at twice the stress.
+        RingShearConfig::from_table(&table("type = \"ring_shear\"\n[particles]\neffective_modulus_pa = 5.76e6\n[protocol]\nsigma_end_pa = 4000.0")).unwrap();
+        RingShearConfig::from_table(&table("type = \"ring_shear\"\n[particles]\neffective_modulus_pa = 1.152e7\n[protocol]\nsigma_end_pa = 8000.0")).unwrap();
     }
 }

@@ -377,8 +377,7 @@ impl Rig for RingShearRig {
         let line = evaluation::fit_locus(pre_point, &points, fit).map_err(rig_error)?;
         if let Some(dir) = &ctx.output_dir {
             if let (true, Ok(p)) = (cfg.output.plot, &mohr) {
-                evaluation::write_locus_svg(&dir.join("yield_locus.svg"), pre_point, &points, &p.evaluation)
-                    .map_err(|e| CoreError::io("yield locus plot", e))?;
+                evaluation::write_locus_svg(&dir.join("yield_locus.svg"), pre_point, &points, &p.evaluation)?;
             }
         }
         let eval = mohr.as_ref().ok().map(|p| &p.evaluation);
