@@ -48,7 +48,7 @@ pub enum CampaignCommand {
         /// Cases run at once (default: the number of cores).
         #[arg(long)]
         jobs: Option<usize>,
-        /// Rerun cases recorded as failed.
+        /// Rerun cases recorded as failed too.
         #[arg(long)]
         retry_failed: bool,
         /// No progress bar.
@@ -82,6 +82,9 @@ pub enum CampaignCommand {
         /// Where plots go (default DIR/analysis).
         #[arg(long)]
         out: Option<PathBuf>,
+        /// Leave failed cases out instead of stopping.
+        #[arg(long)]
+        skip_failed: bool,
     },
 }
 
@@ -105,17 +108,45 @@ pub struct CalibrateArgs {
     /// Where the report and plots go (default CAMPAIGN/calibration-MATERIAL).
     #[arg(long)]
     pub out: Option<PathBuf>,
+    /// Leave failed cases out instead of stopping.
+    #[arg(long)]
+    pub skip_failed: bool,
+    /// Use cases whose pre-shear did not reach steady state (`preshear_converged` = 0).
+    #[arg(long)]
+    pub allow_unconverged: bool,
 }
 
 fn e2s<E: std::fmt::Display>(e: E) -> String {
     e.to_string()
 }
 
-pub fn run(cmd: CalibrationCommand) -> Result<(), String> {
+/// Runs a calibration command; `plugins` (`--plugin`) join the registry of every rig it builds.
+pub fn run(cmd: CalibrationCommand, plugins: &[PathBuf]) -> Result<(), String> {
+    let builds_no_rig = |what: &str| {
+        if !plugins.is_empty() {
+            eprintln!("note: `{what}` builds no rig, so --plugin has no effect on it");
+        }
+    };
     match cmd {
-        CalibrationCommand::Doe(a) => doe(a),
-        CalibrationCommand::Campaign { cmd } => campaign(cmd),
-        CalibrationCommand::Calibrate(a) => calibrate(a),
+        CalibrationCommand::Doe(a) => {
+            builds_no_rig("doe");
+            doe(a)
+        }
+        CalibrationCommand::Campaign { cmd } => {
+            match &cmd {
+                CampaignCommand::Status { .. } => builds_no_rig("campaign status"),
+                CampaignCommand::Collect { .. } => builds_no_rig("campaign collect"),
+                CampaignCommand::Analyze { .. } => builds_no_rig("campaign analyze"),
+                _ => {}
+            }
+            campaign(cmd, plugins)
+        }
+        CalibrationCommand::Calibrate(a) => {
+            if !a.verify {
+                builds_no_rig("calibrate` without `--verify");
+            }
+            calibrate(a, plugins)
+        }
     }
 }
 
@@ -153,19 +184,23 @@ fn doe(a: DoeArgs) -> Result<(), String> {
     Ok(())
 }
 
-fn registry() -> Result<demcal::core::registry::Registry, String> {
-    demcal::builtin_registry().map_err(e2s)
+/// The built-in registry and the libraries of `--plugin`.
+fn registry(plugins: &[PathBuf]) -> Result<demcal::core::registry::Registry, String> {
+    let mut r = demcal::builtin_registry().map_err(e2s)?;
+    demcal::core::dynamic::load_libraries(&mut r, plugins).map_err(e2s)?;
+    Ok(r)
 }
 
 fn open(dir: &Path) -> Result<cal::campaign::Campaign, String> {
     cal::campaign::Campaign::open(dir).map_err(e2s)
 }
 
-fn campaign(cmd: CampaignCommand) -> Result<(), String> {
+fn campaign(cmd: CampaignCommand, plugins: &[PathBuf]) -> Result<(), String> {
     match cmd {
         CampaignCommand::Plan { config, dir, force } => {
-            let reg = registry()?;
+            let reg = registry(plugins)?;
             let plan = cal::campaign::Campaign::plan_from_config(&config, &reg).map_err(e2s)?;
+            let existed = cal::campaign::Campaign::plan_path(&dir).exists();
             let c = cal::campaign::Campaign::create(&dir, &plan, force).map_err(e2s)?;
             println!(
                 "planned {} cases of `{}` in {} (factors: {}; responses: {})",
@@ -175,10 +210,14 @@ fn campaign(cmd: CampaignCommand) -> Result<(), String> {
                 c.plan.design.factor_names().join(", "),
                 c.plan.responses.join(", ")
             );
+            let done = c.status().map_err(e2s)?;
+            if existed && done.ok + done.failed.len() > 0 {
+                println!("kept {} computed cases", done.ok + done.failed.len());
+            }
             Ok(())
         }
         CampaignCommand::Run { dir, jobs, retry_failed, quiet } => {
-            let reg = registry()?;
+            let reg = registry(plugins)?;
             let c = open(&dir)?;
             let s = c.run(&reg, &cal::campaign::RunOptions { jobs, retry_failed, progress: !quiet }).map_err(e2s)?;
             println!("ran {} cases ({} failed), skipped {} already done", s.ran, s.failed, s.skipped);
@@ -192,12 +231,12 @@ fn campaign(cmd: CampaignCommand) -> Result<(), String> {
                     .and_then(|v| v.parse().ok())
                     .ok_or("give the case index, or run inside a Slurm array task (SLURM_ARRAY_TASK_ID)")?,
             };
-            let reg = registry()?;
+            let reg = registry(plugins)?;
             let c = open(&dir)?;
             match c.run_case(&reg, index, force).map_err(e2s)? {
                 cal::campaign::CaseOutcome::Skipped => println!("case {index}: already done ({})", c.case_path(index).display()),
                 cal::campaign::CaseOutcome::Ran(r) => match &r.error {
-                    None => println!("case {index}: ok in {:.3} s", r.elapsed_s),
+                    None => println!("case {index}: ok in {:.3} s ({} CPU-s)", r.wall_s, r.cpu_s.map(|c| format!("{c:.3}")).unwrap_or_else(|| "?".into())),
                     Some(e) => println!("case {index}: failed: {e}"),
                 },
             }
@@ -214,10 +253,31 @@ fn campaign(cmd: CampaignCommand) -> Result<(), String> {
             }
             Ok(())
         }
-        CampaignCommand::Analyze { dir, response, alpha, holm, out } => {
+        CampaignCommand::Analyze { dir, response, alpha, holm, out, skip_failed } => {
             let c = open(&dir)?;
-            let data = c.dataset().map_err(e2s)?;
-            let responses = if response.is_empty() { c.plan.responses.clone() } else { response };
+            // Asked-for responses must be defined in every case; by default, those that are not
+            // are left out (named).
+            let responses = if response.is_empty() {
+                let undefined = c.undefined(&c.plan.responses, skip_failed).map_err(e2s)?;
+                for (r, cases) in &undefined {
+                    let first = &cases[0];
+                    eprintln!(
+                        "warning: `{r}` is undefined in {} cases ({}; case {}: {}) and is not analyzed",
+                        cases.len(),
+                        cal::campaign::case_list(&cases.iter().map(|c| c.0).collect::<Vec<_>>()),
+                        first.0,
+                        first.1
+                    );
+                }
+                let defined: Vec<String> = c.plan.responses.iter().filter(|r| !undefined.contains_key(*r)).cloned().collect();
+                if defined.is_empty() {
+                    return Err(format!("no response of campaign {} is defined in every case; see the warnings", dir.display()));
+                }
+                defined
+            } else {
+                response
+            };
+            let data = c.dataset(&responses, skip_failed).map_err(e2s)?;
             let out = out.unwrap_or_else(|| dir.join("analysis"));
             let opts = cal::factorial::AnovaOptions { alpha, holm, interactions: true };
             let a = cal::workflow::analyze(&data, &responses, &opts, Some(&out)).map_err(e2s)?;
@@ -267,16 +327,39 @@ fn print_status(c: &cal::campaign::Campaign) -> Result<(), String> {
     for (i, e) in &s.failed {
         println!("  case {i} failed: {e}");
     }
+    if !s.failed.is_empty() {
+        println!("rerun the failed cases with `demcal campaign run {} --retry-failed`", c.dir.display());
+    }
     Ok(())
 }
 
-fn calibrate(a: CalibrateArgs) -> Result<(), String> {
+fn calibrate(a: CalibrateArgs, plugins: &[PathBuf]) -> Result<(), String> {
     let c = open(&a.campaign)?;
     let measured = cal::measured::MeasuredFile::load(&a.measured).map_err(e2s)?;
     let material = measured.material(&a.material).map_err(e2s)?;
     let settings = cal::workflow::CalibrationSettings::from_plan(&c.plan).map_err(e2s)?;
-    let reg = if a.verify { Some(registry()?) } else { None };
-    let report = cal::workflow::calibrate_material(&c, material, &settings, reg.as_ref(), &a.interpolate_kpa).map_err(e2s)?;
+    let reg = if a.verify { Some(registry(plugins)?) } else { None };
+    let options = cal::workflow::CalibrateOptions {
+        verify: reg.as_ref(),
+        interpolate_kpa: a.interpolate_kpa.clone(),
+        skip_failed: a.skip_failed,
+        allow_unconverged: a.allow_unconverged,
+    };
+    // Progress on stderr (drawn only on a terminal): the solver's iteration, best value, front
+    // size and evaluations.
+    let bar = indicatif::ProgressBar::new_spinner();
+    let mut observer = cal::optimize::FnObserver(|p: &cal::optimize::Progress| {
+        if p.iteration % 10 == 0 {
+            let of = p.max_iterations.map(|m| format!("/{m}")).unwrap_or_default();
+            bar.set_message(format!("{} iteration {}{of}: best {:.4e}, front {}, {} evaluations", p.solver, p.iteration, p.best, p.front_size, p.evaluations));
+            bar.tick();
+        }
+    });
+    let report = cal::workflow::calibrate_material(&c, material, &settings, &options, &mut observer).map_err(e2s)?;
+    bar.finish_and_clear();
+    for w in report.rows.first().map(|r| r.warnings.iter().filter(|w| w.contains("--allow-unconverged"))).into_iter().flatten() {
+        eprintln!("warning: {w}");
+    }
     let out = a.out.unwrap_or_else(|| a.campaign.join(format!("calibration-{}", material.name)));
     std::fs::create_dir_all(&out).map_err(|e| format!("creating {}: {e}", out.display()))?;
     let target_names: Vec<String> = settings.targets.iter().map(|t| t.response.clone()).collect();

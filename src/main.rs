@@ -85,7 +85,7 @@ fn main() {
         Command::Locus { command: LocusCommand::Evaluate { file, json, with_preshear } } => {
             locus_cli::evaluate(&file, json, with_preshear).map(|s| print!("{s}"))
         }
-        Command::Calibration(cmd) => calibration_cli::run(cmd),
+        Command::Calibration(cmd) => calibration_cli::run(cmd, &plugins),
     };
     if let Err(e) = result {
         eprintln!("error: {e}");

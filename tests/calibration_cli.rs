@@ -1,6 +1,7 @@
 //! The calibration CLI as real processes: a campaign on the synthetic rig killed with SIGKILL
 //! and restarted completes every case exactly once; idempotent run-case; collect; analyze;
-//! calibrate; bad input named.
+//! calibrate; failed cases stop analyses; `[calibration]` checked at plan time and kept out of
+//! the fingerprint; `--plugin` reaches campaign cases; bad input named.
 
 use std::collections::{BTreeMap, BTreeSet};
 use std::path::{Path, PathBuf};
@@ -175,6 +176,157 @@ fn killed_campaign_restarts_and_completes_every_case_exactly_once() {
     assert_eq!(csv.lines().count(), 37);
     assert!(csv.lines().next().unwrap().starts_with("index,status,psd,sigma_star,gamma_star,mu,"));
     assert_eq!(csv.lines().filter(|l| l.contains(",failed,")).count(), 1);
+
+    // The failed case stops analyze and calibrate, named with the command that reruns it.
+    let (ok, out, _) = demcal(&["campaign", "status", camp.to_str().unwrap()]);
+    assert!(ok && out.contains("case 5 failed") && out.contains("--retry-failed"), "{out}");
+    let (ok, _, err) = demcal(&["campaign", "analyze", camp.to_str().unwrap()]);
+    assert!(
+        !ok && err.contains("1 of 36 cases failed (cases 5; case 5:") && err.contains(&format!("demcal campaign run {} --retry-failed", camp.display())),
+        "{err}"
+    );
+    let measured = Path::new(env!("CARGO_MANIFEST_DIR")).join("data/thesis-powders.toml");
+    let (ok, _, err) = demcal(&["calibrate", "--campaign", camp.to_str().unwrap(), "--measured", measured.to_str().unwrap(), "--material", "lactose"]);
+    assert!(!ok && err.contains("cases 5;") && err.contains("--retry-failed"), "{err}");
+    let (ok, out, err) = demcal(&["campaign", "analyze", camp.to_str().unwrap(), "--skip-failed"]);
+    assert!(ok && out.contains("35 runs"), "{out}{err}");
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+/// The line of the first line of `text` that starts with `key`.
+fn line_of(text: &str, key: &str) -> usize {
+    text.lines().position(|l| l.starts_with(key)).unwrap() + 1
+}
+
+#[test]
+fn calibration_settings_are_checked_at_plan_time_and_kept_out_of_the_fingerprint() {
+    let dir = tmpdir("settings");
+    let base = std::fs::read_to_string(config(&dir, "")).unwrap();
+    let camp = dir.join("camp");
+    let c = camp.to_str().unwrap();
+    let write = |name: &str, calibration: &str| {
+        let p = dir.join(name);
+        std::fs::write(&p, format!("{base}\n[calibration]\nvariables = [\"mu\", \"gamma_star\"]\n{calibration}")).unwrap();
+        p
+    };
+    // A misspelt key: named with its line, before any case runs.
+    let p = write("typo.toml", "tolerence = 0.1\n");
+    let (ok, _, err) = demcal(&["campaign", "plan", p.to_str().unwrap(), "--dir", c]);
+    let line = line_of(&std::fs::read_to_string(&p).unwrap(), "tolerence");
+    assert!(!ok && err.contains("tolerence") && err.contains(&format!("line {line}")) && err.contains("typo.toml"), "{err}");
+    assert!(!camp.join("plan.toml").exists());
+    // A name that is no design factor, response or measured quantity.
+    for (bad, needle) in [
+        ("stress_factor = \"sigma\"\n", "`sigma` is no design factor"),
+        ("targets = [{ response = \"phi_inc\", measured = \"phi_inc_deg\" }]\n", "`phi_inc` is no response"),
+    ] {
+        let p = write("bad.toml", bad);
+        let (ok, _, err) = demcal(&["campaign", "plan", p.to_str().unwrap(), "--dir", c]);
+        let key = bad.split(' ').next().unwrap();
+        let line = line_of(&std::fs::read_to_string(&p).unwrap(), key);
+        assert!(!ok && err.contains(needle) && err.contains(&format!("bad.toml:{line}: [calibration] {key}")), "{err}");
+    }
+    // Changing only [calibration] keeps every computed case.
+    let p = write("good.toml", "tolerance = 0.05\n");
+    assert!(demcal(&["campaign", "plan", p.to_str().unwrap(), "--dir", c]).0);
+    let (ok, out, err) = demcal(&["campaign", "run", c, "--quiet"]);
+    assert!(ok && out.contains("ran 36 cases"), "{out}{err}");
+    let before = std::fs::read_to_string(camp.join("cases/case-00007.json")).unwrap();
+    let p = write("good.toml", "tolerance = 0.1\n");
+    let (ok, out, err) = demcal(&["campaign", "plan", p.to_str().unwrap(), "--dir", c]);
+    assert!(ok && out.contains("kept 36 computed cases"), "{out}{err}");
+    assert!(std::fs::read_to_string(camp.join("plan.toml")).unwrap().contains("tolerance = 0.1"));
+    let (ok, out, _) = demcal(&["campaign", "run", c, "--quiet"]);
+    assert!(ok && out.contains("ran 0 cases") && out.contains("skipped 36 already done"), "{out}");
+    assert_eq!(std::fs::read_to_string(camp.join("cases/case-00007.json")).unwrap(), before);
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+/// The dynamic DMT library, built as tests/plugin_cli.rs builds it.
+fn dmt_plugin() -> PathBuf {
+    let exe = std::env::current_exe().unwrap();
+    let target = exe.parent().and_then(Path::parent).and_then(Path::parent).unwrap().to_path_buf();
+    let out = Command::new(env!("CARGO"))
+        .current_dir(env!("CARGO_MANIFEST_DIR"))
+        .args(["build", "--release", "-p", "demcal-dmt-dynamic"])
+        .env("CARGO_TARGET_DIR", &target)
+        .output()
+        .unwrap();
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    target.join("release").join(format!("{}demcal_dmt_dynamic{}", std::env::consts::DLL_PREFIX, std::env::consts::DLL_SUFFIX))
+}
+
+#[test]
+fn plugin_reaches_campaign_cases_and_unconverged_cases_are_refused() {
+    let lib = dmt_plugin();
+    let dir = tmpdir("plugin");
+    // Two tiny ring shear cases (6 x 6 x 5 d, about 150 particles, half a d of pre-shear, no
+    // yield locus) whose normal law is the runtime-loaded DMT.
+    let cfg = dir.join("campaign.toml");
+    std::fs::write(
+        &cfg,
+        r#"schema = "demcal-campaign/1"
+responses = ["phi_crit_deg", "phi_inc_deg", "preshear_converged"]
+[design]
+kind = "full_factorial"
+[[design.factor]]
+name = "mu"
+levels = [0.3, 0.5]
+[rig]
+type = "ring_shear"
+profile = "quick"
+seed = 1
+[rig.particles]
+mean_diameter_m = 0.002
+effective_modulus_pa = 5.76e6
+rotation_locked = true
+[rig.contact]
+type = "hertz_mindlin"
+normal = { type = "dmt_dynamic", surface_energy_j_m2 = 0.01 }
+[rig.cell]
+length_d = 6
+width_d = 6
+separation_d = 5
+fin_count = 1
+[rig.protocol]
+sigma_end_pa = 2000.0
+yield_locus = false
+preshear_travel_d = 0.5
+preshear_max_travel_d = 0.5
+window_travel_d = 0.2
+steady_travel_d = 0.4
+[[space]]
+factor = "mu"
+path = "particles.sliding_friction"
+"#,
+    )
+    .unwrap();
+    let camp = dir.join("camp");
+    let c = camp.to_str().unwrap();
+    let plugin = lib.to_str().unwrap();
+    let (ok, out, err) = demcal(&["--plugin", plugin, "campaign", "plan", cfg.to_str().unwrap(), "--dir", c]);
+    assert!(ok, "{out}{err}");
+    // Without the library each case fails, says why, and the campaign goes on.
+    let (ok, out, err) = demcal(&["campaign", "run", c, "--quiet"]);
+    assert!(ok && out.contains("ran 2 cases (2 failed)") && out.contains("dmt_dynamic"), "{out}{err}");
+    // With it, the failed cases rerun with the loaded law.
+    let (ok, out, err) = demcal(&["--plugin", plugin, "campaign", "run", c, "--quiet", "--retry-failed"]);
+    assert!(ok && out.contains("ran 2 cases (0 failed)") && out.contains("2 ok"), "{out}{err}");
+    let r = std::fs::read_to_string(camp.join("cases/case-00000.json")).unwrap();
+    // A response the rig does not report in this protocol is kept as null with the reason;
+    // one it reports is kept.
+    let v: serde_json::Value = serde_json::from_str(&r).unwrap();
+    assert!(v["responses"]["phi_inc_deg"]["value"].is_null() && v["responses"]["phi_inc_deg"]["reason"].as_str().unwrap().contains("no such response"), "{r}");
+    assert!(v["responses"]["phi_crit_deg"]["value"].as_f64().unwrap() > 0.0, "{r}");
+    assert!(v["wall_s"].as_f64().unwrap() > 0.0 && v["cpu_s"].as_f64().unwrap() > 0.0, "{r}");
+    // Half a d of pre-shear is no steady state: calibrate refuses the cases, named.
+    let measured = Path::new(env!("CARGO_MANIFEST_DIR")).join("data/thesis-powders.toml");
+    let m = measured.to_str().unwrap();
+    let (ok, _, err) = demcal(&["calibrate", "--campaign", c, "--measured", m, "--material", "lactose"]);
+    assert!(!ok && err.contains("2 of 2 cases did not reach steady state") && err.contains("cases 0, 1") && err.contains("--allow-unconverged"), "{err}");
+    // Told to use them, it stops at the response it needs and the cases lack.
+    let (ok, _, err) = demcal(&["calibrate", "--campaign", c, "--measured", m, "--material", "lactose", "--allow-unconverged"]);
+    assert!(!ok && err.contains("`phi_inc_deg` in cases 0, 1") && err.contains("no such response"), "{err}");
     let _ = std::fs::remove_dir_all(&dir);
 }
 

@@ -8,7 +8,7 @@
 
 use crate::design::{latin_hypercube, Factor};
 use crate::error::{CalibError, Result};
-use crate::nsga2::{NelderMead, Nsga2, Problem, Scalarize, Scalarized};
+use crate::optimize::{Counted, NelderMead, NoObserver, Nsga2, Observer, Problem, Scalarize, Scalarized, Solver};
 use crate::response::ResponseModel;
 use serde::Serialize;
 use std::collections::BTreeMap;
@@ -146,11 +146,21 @@ impl Calibration {
 /// Runs the calibration; `design_range` gives each variable's range in the design (for the
 /// extrapolation warning).
 pub fn calibrate(problem: &CalibrationProblem, design_range: &BTreeMap<String, (f64, f64)>, opts: &CalibrationOptions) -> Result<Calibration> {
-    let counted = crate::nsga2::Counted::new(problem);
+    calibrate_observed(problem, design_range, opts, &mut NoObserver)
+}
+
+/// [`calibrate`], reporting NSGA-II's generations and each polish's iterations to `observer`.
+pub fn calibrate_observed(
+    problem: &CalibrationProblem,
+    design_range: &BTreeMap<String, (f64, f64)>,
+    opts: &CalibrationOptions,
+    observer: &mut dyn Observer,
+) -> Result<Calibration> {
+    let counted = Counted::new(problem);
     let p = &counted;
     let bounds = p.bounds();
     let nsga = Nsga2 { stop_below: None, ..opts.nsga.clone() };
-    let run = nsga.run(&p, &[]);
+    let run = nsga.solve(p, &[], observer);
     let make = |z: &[f64]| -> Solution {
         let pt = problem.point(z);
         let values: BTreeMap<String, f64> = problem.variables.iter().map(|v| (v.name.clone(), pt[&v.name])).collect();
@@ -184,7 +194,7 @@ pub fn calibrate(problem: &CalibrationProblem, design_range: &BTreeMap<String, (
     let mut polished: Vec<(Vec<f64>, Solution)> = starts
         .iter()
         .map(|s| {
-            let (z, _) = opts.polish.minimize(&cost, s);
+            let z = opts.polish.solve(&cost, std::slice::from_ref(s), observer).x;
             let sol = make(&z);
             (z, sol)
         })

@@ -4,7 +4,21 @@
 //! case whose result exists, so a killed campaign restarts where it stopped and every case
 //! completes exactly once; cases in flight at the kill left no result and rerun. A failed,
 //! blown-up or panicking case gets its own result with status `failed` and the message, and
-//! the others go on. Cases run in parallel (rayon) with `RigContext.threads = 1`.
+//! the others go on; `run` with `retry_failed` reruns them.
+//!
+//! Cases run on `jobs` worker threads, one case at a time each, with `RigContext.threads = 1`.
+//! The workers are plain threads, not a rayon pool: a rig that installs work into a pool of
+//! its own (the engine does at every step) would otherwise let its waiting worker start
+//! another case on the same stack, and the first case's time would include the second's.
+//! Each case records its own wall time and CPU time ([`crate::cputime`]).
+//!
+//! A case stores every response the rig returns; a response the rig reports as undefined (not
+//! finite, e.g. an angle of a Mohr circle that does not exist) or does not report is stored as
+//! `null` with the reason (the rig's `details.undefined.<name>` string where it gives one),
+//! and the case stays `ok`. Analyses require only the responses they use ([`Campaign::dataset`]).
+//!
+//! The plan's `[calibration]` settings are checked at plan time and are no part of the plan's
+//! fingerprint: changing them keeps every computed case.
 //!
 //! Cluster verbs: plan, run one case by index (idempotent), status, collect (one CSV).
 
@@ -14,7 +28,6 @@ use crate::factorial::Dataset;
 use crate::space::{ParameterSpace, Reference, SpaceEntry};
 use demcal_core::registry::Registry;
 use demcal_core::rig::RigContext;
-use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 use std::collections::BTreeMap;
 use std::io::Write;
@@ -38,13 +51,15 @@ pub struct CampaignConfig {
     #[serde(default)]
     pub references: BTreeMap<String, Reference>,
     pub space: Vec<SpaceEntry>,
-    /// Responses to collect; empty: all the rig declares.
+    /// Responses the campaign collects (results.csv) and analyzes by default; empty: all the
+    /// rig declares. Every case stores all the rig returns.
     #[serde(default)]
     pub responses: Vec<String>,
     /// A rig config key that receives the case index (for rigs that log it).
     #[serde(default)]
     pub case_index_key: Option<String>,
-    /// Settings of `demcal calibrate` (see `workflow::CalibrationSettings`).
+    /// Settings of `demcal calibrate` (see `workflow::CalibrationSettings`), checked at plan
+    /// time; no part of the fingerprint.
     #[serde(default)]
     pub calibration: Option<toml::Table>,
 }
@@ -69,6 +84,17 @@ impl Plan {
     pub fn parameter_space(&self) -> ParameterSpace {
         ParameterSpace { entries: self.space.clone(), references: self.references.clone() }
     }
+
+    /// The plan file's text.
+    pub fn to_text(&self) -> Result<String> {
+        toml::to_string(self).map_err(|e| CalibError::invalid(format!("cannot write the plan: {e}")))
+    }
+
+    /// The fingerprint case results carry: of the plan without its `[calibration]` settings,
+    /// which change no case.
+    pub fn fingerprint(&self) -> Result<String> {
+        Ok(fingerprint(&Plan { calibration: None, ..self.clone() }.to_text()?))
+    }
 }
 
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
@@ -78,10 +104,14 @@ pub enum CaseStatus {
     Failed,
 }
 
+/// A stored response: `value` is `null` where the rig reported it undefined or not at all.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct ResponseValue {
-    pub value: f64,
+    pub value: Option<f64>,
     pub unit: String,
+    /// Why `value` is undefined.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub reason: Option<String>,
 }
 
 /// One case's result file.
@@ -97,7 +127,14 @@ pub struct CaseResult {
     pub responses: BTreeMap<String, ResponseValue>,
     #[serde(default)]
     pub error: Option<String>,
-    pub elapsed_s: f64,
+    /// The case's own wall time (rig build and run) on its worker (s).
+    #[serde(alias = "elapsed_s")]
+    pub wall_s: f64,
+    /// The case's CPU time (s), counted as `cpu_measure` says.
+    #[serde(default)]
+    pub cpu_s: Option<f64>,
+    #[serde(default)]
+    pub cpu_measure: Option<crate::cputime::CpuMeasure>,
 }
 
 /// FNV-1a, 64 bit: a stable fingerprint of the plan text.
@@ -147,7 +184,8 @@ pub struct Status {
 
 #[derive(Clone, Debug, Default)]
 pub struct RunOptions {
-    /// Cases run at once (default: rayon's, the number of cores).
+    /// Cases run at once (default: rayon's thread count, the number of cores unless
+    /// RAYON_NUM_THREADS says otherwise).
     pub jobs: Option<usize>,
     /// Rerun cases recorded as failed.
     pub retry_failed: bool,
@@ -165,7 +203,36 @@ pub struct RunSummary {
 pub struct Campaign {
     pub dir: PathBuf,
     pub plan: Plan,
+    /// The plan's fingerprint ([`Plan::fingerprint`]), written into every new result.
     pub fingerprint: String,
+    /// The fingerprint of the whole plan file, which results written before `[calibration]`
+    /// was left out of the fingerprint carry; they stay valid.
+    legacy_fingerprint: String,
+}
+
+/// The result `name` as it is stored: a finite value, or `null` with the reason.
+fn stored_response(name: &str, unit: &str, value: Option<f64>, details: &serde_json::Value) -> ResponseValue {
+    match value {
+        Some(v) if v.is_finite() => ResponseValue { value: Some(v), unit: unit.into(), reason: None },
+        _ => {
+            let given = details.get("undefined").and_then(|u| u.get(name)).and_then(|r| r.as_str());
+            let reason = match (given, value) {
+                (Some(r), _) => r.to_string(),
+                (None, Some(v)) => format!("the rig reported {v}"),
+                (None, None) => "the rig returned no such response".to_string(),
+            };
+            ResponseValue { value: None, unit: unit.into(), reason: Some(reason) }
+        }
+    }
+}
+
+/// Case numbers as `3, 8, 11` (at most 20, then a count).
+pub fn case_list(cases: &[usize]) -> String {
+    let mut s: Vec<String> = cases.iter().take(20).map(|i| i.to_string()).collect();
+    if cases.len() > 20 {
+        s.push(format!("and {} more", cases.len() - 20));
+    }
+    s.join(", ")
 }
 
 fn read(path: &Path) -> Result<String> {
@@ -224,24 +291,43 @@ impl Campaign {
             let (t, _) = Campaign::case_config(&plan, c.index)?;
             registry.build_rig(&t)?;
         }
+        // `[calibration]` now, not after every case has run.
+        crate::workflow::CalibrationSettings::check_config(&text, config_path, &plan, &specs)?;
         Ok(plan)
     }
 
     /// Writes `plan` into `dir`. An existing different plan is an error unless `force`
     /// (which also removes the old results).
+    /// A plan that differs only in `[calibration]` replaces the old one and keeps its results.
     pub fn create(dir: &Path, plan: &Plan, force: bool) -> Result<Campaign> {
-        let text = toml::to_string(plan).map_err(|e| CalibError::invalid(format!("cannot write the plan: {e}")))?;
+        let text = plan.to_text()?;
         let path = Self::plan_path(dir);
+        let mut keep = None;
         if path.exists() {
             let old = read(&path)?;
             if old != text {
-                if !force {
+                let same_cases = toml::from_str::<Plan>(&old).ok().and_then(|p| p.fingerprint().ok()) == Some(plan.fingerprint()?);
+                if same_cases {
+                    keep = Some(Self::open(dir)?);
+                } else if !force {
                     return Err(CalibError::file(&path, "holds a different plan; use a new directory, or `--force` to replace it and delete its results"));
+                } else {
+                    let _ = std::fs::remove_dir_all(dir.join("cases"));
                 }
-                let _ = std::fs::remove_dir_all(dir.join("cases"));
             }
         }
         std::fs::create_dir_all(dir.join("cases")).map_err(|e| CalibError::io(format!("creating {}", dir.display()), e))?;
+        // Results that carry the old file's fingerprint get the one that outlives it.
+        if let Some(old) = &keep {
+            for i in 0..plan.design.cases.len() {
+                if let Some(mut r) = old.load_result(i)? {
+                    if r.plan_fingerprint != old.fingerprint {
+                        r.plan_fingerprint = old.fingerprint.clone();
+                        old.write_result(&r)?;
+                    }
+                }
+            }
+        }
         write_atomic(&path, text.as_bytes())?;
         Self::open(dir)
     }
@@ -257,7 +343,13 @@ impl Campaign {
             return Err(CalibError::file(&path, format!("schema `{}` is not `{PLAN_SCHEMA}`", plan.schema)));
         }
         std::fs::create_dir_all(dir.join("cases")).map_err(|e| CalibError::io(format!("creating {}", dir.display()), e))?;
-        Ok(Campaign { dir: dir.to_path_buf(), plan, fingerprint: fingerprint(&text) })
+        let fp = plan.fingerprint()?;
+        Ok(Campaign { dir: dir.to_path_buf(), plan, fingerprint: fp, legacy_fingerprint: fingerprint(&text) })
+    }
+
+    fn write_result(&self, r: &CaseResult) -> Result<()> {
+        let json = serde_json::to_string_pretty(r).map_err(|e| CalibError::invalid(e.to_string()))?;
+        write_atomic(&self.case_path(r.index), json.as_bytes())
     }
 
     pub fn case_path(&self, index: usize) -> PathBuf {
@@ -294,7 +386,7 @@ impl Campaign {
         };
         let r: CaseResult =
             serde_json::from_str(&text).map_err(|e| CalibError::file(&p, format!("not a valid case result ({e}); delete it to rerun the case")))?;
-        if r.plan_fingerprint != self.fingerprint || r.index != index {
+        if (r.plan_fingerprint != self.fingerprint && r.plan_fingerprint != self.legacy_fingerprint) || r.index != index {
             return Err(CalibError::file(
                 &p,
                 format!(
@@ -306,9 +398,10 @@ impl Campaign {
         Ok(Some(r))
     }
 
-    /// Runs one case through the rig (never fails: errors and panics are recorded).
+    /// Runs one case through the rig (never fails: errors and panics are recorded), on the
+    /// calling thread, timing it there.
     fn execute(&self, registry: &Registry, index: usize) -> CaseResult {
-        let start = std::time::Instant::now();
+        let clock = crate::cputime::CaseClock::start();
         let case = &self.plan.design.cases[index];
         let factors: BTreeMap<String, f64> = self.plan.design.factor_names().into_iter().zip(case.values.iter().copied()).collect();
         let mut inputs = BTreeMap::new();
@@ -318,13 +411,16 @@ impl Campaign {
             let rig = registry.build_rig(&t)?;
             let ctx = RigContext { registry, output_dir: None, threads: 1, progress: None };
             let out = rig.run(&ctx)?;
+            // Everything the rig returns, then what the plan collects and the rig left out.
             let mut resp = BTreeMap::new();
+            for r in &out.responses {
+                resp.insert(r.name.clone(), stored_response(&r.name, &r.unit, Some(r.value), &out.details));
+            }
             for name in &self.plan.responses {
-                let r = out.responses.iter().find(|r| &r.name == name).ok_or_else(|| CalibError::invalid(format!("the rig returned no response `{name}`")))?;
-                if !r.value.is_finite() {
-                    return Err(CalibError::invalid(format!("response `{name}` is not finite ({}); the run blew up", r.value)));
+                if !resp.contains_key(name) {
+                    let unit = rig.response_specs().into_iter().find(|s| &s.name == name).map(|s| s.unit).unwrap_or_default();
+                    resp.insert(name.clone(), stored_response(name, &unit, None, &out.details));
                 }
-                resp.insert(name.clone(), ResponseValue { value: r.value, unit: r.unit.clone() });
             }
             Ok(resp)
         }));
@@ -337,6 +433,7 @@ impl Campaign {
                 (CaseStatus::Failed, BTreeMap::new(), Some(format!("panicked: {msg}")))
             }
         };
+        let times = clock.stop();
         CaseResult {
             schema: RESULT_SCHEMA.into(),
             plan_fingerprint: self.fingerprint.clone(),
@@ -346,7 +443,9 @@ impl Campaign {
             inputs,
             responses,
             error,
-            elapsed_s: start.elapsed().as_secs_f64(),
+            wall_s: times.wall_s,
+            cpu_s: times.cpu_s.is_finite().then_some(times.cpu_s),
+            cpu_measure: Some(times.cpu_measure),
         }
     }
 
@@ -357,8 +456,7 @@ impl Campaign {
             return Ok(CaseOutcome::Skipped);
         }
         let r = self.execute(registry, index);
-        let json = serde_json::to_string_pretty(&r).map_err(|e| CalibError::invalid(e.to_string()))?;
-        write_atomic(&self.case_path(index), json.as_bytes())?;
+        self.write_result(&r)?;
         Ok(CaseOutcome::Ran(r))
     }
 
@@ -374,7 +472,9 @@ impl Campaign {
         Ok(s)
     }
 
-    /// Runs every case without a result (and failed ones with `retry_failed`), in parallel.
+    /// Runs every case without a result (and failed ones with `retry_failed`) on `jobs` worker
+    /// threads. The base rig config must build first: a registry without a library the rig
+    /// needs fails here, before any case is recorded as failed.
     pub fn run(&self, registry: &Registry, opts: &RunOptions) -> Result<RunSummary> {
         self.remove_stale_temps();
         let st = self.status()?;
@@ -384,34 +484,47 @@ impl Campaign {
             todo.sort();
         }
         let skipped = st.total - todo.len();
+        if !todo.is_empty() {
+            registry.build_rig(&self.plan.rig).map_err(|e| {
+                CalibError::invalid(format!(
+                    "the campaign's rig does not build, so no case ran: {e} (a contact law or rig loaded at run time needs `--plugin LIBRARY`)"
+                ))
+            })?;
+        }
         let pb = if opts.progress { indicatif::ProgressBar::new(todo.len() as u64) } else { indicatif::ProgressBar::hidden() };
         pb.set_style(
             indicatif::ProgressStyle::with_template("{bar:40} {pos}/{len} cases  {elapsed_precise} (eta {eta})  {msg}")
                 .unwrap_or_else(|_| indicatif::ProgressStyle::default_bar()),
         );
-        let mut builder = rayon::ThreadPoolBuilder::new();
-        if let Some(j) = opts.jobs {
-            builder = builder.num_threads(j.max(1));
-        }
-        let pool = builder.build().map_err(|e| CalibError::invalid(format!("cannot start the worker pool: {e}")))?;
+        let jobs = opts.jobs.unwrap_or_else(rayon::current_num_threads).max(1).min(todo.len().max(1));
         let failed = std::sync::atomic::AtomicUsize::new(0);
-        let results: Vec<Result<()>> = pool.install(|| {
-            todo.par_iter()
-                .map(|&i| {
+        let next = std::sync::atomic::AtomicUsize::new(0);
+        let errors = std::sync::Mutex::new(Vec::new());
+        std::thread::scope(|scope| {
+            for w in 0..jobs {
+                let (todo, pb, failed, next, errors) = (&todo, &pb, &failed, &next, &errors);
+                let worker = std::thread::Builder::new().name(format!("demcal-case-{w}")).spawn_scoped(scope, move || loop {
+                    let k = next.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
+                    let Some(&i) = todo.get(k) else { break };
                     let r = self.execute(registry, i);
                     if r.status == CaseStatus::Failed {
                         failed.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
                         pb.set_message(format!("case {i} failed"));
                     }
-                    let json = serde_json::to_string_pretty(&r).map_err(|e| CalibError::invalid(e.to_string()))?;
-                    write_atomic(&self.case_path(i), json.as_bytes())?;
+                    if let Err(e) = self.write_result(&r) {
+                        errors.lock().unwrap_or_else(|p| p.into_inner()).push(e);
+                    }
                     pb.inc(1);
-                    Ok(())
-                })
-                .collect()
+                });
+                if let Err(e) = worker {
+                    errors.lock().unwrap_or_else(|p| p.into_inner()).push(CalibError::io("starting a case worker thread", e));
+                }
+            }
         });
         pb.finish_and_clear();
-        results.into_iter().collect::<Result<Vec<()>>>()?;
+        if let Some(e) = errors.into_inner().unwrap_or_else(|p| p.into_inner()).into_iter().next() {
+            return Err(e);
+        }
         Ok(RunSummary { ran: todo.len(), skipped, failed: failed.into_inner() })
     }
 
@@ -457,7 +570,7 @@ impl Campaign {
         for r in &self.plan.responses {
             s += &format!(",{r}");
         }
-        s += ",elapsed_s,error\n";
+        s += ",wall_s,cpu_s,error\n";
         for r in &results {
             s += &format!("{},{}", r.index, if r.status == CaseStatus::Ok { "ok" } else { "failed" });
             for f in &factors {
@@ -467,32 +580,109 @@ impl Campaign {
                 s += &format!(",{}", r.inputs.get(p).map(|v| format!("{v:e}")).unwrap_or_default());
             }
             for n in &self.plan.responses {
-                s += &format!(",{}", r.responses.get(n).map(|v| format!("{:e}", v.value)).unwrap_or_default());
+                s += &format!(",{}", r.responses.get(n).and_then(|v| v.value).map(|v| format!("{v:e}")).unwrap_or_default());
             }
-            s += &format!(",{:.6},\"{}\"\n", r.elapsed_s, r.error.clone().unwrap_or_default().replace('"', "\"\""));
+            let cpu = r.cpu_s.map(|c| format!("{c:.6}")).unwrap_or_default();
+            s += &format!(",{:.6},{cpu},\"{}\"\n", r.wall_s, r.error.clone().unwrap_or_default().replace('"', "\"\""));
         }
         let path = self.dir.join("results.csv");
         write_atomic(&path, s.as_bytes())?;
         Ok((path, results.len()))
     }
 
-    /// The completed (ok) cases as a dataset of factors and responses.
-    pub fn dataset(&self) -> Result<Dataset> {
-        let factors = self.plan.design.factor_names();
-        let mut d = Dataset { factors: factors.clone(), rows: vec![], responses: self.plan.responses.iter().map(|r| (r.clone(), vec![])).collect() };
-        for r in self.results()?.into_iter().filter(|r| r.status == CaseStatus::Ok) {
-            d.rows.push(self.plan.design.cases[r.index].values.clone());
-            for n in &self.plan.responses {
-                d.responses.get_mut(n).unwrap().push(r.responses[n].value);
+    /// The cases an analysis may use: every case must have a result, and every result must be
+    /// `ok` unless `skip_failed` (then failed cases are left out). Errors name the cases and
+    /// the command that (re)runs them.
+    pub fn usable_results(&self, skip_failed: bool) -> Result<Vec<CaseResult>> {
+        let d = self.dir.display();
+        let mut pending = Vec::new();
+        let mut failed = Vec::new();
+        let mut ok = Vec::new();
+        for i in 0..self.plan.design.cases.len() {
+            match self.load_result(i)? {
+                None => pending.push(i),
+                Some(r) if r.status == CaseStatus::Ok => ok.push(r),
+                Some(r) => failed.push((i, r.error.unwrap_or_default())),
             }
         }
-        if d.rows.is_empty() {
+        let total = self.plan.design.cases.len();
+        if !pending.is_empty() {
             return Err(CalibError::invalid(format!(
-                "campaign {} has no completed cases; run it with `demcal campaign run {}`",
-                self.dir.display(),
-                self.dir.display()
+                "campaign {d}: {} of {total} cases have no result yet (cases {}); run them with `demcal campaign run {d}`",
+                pending.len(),
+                case_list(&pending)
             )));
         }
+        if !failed.is_empty() && !skip_failed {
+            let why: Vec<String> = failed.iter().take(5).map(|(i, e)| format!("case {i}: {e}")).collect();
+            return Err(CalibError::invalid(format!(
+                "campaign {d}: {} of {total} cases failed (cases {}; {}{}); rerun them with `demcal campaign run {d} --retry-failed`, or leave them out with `--skip-failed`",
+                failed.len(),
+                case_list(&failed.iter().map(|(i, _)| *i).collect::<Vec<_>>()),
+                why.join("; "),
+                if failed.len() > 5 { "; ..." } else { "" }
+            )));
+        }
+        if ok.is_empty() {
+            return Err(CalibError::invalid(format!("campaign {d} has no completed cases; rerun them with `demcal campaign run {d} --retry-failed`")));
+        }
+        Ok(ok)
+    }
+
+    /// For each of `responses`, the usable cases where it is undefined, with the reason.
+    pub fn undefined(&self, responses: &[String], skip_failed: bool) -> Result<BTreeMap<String, Vec<(usize, String)>>> {
+        let mut m: BTreeMap<String, Vec<(usize, String)>> = BTreeMap::new();
+        for r in self.usable_results(skip_failed)? {
+            for n in responses {
+                let why = match r.responses.get(n) {
+                    Some(ResponseValue { value: Some(_), .. }) => continue,
+                    Some(v) => v.reason.clone().unwrap_or_else(|| "undefined".into()),
+                    None => "not stored (the campaign did not collect it)".into(),
+                };
+                m.entry(n.clone()).or_default().push((r.index, why));
+            }
+        }
+        Ok(m)
+    }
+
+    /// The usable cases ([`Campaign::usable_results`]) as a dataset of the factors and
+    /// `responses`; a response undefined in any of them is an error naming case and response.
+    pub fn dataset(&self, responses: &[String], skip_failed: bool) -> Result<Dataset> {
+        let factors = self.plan.design.factor_names();
+        let results = self.usable_results(skip_failed)?;
+        let undefined = self.undefined(responses, skip_failed)?;
+        if !undefined.is_empty() {
+            let list: Vec<String> = undefined
+                .iter()
+                .map(|(n, cases)| {
+                    let first: Vec<String> = cases.iter().take(3).map(|(i, why)| format!("case {i}: {why}")).collect();
+                    format!(
+                        "`{n}` in cases {} ({}{})",
+                        case_list(&cases.iter().map(|c| c.0).collect::<Vec<_>>()),
+                        first.join("; "),
+                        if cases.len() > 3 { "; ..." } else { "" }
+                    )
+                })
+                .collect();
+            return Err(CalibError::invalid(format!(
+                "campaign {}: a response this needs is undefined: {}; choose responses every case defines",
+                self.dir.display(),
+                list.join("; ")
+            )));
+        }
+        let mut d = Dataset { factors, rows: vec![], responses: responses.iter().map(|r| (r.clone(), vec![])).collect() };
+        for r in results {
+            d.rows.push(self.plan.design.cases[r.index].values.clone());
+            for n in responses {
+                d.responses.get_mut(n).unwrap().push(r.responses[n].value.unwrap());
+            }
+        }
         Ok(d)
+    }
+
+    /// Usable cases whose `response` is 0 (a rig's flag such as `preshear_converged`); cases
+    /// that do not store it are not counted.
+    pub fn flagged(&self, response: &str, skip_failed: bool) -> Result<Vec<usize>> {
+        Ok(self.usable_results(skip_failed)?.iter().filter(|r| r.responses.get(response).and_then(|v| v.value) == Some(0.0)).map(|r| r.index).collect())
     }
 }

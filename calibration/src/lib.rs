@@ -8,11 +8,12 @@
 //! - [`design`]: full, two-level, fractional factorial, Latin hypercube, centre points, replicates.
 //! - [`space`]: the named parameter space mapping Pi values onto rig config paths.
 //! - [`campaign`]: plan, run (parallel, restartable, atomic per-case results), status, collect.
+//! - [`cputime`]: a case's own wall and CPU time.
 //! - [`stats`]: Student t, F and beta distributions, quantiles, Holm, Pearson.
 //! - [`regression`]: OLS with standard errors, t statistics and p-values.
 //! - [`factorial`]: contrasts, ANOVA, box plots, effects, Pareto, term selection (section 6.1).
 //! - [`response`]: response models (Eq. 6.1 to 6.3), fixed-factor fits, correlation (6.2).
-//! - [`nsga2`]: the problem and solver traits, NSGA-II and Nelder-Mead.
+//! - [`optimize`]: problems, solvers (NSGA-II, Nelder-Mead) and observers, as argmin keeps them apart.
 //! - [`calibrate`]: the calibration of section 6.3 (Eq. 6.5, 6.6) and interpolation over sigma_end.
 //! - [`measured`]: the `measured-powders/1` schema.
 //! - [`plots`]: SVG charts of the analyses.
@@ -23,12 +24,13 @@
 
 pub mod calibrate;
 pub mod campaign;
+pub mod cputime;
 pub mod design;
 pub mod dimensional;
 pub mod error;
 pub mod factorial;
 pub mod measured;
-pub mod nsga2;
+pub mod optimize;
 pub mod plots;
 pub mod regression;
 pub mod response;

@@ -1,4 +1,4 @@
-//! Measured powders, schema `measured-powders/1` (`../shared/data/README.md`): one
+//! Measured powders, schema `measured-powders/1` (`data/README.md`): one
 //! `[[material]]` per powder with its shear-cell rows per end consolidation stress. Optional
 //! keys accepted: `aspect_ratio`, `yield_locus` (raw incipient yield points: rows of
 //! `sigma_end_kpa`, `sigma_kpa`, `tau_kpa`, or `{ sigma_end_kpa, points = [{ sigma_kpa, tau_kpa }] }`).
@@ -102,12 +102,8 @@ mod tests {
     use super::*;
 
     #[test]
-    fn reads_the_shared_thesis_file_when_present() {
-        let p = Path::new(concat!(env!("CARGO_MANIFEST_DIR"), "/../../shared/data/thesis-powders.toml"));
-        if !p.exists() {
-            eprintln!("skipped: {} is not here", p.display());
-            return;
-        }
+    fn reads_the_thesis_powders_the_repository_ships() {
+        let p = Path::new(concat!(env!("CARGO_MANIFEST_DIR"), "/../data/thesis-powders.toml"));
         let f = MeasuredFile::load(p).unwrap();
         assert_eq!(f.materials.len(), 3);
         let l = f.material("lactose").unwrap();

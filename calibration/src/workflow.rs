@@ -2,13 +2,13 @@
 //! a campaign's responses with plots, and the calibration of a measured material at each of its
 //! sigma_end (thesis sections 6.1 to 6.3, Table 6.3).
 
-use crate::calibrate::{calibrate, interpolate, Calibration, CalibrationOptions, CalibrationProblem, Interpolated, Target, Variable};
+use crate::calibrate::{calibrate_observed, interpolate, Calibration, CalibrationOptions, CalibrationProblem, Interpolated, Target, Variable};
 use crate::campaign::Campaign;
 use crate::dimensional::THESIS_PAIR_MODULUS_PA;
 use crate::error::{CalibError, Result};
 use crate::factorial::{anova, main_effects, Anova, AnovaOptions, Dataset};
 use crate::measured::{Material, ShearCellRow};
-use crate::nsga2::Nsga2;
+use crate::optimize::{Nsga2, Observer};
 use crate::response::{correlations, fit_model, Correlation, ResponseModel};
 use demcal_core::registry::Registry;
 use demcal_core::rig::RigContext;
@@ -112,12 +112,128 @@ impl Default for CalibrationSettings {
     }
 }
 
+/// The measured quantities a target may name.
+pub const MEASURED_QUANTITIES: [&str; 6] = ["phi_inc_deg", "phi_crit_deg", "cohesion_kpa", "cohesion_pa", "cohesion_star", "sigma_star"];
+
+/// The 1-based line of `key` in the `[calibration]` table (or a sub-table of it) of a TOML text.
+fn calibration_key_line(text: &str, key: &str) -> Option<usize> {
+    let mut in_table = false;
+    for (n, line) in text.lines().enumerate() {
+        let l = line.trim();
+        if l.starts_with('[') {
+            let name = l.trim_start_matches('[').split(']').next().unwrap_or("").trim();
+            in_table = name == "calibration" || name.starts_with("calibration.");
+            if name == format!("calibration.{key}") {
+                return Some(n + 1);
+            }
+            continue;
+        }
+        if in_table && l.strip_prefix(key).is_some_and(|r| r.trim_start().starts_with('=') || r.starts_with('.')) {
+            return Some(n + 1);
+        }
+    }
+    None
+}
+
 impl CalibrationSettings {
     pub fn from_plan(plan: &crate::campaign::Plan) -> Result<Self> {
         match &plan.calibration {
             None => Ok(Self::default()),
             Some(t) => t.clone().try_into().map_err(|e| CalibError::invalid(format!("[calibration] of the campaign config: {e}"))),
         }
+    }
+
+    /// Checks the `[calibration]` table of a campaign config against its plan and the rig's
+    /// responses: every key known (the TOML parser names key, line and column), every name a
+    /// design factor, response or measured quantity, the calibrated variables bounded.
+    pub fn check_config(text: &str, config_path: &Path, plan: &crate::campaign::Plan, rig_responses: &[String]) -> Result<Self> {
+        #[derive(Deserialize)]
+        struct Only {
+            #[serde(default)]
+            calibration: Option<CalibrationSettings>,
+        }
+        let Some(settings) =
+            toml::from_str::<Only>(text).map_err(|e| CalibError::file(config_path, format!("[calibration]: {}", e.to_string().trim_end())))?.calibration
+        else {
+            // A campaign without the table need not be one for `calibrate`.
+            return Ok(Self::default());
+        };
+        let bad = |key: &str, msg: String| {
+            let at = calibration_key_line(text, key).map(|l| format!(":{l}")).unwrap_or_default();
+            CalibError::invalid(format!("{}{at}: [calibration] {key}: {msg}", config_path.display()))
+        };
+        let factors = plan.design.factor_names();
+        let factor = |key: &str, name: &str| -> Result<()> {
+            if factors.iter().any(|f| f == name) {
+                Ok(())
+            } else {
+                Err(bad(key, format!("`{name}` is no design factor; the design has {}", factors.join(", "))))
+            }
+        };
+        let response = |key: &str, name: &str| -> Result<()> {
+            if rig_responses.iter().any(|r| r == name) {
+                Ok(())
+            } else {
+                Err(bad(key, format!("`{name}` is no response of the rig; it returns {}", rig_responses.join(", "))))
+            }
+        };
+        for v in &settings.variables {
+            factor("variables", v)?;
+            let e = plan.space.iter().find(|e| &e.factor == v);
+            if e.is_none_or(|e| e.bounds.is_none()) {
+                return Err(bad("variables", format!("calibrated variable `{v}` needs `bounds = [low, high]` in its [[space]] entry")));
+            }
+        }
+        if settings.variables.is_empty() {
+            return Err(bad("variables", "names no variable to calibrate".into()));
+        }
+        factor("stress_factor", &settings.stress_factor)?;
+        for f in settings.fixed.keys() {
+            factor("fixed", f)?;
+        }
+        for f in &settings.log10 {
+            factor("log10", f)?;
+        }
+        if settings.targets.is_empty() {
+            return Err(bad("targets", "names no target".into()));
+        }
+        for (key, t) in settings.targets.iter().map(|t| ("targets", t)).chain(settings.validation.iter().map(|t| ("validation", t))) {
+            response(key, &t.response)?;
+            if !MEASURED_QUANTITIES.contains(&t.measured.as_str()) {
+                return Err(bad(key, format!("unknown measured quantity `{}`; known: {}", t.measured, MEASURED_QUANTITIES.join(", "))));
+            }
+        }
+        for (r, terms) in &settings.models {
+            response("models", r)?;
+            for t in terms {
+                crate::response::parse_term(t, &factors).map_err(|e| bad("models", format!("model of `{r}`: {e}")))?;
+            }
+        }
+        if !(settings.tolerance > 0.0) {
+            return Err(bad("tolerance", format!("{} must be positive (a relative error, 0.05 for 5%)", settings.tolerance)));
+        }
+        if !(settings.alpha > 0.0 && settings.alpha < 1.0) {
+            return Err(bad("alpha", format!("{} must lie between 0 and 1", settings.alpha)));
+        }
+        if !(settings.pair_modulus_pa > 0.0) {
+            return Err(bad("pair_modulus_pa", format!("{} must be positive", settings.pair_modulus_pa)));
+        }
+        if settings.population < 4 || settings.generations == 0 {
+            return Err(bad(
+                if settings.population < 4 { "population" } else { "generations" },
+                "NSGA-II needs a population of 4 or more and 1 or more generations".into(),
+            ));
+        }
+        Ok(settings)
+    }
+
+    /// The responses the calibration uses: the targets' and the validation's.
+    pub fn responses(&self) -> Vec<String> {
+        let mut r: Vec<String> = self.targets.iter().map(|t| t.response.clone()).collect();
+        if let Some(v) = &self.validation {
+            r.push(v.response.clone());
+        }
+        r
     }
 }
 
@@ -130,9 +246,7 @@ pub fn measured_value(row: &ShearCellRow, name: &str, pair_modulus_pa: f64) -> R
         "cohesion_pa" => Ok(row.cohesion_kpa * 1e3),
         "cohesion_star" => Ok(row.cohesion_kpa * 1e3 / pair_modulus_pa),
         "sigma_star" => Ok(row.sigma_end_kpa * 1e3 / pair_modulus_pa),
-        other => {
-            Err(CalibError::unknown("measured quantity", other, ["phi_inc_deg", "phi_crit_deg", "cohesion_kpa", "cohesion_pa", "cohesion_star", "sigma_star"]))
-        }
+        other => Err(CalibError::unknown("measured quantity", other, MEASURED_QUANTITIES)),
     }
 }
 
@@ -162,23 +276,54 @@ pub struct MaterialReport {
     pub interpolations: Vec<(String, Interpolated)>,
 }
 
-/// Calibrates `material` against the campaign's response models at each measured sigma_end.
+/// The response a rig reports as 1 when its pre-shear reached steady state and 0 when not.
+pub const PRESHEAR_CONVERGED: &str = "preshear_converged";
+
+/// Which cases a calibration uses and what it reports.
+#[derive(Clone, Default)]
+pub struct CalibrateOptions<'a> {
+    /// Run the rig at the calibrated values with this registry and compare.
+    pub verify: Option<&'a Registry>,
+    /// sigma_end (kPa) to interpolate the calibrated values at.
+    pub interpolate_kpa: Vec<f64>,
+    /// Leave failed cases out instead of stopping.
+    pub skip_failed: bool,
+    /// Use cases whose pre-shear did not reach steady state (`preshear_converged` = 0).
+    pub allow_unconverged: bool,
+}
+
+/// Calibrates `material` against the campaign's response models at each measured sigma_end;
+/// `observer` sees NSGA-II's generations and the polishes' iterations.
 pub fn calibrate_material(
     campaign: &Campaign,
     material: &Material,
     settings: &CalibrationSettings,
-    verify: Option<&Registry>,
-    interpolate_kpa: &[f64],
+    options: &CalibrateOptions<'_>,
+    observer: &mut dyn Observer,
 ) -> Result<MaterialReport> {
-    let data = campaign.dataset()?;
+    let responses = settings.responses();
+    let unconverged = campaign.flagged(PRESHEAR_CONVERGED, options.skip_failed)?;
+    let mut case_notes = Vec::new();
+    if !unconverged.is_empty() {
+        let which = format!(
+            "{} of {} cases did not reach steady state in the pre-shear ({PRESHEAR_CONVERGED} = 0: cases {})",
+            unconverged.len(),
+            campaign.plan.design.cases.len(),
+            crate::campaign::case_list(&unconverged)
+        );
+        if !options.allow_unconverged {
+            return Err(CalibError::invalid(format!(
+                "campaign {}: {which}; their responses are no critical-state values. Rerun them with a longer pre-shear (`preshear_max_travel_d`), or use them anyway with `--allow-unconverged`",
+                campaign.dir.display()
+            )));
+        }
+        case_notes.push(format!("{which}; used as told (--allow-unconverged)"));
+    }
+    let data = campaign.dataset(&responses, options.skip_failed)?;
     let plan = &campaign.plan;
     let space = plan.parameter_space();
     let sk = data.factor_index(&settings.stress_factor)?;
     let levels = data.levels(sk);
-    let mut responses: Vec<String> = settings.targets.iter().map(|t| t.response.clone()).collect();
-    if let Some(v) = &settings.validation {
-        responses.push(v.response.clone());
-    }
     // Terms per response: given, or the significant ones of the ANOVA.
     let mut terms: BTreeMap<String, Vec<String>> = BTreeMap::new();
     for r in &responses {
@@ -201,7 +346,7 @@ pub fn calibrate_material(
     }
     // Other factors the models use and the settings do not fix: held at the centre of their levels.
     let mut held = settings.fixed.clone();
-    let mut held_notes = Vec::new();
+    let mut held_notes = case_notes;
     for (k, f) in data.factors.iter().enumerate() {
         if settings.variables.contains(f) || *f == settings.stress_factor || held.contains_key(f) {
             continue;
@@ -249,7 +394,7 @@ pub fn calibrate_material(
             nsga: Nsga2 { pop_size: settings.population, generations: settings.generations, seed: settings.seed, ..Default::default() },
             ..Default::default()
         };
-        let cal = calibrate(&problem, &design_range, &opts)?;
+        let cal = calibrate_observed(&problem, &design_range, &opts, observer)?;
         warnings.extend(cal.warnings.iter().cloned());
         let best = cal.best().clone();
         let mut point = fixed.clone();
@@ -279,7 +424,7 @@ pub fn calibrate_material(
             .collect();
         let (cfg, set) = space.apply(&plan.rig, &names, &values)?;
         let mut verified = Vec::new();
-        if let Some(reg) = verify {
+        if let Some(reg) = options.verify {
             let rig = reg.build_rig(&cfg)?;
             let out = rig.run(&RigContext { registry: reg, output_dir: None, threads: 1, progress: None })?;
             let mut checks: Vec<&TargetSpec> = settings.targets.iter().collect();
@@ -307,7 +452,7 @@ pub fn calibrate_material(
     let mut interpolations = Vec::new();
     for v in &settings.variables {
         let pts: Vec<(f64, f64)> = rows.iter().map(|r| (r.sigma_end_kpa, r.calibration.best().values[v])).collect();
-        for &at in interpolate_kpa {
+        for &at in &options.interpolate_kpa {
             interpolations.push((v.clone(), interpolate(&pts, at)?));
         }
     }

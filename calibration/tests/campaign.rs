@@ -1,13 +1,21 @@
-//! Campaigns on a rig defined here (the toolkit needs no concrete rig): failures and panics are
-//! recorded without stopping the others, results are atomic and checked against the plan.
+//! Campaigns on rigs defined here (the toolkit needs no concrete rig): failures and panics are
+//! recorded without stopping the others, results are atomic and checked against the plan,
+//! undefined responses are kept as null, each case is timed on its own.
 
 use demcal_calibration::campaign::{Campaign, CaseOutcome, CaseStatus, RunOptions};
+use demcal_calibration::cputime::{thread_cpu_s, CpuMeasure};
+use demcal_calibration::measured::MeasuredFile;
+use demcal_calibration::optimize::NoObserver;
+use demcal_calibration::workflow::{calibrate_material, CalibrateOptions, CalibrationSettings};
 use demcal_core::registry::{Builder, Entry, Origin, PluginInfo, PluginKind, Registry};
 use demcal_core::rig::{ResponseSpec, Rig, RigContext, RigOutput};
-use std::path::PathBuf;
+use std::cell::Cell;
+use std::path::{Path, PathBuf};
+use std::sync::atomic::{AtomicUsize, Ordering};
 use std::sync::Arc;
 
-/// y = 2 x + z; fails when x > 0.75 (error) and panics when x < 0.05.
+/// y = 2 x + z; fails when x > 0.75 (error) and panics when x < 0.05. Also `w` = x, undefined
+/// (NaN, with a reason) where z > 0.5, and `preshear_converged`, 0 where x = 0.1.
 struct Line {
     x: f64,
     z: f64,
@@ -15,7 +23,8 @@ struct Line {
 
 impl Rig for Line {
     fn response_specs(&self) -> Vec<ResponseSpec> {
-        vec![ResponseSpec { name: "y".into(), unit: "-".into(), description: "2x + z".into() }]
+        let spec = |n: &str| ResponseSpec { name: n.into(), unit: "-".into(), description: n.into() };
+        vec![spec("y"), spec("w"), spec("preshear_converged")]
     }
     fn run(&self, ctx: &RigContext<'_>) -> demcal_core::Result<RigOutput> {
         assert_eq!(ctx.threads, 1, "campaign cases run single-threaded");
@@ -27,6 +36,55 @@ impl Rig for Line {
         }
         let mut o = RigOutput::default();
         o.push("y", "-", 2.0 * self.x + self.z);
+        o.push("w", "-", if self.z > 0.5 { f64::NAN } else { self.x });
+        o.push("preshear_converged", "-", if (self.x - 0.1).abs() < 1e-12 { 0.0 } else { 1.0 });
+        if self.z > 0.5 {
+            o.details = serde_json::json!({ "undefined": { "w": "w has no value where z > 0.5" } });
+        }
+        Ok(o)
+    }
+}
+
+thread_local! {
+    /// Cases in progress on this thread.
+    static DEPTH: Cell<usize> = const { Cell::new(0) };
+}
+/// The most cases ever in progress on one thread at once.
+static MAX_DEPTH: AtomicUsize = AtomicUsize::new(0);
+
+/// Burns at least `s` seconds of CPU on the calling thread.
+fn burn(s: f64) {
+    let t0 = thread_cpu_s();
+    let mut x = 0u64;
+    while thread_cpu_s() - t0 < s {
+        for i in 0..10_000u64 {
+            x = x.wrapping_mul(6364136223846793005).wrapping_add(i);
+        }
+        std::hint::black_box(x);
+    }
+}
+
+/// Works as the engine does: in a one-thread pool of its own, one `install` per step, here
+/// 10 steps of 3 ms CPU each.
+struct Pooled;
+
+impl Rig for Pooled {
+    fn response_specs(&self) -> Vec<ResponseSpec> {
+        vec![ResponseSpec { name: "y".into(), unit: "-".into(), description: "1".into() }]
+    }
+    fn run(&self, _: &RigContext<'_>) -> demcal_core::Result<RigOutput> {
+        let depth = DEPTH.with(|d| {
+            d.set(d.get() + 1);
+            d.get()
+        });
+        MAX_DEPTH.fetch_max(depth, Ordering::SeqCst);
+        let pool = rayon::ThreadPoolBuilder::new().num_threads(1).build().unwrap();
+        for _ in 0..10 {
+            pool.install(|| burn(0.003));
+        }
+        DEPTH.with(|d| d.set(d.get() - 1));
+        let mut o = RigOutput::default();
+        o.push("y", "-", 1.0);
         Ok(o)
     }
 }
@@ -37,11 +95,14 @@ fn registry() -> Registry {
         let num = |k: &str| t.get("model").and_then(|m| m.get(k)).and_then(|v| v.as_float()).unwrap_or(0.0);
         Ok(Box::new(Line { x: num("x"), z: num("z") }))
     };
-    r.insert(Entry {
-        info: PluginInfo { kind: PluginKind::Rig, name: "line".into(), description: "test".into(), params: vec![], origin: Origin::Builtin },
-        builder: Builder::Rig(Arc::new(build)),
-    })
-    .unwrap();
+    let pooled = |_: &toml::Table, _: &Registry| -> demcal_core::Result<Box<dyn Rig>> { Ok(Box::new(Pooled)) };
+    for (name, b) in [("line", Builder::Rig(Arc::new(build))), ("pooled", Builder::Rig(Arc::new(pooled)))] {
+        r.insert(Entry {
+            info: PluginInfo { kind: PluginKind::Rig, name: name.into(), description: "test".into(), params: vec![], origin: Origin::Builtin },
+            builder: b,
+        })
+        .unwrap();
+    }
     r
 }
 
@@ -72,13 +133,24 @@ fn failures_are_recorded_and_the_rest_complete() {
     assert!(st.failed.iter().any(|(_, e)| e.contains("too large")), "{:?}", st.failed);
     let r = c.load_result(5).unwrap().unwrap();
     assert_eq!(r.status, CaseStatus::Ok);
-    assert!((r.responses["y"].value - (2.0 * 0.5 + 1.0)).abs() < 1e-12 && (r.inputs["model.x"] - 0.5).abs() < 1e-12);
+    assert!((r.responses["y"].value.unwrap() - (2.0 * 0.5 + 1.0)).abs() < 1e-12 && (r.inputs["model.x"] - 0.5).abs() < 1e-12);
+    // An undefined response is kept as null with the rig's reason, and the case stays ok.
+    assert_eq!(r.responses["w"].value, None);
+    assert_eq!(r.responses["w"].reason.as_deref(), Some("w has no value where z > 0.5"));
+    assert!(r.wall_s > 0.0 && r.cpu_s.is_some());
+    // Analyses stop at failed cases, naming them and the command that reruns them.
+    let e = c.dataset(&["y".to_string()], false).unwrap_err().to_string();
+    assert!(e.contains("4 of 8 cases failed") && e.contains("too large") && e.contains("--retry-failed") && e.contains("--skip-failed"), "{e}");
+    // Without them, a response every usable case defines is enough; `w` is not.
+    assert_eq!(c.dataset(&["y".to_string()], true).unwrap().rows.len(), 4);
+    let e = c.dataset(&["y".to_string(), "w".to_string()], true).unwrap_err().to_string();
+    assert!(e.contains("`w` in cases 3, 5") && e.contains("case 3: w has no value where z > 0.5"), "{e}");
     // A second run has nothing to do; retry_failed reruns exactly the failed cases.
     assert_eq!(c.run(&reg, &RunOptions::default()).unwrap().ran, 0);
     assert_eq!(c.run(&reg, &RunOptions { retry_failed: true, ..Default::default() }).unwrap().ran, 4);
     assert_eq!(c.run_case(&reg, 5, false).unwrap(), CaseOutcome::Skipped);
-    let data = c.dataset().unwrap();
-    assert_eq!(data.rows.len(), 4);
+    let e = c.dataset(&["y".to_string()], false).unwrap_err().to_string();
+    assert!(e.contains("4 of 8 cases failed"), "{e}");
     let (csv, n) = c.collect().unwrap();
     assert_eq!(n, 8);
     assert_eq!(std::fs::read_to_string(csv).unwrap().lines().count(), 9);
@@ -108,5 +180,51 @@ fn results_of_another_plan_are_rejected() {
     assert!(e.contains("another plan") && e.contains("delete"), "{e}");
     // Atomic writes leave no temp files behind.
     assert!(std::fs::read_dir(dir.join("cases")).unwrap().flatten().all(|e| !e.file_name().to_string_lossy().contains(".tmp-")));
+    let _ = std::fs::remove_dir_all(&d);
+}
+
+#[test]
+fn each_worker_runs_one_case_at_a_time_and_times_it_with_its_pools() {
+    let reg = registry();
+    let (d, cfg) = setup("pooled", "[1.0, 2.0, 3.0]");
+    std::fs::write(&cfg, std::fs::read_to_string(&cfg).unwrap().replace("type = \"line\"", "type = \"pooled\"")).unwrap();
+    let plan = Campaign::plan_from_config(&cfg, &reg).unwrap();
+    let c = Campaign::create(&d.join("camp"), &plan, false).unwrap();
+    let s = c.run(&reg, &RunOptions { jobs: Some(2), ..Default::default() }).unwrap();
+    assert_eq!((s.ran, s.failed), (6, 0));
+    // A worker waiting for a case's own pool never starts another case meanwhile.
+    assert_eq!(MAX_DEPTH.load(Ordering::SeqCst), 1);
+    for r in c.results().unwrap() {
+        let cpu = r.cpu_s.unwrap();
+        // 30 ms of CPU on the case's pool: counted where the clock follows the case's threads.
+        match r.cpu_measure.unwrap() {
+            CpuMeasure::CaseThreads => assert!(cpu >= 0.03, "case {}: {cpu} s", r.index),
+            CpuMeasure::WorkerThread => eprintln!("the task clock is not available here; case {} counted {cpu} s on its worker", r.index),
+        }
+    }
+    let _ = std::fs::remove_dir_all(&d);
+}
+
+#[test]
+fn calibration_refuses_cases_whose_preshear_did_not_converge() {
+    let reg = registry();
+    let (d, cfg) = setup("unconverged", "[1.0, 5.0]");
+    let plan = Campaign::plan_from_config(&cfg, &reg).unwrap();
+    let c = Campaign::create(&d.join("camp"), &plan, false).unwrap();
+    c.run(&reg, &RunOptions::default()).unwrap();
+    let measured = MeasuredFile::parse(
+        "schema = \"measured-powders/1\"\n[[material]]\nname = \"m\"\nshear_cell = [ { sigma_end_kpa = 2.0, phi_inc_deg = 30, cohesion_kpa = 0.1 } ]\n",
+        Path::new("m.toml"),
+    )
+    .unwrap();
+    let m = measured.material("m").unwrap();
+    let settings = CalibrationSettings::default();
+    let e = calibrate_material(&c, m, &settings, &CalibrateOptions::default(), &mut NoObserver).unwrap_err().to_string();
+    // x_star = 1.0 gives x = 0.1: cases 0 and 1.
+    assert!(e.contains("2 of 4 cases did not reach steady state") && e.contains("cases 0, 1") && e.contains("--allow-unconverged"), "{e}");
+    // Told to use them, it goes on (and stops at what this campaign lacks for a calibration).
+    let opts = CalibrateOptions { allow_unconverged: true, ..Default::default() };
+    let e = calibrate_material(&c, m, &settings, &opts, &mut NoObserver).unwrap_err().to_string();
+    assert!(!e.contains("steady state"), "{e}");
     let _ = std::fs::remove_dir_all(&d);
 }

@@ -1,99 +1,9 @@
-//! Problems and solvers in the style of argmin: a [`Problem`] maps parameters to an objective
-//! vector and knows nothing of rigs; solvers are generic over it. [`Nsga2`] (Deb et al. 2002)
-//! with SBX crossover and polynomial mutation (pymoo's defaults: eta_c = 15, eta_m = 20,
-//! crossover probability 0.9, mutation probability 1/n_var), seeded; [`NelderMead`] for a
-//! deterministic polish of a scalar cost; [`Counted`] counts evaluations.
+//! NSGA-II (Deb et al. 2002) with SBX crossover and polynomial mutation (pymoo's defaults:
+//! eta_c = 15, eta_m = 20, crossover probability 0.9, mutation probability 1/n_var), seeded.
 
+use super::{best_max_objective, Observer, Problem, Progress, Solver};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
-use std::sync::atomic::{AtomicUsize, Ordering};
-
-/// A multi-objective problem on a box.
-pub trait Problem {
-    fn n_var(&self) -> usize;
-    fn n_obj(&self) -> usize;
-    /// (low, high) of each variable.
-    fn bounds(&self) -> Vec<(f64, f64)>;
-    /// The objectives at `x` (all minimized).
-    fn evaluate(&self, x: &[f64]) -> Vec<f64>;
-}
-
-impl<P: Problem + ?Sized> Problem for &P {
-    fn n_var(&self) -> usize {
-        (**self).n_var()
-    }
-    fn n_obj(&self) -> usize {
-        (**self).n_obj()
-    }
-    fn bounds(&self) -> Vec<(f64, f64)> {
-        (**self).bounds()
-    }
-    fn evaluate(&self, x: &[f64]) -> Vec<f64> {
-        (**self).evaluate(x)
-    }
-}
-
-/// A scalar cost on a box.
-pub trait CostFunction {
-    fn bounds(&self) -> Vec<(f64, f64)>;
-    fn cost(&self, x: &[f64]) -> f64;
-}
-
-/// How a problem's objectives become one cost.
-#[derive(Clone, Copy, Debug, PartialEq, Eq)]
-pub enum Scalarize {
-    Max,
-    Sum,
-    SumOfSquares,
-}
-
-/// A problem seen as a scalar cost.
-pub struct Scalarized<'a, P: Problem>(pub &'a P, pub Scalarize);
-
-impl<P: Problem> CostFunction for Scalarized<'_, P> {
-    fn bounds(&self) -> Vec<(f64, f64)> {
-        self.0.bounds()
-    }
-    fn cost(&self, x: &[f64]) -> f64 {
-        let f = self.0.evaluate(x);
-        match self.1 {
-            Scalarize::Max => f.iter().copied().fold(f64::NEG_INFINITY, f64::max),
-            Scalarize::Sum => f.iter().sum(),
-            Scalarize::SumOfSquares => f.iter().map(|v| v * v).sum(),
-        }
-    }
-}
-
-/// Counts evaluations of the wrapped problem.
-pub struct Counted<P> {
-    pub inner: P,
-    count: AtomicUsize,
-}
-
-impl<P> Counted<P> {
-    pub fn new(inner: P) -> Self {
-        Counted { inner, count: AtomicUsize::new(0) }
-    }
-    pub fn count(&self) -> usize {
-        self.count.load(Ordering::Relaxed)
-    }
-}
-
-impl<P: Problem> Problem for Counted<P> {
-    fn n_var(&self) -> usize {
-        self.inner.n_var()
-    }
-    fn n_obj(&self) -> usize {
-        self.inner.n_obj()
-    }
-    fn bounds(&self) -> Vec<(f64, f64)> {
-        self.inner.bounds()
-    }
-    fn evaluate(&self, x: &[f64]) -> Vec<f64> {
-        self.count.fetch_add(1, Ordering::Relaxed);
-        self.inner.evaluate(x)
-    }
-}
 
 /// One member of a population.
 #[derive(Clone, Debug, PartialEq)]
@@ -257,6 +167,10 @@ fn mutate(rng: &mut ChaCha8Rng, x: &mut [f64], bounds: &[(f64, f64)], eta: f64, 
 impl Nsga2 {
     /// Runs NSGA-II on `problem`; `initial` seeds part of the first population.
     pub fn run<P: Problem + ?Sized>(&self, problem: &P, initial: &[Vec<f64>]) -> Nsga2Result {
+        self.run_observed(problem, initial, &mut super::NoObserver)
+    }
+
+    fn run_observed<P: Problem + ?Sized>(&self, problem: &P, initial: &[Vec<f64>], observer: &mut dyn Observer) -> Nsga2Result {
         let bounds = problem.bounds();
         let n = problem.n_var();
         let pm = self.p_mutation.unwrap_or(1.0 / n as f64);
@@ -280,6 +194,17 @@ impl Nsga2 {
             fronts
         };
         rank_all(&mut pop);
+        let report = |observer: &mut dyn Observer, pop: &[Individual], gen: usize| {
+            observer.observe(&Progress {
+                solver: "nsga2",
+                iteration: gen,
+                max_iterations: Some(self.generations),
+                best: best_max_objective(pop.iter().map(|i| i.f.as_slice())),
+                front_size: pop.iter().filter(|i| i.rank == 0).count(),
+                evaluations: np * (gen + 1),
+            })
+        };
+        report(observer, &pop, 0);
         let mut gen = 0;
         while gen < self.generations {
             if let Some(t) = self.stop_below {
@@ -328,109 +253,27 @@ impl Nsga2 {
             }
             pop = next;
             rank_all(&mut pop);
+            report(observer, &pop, gen);
         }
         let front = pop.iter().filter(|i| i.rank == 0).cloned().collect();
         Nsga2Result { population: pop, front, generations: gen }
     }
 }
 
-/// Nelder-Mead simplex minimization within bounds (points are clamped into the box).
-#[derive(Clone, Debug, PartialEq)]
-pub struct NelderMead {
-    pub max_iter: usize,
-    /// Stop when the simplex's cost spread is below this.
-    pub f_tol: f64,
-    /// Stop when the simplex is smaller than this (relative to each range).
-    pub x_tol: f64,
-    /// Initial step as a fraction of each range.
-    pub step: f64,
-}
-
-impl Default for NelderMead {
-    fn default() -> Self {
-        NelderMead { max_iter: 2000, f_tol: 1e-16, x_tol: 1e-10, step: 0.05 }
+impl Solver for Nsga2 {
+    type Output = Nsga2Result;
+    fn name(&self) -> &'static str {
+        "nsga2"
     }
-}
-
-impl NelderMead {
-    pub fn minimize<C: CostFunction + ?Sized>(&self, c: &C, x0: &[f64]) -> (Vec<f64>, f64) {
-        let b = c.bounds();
-        let n = x0.len();
-        let clamp = |x: &mut Vec<f64>| {
-            for (v, (l, h)) in x.iter_mut().zip(&b) {
-                *v = v.clamp(*l, *h);
-            }
-        };
-        let mut s: Vec<Vec<f64>> = vec![x0.to_vec()];
-        for i in 0..n {
-            let mut x = x0.to_vec();
-            let r = b[i].1 - b[i].0;
-            x[i] += if x[i] + self.step * r <= b[i].1 { self.step * r } else { -self.step * r };
-            clamp(&mut x);
-            s.push(x);
-        }
-        let mut f: Vec<f64> = s.iter().map(|x| c.cost(x)).collect();
-        for _ in 0..self.max_iter {
-            let mut ord: Vec<usize> = (0..=n).collect();
-            ord.sort_by(|&a, &bb| f[a].partial_cmp(&f[bb]).unwrap_or(std::cmp::Ordering::Equal));
-            s = ord.iter().map(|&i| s[i].clone()).collect();
-            f = ord.iter().map(|&i| f[i]).collect();
-            let size = (1..=n).map(|i| (0..n).map(|k| ((s[i][k] - s[0][k]) / (b[k].1 - b[k].0)).abs()).fold(0.0, f64::max)).fold(0.0, f64::max);
-            if (f[n] - f[0]).abs() <= self.f_tol || size <= self.x_tol {
-                break;
-            }
-            let cen: Vec<f64> = (0..n).map(|k| s[..n].iter().map(|x| x[k]).sum::<f64>() / n as f64).collect();
-            let at = |t: f64| {
-                let mut x: Vec<f64> = (0..n).map(|k| cen[k] + t * (s[n][k] - cen[k])).collect();
-                clamp(&mut x);
-                x
-            };
-            let xr = at(-1.0);
-            let fr = c.cost(&xr);
-            if fr < f[0] {
-                let xe = at(-2.0);
-                let fe = c.cost(&xe);
-                if fe < fr {
-                    s[n] = xe;
-                    f[n] = fe;
-                } else {
-                    s[n] = xr;
-                    f[n] = fr;
-                }
-            } else if fr < f[n - 1] {
-                s[n] = xr;
-                f[n] = fr;
-            } else {
-                let (xc, fc) = if fr < f[n] {
-                    let x = at(-0.5);
-                    let v = c.cost(&x);
-                    (x, v)
-                } else {
-                    let x = at(0.5);
-                    let v = c.cost(&x);
-                    (x, v)
-                };
-                if fc < f[n].min(fr) {
-                    s[n] = xc;
-                    f[n] = fc;
-                } else {
-                    for i in 1..=n {
-                        for k in 0..n {
-                            s[i][k] = s[0][k] + 0.5 * (s[i][k] - s[0][k]);
-                        }
-                        f[i] = c.cost(&s[i]);
-                    }
-                }
-            }
-        }
-        let i = (0..=n).min_by(|&a, &bb| f[a].partial_cmp(&f[bb]).unwrap()).unwrap();
-        (s[i].clone(), f[i])
+    fn solve(&self, problem: &dyn Problem, start: &[Vec<f64>], observer: &mut dyn Observer) -> Nsga2Result {
+        self.run_observed(problem, start, observer)
     }
 }
 
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::optimize::{Counted, Recorder};
 
     /// ZDT1 with 2 variables: the Pareto front is x2 = 0, f2 = 1 - sqrt(f1).
     struct Zdt1;
@@ -464,21 +307,14 @@ mod tests {
         assert!(spread > 0.9, "{spread}");
         let r2 = s.run(&Zdt1, &[]);
         assert_eq!(r.population, r2.population);
-    }
-
-    struct Rosen;
-    impl CostFunction for Rosen {
-        fn bounds(&self) -> Vec<(f64, f64)> {
-            vec![(-2.0, 2.0); 2]
-        }
-        fn cost(&self, x: &[f64]) -> f64 {
-            (1.0 - x[0]).powi(2) + 100.0 * (x[1] - x[0] * x[0]).powi(2)
-        }
-    }
-
-    #[test]
-    fn nelder_mead_minimizes_rosenbrock() {
-        let (x, f) = NelderMead::default().minimize(&Rosen, &[-1.2, 1.0]);
-        assert!((x[0] - 1.0).abs() < 1e-5 && (x[1] - 1.0).abs() < 1e-5 && f < 1e-10, "{x:?} {f}");
+        // Observed through the solver trait: the same bits, one report per generation.
+        let mut rec = Recorder::default();
+        let r3 = s.solve(&Zdt1, &[], &mut rec);
+        assert_eq!(r.population, r3.population);
+        assert_eq!(rec.0.len(), 101);
+        let last = rec.0.last().unwrap();
+        assert_eq!((last.solver, last.iteration, last.evaluations, last.front_size), ("nsga2", 100, 40 * 101, r.front.len()));
+        let best = r.population.iter().map(|i| i.f.iter().copied().fold(f64::NEG_INFINITY, f64::max)).fold(f64::INFINITY, f64::min);
+        assert_eq!(last.best, best);
     }
 }

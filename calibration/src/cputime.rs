@@ -1,0 +1,178 @@
+//! A case's own wall and CPU time.
+//!
+//! The CPU time counts the thread that runs the case and every thread it starts while it runs
+//! (the engine's and the rig's own rayon pools are started inside a case): Linux's task clock
+//! with `inherit` (`perf_event_open(2)`), read before the case's pools have exited, sums the
+//! live and the exited ones. Where that counter cannot be opened (no Linux, or
+//! `perf_event_paranoid` forbids it), only the CPU time of the running thread is counted
+//! (`CLOCK_THREAD_CPUTIME_ID`), which misses work the case hands to pools of its own.
+
+use serde::{Deserialize, Serialize};
+use std::time::Instant;
+
+/// What a case's `cpu_s` counts.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum CpuMeasure {
+    /// The worker thread and every thread started during the case (task clock, inherited).
+    CaseThreads,
+    /// The worker thread alone.
+    WorkerThread,
+}
+
+/// Times of one case.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct CaseTimes {
+    pub wall_s: f64,
+    pub cpu_s: f64,
+    pub cpu_measure: CpuMeasure,
+}
+
+/// Started on the thread that runs the case, before the case starts any thread.
+pub struct CaseClock {
+    wall: Instant,
+    counter: Option<TaskClock>,
+    thread_cpu_s: f64,
+}
+
+impl CaseClock {
+    pub fn start() -> Self {
+        CaseClock { counter: TaskClock::open(), thread_cpu_s: thread_cpu_s(), wall: Instant::now() }
+    }
+
+    /// Stops on the same thread as [`CaseClock::start`].
+    pub fn stop(self) -> CaseTimes {
+        let wall_s = self.wall.elapsed().as_secs_f64();
+        match self.counter.as_ref().and_then(TaskClock::read_s) {
+            Some(cpu_s) => CaseTimes { wall_s, cpu_s, cpu_measure: CpuMeasure::CaseThreads },
+            None => CaseTimes { wall_s, cpu_s: thread_cpu_s() - self.thread_cpu_s, cpu_measure: CpuMeasure::WorkerThread },
+        }
+    }
+}
+
+/// CPU time of the calling thread (s).
+pub fn thread_cpu_s() -> f64 {
+    #[cfg(unix)]
+    {
+        let mut t = libc::timespec { tv_sec: 0, tv_nsec: 0 };
+        // SAFETY: clock_gettime writes one timespec into `t`.
+        if unsafe { libc::clock_gettime(libc::CLOCK_THREAD_CPUTIME_ID, &mut t) } == 0 {
+            return t.tv_sec as f64 + 1e-9 * t.tv_nsec as f64;
+        }
+    }
+    f64::NAN
+}
+
+/// A task-clock counter of the calling thread and the threads it starts afterwards.
+struct TaskClock {
+    #[cfg(target_os = "linux")]
+    fd: libc::c_int,
+}
+
+#[cfg(target_os = "linux")]
+impl TaskClock {
+    fn open() -> Option<Self> {
+        // struct perf_event_attr, first version (PERF_ATTR_SIZE_VER0 = 64 bytes): type, size,
+        // config, sample period, sample type, read format, then the flag bits.
+        const PERF_TYPE_SOFTWARE: u32 = 1;
+        const PERF_COUNT_SW_TASK_CLOCK: u64 = 1;
+        const INHERIT: u64 = 1 << 1;
+        const EXCLUDE_KERNEL: u64 = 1 << 5;
+        const PERF_FLAG_FD_CLOEXEC: libc::c_ulong = 1 << 3;
+        #[repr(C)]
+        struct Attr {
+            kind: u32,
+            size: u32,
+            config: u64,
+            sample_period: u64,
+            sample_type: u64,
+            read_format: u64,
+            flags: u64,
+            wakeup_events: u32,
+            bp_type: u32,
+            config1: u64,
+        }
+        // Kernel time too where allowed (the CPU time proper); user time alone otherwise.
+        for flags in [INHERIT, INHERIT | EXCLUDE_KERNEL] {
+            let attr = Attr {
+                kind: PERF_TYPE_SOFTWARE,
+                size: std::mem::size_of::<Attr>() as u32,
+                config: PERF_COUNT_SW_TASK_CLOCK,
+                sample_period: 0,
+                sample_type: 0,
+                read_format: 0,
+                flags,
+                wakeup_events: 0,
+                bp_type: 0,
+                config1: 0,
+            };
+            // SAFETY: perf_event_open reads one perf_event_attr of the size it states; pid 0
+            // and cpu -1 count the calling thread on any CPU.
+            let fd = unsafe {
+                libc::syscall(libc::SYS_perf_event_open, &attr as *const Attr, 0 as libc::pid_t, -1 as libc::c_int, -1 as libc::c_int, PERF_FLAG_FD_CLOEXEC)
+            };
+            if fd >= 0 {
+                return Some(TaskClock { fd: fd as libc::c_int });
+            }
+        }
+        None
+    }
+
+    fn read_s(&self) -> Option<f64> {
+        let mut ns: u64 = 0;
+        // SAFETY: a counter without read-format flags reads as one u64.
+        let n = unsafe { libc::read(self.fd, &mut ns as *mut u64 as *mut libc::c_void, 8) };
+        (n == 8).then(|| 1e-9 * ns as f64)
+    }
+}
+
+#[cfg(target_os = "linux")]
+impl Drop for TaskClock {
+    fn drop(&mut self) {
+        // SAFETY: the fd is this counter's own.
+        unsafe { libc::close(self.fd) };
+    }
+}
+
+#[cfg(not(target_os = "linux"))]
+impl TaskClock {
+    fn open() -> Option<Self> {
+        None
+    }
+    fn read_s(&self) -> Option<f64> {
+        None
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// Burns at least `s` seconds of CPU on the calling thread.
+    fn burn(s: f64) {
+        let t0 = thread_cpu_s();
+        let mut x = 0u64;
+        while thread_cpu_s() - t0 < s {
+            for i in 0..10_000u64 {
+                x = x.wrapping_mul(6364136223846793005).wrapping_add(i);
+            }
+            std::hint::black_box(x);
+        }
+    }
+
+    #[test]
+    fn the_case_clock_counts_the_threads_a_case_starts() {
+        let clock = CaseClock::start();
+        burn(0.02);
+        // A pool of the case's own, as the engine starts one per simulation.
+        let pool = rayon::ThreadPoolBuilder::new().num_threads(2).build().unwrap();
+        pool.install(|| rayon::join(|| burn(0.03), || burn(0.03)));
+        drop(pool);
+        let t = clock.stop();
+        assert!(t.wall_s > 0.0 && t.cpu_s >= 0.02, "{t:?}");
+        match t.cpu_measure {
+            CpuMeasure::CaseThreads => assert!(t.cpu_s >= 0.08, "the pool's 0.06 s are missing: {t:?}"),
+            CpuMeasure::WorkerThread => assert!(t.cpu_s < 0.05, "{t:?}"),
+        }
+    }
+}
