@@ -98,7 +98,7 @@ fn main() {
             let rig = registry.build_rig(&cfg).expect("config");
             let out = rig.run(&RigContext::new(&registry)).unwrap_or_else(|e| panic!("seed {seed}: {e}"));
             let record = serde_json::json!({ "config": cfg_text, "output": out });
-            demcal_core::checkpoint::write_atomic(&path, &serde_json::to_vec_pretty(&record).unwrap()).expect("write the fill's result");
+            demcal_core::io::write_atomic(&path, &serde_json::to_vec_pretty(&record).unwrap()).expect("write the fill's result");
             (seed, out)
         })
         .collect();

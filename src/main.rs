@@ -96,7 +96,26 @@ fn registry(plugins: &[PathBuf]) -> Result<demcal_core::registry::Registry, Stri
     Ok(r)
 }
 
+/// Output piped into a reader that stops early (`demcal doe ... | head`) ends the process
+/// quietly, as a Unix filter does, instead of a panic on the broken pipe: SIGPIPE back to its
+/// default action (Rust's runtime ignores it).
+fn die_quietly_on_a_closed_pipe() {
+    #[cfg(unix)]
+    {
+        extern "C" {
+            fn signal(signum: i32, handler: usize) -> usize;
+        }
+        const SIGPIPE: i32 = 13;
+        const SIG_DFL: usize = 0;
+        // SAFETY: resets one signal's disposition before any thread starts.
+        unsafe {
+            signal(SIGPIPE, SIG_DFL);
+        }
+    }
+}
+
 fn main() {
+    die_quietly_on_a_closed_pipe();
     memory::return_large_blocks_to_the_system();
     let cli = Cli::parse();
     let plugins = cli.plugins;

@@ -1,6 +1,6 @@
 //! `demcal run CONFIG`: a scene (has `[simulation]`) or a registered rig (has `type = "..."`).
 
-use demcal_core::checkpoint::write_atomic;
+use demcal_core::io::write_atomic;
 use demcal_core::config::{build_scene, parse_scene, run_plan, validate_scene, TimeStep};
 use demcal_core::registry::Registry;
 use demcal_core::rig::{RigContext, RigOutput};
@@ -307,6 +307,13 @@ fn run_scene(text: &str, origin: &str, out: &Path, options: &RunOptions, registr
     // The observables table, appended and flushed a frame at a time; on resuming, cut back to
     // the checkpoint's frame (the initial one, one every `every` steps, the last).
     let frames_done = 1 + start.div_ceil(every);
+    if options.resume.is_some() {
+        // A run killed while writing left its temporary files here.
+        let stale = demcal_core::io::remove_temporaries(out, false);
+        if stale > 0 {
+            eprintln!("removed {stale} temporary file{} a stopped run left in {}", if stale == 1 { "" } else { "s" }, out.display());
+        }
+    }
     let mut obs = if options.resume.is_some() { Observables::resume(&obs_path, frames_done)? } else { Observables::create(&obs_path, &sim)? };
     // The ParaView series goes on from the checkpoint's frame, its collections listing the
     // frames kept (the snapshots after the checkpoint are written again).
@@ -353,7 +360,7 @@ fn run_scene(text: &str, origin: &str, out: &Path, options: &RunOptions, registr
     })();
     if let Err(e) = result {
         progress.abandon();
-        remove_temporary_files(out);
+        demcal_core::io::remove_temporaries(out, true);
         let kept = match checkpointed {
             Some((t, step)) => format!("checkpoint.bin at t = {t:.6} s (step {step}): continue with `demcal run {origin} --resume {}`", out.display()),
             None => "no checkpoint (set [output] checkpoint_every_s to be able to resume)".to_string(),
@@ -377,19 +384,6 @@ fn run_scene(text: &str, origin: &str, out: &Path, options: &RunOptions, registr
 
 /// Steps between progress reports within a frame.
 const PROGRESS_SLICE_STEPS: u64 = 200;
-
-/// Removes what [`write_atomic`] of this process left half-written in `dir` (`.NAME.tmpPID`).
-fn remove_temporary_files(dir: &Path) {
-    let suffix = format!(".tmp{}", std::process::id());
-    if let Ok(entries) = std::fs::read_dir(dir) {
-        for e in entries.flatten() {
-            let name = e.file_name().to_string_lossy().to_string();
-            if name.starts_with('.') && name.ends_with(&suffix) {
-                let _ = std::fs::remove_file(e.path());
-            }
-        }
-    }
-}
 
 /// `observables.csv`, a row a frame, each written through to the file as it is recorded.
 struct Observables {

@@ -225,3 +225,19 @@ fn rig_config_errors_name_the_line_of_the_key() {
         assert!(!ok && err.contains(&format!(".toml: line {line}: ")) && err.contains(what), "{name}: expected line {line} and `{what}`: {err}");
     }
 }
+
+/// Output into a pipe whose reader has gone (`demcal doe ... | head`) ends the process
+/// quietly, without a panic.
+#[test]
+fn a_closed_pipe_ends_the_output_without_a_panic() {
+    let mut child = std::process::Command::new(env!("CARGO_BIN_EXE_demcal"))
+        .args(["doe", concat!(env!("CARGO_MANIFEST_DIR"), "/examples/calibration/thesis-table-5.4.toml")])
+        .stdout(std::process::Stdio::piped())
+        .stderr(std::process::Stdio::piped())
+        .spawn()
+        .unwrap();
+    drop(child.stdout.take());
+    let out = child.wait_with_output().unwrap();
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(!err.contains("panicked"), "{err}");
+}

@@ -136,6 +136,16 @@ pub struct CaseResult {
     pub cpu_measure: Option<crate::cputime::CpuMeasure>,
 }
 
+/// The key of a case result's checksum.
+pub const CHECKSUM_KEY: &str = "checksum";
+
+/// The checksum of a case result: the [`fingerprint`] of its compact JSON without the checksum
+/// (the same bytes whatever the layout of the file, since a value parses back to the same
+/// shortest form), so that a flipped byte in a value or a key is refused, never read.
+pub fn result_checksum(value_without_checksum: &serde_json::Value) -> String {
+    fingerprint(&value_without_checksum.to_string())
+}
+
 /// FNV-1a, 64 bit: a stable fingerprint of the plan text.
 pub fn fingerprint(text: &str) -> String {
     let mut h: u64 = 0xcbf2_9ce4_8422_2325;
@@ -330,8 +340,12 @@ impl Campaign {
         Ok(Campaign { dir: dir.to_path_buf(), plan, fingerprint: fp, legacy_fingerprint: fingerprint(&text) })
     }
 
+    /// Writes a case result with its checksum ([`result_checksum`]), atomically.
     fn write_result(&self, r: &CaseResult) -> Result<()> {
-        let json = serde_json::to_string_pretty(r).map_err(|e| CalibError::invalid(e.to_string()))?;
+        let mut value = serde_json::to_value(r).map_err(|e| CalibError::invalid(e.to_string()))?;
+        let sum = result_checksum(&value);
+        value.as_object_mut().expect("a case result is an object").insert(CHECKSUM_KEY.into(), sum.into());
+        let json = serde_json::to_string_pretty(&value).map_err(|e| CalibError::invalid(e.to_string()))?;
         Ok(write_atomic(&self.case_path(r.index), json.as_bytes())?)
     }
 
@@ -367,8 +381,15 @@ impl Campaign {
             Err(e) if e.kind() == std::io::ErrorKind::NotFound => return Ok(None),
             Err(e) => return Err(CalibError::io(format!("reading {}", p.display()), e)),
         };
-        let r: CaseResult =
-            serde_json::from_str(&text).map_err(|e| CalibError::file(&p, format!("not a valid case result ({e}); delete it to rerun the case")))?;
+        let corrupt = |why: String| CalibError::file(&p, format!("corrupt case result ({why}); delete it to rerun the case"));
+        let mut value: serde_json::Value = serde_json::from_str(&text).map_err(|e| corrupt(format!("not valid JSON: {e}")))?;
+        let stored = value.as_object_mut().and_then(|o| o.remove(CHECKSUM_KEY));
+        match stored.as_ref().and_then(|s| s.as_str()) {
+            Some(sum) if sum == result_checksum(&value) => {}
+            Some(sum) => return Err(corrupt(format!("its checksum {sum} does not match its content, {}", result_checksum(&value)))),
+            None => return Err(corrupt(format!("it has no `{CHECKSUM_KEY}`"))),
+        }
+        let r: CaseResult = serde_json::from_value(value).map_err(|e| corrupt(format!("not a case result: {e}")))?;
         if (r.plan_fingerprint != self.fingerprint && r.plan_fingerprint != self.legacy_fingerprint) || r.index != index {
             return Err(CalibError::file(
                 &p,

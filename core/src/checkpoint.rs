@@ -17,8 +17,7 @@ use crate::simulation::{Simulation, State};
 use bincode::Options as _;
 use std::path::Path;
 
-/// The one atomic writer of the project, [`crate::io::write_atomic`], where checkpoints write.
-pub use crate::io::write_atomic;
+use crate::io::write_atomic;
 
 /// The magic of the checksummed formats.
 const MAGIC: &[u8; 8] = b"DEMCKSUM";

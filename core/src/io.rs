@@ -29,6 +29,22 @@ pub fn write_atomic(path: &Path, bytes: &[u8]) -> Result<()> {
     Ok(())
 }
 
+/// Removes the temporary files [`write_atomic`] left in `dir`: this process's where
+/// `this_process_only` (after a write error), else every one (a killed process leaves its own
+/// behind: the run that resumes in `dir` clears them). Returns how many it removed.
+pub fn remove_temporaries(dir: &Path, this_process_only: bool) -> usize {
+    let own = format!(".tmp-{}-", std::process::id());
+    let Ok(entries) = std::fs::read_dir(dir) else { return 0 };
+    entries
+        .flatten()
+        .filter(|e| {
+            let name = e.file_name().to_string_lossy().into_owned();
+            name.starts_with('.') && name.contains(".tmp-") && (!this_process_only || name.contains(&own))
+        })
+        .filter(|e| std::fs::remove_file(e.path()).is_ok())
+        .count()
+}
+
 /// A temporary file's name in `dir` for `path`, unique per process, thread and call.
 fn temporary_path(dir: &Path, path: &Path) -> PathBuf {
     static CALLS: AtomicU64 = AtomicU64::new(0);

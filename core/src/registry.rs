@@ -239,10 +239,7 @@ impl Registry {
         }
     }
 
-    /// Rebuilds a composed model from names and validated parameters (checkpoint restore).
-    /// A part that is not registered (a law of a plugin library not loaded again before a
-    /// checkpoint is restored, for instance) is an error naming it and the fix.
-    /// The law of a spec as the engine runs it: the fused kernel registered for exactly these
+    /// The law of a spec as the engine runs it (a run's start and a checkpoint's restore): the fused kernel registered for exactly these
     /// parts when there is one (same numbers, fewer virtual calls), else the parts composed
     /// through their trait objects.
     pub fn build_law(&self, spec: &ContactSpec) -> Result<Arc<dyn ContactLaw>> {

@@ -296,9 +296,9 @@ impl Figure {
     pub fn write(&self, stem: &Path) -> demcal_core::Result<()> {
         let [svg_path, png_path] = figure_paths(stem);
         let svg = render::svg(self).map_err(|e| render_error(&svg_path, e))?;
-        demcal_core::checkpoint::write_atomic(&svg_path, svg.as_bytes())?;
+        demcal_core::io::write_atomic(&svg_path, svg.as_bytes())?;
         let png = render::png(self).map_err(|e| render_error(&png_path, e))?;
-        demcal_core::checkpoint::write_atomic(&png_path, &png)
+        demcal_core::io::write_atomic(&png_path, &png)
     }
 
     /// Title of the first chart, for messages.

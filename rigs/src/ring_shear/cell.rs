@@ -136,19 +136,20 @@ impl Cell {
         } else {
             fill_to_height(&mut sim, &spec, sep, &mut rng, 8, &mut settle)?;
         }
-        // Keep the particles below the separation (the column "matches" the plate separation).
-        let keep: Vec<bool> = sim.particles().position.iter().map(|p| p.z <= sep).collect();
+        // Scrape the bed flush with the plate separation, as a ring shear sample is levelled
+        // with the top of the ring before the lid goes on: every particle (a clump as a whole)
+        // that reaches above it is taken out. Then seat the lid on the levelled bed with its
+        // fins in it: the plate face at the separation, and the particles in the fins' slots
+        // taken out. A plate lowered onto the bed fin tips first, or seated on the one highest
+        // particle of a rough top, carries the load on its fin tips (1/12 of the plate area at
+        // `quick`, so 12 sigma_end) until its face reaches the bed; where the bed is cohesive
+        // the face never does, and the spheres under the tips take overlaps of 0.3 of their
+        // radius (capsules at sigma_end / E' = 6.9e-4: the bearing capacity of a strip 0.5 d
+        // wide in a bed of c = 600 Pa and phi = 45 deg is some 100 kPa).
+        let p = sim.particles();
+        let keep: Vec<bool> = (0..p.len()).map(|i| p.position[i].z + p.radius[i] <= sep).collect();
         sim.remove_particles(&keep);
-        // Seat the top plate on the bed with its fins in it, as the lid of a ring shear cell
-        // rests on the sample with its bars pressed in: the plate face goes to the bed top and
-        // the particles in the fins' slots (a clump as a whole) are taken out. A plate lowered
-        // onto the bed fin tips first never reaches it with its face where the bed is
-        // cohesive: the fin tips (1/12 of the plate area at `quick`) then carry the whole
-        // load, at 12 sigma_end, and the spheres under them take static overlaps of 0.3 of
-        // their radius at sigma_end / E' = 6.9e-4 with capsules (the bearing capacity of a
-        // strip 0.5 d wide in a bed of c = 600 Pa and phi = 45 deg is some 100 kPa).
-        let bed_top = sim.bed_top(2);
-        let drop = top0 - bed_top;
+        let drop = top0 - sep;
         if drop > 0.0 {
             sim.body_mut(TOP)?.displacement.z = -drop;
             let clearance = 0.05 * d;

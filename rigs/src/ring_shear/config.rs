@@ -237,8 +237,8 @@ impl RingShearConfig {
 
     /// The consolidation stress the particles' stiffness carries: `sigma_end / E'` at most
     /// [`MAX_SIGMA_OVER_MODULUS`]. Above it the static overlaps of the stiffest force chains
-    /// reach the engine's limit of 0.3 radius (capsules of A_r = 3 at 8 kPa and E' = 5.76 MPa,
-    /// sigma_end / E' = 1.4e-3, do at every time step tried), so the run would stop part way.
+    /// reach the engine's limit of 0.3 radius, so the run would stop part way (capsules of
+    /// A_r = 3 at 8 kPa on E' = 5.76 MPa, sigma_end / E' = 1.4e-3, do).
     fn check_stress_over_stiffness(&self) -> Result<()> {
         let (sigma, e) = (self.protocol.sigma_end_pa, self.particles.effective_modulus_pa);
         if sigma / e > MAX_SIGMA_OVER_MODULUS {
