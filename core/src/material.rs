@@ -1,4 +1,5 @@
-//! Materials and the pair properties derived from two of them (thesis Eq. 4.3, 4.7, Mindlin's G*).
+//! Materials and the pair properties derived from two of them (thesis Eq. 4.3, Mindlin's G*),
+//! with a slot per contact-law part for the constants a part derives from them once per pair.
 
 use crate::error::{CoreError, Result};
 use serde::{Deserialize, Serialize};
@@ -90,22 +91,70 @@ pub struct InteractionOverride {
 
 /// What a contact law reads of the two materials of a pair.
 #[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(from = "PairPropertiesWire", into = "PairPropertiesWire")]
 pub struct PairProperties {
     /// Eq. 4.3: 1/E' = (1 - nu_i^2)/E_i + (1 - nu_j^2)/E_j.
     pub e_star: f64,
     /// Mindlin: 1/G* = 2 (2 - nu_i)(1 + nu_i)/E_i + 2 (2 - nu_j)(1 + nu_j)/E_j.
     pub g_star: f64,
     pub restitution: f64,
-    /// Eq. 4.7: beta = -ln e / sqrt(ln^2 e + pi^2).
-    pub beta: f64,
     pub sliding_friction: f64,
     pub rolling_friction: f64,
+    /// A constant of the pair for each part of its contact law, in the order [`Self::NORMAL`],
+    /// [`Self::DAMPING`], [`Self::TANGENTIAL`], [`Self::ROLLING`]: what the part derives from
+    /// the fields above (`derive_pair_constant` of the part traits), once per material pair
+    /// when a simulation is built, so that a contact reads it instead of computing it (a
+    /// logarithm, say). Zero until then.
+    pub derived: [f64; 4],
 }
 
-/// Eq. 4.7.
-pub fn tsuji_beta(restitution: f64) -> f64 {
-    let l = restitution.ln();
-    -l / (l * l + std::f64::consts::PI * std::f64::consts::PI).sqrt()
+impl PairProperties {
+    /// The slots of [`PairProperties::derived`].
+    pub const NORMAL: usize = 0;
+    pub const DAMPING: usize = 1;
+    pub const TANGENTIAL: usize = 2;
+    pub const ROLLING: usize = 3;
+}
+
+/// [`PairProperties`] as checkpoints store it: six numbers, the damping part's constant fourth
+/// (the layout of every checkpoint format; the constants are derived again when a simulation
+/// is built from a checkpoint).
+#[derive(Clone, Copy, Serialize, Deserialize)]
+struct PairPropertiesWire {
+    e_star: f64,
+    g_star: f64,
+    restitution: f64,
+    damping_constant: f64,
+    sliding_friction: f64,
+    rolling_friction: f64,
+}
+
+impl From<PairProperties> for PairPropertiesWire {
+    fn from(p: PairProperties) -> Self {
+        PairPropertiesWire {
+            e_star: p.e_star,
+            g_star: p.g_star,
+            restitution: p.restitution,
+            damping_constant: p.derived[PairProperties::DAMPING],
+            sliding_friction: p.sliding_friction,
+            rolling_friction: p.rolling_friction,
+        }
+    }
+}
+
+impl From<PairPropertiesWire> for PairProperties {
+    fn from(w: PairPropertiesWire) -> Self {
+        let mut derived = [0.0; 4];
+        derived[PairProperties::DAMPING] = w.damping_constant;
+        PairProperties {
+            e_star: w.e_star,
+            g_star: w.g_star,
+            restitution: w.restitution,
+            sliding_friction: w.sliding_friction,
+            rolling_friction: w.rolling_friction,
+            derived,
+        }
+    }
 }
 
 impl PairProperties {
@@ -121,9 +170,9 @@ impl PairProperties {
             e_star,
             g_star,
             restitution,
-            beta: tsuji_beta(restitution),
             sliding_friction: over.and_then(|o| o.sliding_friction).unwrap_or(mean(a.sliding_friction, b.sliding_friction)),
             rolling_friction: over.and_then(|o| o.rolling_friction).unwrap_or(mean(a.rolling_friction, b.rolling_friction)),
+            derived: [0.0; 4],
         }
     }
 }
@@ -192,6 +241,11 @@ impl MaterialTable {
     #[inline]
     pub fn pair(&self, a: usize, b: usize) -> &PairProperties {
         &self.pairs[a * self.materials.len() + b]
+    }
+    /// Fills the derived constants of every pair: `derive(k, pair)` for pair `k = a n + b` (the
+    /// index of its contact law).
+    pub fn derive_pair_constants(&mut self, mut derive: impl FnMut(usize, &mut PairProperties) -> Result<()>) -> Result<()> {
+        self.pairs.iter_mut().enumerate().try_for_each(|(k, pair)| derive(k, pair))
     }
     /// The index of the unordered pair (a, b) in `0..n*n` (same for (b, a)).
     #[inline]

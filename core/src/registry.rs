@@ -174,7 +174,36 @@ impl Registry {
             };
             r.insert(Entry { info, builder: reg.builder.to_builder() })?;
         }
+        for kernel in inventory::iter::<FusedKernel> {
+            r.check_fused_kernel(kernel)?;
+        }
         Ok(r)
+    }
+
+    /// A fused kernel stands for registered parts: one naming a part that is not built in
+    /// (a misspelt name, say) would never be picked, and its contacts would run the composed
+    /// parts instead, silently slower. An error naming the kernel and the missing parts.
+    fn check_fused_kernel(&self, kernel: &FusedKernel) -> Result<()> {
+        let parts = [
+            (PluginKind::Normal, Some(kernel.normal)),
+            (PluginKind::Damping, Some(kernel.damping)),
+            (PluginKind::Tangential, Some(kernel.tangential)),
+            (PluginKind::Rolling, kernel.rolling),
+        ];
+        let missing: Vec<String> = parts
+            .iter()
+            .filter_map(|(kind, name)| name.map(|n| (kind, n)))
+            .filter(|(kind, name)| self.entries.get(&(**kind, name.to_string())).is_none_or(|e| e.info.origin != Origin::Builtin))
+            .map(|(kind, name)| format!("{} `{name}`", kind.word()))
+            .collect();
+        if missing.is_empty() {
+            return Ok(());
+        }
+        let label = parts.iter().filter_map(|(_, n)| *n).collect::<Vec<_>>().join("+");
+        Err(CoreError::config(format!(
+            "the fused kernel `{label}` names parts that are not registered: {}; register them, or fix the names in the kernel's `FusedKernel`",
+            missing.join(", ")
+        )))
     }
 
     /// Adds an entry (a dynamically loaded law, for instance); a taken name is an error.

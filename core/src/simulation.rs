@@ -193,6 +193,7 @@ impl Simulation {
                 models.push(registry.build_law(spec)?);
             }
         }
+        state.materials.derive_pair_constants(|k, pair| registry.build_contact(&state.contact_specs[k]).map(|parts| parts.derive_pair_constants(pair)))?;
         let pool = make_pool(state.settings.threads)?;
         // A state put together by hand may lack ids for some particles.
         state.particles.give_ids_to_new();

@@ -38,14 +38,24 @@
 //!   tangential, rolling, each part's in the order it declares them (a number as it is, a flag
 //!   as 0 or 1, a word as its index among the part's choices).
 //!
-//! Interface version 2 added pair laws (version 1 had normal laws only).
+//! A library written in Rust need not write the C functions around its law: the macro
+//! [`export_normal_law!`] exports the header, the entry point and the declaration of one normal
+//! law from two plain functions (its `max_gap` and its `compute` of one contact), with the
+//! glue of [`glue`] (panics caught, errors kept for `last_error`).
+//!
+//! Interface version 2 added pair laws (version 1 had normal laws only); version 3 replaced
+//! the pair properties' damping coefficient by the constants each part derives from them.
 
 #![no_std]
+
+// The types above are plain C data; the glue for libraries written in Rust ([`glue`],
+// [`export_normal_law!`]) uses the standard library (a thread's last error, caught panics).
+extern crate std;
 
 use core::ffi::c_char;
 
 /// Bumped on any change to the types or rules of this crate.
-pub const INTERFACE_VERSION: u32 = 2;
+pub const INTERFACE_VERSION: u32 = 3;
 
 /// The first eight bytes of a [`PluginHeader`].
 pub const MAGIC: [u8; 8] = *b"DEMCALPL";
@@ -231,10 +241,12 @@ pub struct PairProperties {
     /// Pair shear modulus G*.
     pub g_star: f64,
     pub restitution: f64,
-    /// Tsuji's beta of the restitution (Eq. 4.7).
-    pub beta: f64,
     pub sliding_friction: f64,
     pub rolling_friction: f64,
+    /// The constants the host's parts derived from these properties, one per part in the order
+    /// normal, damping, tangential, rolling (the host's `PairProperties::derived`): a library
+    /// that composes the host's parts hands them on unchanged.
+    pub derived: [f64; 4],
 }
 
 /// The geometry and relative motion of one contact (a particle and a wall, say), as the host
@@ -394,6 +406,242 @@ unsafe impl Send for PairLawDecl {}
 unsafe impl Sync for PluginDeclaration {}
 unsafe impl Send for PluginDeclaration {}
 
+/// What every library needs around its laws, in plain Rust: the last error message of each
+/// thread, panics caught at the boundary, the host's arrays read as slices. The macro
+/// [`export_normal_law!`](crate::export_normal_law) calls these; a library that declares its
+/// laws by hand (pair laws, say) calls them itself.
+pub mod glue {
+    use crate::{NormalInput, NormalOutput, STATUS_INVALID, STATUS_OK, STATUS_PANIC};
+    use std::cell::RefCell;
+    use std::string::{String, ToString};
+    use std::{format, slice};
+
+    std::thread_local! {
+        static LAST_ERROR: RefCell<String> = const { RefCell::new(String::new()) };
+    }
+
+    /// Keeps `msg` as this thread's last error (what [`last_error`] copies out).
+    pub fn set_last_error(msg: String) {
+        LAST_ERROR.with(|e| *e.borrow_mut() = msg);
+    }
+
+    /// The declaration's `last_error`: copies this thread's last error message into the host's
+    /// buffer of `capacity` bytes and returns its full length.
+    ///
+    /// # Safety
+    /// `buf` is null or points to `capacity` writable bytes.
+    pub unsafe extern "C" fn last_error(buf: *mut u8, capacity: usize) -> usize {
+        LAST_ERROR.with(|e| {
+            let e = e.borrow();
+            let n = e.len().min(capacity);
+            if !buf.is_null() && n > 0 {
+                // SAFETY: the host passes a buffer of `capacity` bytes.
+                unsafe { core::ptr::copy_nonoverlapping(e.as_ptr(), buf, n) };
+            }
+            e.len()
+        })
+    }
+
+    /// Runs `f` for the law `law` without ever unwinding into the host: [`STATUS_OK`], or
+    /// [`STATUS_INVALID`] with `f`'s error, or [`STATUS_PANIC`] with the panic's message, the
+    /// message kept for [`last_error`].
+    pub fn guarded(law: &str, f: impl FnOnce() -> Result<(), String>) -> i32 {
+        match std::panic::catch_unwind(std::panic::AssertUnwindSafe(f)) {
+            Ok(Ok(())) => STATUS_OK,
+            Ok(Err(msg)) => {
+                set_last_error(format!("{law}: {msg}"));
+                STATUS_INVALID
+            }
+            Err(payload) => {
+                let msg = payload
+                    .downcast_ref::<&str>()
+                    .map(|s| s.to_string())
+                    .or_else(|| payload.downcast_ref::<String>().cloned())
+                    .unwrap_or_else(|| "unknown panic".into());
+                set_last_error(format!("{law} panicked: {msg}"));
+                STATUS_PANIC
+            }
+        }
+    }
+
+    /// The `n` parameter values the host passed, checked against the `expected` number the law
+    /// declares.
+    ///
+    /// # Safety
+    /// `p` is null or points to `n` values that outlive the slice.
+    pub unsafe fn params<'a>(law: &str, p: *const f64, n: usize, expected: usize) -> Result<&'a [f64], String> {
+        if n != expected || (p.is_null() && n > 0) {
+            return Err(format!("{law} takes {expected} parameters, got {n}"));
+        }
+        if n == 0 {
+            return Ok(&[]);
+        }
+        // SAFETY: the host passes `n` values.
+        Ok(unsafe { slice::from_raw_parts(p, n) })
+    }
+
+    /// A normal law's `max_gap`: `max_gap(params, e_star, r_star)` written to `out`.
+    ///
+    /// # Safety
+    /// As [`crate::MaxGapFn`]: `p` holds `n` values, `out` is null or writable.
+    pub unsafe fn max_gap(
+        law: &str,
+        expected: usize,
+        p: *const f64,
+        n: usize,
+        e_star: f64,
+        r_star: f64,
+        out: *mut f64,
+        max_gap: impl FnOnce(&[f64], f64, f64) -> f64,
+    ) -> i32 {
+        guarded(law, || {
+            let values = unsafe { params(law, p, n, expected)? };
+            if out.is_null() {
+                return Err("null output".into());
+            }
+            unsafe { *out = max_gap(values, e_star, r_star) };
+            Ok(())
+        })
+    }
+
+    /// A normal law's `compute`: `compute(params, input)` for each of the `n` inputs.
+    ///
+    /// # Safety
+    /// As [`crate::ComputeFn`]: `p` holds `n_params` values, `inputs` `n` inputs and
+    /// `outputs` room for `n` outputs.
+    pub unsafe fn compute(
+        law: &str,
+        expected: usize,
+        p: *const f64,
+        n_params: usize,
+        inputs: *const NormalInput,
+        outputs: *mut NormalOutput,
+        n: usize,
+        compute: impl Fn(&[f64], &NormalInput) -> NormalOutput,
+    ) -> i32 {
+        guarded(law, || {
+            let values = unsafe { params(law, p, n_params, expected)? };
+            if n == 0 {
+                return Ok(());
+            }
+            if inputs.is_null() || outputs.is_null() {
+                return Err("null input or output array".into());
+            }
+            // SAFETY: the host passes `n` inputs and room for `n` outputs.
+            let (ins, outs) = unsafe { (slice::from_raw_parts(inputs, n), slice::from_raw_parts_mut(outputs, n)) };
+            for (i, o) in ins.iter().zip(outs.iter_mut()) {
+                *o = compute(values, i);
+            }
+            Ok(())
+        })
+    }
+}
+
+/// The first of `[value]` and `default` given (for the optional arguments of
+/// [`export_normal_law!`]).
+#[doc(hidden)]
+#[macro_export]
+macro_rules! __demcal_or {
+    ([] $default:expr) => {
+        $default
+    };
+    ([$value:expr] $default:expr) => {
+        $value
+    };
+}
+
+/// Exports one normal law: the header `demcal_plugin_header`, the entry point
+/// `demcal_plugin_declare` and the declaration it returns, with the C functions around two
+/// plain Rust functions of the law. Everything a library needs; the law is the two functions
+/// and its parameters.
+///
+/// ```ignore
+/// demcal_plugin_abi::export_normal_law! {
+///     plugin: "square-well-cohesion",
+///     version: "0.1.0",
+///     law: "square_well",
+///     description: "square-well cohesion: Hertz plus a constant attraction out to a gap",
+///     cohesive: true,
+///     params: PARAMS,          // a constant [ParamDecl; N], in the order the law reads them
+///     max_gap: max_gap,        // fn(&[f64], e_star, r_star) -> f64: the largest gap it acts at
+///     compute: square_well,    // fn(&[f64], &NormalInput) -> NormalOutput
+/// }
+/// ```
+///
+/// Optional, after these and in this order: `pair_laws: [..]` (a constant array of
+/// [`PairLawDecl`](crate::PairLawDecl)s), `header: EXPR` (another [`PluginHeader`](crate::PluginHeader),
+/// for the host's refusal tests) and `entry_point_if: CFG` (the entry point only where the
+/// `cfg` holds). A panic in either function is caught and reported as `<law> panicked: ...`.
+#[macro_export]
+macro_rules! export_normal_law {
+    (
+        plugin: $plugin:literal,
+        version: $version:literal,
+        law: $law:literal,
+        description: $description:literal,
+        cohesive: $cohesive:expr,
+        params: $params:expr,
+        max_gap: $max_gap:expr,
+        compute: $compute:expr
+        $(, pair_laws: $pair_laws:expr)?
+        $(, header: $header:expr)?
+        $(, entry_point_if: $entry_cfg:meta)?
+        $(,)?
+    ) => {
+        /// Read by the host before anything else.
+        #[no_mangle]
+        #[allow(non_upper_case_globals)]
+        pub static demcal_plugin_header: $crate::PluginHeader = $crate::__demcal_or!([$($header)?] $crate::PluginHeader::current());
+
+        const __DEMCAL_PARAMS: &[$crate::ParamDecl] = &$params;
+        const __DEMCAL_PAIR_LAWS: &[$crate::PairLawDecl] = $crate::__demcal_or!([$(&$pair_laws)?] &[]);
+
+        unsafe extern "C" fn __demcal_max_gap(p: *const f64, n: usize, e_star: f64, r_star: f64, out: *mut f64) -> i32 {
+            // SAFETY: the host keeps the interface's rules for `max_gap`.
+            unsafe { $crate::glue::max_gap($law, __DEMCAL_PARAMS.len(), p, n, e_star, r_star, out, $max_gap) }
+        }
+
+        unsafe extern "C" fn __demcal_compute(
+            p: *const f64,
+            n_params: usize,
+            inputs: *const $crate::NormalInput,
+            outputs: *mut $crate::NormalOutput,
+            n: usize,
+        ) -> i32 {
+            // SAFETY: the host keeps the interface's rules for `compute`.
+            unsafe { $crate::glue::compute($law, __DEMCAL_PARAMS.len(), p, n_params, inputs, outputs, n, $compute) }
+        }
+
+        static __DEMCAL_NORMAL_LAWS: [$crate::NormalLawDecl; 1] = [$crate::NormalLawDecl {
+            name: ::core::concat!($law, "\0").as_ptr() as *const ::core::ffi::c_char,
+            description: ::core::concat!($description, "\0").as_ptr() as *const ::core::ffi::c_char,
+            params: __DEMCAL_PARAMS.as_ptr(),
+            n_params: __DEMCAL_PARAMS.len(),
+            cohesive: $cohesive as u32,
+            reserved: 0,
+            max_gap: Some(__demcal_max_gap),
+            compute: Some(__demcal_compute),
+        }];
+
+        static __DEMCAL_DECLARATION: $crate::PluginDeclaration = $crate::PluginDeclaration {
+            plugin_name: ::core::concat!($plugin, "\0").as_ptr() as *const ::core::ffi::c_char,
+            plugin_version: ::core::concat!($version, "\0").as_ptr() as *const ::core::ffi::c_char,
+            normal_laws: __DEMCAL_NORMAL_LAWS.as_ptr(),
+            n_normal_laws: 1,
+            pair_laws: __DEMCAL_PAIR_LAWS.as_ptr(),
+            n_pair_laws: __DEMCAL_PAIR_LAWS.len(),
+            last_error: Some($crate::glue::last_error),
+        };
+
+        /// The entry point: the declaration.
+        $(#[cfg($entry_cfg)])?
+        #[no_mangle]
+        pub extern "C" fn demcal_plugin_declare() -> *const $crate::PluginDeclaration {
+            &__DEMCAL_DECLARATION
+        }
+    };
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -410,10 +658,10 @@ mod tests {
             assert_eq!(LAYOUT.pair_law_size, 96);
             assert_eq!(LAYOUT.point_size, 32);
             assert_eq!(LAYOUT.body_size, 64);
-            assert_eq!(LAYOUT.properties_size, 48);
+            assert_eq!(LAYOUT.properties_size, 72);
             assert_eq!(LAYOUT.kinematics_size, 184);
             assert_eq!(LAYOUT.contact_output_size, 80);
-            assert_eq!(LAYOUT.run_size, 200);
+            assert_eq!(LAYOUT.run_size, 224);
         }
     }
 }

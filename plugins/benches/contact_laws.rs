@@ -101,7 +101,8 @@ fn bench_law(c: &mut Criterion, reg: &Registry, composed: &Registry, label: &str
         return;
     };
     let kin = kinematics();
-    let pair = pair();
+    let mut pair = pair();
+    reg.build_contact(&spec).unwrap().derive_pair_constants(&mut pair);
     let mut group = c.benchmark_group(format!("contact/{label}"));
     group.throughput(Throughput::Elements(CONTACTS as u64));
     let mut laws: Vec<(&str, Arc<dyn ContactLaw>)> = vec![("composed", composed.build_law(&spec).unwrap())];

@@ -25,7 +25,7 @@ use demcal_core::registry::Registry;
 use demcal_core::scene::SceneBuilder;
 use demcal_core::simulation::{Settings, Simulation, State};
 use demcal_core::walls::{WallBody, WallMotion, WallShape};
-use demcal_plugins::{damping::Tsuji, dmt::Dmt, lanes::HertzMindlinLanes, tangential::Mindlin};
+use demcal_plugins::{damping::Tsuji, dmt::Dmt, fused::HertzMindlinLanes, tangential::Mindlin};
 use std::path::{Path, PathBuf};
 use std::time::Instant;
 

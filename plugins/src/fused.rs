@@ -2,9 +2,12 @@
 //! compiler inlines the four parts into one function per combination. The registry picks one
 //! whenever a contact spec names exactly its parts (`Registry::build_law`); the numbers are the
 //! same, bit for bit, as the parts called through their trait objects (tested in
-//! `tests/fused.rs`), only faster.
+//! `tests/fused.rs`), only faster. A combination whose parts all have lane forms registers with
+//! `lanes!` (the vectorized pair loop of [`crate::lanes`]), any other with `fused!`: one line.
 
 use crate::damping::{LinearViscous, Tsuji};
+use crate::hertz::Hertz;
+use crate::lanes::LanesLaw;
 use crate::tangential::Mindlin;
 use crate::{dmt, eepa, hertz, jkr, linear, rolling, tangential};
 use demcal_core::contact::{Composed, ContactLaw, ContactSpec, FusedKernel, NoRolling};
@@ -41,26 +44,30 @@ macro_rules! fused {
     };
 }
 
+/// A combination whose parts all have lane forms ([`crate::lanes`]), without rolling: the
+/// vectorized pair loop, the fused scalar kernel for everything else.
+macro_rules! lanes {
+    ($fn_name:ident, $normal:literal => $make_n:expr, $damping:literal => $d:expr, $tangential:literal => $make_t:expr) => {
+        fn $fn_name(spec: &ContactSpec) -> Result<Arc<dyn ContactLaw>> {
+            Ok(Arc::new(LanesLaw::new(spec, $make_n(&spec.normal.params)?, $d, $make_t(&spec.tangential.params)?)?))
+        }
+        inventory::submit! {
+            FusedKernel { normal: $normal, damping: $damping, tangential: $tangential, rolling: None, build: $fn_name }
+        }
+    };
+}
+
 fn mindlin(_: &Params) -> Result<Mindlin> {
     Ok(Mindlin)
 }
 
-/// hertz + tsuji + mindlin: the same parts, with the vectorized pair loop of [`crate::lanes`].
-fn hertz_tsuji_mindlin(spec: &ContactSpec) -> Result<Arc<dyn ContactLaw>> {
-    Ok(Arc::new(crate::lanes::HertzMindlinLanes::new(spec, hertz::make(&spec.normal.params)?)?))
-}
-inventory::submit! {
-    FusedKernel { normal: "hertz", damping: "tsuji", tangential: "mindlin", rolling: None, build: hertz_tsuji_mindlin }
-}
+/// hertz + tsuji + mindlin in lanes.
+pub type HertzMindlinLanes = LanesLaw<Hertz, Tsuji, Mindlin>;
+
+lanes!(hertz_tsuji_mindlin, "hertz" => hertz::make, "tsuji" => Tsuji, "mindlin" => mindlin);
 fused!(hertz_tsuji_mindlin_a, "hertz" => hertz::make, "tsuji" => Tsuji, "mindlin" => mindlin, "constant_torque" => rolling::make_a);
 fused!(hertz_tsuji_mindlin_c, "hertz" => hertz::make, "tsuji" => Tsuji, "mindlin" => mindlin, "epsd" => rolling::make_c);
-/// jkr + tsuji + mindlin: the same parts, with the vectorized pair loop of [`crate::lanes`].
-fn jkr_tsuji_mindlin(spec: &ContactSpec) -> Result<Arc<dyn ContactLaw>> {
-    Ok(Arc::new(crate::lanes::LanesLaw::new(spec, jkr::make(&spec.normal.params)?)?))
-}
-inventory::submit! {
-    FusedKernel { normal: "jkr", damping: "tsuji", tangential: "mindlin", rolling: None, build: jkr_tsuji_mindlin }
-}
+lanes!(jkr_tsuji_mindlin, "jkr" => jkr::make, "tsuji" => Tsuji, "mindlin" => mindlin);
 fused!(jkr_tsuji_mindlin_a, "jkr" => jkr::make, "tsuji" => Tsuji, "mindlin" => mindlin, "constant_torque" => rolling::make_a);
 fused!(jkr_tsuji_mindlin_c, "jkr" => jkr::make, "tsuji" => Tsuji, "mindlin" => mindlin, "epsd" => rolling::make_c);
 fused!(dmt_tsuji_mindlin, "dmt" => dmt::make, "tsuji" => Tsuji, "mindlin" => mindlin, None);

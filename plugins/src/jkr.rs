@@ -12,6 +12,7 @@
 //! 4.10 with `sqrt(R* delta)` replaced by `a`); the Coulomb limit is `mu |F_n + 2 F_po|`.
 //! With `gamma = 0` the law is Hertz bit for bit.
 
+use crate::lanes::{cube_roots, select, LaneNormal, Lanes, NormalIn, NormalOut, LANES};
 use demcal_core::contact::{ContactKinematics, HistoryKind, NormalModel, NormalState};
 use demcal_core::material::PairProperties;
 use demcal_core::params::{ParamSpec, Params};
@@ -165,6 +166,68 @@ impl NormalModel for Jkr {
     }
     fn is_cohesive(&self) -> bool {
         self.gamma > 0.0
+    }
+}
+
+// Lane loops index several arrays by the lane; the comparisons are written as the scalar law
+// writes them, NaN included.
+#[allow(clippy::needless_range_loop, clippy::neg_cmp_op_on_partial_ord)]
+impl LaneNormal for Jkr {
+    fn history_slots(&self) -> usize {
+        self.hysteretic as usize
+    }
+    /// With `gamma = 0` JKR is Hertz through the scalar loop.
+    fn in_lanes(&self) -> bool {
+        self.gamma > 0.0
+    }
+    /// As [`Jkr`]'s `compute`: the bond of a hysteretic law, the cut-off at `-delta_c`, and
+    /// [`solve_u`]'s Newton iteration run lane by lane until every lane has stopped where
+    /// the scalar iteration stops. One cube root per lane: `cbrt(2 c R*) = 2 cbrt(c R* / 4)`
+    /// exactly, the cube root being correctly rounded and the factors powers of two (tested).
+    #[inline(always)]
+    fn normal_lanes(&self, p: &PairProperties, input: &NormalIn, out: &mut NormalOut) {
+        let c = coefficient(self.gamma, p.e_star);
+        let adhesion = (PI * self.gamma * p.e_star).sqrt();
+        let mut scaled = Lanes::ZERO;
+        for l in 0..LANES {
+            scaled[l] = 0.25 * c * input.r_star[l];
+        }
+        let u_critical = cube_roots(&scaled);
+        let mut u = Lanes::ZERO;
+        let mut done = [false; LANES];
+        for l in 0..LANES {
+            let (delta, r_star) = (input.overlap[l], input.r_star[l]);
+            let bonded = !self.hysteretic | (delta > 0.0) | (input.history[l] != 0.0);
+            let within = !(delta < -(0.75 * c * u_critical[l]));
+            out.contact[l] = bonded & within;
+            done[l] = !out.contact[l];
+            u[l] = (2.0 * u_critical[l]).max((2.0 * r_star * delta.abs()).sqrt().sqrt());
+        }
+        for _ in 0..200 {
+            for l in 0..LANES {
+                let (delta, r_star) = (input.overlap[l], input.r_star[l]);
+                let cr = c * r_star;
+                let u2 = u[l] * u[l];
+                let f = u2 * u2 - cr * u[l] - r_star * delta;
+                let df = 4.0 * u2 * u[l] - cr;
+                let next = u[l] - f / df;
+                let stop = !(df > 0.0) | (f <= 0.0) | !(next < u[l]);
+                u[l] = select(done[l] | stop, u[l], next);
+                done[l] |= stop;
+            }
+            if done.iter().all(|d| *d) {
+                break;
+            }
+        }
+        for l in 0..LANES {
+            let (delta, r_star) = (input.overlap[l], input.r_star[l]);
+            let a = u[l] * u[l];
+            out.force[l] = 4.0 * p.e_star * a * a * a / (3.0 * r_star) - 4.0 * adhesion * a * a.sqrt();
+            out.contact_radius[l] = a;
+            out.stiffness[l] = 2.0 * p.e_star * a;
+            out.pull_off[l] = 3.0 * PI * self.gamma * r_star;
+            out.history[l] = select(self.hysteretic, select(delta > 0.0, 1.0, input.history[l]), 0.0);
+        }
     }
 }
 

@@ -1,6 +1,8 @@
 //! Tangential springs with a Coulomb limit.
 
+use crate::lanes::{select, LaneDamping, LaneTangential, TangentialLane};
 use demcal_core::contact::{HistoryKind, TangentialInput, TangentialModel};
+use demcal_core::material::PairProperties;
 use demcal_core::math::Vec3;
 use demcal_core::params::{ParamSpec, Params};
 use demcal_core::registry::{Registration, StaticBuilder};
@@ -35,10 +37,39 @@ pub(crate) fn spring_dashpot(input: &TangentialInput<'_>, stiffness: f64, histor
     force
 }
 
+/// [`spring_dashpot`] in one lane of the lanes kernel, branch-free (each `if` a select), the
+/// same operations in the same order: the force and the spring to store.
+#[inline(always)]
+pub(crate) fn spring_dashpot_lane(input: &TangentialLane, stiffness: f64, eta: f64) -> ([f64; 3], [f64; 3]) {
+    let (spring, vt, dt) = (input.spring, input.v_t, input.dt);
+    let delta = [spring[0] + vt[0] * dt, spring[1] + vt[1] * dt, spring[2] + vt[2] * dt];
+    let trial = [-stiffness * delta[0] - eta * vt[0], -stiffness * delta[1] - eta * vt[1], -stiffness * delta[2] - eta * vt[2]];
+    let magnitude = (trial[0] * trial[0] + trial[1] * trial[1] + trial[2] * trial[2]).sqrt();
+    let slipping = magnitude > input.coulomb_limit;
+    let ratio = select(magnitude > 0.0, input.coulomb_limit / magnitude, 0.0);
+    let springy = stiffness > 0.0;
+    let (mut force, mut stored) = ([0.0; 3], [0.0; 3]);
+    for a in 0..3 {
+        let capped = trial[a] * ratio;
+        let slipped_delta = -(capped + eta * vt[a]) / stiffness;
+        force[a] = select(springy, select(slipping, capped, trial[a]), 0.0);
+        stored[a] = select(springy, select(slipping, slipped_delta, delta[a]), 0.0);
+    }
+    (force, stored)
+}
+
 /// Mindlin no-slip: `S_t = 8 G* a` (Eq. 4.10 with a = sqrt(R* delta) for Hertz; the contact
 /// radius of cohesive laws otherwise).
 #[derive(Debug, Default)]
 pub struct Mindlin;
+
+impl Mindlin {
+    /// Eq. 4.10: `S_t = 8 G* a`.
+    #[inline(always)]
+    pub fn stiffness(pair: &PairProperties, contact_radius: f64) -> f64 {
+        8.0 * pair.g_star * contact_radius
+    }
+}
 
 impl TangentialModel for Mindlin {
     fn history_layout(&self) -> &[HistoryKind] {
@@ -46,11 +77,19 @@ impl TangentialModel for Mindlin {
     }
     #[inline(always)]
     fn compute(&self, input: &TangentialInput<'_>, history: &mut [f64]) -> Vec3 {
-        spring_dashpot(input, 8.0 * input.pair.g_star * input.normal.contact_radius, history)
+        spring_dashpot(input, Self::stiffness(input.pair, input.normal.contact_radius), history)
     }
     fn elastic_energy(&self, input: &TangentialInput<'_>, history: &[f64]) -> f64 {
-        let s = 8.0 * input.pair.g_star * input.normal.contact_radius;
+        let s = Self::stiffness(input.pair, input.normal.contact_radius);
         0.5 * s * (history[0] * history[0] + history[1] * history[1] + history[2] * history[2])
+    }
+}
+
+impl LaneTangential for Mindlin {
+    #[inline(always)]
+    fn tangential_lane<D: LaneDamping>(&self, p: &PairProperties, damping: &D, input: &TangentialLane) -> ([f64; 3], [f64; 3]) {
+        let stiffness = Self::stiffness(p, input.contact_radius);
+        spring_dashpot_lane(input, stiffness, damping.tangential_coefficient_lane(p, stiffness, input.m_star))
     }
 }
 

@@ -13,7 +13,7 @@ use demcal_plugins::jkr::{critical_gap, Jkr};
 use std::f64::consts::PI;
 
 fn pair(e_star: f64) -> PairProperties {
-    PairProperties { e_star, g_star: 0.4 * e_star, restitution: 0.5, beta: 0.2, sliding_friction: 0.3, rolling_friction: 0.0 }
+    PairProperties { e_star, g_star: 0.4 * e_star, restitution: 0.5, sliding_friction: 0.3, rolling_friction: 0.0, derived: [0.0, 0.2, 0.0, 0.0] }
 }
 
 fn kin(overlap: f64, r_star: f64) -> ContactKinematics {

@@ -14,7 +14,7 @@ use demcal_core::simulation::Simulation;
 use demcal_core::CoreError;
 use std::path::{Path, PathBuf};
 use std::process::Command;
-use std::sync::OnceLock;
+use std::sync::{Mutex, OnceLock};
 
 fn workspace_root() -> PathBuf {
     Path::new(env!("CARGO_MANIFEST_DIR")).parent().unwrap().to_path_buf()
@@ -28,33 +28,42 @@ fn target_dir() -> PathBuf {
     exe.parent().and_then(Path::parent).and_then(Path::parent).expect("test executable in <target>/<profile>/deps").to_path_buf()
 }
 
-/// Builds the plugin with `cargo build --release -p demcal-dmt-dynamic` (plus `features`) into
-/// `target`; returns the library's path.
-fn build_plugin(target: &Path, features: &[&str]) -> PathBuf {
+/// Builds the plugin with `cargo build --release -p demcal-dmt-dynamic` (with `features` in
+/// place of the default ones) in this test's target dir, so that demcal's crates, compiled into
+/// the library, are those already built there, and copies the library to a folder of its own
+/// (`name`): the builds share one output path, so they run one at a time. Returns the copy.
+fn build_plugin(features: &[&str], name: &str) -> PathBuf {
+    static ONE_AT_A_TIME: Mutex<()> = Mutex::new(());
+    let _building = ONE_AT_A_TIME.lock().unwrap_or_else(|e| e.into_inner());
+    let target = target_dir();
     let mut cmd = Command::new(env!("CARGO"));
-    cmd.current_dir(workspace_root()).args(["build", "--release", "-p", "demcal-dmt-dynamic"]).env("CARGO_TARGET_DIR", target);
+    cmd.current_dir(workspace_root()).args(["build", "--release", "-p", "demcal-dmt-dynamic"]).env("CARGO_TARGET_DIR", &target);
     if !features.is_empty() {
-        // The broken builds test refusals only: without the pair law, so without demcal's
-        // crates to compile in their own target dirs.
+        // The broken builds test refusals only: without the pair law.
         cmd.args(["--no-default-features", "--features", &features.join(",")]);
     }
     let out = cmd.output().expect("running cargo");
     assert!(out.status.success(), "building the plugin failed:\n{}", String::from_utf8_lossy(&out.stderr));
-    let lib = target.join("release").join(format!("{}demcal_dmt_dynamic{}", std::env::consts::DLL_PREFIX, std::env::consts::DLL_SUFFIX));
-    assert!(lib.exists(), "{} was not built", lib.display());
+    let file = format!("{}demcal_dmt_dynamic{}", std::env::consts::DLL_PREFIX, std::env::consts::DLL_SUFFIX);
+    let built = target.join("release").join(&file);
+    assert!(built.exists(), "{} was not built", built.display());
+    let dir = target.join("dynamic-plugin-tests").join(name);
+    std::fs::create_dir_all(&dir).unwrap();
+    let (lib, partial) = (dir.join(&file), dir.join(format!("{file}.partial")));
+    std::fs::copy(&built, &partial).unwrap();
+    std::fs::rename(&partial, &lib).unwrap();
     lib
 }
 
-/// The plugin as the workspace builds it (the same target dir as `cargo test --workspace`, so
-/// cargo finds it fresh there).
+/// The plugin as the workspace builds it.
 fn plugin() -> &'static Path {
     static LIB: OnceLock<PathBuf> = OnceLock::new();
-    LIB.get_or_init(|| build_plugin(&target_dir(), &[]))
+    LIB.get_or_init(|| build_plugin(&[], "default"))
 }
 
-/// A deliberately broken build, in its own target dir.
+/// A deliberately broken build.
 fn broken_plugin(feature: &str) -> PathBuf {
-    build_plugin(&target_dir().join("dynamic-plugin-tests").join(feature), &[feature])
+    build_plugin(&[feature], feature)
 }
 
 fn loaded_registry() -> (Registry, LoadedPlugin) {
@@ -193,7 +202,7 @@ fn the_batched_interface_and_a_panic_inside_the_library() {
     let mut outputs = [abi::NormalOutput::default(); 3];
     law.compute_batch(&inputs, &mut outputs).unwrap();
     for (i, o) in inputs.iter().zip(&outputs) {
-        let s = demcal_plugins::dmt::law::compute(i.overlap, i.r_star, i.e_star, 0.05, 1e-9);
+        let s = demcal_plugins::dmt::compute(i.overlap, i.r_star, i.e_star, 0.05, 1e-9);
         assert_eq!((o.force.to_bits(), o.in_contact != 0), (s.force.to_bits(), s.in_contact));
     }
     // The plugin asserts r_star > 0: the panic is caught inside the library and reported.

@@ -18,7 +18,7 @@ const E: f64 = 1e7;
 const R_STAR: f64 = 5e-5;
 
 fn pair() -> PairProperties {
-    PairProperties { e_star: E, g_star: 0.4 * E, restitution: 0.5, beta: 0.2, sliding_friction: 0.3, rolling_friction: 0.0 }
+    PairProperties { e_star: E, g_star: 0.4 * E, restitution: 0.5, sliding_friction: 0.3, rolling_friction: 0.0, derived: [0.0, 0.2, 0.0, 0.0] }
 }
 
 fn kin(overlap: f64) -> ContactKinematics {

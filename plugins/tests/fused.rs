@@ -67,7 +67,7 @@ fn every_fused_kernel_matches_its_composed_parts_bit_for_bit() {
 #[test]
 fn a_law_called_as_its_concrete_type_gives_the_bits_of_its_trait_object() {
     use demcal_core::contact::{Composed, NoRolling};
-    use demcal_plugins::{damping::Tsuji, dmt::Dmt, lanes::HertzMindlinLanes, tangential::Mindlin};
+    use demcal_plugins::{damping::Tsuji, dmt::Dmt, fused::HertzMindlinLanes, tangential::Mindlin};
     type FusedDmt = Composed<Dmt, Tsuji, Mindlin, NoRolling>;
     let reg = registry();
     let hertz = "normal = \"hertz\"\ndamping = \"tsuji\"\ntangential = \"mindlin\"\n";

@@ -139,7 +139,8 @@ fn rolling_limits_read_the_repulsive_normal_force() {
         mass_j: f64::INFINITY,
         dt: DT,
     };
-    let pair = PairProperties { e_star: E_STAR, g_star: 0.4 * E_STAR, restitution: 0.5, beta: 0.2, sliding_friction: 0.5, rolling_friction: MU_R };
+    let pair =
+        PairProperties { e_star: E_STAR, g_star: 0.4 * E_STAR, restitution: 0.5, sliding_friction: 0.5, rolling_friction: MU_R, derived: [0.0, 0.2, 0.0, 0.0] };
     let normal = NormalState { force: -1e-4, contact_radius: 1e-5, stiffness: 100.0, pull_off: 3e-4 };
     // Cohesive contact: F_n = -1e-4 N but |F_n + 2 F_po| = 5e-4 N limits the torque.
     let input = RollingInput { kin: &kin, pair: &pair, normal: &normal, normal_force: -1e-4, limit_normal_force: 5e-4 };

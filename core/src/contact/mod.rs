@@ -150,6 +150,11 @@ pub trait NormalModel: Send + Sync {
     fn is_cohesive(&self) -> bool {
         false
     }
+    /// The constant of a material pair this part reads back as `pair.derived[PairProperties::NORMAL]`:
+    /// derived once per pair when a simulation is built, not per contact. Zero unless overridden.
+    fn derive_pair_constant(&self, _pair: &PairProperties) -> f64 {
+        0.0
+    }
 }
 
 /// The dashpot part.
@@ -167,6 +172,11 @@ pub trait DampingModel: Send + Sync {
     /// Refuses combinations that make no sense (checked once when the model is built).
     fn check_compatible(&self, _normal: &dyn NormalModel) -> Result<()> {
         Ok(())
+    }
+    /// The constant of a material pair this part reads back as `pair.derived[PairProperties::DAMPING]`:
+    /// derived once per pair when a simulation is built, not per contact. Zero unless overridden.
+    fn derive_pair_constant(&self, _pair: &PairProperties) -> f64 {
+        0.0
     }
 }
 
@@ -198,6 +208,11 @@ pub trait TangentialModel: Send + Sync {
     fn elastic_energy(&self, _input: &TangentialInput<'_>, _history: &[f64]) -> f64 {
         0.0
     }
+    /// The constant of a material pair this part reads back as `pair.derived[PairProperties::TANGENTIAL]`:
+    /// derived once per pair when a simulation is built, not per contact. Zero unless overridden.
+    fn derive_pair_constant(&self, _pair: &PairProperties) -> f64 {
+        0.0
+    }
 }
 
 /// What the rolling part reads.
@@ -221,6 +236,11 @@ pub trait RollingModel: Send + Sync {
         for (k, o) in out.iter_mut().enumerate().take(run.len()) {
             *o = self.compute(&run.input(k), history.get(k));
         }
+    }
+    /// The constant of a material pair this part reads back as `pair.derived[PairProperties::ROLLING]`:
+    /// derived once per pair when a simulation is built, not per contact. Zero unless overridden.
+    fn derive_pair_constant(&self, _pair: &PairProperties) -> f64 {
+        0.0
     }
 }
 

@@ -189,6 +189,12 @@ impl<N: ?Sized, D: ?Sized, T: ?Sized, R: ?Sized> Composed<N, D, T, R> {
     pub fn normal(&self) -> &N {
         self.normal.as_ref()
     }
+    pub fn damping(&self) -> &D {
+        self.damping.as_ref()
+    }
+    pub fn tangential(&self) -> &T {
+        self.tangential.as_ref()
+    }
 
     /// Projects every tangent-vector history slot into the plane normal to `n`, keeping its
     /// magnitude (the contact has rotated since the last step).
@@ -207,6 +213,26 @@ impl<N: ?Sized, D: ?Sized, T: ?Sized, R: ?Sized> Composed<N, D, T, R> {
             history[off + 1] = w.y;
             history[off + 2] = w.z;
         }
+    }
+}
+
+impl<N, D, T, R> Composed<N, D, T, R>
+where
+    N: NormalModel + ?Sized,
+    D: DampingModel + ?Sized,
+    T: TangentialModel + ?Sized,
+    R: RollingModel + ?Sized,
+{
+    /// Fills `pair.derived` with each part's constant of the pair (zero without a rolling
+    /// part): what [`crate::simulation::Simulation`] does once per material pair.
+    pub fn derive_pair_constants(&self, pair: &mut PairProperties) {
+        let constants = [
+            self.normal.derive_pair_constant(pair),
+            self.damping.derive_pair_constant(pair),
+            self.tangential.derive_pair_constant(pair),
+            self.rolling.as_ref().map_or(0.0, |r| r.derive_pair_constant(pair)),
+        ];
+        pair.derived = constants;
     }
 }
 

@@ -46,9 +46,9 @@ pub fn properties_to_c(p: &PairProperties) -> abi::PairProperties {
         e_star: p.e_star,
         g_star: p.g_star,
         restitution: p.restitution,
-        beta: p.beta,
         sliding_friction: p.sliding_friction,
         rolling_friction: p.rolling_friction,
+        derived: p.derived,
     }
 }
 
@@ -57,9 +57,9 @@ pub fn properties_from_c(p: &abi::PairProperties) -> PairProperties {
         e_star: p.e_star,
         g_star: p.g_star,
         restitution: p.restitution,
-        beta: p.beta,
         sliding_friction: p.sliding_friction,
         rolling_friction: p.rolling_friction,
+        derived: p.derived,
     }
 }
 

@@ -1,55 +1,24 @@
-//! The pair law `dmt_dynamic+tsuji+mindlin`: this library's DMT ([`crate::law`]) with demcal's
-//! Tsuji and Mindlin parts, composed here as a fused kernel ([`Kernel`]) and exported through
-//! the pair-law functions of the C interface (`demcal_core::dynamic::export`). Only C types
-//! cross the boundary: demcal's crates are compiled into this library, and the host's arrays
-//! are read as the interface's structs.
+//! The pair law `dmt_dynamic+tsuji+mindlin`: demcal's DMT, Tsuji and Mindlin parts, composed
+//! here as a fused kernel ([`Kernel`]) and exported through the pair-law functions of the C
+//! interface (`demcal_core::dynamic::export`). Only C types cross the boundary: demcal's crates
+//! are compiled into this library, and the host's arrays are read as the interface's structs.
 
-use crate::{guarded, law, params};
-use demcal_core::contact::{Composed, ContactKinematics, ContactSpec, NoRolling, NormalModel, NormalState, PartSpec};
+use crate::{gamma_and_cutoff, NAME};
+use demcal_core::contact::{Composed, ContactSpec, NoRolling, PartSpec};
 use demcal_core::dynamic::export;
-use demcal_core::material::PairProperties;
-use demcal_plugin_abi::PairProperties as PairProperties_;
+use demcal_plugin_abi::glue::{guarded, params};
 use demcal_plugin_abi::*;
-use demcal_plugins::{damping::Tsuji, tangential::Mindlin};
+use demcal_plugins::{damping::Tsuji, dmt::Dmt, tangential::Mindlin};
 use std::ffi::c_void;
 use std::sync::Arc;
 
-/// This library's DMT as a normal part of demcal's engine.
-#[derive(Debug, Clone, Copy)]
-pub struct DmtPart {
-    pub gamma: f64,
-    pub cutoff: f64,
-}
-
-impl NormalModel for DmtPart {
-    fn max_gap(&self, _pair: &PairProperties, _r_star: f64) -> f64 {
-        self.cutoff
-    }
-    #[inline(always)]
-    fn compute(&self, kin: &ContactKinematics, pair: &PairProperties, _history: &mut [f64]) -> Option<NormalState> {
-        let s = law::compute(kin.overlap, kin.r_star, pair.e_star, self.gamma, self.cutoff);
-        s.in_contact.then_some(NormalState { force: s.force, contact_radius: s.contact_radius, stiffness: s.stiffness, pull_off: s.pull_off })
-    }
-    fn elastic_energy(&self, kin: &ContactKinematics, pair: &PairProperties, _history: &[f64]) -> f64 {
-        let s = law::compute(kin.overlap, kin.r_star, pair.e_star, self.gamma, self.cutoff);
-        if s.in_contact {
-            s.energy
-        } else {
-            0.0
-        }
-    }
-    fn is_cohesive(&self) -> bool {
-        self.gamma > 0.0
-    }
-}
-
 /// The whole law, its parts inlined into one pair loop.
-pub type Kernel = Composed<DmtPart, Tsuji, Mindlin, NoRolling>;
+pub type Kernel = Composed<Dmt, Tsuji, Mindlin, NoRolling>;
 
 fn kernel(gamma: f64, cutoff: f64) -> Result<Kernel, String> {
     let part = |name: &str| PartSpec { name: name.into(), params: Default::default() };
     let spec = ContactSpec { normal: part("dmt_dynamic"), damping: part("tsuji"), tangential: part("mindlin"), rolling: None };
-    Composed::fused(spec, Arc::new(DmtPart { gamma, cutoff }), Arc::new(Tsuji), Arc::new(Mindlin), None).map_err(|e| e.to_string())
+    Composed::fused(spec, Arc::new(Dmt { gamma, cutoff }), Arc::new(Tsuji), Arc::new(Mindlin), None).map_err(|e| e.to_string())
 }
 
 /// Mindlin's tangential spring.
@@ -71,8 +40,8 @@ pub(crate) const DECLARATION: PairLawDecl = PairLawDecl {
 };
 
 unsafe extern "C" fn create(p: *const f64, n: usize, out: *mut *mut c_void) -> i32 {
-    guarded(|| {
-        let (gamma, cutoff) = unsafe { params(p, n)? };
+    guarded(NAME, || {
+        let (gamma, cutoff) = gamma_and_cutoff(unsafe { params(NAME, p, n, 2)? });
         if out.is_null() {
             return Err("null instance pointer".into());
         }
@@ -97,28 +66,28 @@ unsafe fn instance<'a>(instance: *const c_void) -> Result<&'a Kernel, String> {
 }
 
 unsafe extern "C" fn evaluate_run(law: *const c_void, run: *const PairRun) -> i32 {
-    guarded(|| unsafe { export::evaluate_run(instance(law)?, run) })
+    guarded(NAME, || unsafe { export::evaluate_run(instance(law)?, run) })
 }
 
 unsafe extern "C" fn evaluate_contact(
     law: *const c_void,
     kin: *const Kinematics,
-    props: *const PairProperties_,
+    props: *const PairProperties,
     history: *mut f64,
     n_history: usize,
     out: *mut ContactOutput,
     in_contact: *mut u32,
 ) -> i32 {
-    guarded(|| unsafe { export::evaluate_contact(instance(law)?, kin, props, history, n_history, out, in_contact) })
+    guarded(NAME, || unsafe { export::evaluate_contact(instance(law)?, kin, props, history, n_history, out, in_contact) })
 }
 
 unsafe extern "C" fn elastic_energy(
     law: *const c_void,
     kin: *const Kinematics,
-    props: *const PairProperties_,
+    props: *const PairProperties,
     history: *const f64,
     n_history: usize,
     energy: *mut f64,
 ) -> i32 {
-    guarded(|| unsafe { export::elastic_energy(instance(law)?, kin, props, history, n_history, energy) })
+    guarded(NAME, || unsafe { export::elastic_energy(instance(law)?, kin, props, history, n_history, energy) })
 }

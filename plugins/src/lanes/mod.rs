@@ -1,6 +1,11 @@
-//! The Hertz-Mindlin kernel (hertz + tsuji + mindlin, no rolling) evaluated several contacts at
-//! a time, so the compiler turns its arithmetic into vector instructions (8 contacts per
-//! instruction with AVX-512, 4 with AVX2; [`simd_path`] says which this CPU runs).
+//! The pair loop that evaluates a law several contacts at a time, so the compiler turns its
+//! arithmetic into vector instructions (8 contacts per instruction with AVX-512, 4 with AVX2;
+//! [`simd_path`] says which this CPU runs). The laws' lane forms live beside their scalar forms
+//! (`impl LaneNormal for Jkr` in `jkr.rs`, [`LaneDamping`] for Tsuji in `damping.rs`,
+//! [`LaneTangential`] for Mindlin in `tangential.rs`); this module is the machinery: the lane
+//! types, [`select`], the cube root the JKR lanes take, the queue and the AVX2 and AVX-512 pair
+//! loop drivers. A combination of parts with lane forms is registered as a fused kernel by one
+//! line in `fused.rs`.
 //!
 //! The pair loop tests the listed pairs' distances block by block and queues the pairs in
 //! reach without a branch on the distance (the touching pairs of a bed follow no pattern a
@@ -18,22 +23,20 @@
 // included.
 #![allow(clippy::needless_range_loop, clippy::neg_cmp_op_on_partial_ord)]
 
-use crate::damping::{Tsuji, TSUJI_FACTOR};
-use crate::hertz::Hertz;
-use crate::jkr::{self, Jkr};
-use crate::tangential::Mindlin;
+mod cbrt;
+
+pub(crate) use cbrt::cube_roots;
 use demcal_core::contact::batch::{evaluate_pairs_with, pair_kinematics, PairBatch, PairBody, PairPoint, PairResults};
-use demcal_core::contact::{Composed, ContactKinematics, ContactLaw, ContactOutput, ContactSpec, NoRolling, NormalModel};
+use demcal_core::contact::{Composed, ContactKinematics, ContactLaw, ContactOutput, ContactSpec, DampingModel, NoRolling, NormalModel, TangentialModel};
 use demcal_core::material::PairProperties;
 use demcal_core::math::Vec3;
 use demcal_core::Result;
-use std::f64::consts::PI;
 use std::sync::Arc;
 
 /// Contacts computed together.
 pub const LANES: usize = 8;
 
-type Scalar<N> = Composed<N, Tsuji, Mindlin, NoRolling>;
+type Scalar<N, D, T> = Composed<N, D, T, NoRolling>;
 
 /// The normal part of a law the lanes kernel computes, [`LANES`] contacts at a time, with the
 /// operations of its [`NormalModel::compute`] in the same order.
@@ -45,6 +48,38 @@ pub trait LaneNormal: NormalModel + Sized + 'static {
         true
     }
     fn normal_lanes(&self, p: &PairProperties, input: &NormalIn, out: &mut NormalOut);
+}
+
+/// The dashpot of a law the lanes kernel computes, one lane at a time inside the kernel's
+/// vectorized loop, with the operations of its [`DampingModel`] methods in the same order.
+pub trait LaneDamping: DampingModel + Sized + 'static {
+    /// [`DampingModel::normal_force`] from the normal stiffness `S_n`, `m*` and `v_n`.
+    fn normal_force_lane(&self, p: &PairProperties, stiffness: f64, m_star: f64, v_n: f64) -> f64;
+    /// [`DampingModel::tangential_coefficient`] from the tangential stiffness and `m*`.
+    fn tangential_coefficient_lane(&self, p: &PairProperties, stiffness_t: f64, m_star: f64) -> f64;
+}
+
+/// What the tangential part reads in one lane.
+pub struct TangentialLane {
+    /// The stored spring turned into the tangent plane.
+    pub spring: [f64; 3],
+    /// Tangential relative velocity at the contact point.
+    pub v_t: [f64; 3],
+    pub dt: f64,
+    pub m_star: f64,
+    /// The normal part's contact radius and stiffness.
+    pub contact_radius: f64,
+    pub normal_stiffness: f64,
+    /// `mu |F_n + 2 F_po|`.
+    pub coulomb_limit: f64,
+}
+
+/// The tangential part of a law the lanes kernel computes, one lane at a time and branch-free,
+/// with the operations of its [`TangentialModel::compute`] in the same order. Its history is
+/// one tangent vector (3 slots).
+pub trait LaneTangential: TangentialModel + Sized + 'static {
+    /// The force on body i and the spring to store (kept where the pair stays in contact).
+    fn tangential_lane<D: LaneDamping>(&self, p: &PairProperties, damping: &D, input: &TangentialLane) -> ([f64; 3], [f64; 3]);
 }
 
 /// What the normal part reads, lane by lane.
@@ -69,22 +104,19 @@ pub struct NormalOut {
     pub contact: [bool; LANES],
 }
 
-/// `normal` + tsuji + mindlin with the vectorized pair loop; everything else is the fused scalar
-/// kernel's.
-pub struct LanesLaw<N: LaneNormal> {
-    scalar: Scalar<N>,
+/// `normal` + `damping` + `tangential` (no rolling) with the vectorized pair loop; everything
+/// else is the fused scalar kernel's.
+pub struct LanesLaw<N: LaneNormal, D: LaneDamping, T: LaneTangential> {
+    scalar: Scalar<N, D, T>,
 }
 
-/// hertz + tsuji + mindlin in lanes.
-pub type HertzMindlinLanes = LanesLaw<Hertz>;
-
-impl<N: LaneNormal> LanesLaw<N> {
-    pub fn new(spec: &ContactSpec, normal: N) -> Result<Self> {
-        Ok(LanesLaw { scalar: Composed::fused(spec.clone(), Arc::new(normal), Arc::new(Tsuji), Arc::new(Mindlin), None)? })
+impl<N: LaneNormal, D: LaneDamping, T: LaneTangential> LanesLaw<N, D, T> {
+    pub fn new(spec: &ContactSpec, normal: N, damping: D, tangential: T) -> Result<Self> {
+        Ok(LanesLaw { scalar: Composed::fused(spec.clone(), Arc::new(normal), Arc::new(damping), Arc::new(tangential), None)? })
     }
 }
 
-impl<N: LaneNormal> ContactLaw for LanesLaw<N> {
+impl<N: LaneNormal, D: LaneDamping, T: LaneTangential> ContactLaw for LanesLaw<N, D, T> {
     fn spec(&self) -> &ContactSpec {
         self.scalar.spec()
     }
@@ -117,7 +149,7 @@ impl<N: LaneNormal> ContactLaw for LanesLaw<N> {
             SimdPath::Avx2 => return unsafe { pair_loop_avx2(&self.scalar, batch, results) },
             SimdPath::Portable => {}
         }
-        pair_loop::<false, false, N>(&self.scalar, batch, results)
+        pair_loop::<false, false, N, D, T>(&self.scalar, batch, results)
     }
 }
 
@@ -178,93 +210,14 @@ fn widest_simd_path() -> SimdPath {
 /// 512-bit registers.
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx2,fma,avx512f,avx512vl")]
-unsafe fn pair_loop_avx512<N: LaneNormal>(law: &Scalar<N>, batch: &PairBatch<'_>, results: &mut PairResults<'_>) {
-    pair_loop::<true, true, N>(law, batch, results)
+unsafe fn pair_loop_avx512<N: LaneNormal, D: LaneDamping, T: LaneTangential>(law: &Scalar<N, D, T>, batch: &PairBatch<'_>, results: &mut PairResults<'_>) {
+    pair_loop::<true, true, N, D, T>(law, batch, results)
 }
 
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx2,fma")]
-unsafe fn pair_loop_avx2<N: LaneNormal>(law: &Scalar<N>, batch: &PairBatch<'_>, results: &mut PairResults<'_>) {
-    pair_loop::<true, false, N>(law, batch, results)
-}
-
-impl LaneNormal for Hertz {
-    fn history_slots(&self) -> usize {
-        0
-    }
-    /// As [`Hertz`]'s `compute`.
-    #[inline(always)]
-    fn normal_lanes(&self, p: &PairProperties, input: &NormalIn, out: &mut NormalOut) {
-        for l in 0..LANES {
-            let overlap = input.overlap[l];
-            let a = (input.r_star[l] * overlap).sqrt();
-            out.contact[l] = overlap > 0.0;
-            out.force[l] = 4.0 / 3.0 * p.e_star * a * overlap;
-            out.contact_radius[l] = a;
-            out.stiffness[l] = 2.0 * p.e_star * a;
-            out.pull_off[l] = 0.0;
-            out.history[l] = 0.0;
-        }
-    }
-}
-
-impl LaneNormal for Jkr {
-    fn history_slots(&self) -> usize {
-        self.hysteretic as usize
-    }
-    /// With `gamma = 0` JKR is Hertz through the scalar loop.
-    fn in_lanes(&self) -> bool {
-        self.gamma > 0.0
-    }
-    /// As [`Jkr`]'s `compute`: the bond of a hysteretic law, the cut-off at `-delta_c`, and
-    /// [`jkr::solve_u`]'s Newton iteration run lane by lane until every lane has stopped where
-    /// the scalar iteration stops. One cube root per lane: `cbrt(2 c R*) = 2 cbrt(c R* / 4)`
-    /// exactly, the cube root being correctly rounded and the factors powers of two (tested).
-    #[inline(always)]
-    fn normal_lanes(&self, p: &PairProperties, input: &NormalIn, out: &mut NormalOut) {
-        let c = jkr::coefficient(self.gamma, p.e_star);
-        let adhesion = (PI * self.gamma * p.e_star).sqrt();
-        let mut scaled = Lanes::ZERO;
-        for l in 0..LANES {
-            scaled[l] = 0.25 * c * input.r_star[l];
-        }
-        let u_critical = cube_roots(&scaled);
-        let mut u = Lanes::ZERO;
-        let mut done = [false; LANES];
-        for l in 0..LANES {
-            let (delta, r_star) = (input.overlap[l], input.r_star[l]);
-            let bonded = !self.hysteretic | (delta > 0.0) | (input.history[l] != 0.0);
-            let within = !(delta < -(0.75 * c * u_critical[l]));
-            out.contact[l] = bonded & within;
-            done[l] = !out.contact[l];
-            u[l] = (2.0 * u_critical[l]).max((2.0 * r_star * delta.abs()).sqrt().sqrt());
-        }
-        for _ in 0..200 {
-            for l in 0..LANES {
-                let (delta, r_star) = (input.overlap[l], input.r_star[l]);
-                let cr = c * r_star;
-                let u2 = u[l] * u[l];
-                let f = u2 * u2 - cr * u[l] - r_star * delta;
-                let df = 4.0 * u2 * u[l] - cr;
-                let next = u[l] - f / df;
-                let stop = !(df > 0.0) | (f <= 0.0) | !(next < u[l]);
-                u[l] = select(done[l] | stop, u[l], next);
-                done[l] |= stop;
-            }
-            if done.iter().all(|d| *d) {
-                break;
-            }
-        }
-        for l in 0..LANES {
-            let (delta, r_star) = (input.overlap[l], input.r_star[l]);
-            let a = u[l] * u[l];
-            out.force[l] = 4.0 * p.e_star * a * a * a / (3.0 * r_star) - 4.0 * adhesion * a * a.sqrt();
-            out.contact_radius[l] = a;
-            out.stiffness[l] = 2.0 * p.e_star * a;
-            out.pull_off[l] = 3.0 * PI * self.gamma * r_star;
-            out.history[l] = select(self.hysteretic, select(delta > 0.0, 1.0, input.history[l]), 0.0);
-        }
-    }
+unsafe fn pair_loop_avx2<N: LaneNormal, D: LaneDamping, T: LaneTangential>(law: &Scalar<N, D, T>, batch: &PairBatch<'_>, results: &mut PairResults<'_>) {
+    pair_loop::<true, false, N, D, T>(law, batch, results)
 }
 
 /// Listed pairs tested per block; the queue holds a block and the contacts left from the last.
@@ -316,7 +269,11 @@ impl Queue {
 /// [`pair_loop_avx2`] and [`pair_loop_avx512`]), `AVX512` the 8-pair distance test that queues
 /// with compressing stores (true only inside [`pair_loop_avx512`]).
 #[inline(always)]
-fn pair_loop<const AVX2: bool, const AVX512: bool, N: LaneNormal>(law: &Scalar<N>, batch: &PairBatch<'_>, results: &mut PairResults<'_>) {
+fn pair_loop<const AVX2: bool, const AVX512: bool, N: LaneNormal, D: LaneDamping, T: LaneTangential>(
+    law: &Scalar<N, D, T>,
+    batch: &PairBatch<'_>,
+    results: &mut PairResults<'_>,
+) {
     let stride = results.stride;
     assert!(stride >= law.normal().history_slots() + 3 && results.history.len() >= batch.pairs.len() * stride, "the law's history slots for every pair");
     assert!(results.outputs.as_ref().is_none_or(|o| o.len() >= batch.pairs.len()) && results.active.len() >= batch.pairs.len());
@@ -372,7 +329,7 @@ fn pair_loop<const AVX2: bool, const AVX512: bool, N: LaneNormal>(law: &Scalar<N
         }
         let mut start = 0;
         while queue.len - start >= LANES {
-            evaluate_queue::<AVX2, N>(law, batch, results, &queue, start);
+            evaluate_queue::<AVX2, N, D, T>(law, batch, results, &queue, start);
             start += LANES;
         }
         queue.drop_front(start);
@@ -603,14 +560,14 @@ impl std::ops::DerefMut for Lanes {
     }
 }
 
-type Lanes3 = [Lanes; 3];
+pub type Lanes3 = [Lanes; 3];
 
 /// `a` where `c`, else `b`: the bits of one or the other, blended without a branch. Written
 /// as a branch, LLVM turned some of the lane loops' selects back into control flow and then
 /// if-converted it with masked stores of whole rows of lanes, which AMD's Zen cores run
 /// microcoded (18% of the AVX2 pair loop on a Zen 3).
 #[inline(always)]
-fn select(c: bool, a: f64, b: f64) -> f64 {
+pub fn select(c: bool, a: f64, b: f64) -> f64 {
     let m = (c as u64).wrapping_neg();
     f64::from_bits((a.to_bits() & m) | (b.to_bits() & !m))
 }
@@ -669,7 +626,13 @@ unsafe fn gather_avx2(bodies: &[PairBody], idx: &[u32], side: &mut Side) {
 /// rotation of the spring, the normal part, damping, spring and output), then the results in
 /// pair order.
 #[inline(always)]
-fn evaluate_queue<const AVX2: bool, N: LaneNormal>(law: &Scalar<N>, batch: &PairBatch<'_>, results: &mut PairResults<'_>, queue: &Queue, start: usize) {
+fn evaluate_queue<const AVX2: bool, N: LaneNormal, D: LaneDamping, T: LaneTangential>(
+    law: &Scalar<N, D, T>,
+    batch: &PairBatch<'_>,
+    results: &mut PairResults<'_>,
+    queue: &Queue,
+    start: usize,
+) {
     let stride = results.stride;
     let slots = law.normal().history_slots();
     let p: &PairProperties = batch.properties;
@@ -747,30 +710,27 @@ fn evaluate_queue<const AVX2: bool, N: LaneNormal>(law: &Scalar<N>, batch: &Pair
     // The normal part.
     let mut ns = NormalOut::default();
     law.normal().normal_lanes(p, &NormalIn { overlap, r_star, history: h_normal }, &mut ns);
-    // Tsuji damping, the Mindlin spring (spring_dashpot) and the output (Composed::evaluate).
+    // The dashpot, the tangential spring and the output (Composed::evaluate).
+    let (damping, tangential) = (law.damping(), law.tangential());
     let (mut force, mut torque_i, mut torque_j): (Lanes3, Lanes3, Lanes3) = ([Lanes::ZERO; 3], [Lanes::ZERO; 3], [Lanes::ZERO; 3]);
     let mut normal_force = Lanes::ZERO;
     for l in 0..LANES {
         let in_contact = ns.contact[l];
         let n = [normal[0][l], normal[1][l], normal[2][l]];
-        let vt = [v_t[0][l], v_t[1][l], v_t[2][l]];
-        let nf = ns.force[l] + -TSUJI_FACTOR * p.beta * (ns.stiffness[l].max(0.0) * m_star[l]).sqrt() * v_n[l];
+        let nf = ns.force[l] + damping.normal_force_lane(p, ns.stiffness[l], m_star[l], v_n[l]);
         let limit_normal_force = (nf + 2.0 * ns.pull_off[l]).abs();
-        let coulomb_limit = p.sliding_friction * limit_normal_force;
-        let st = 8.0 * p.g_star * ns.contact_radius[l];
-        let delta = [rotated[0][l] + vt[0] * dt, rotated[1][l] + vt[1] * dt, rotated[2][l] + vt[2] * dt];
-        let eta = TSUJI_FACTOR * p.beta * (st.max(0.0) * m_star[l]).sqrt();
-        let trial = [-st * delta[0] - eta * vt[0], -st * delta[1] - eta * vt[1], -st * delta[2] - eta * vt[2]];
-        let magnitude = (trial[0] * trial[0] + trial[1] * trial[1] + trial[2] * trial[2]).sqrt();
-        let slipping = magnitude > coulomb_limit;
-        let ratio = select(magnitude > 0.0, coulomb_limit / magnitude, 0.0);
-        let springy = st > 0.0;
-        let mut f_t = [0.0; 3];
+        let input = TangentialLane {
+            spring: [rotated[0][l], rotated[1][l], rotated[2][l]],
+            v_t: [v_t[0][l], v_t[1][l], v_t[2][l]],
+            dt,
+            m_star: m_star[l],
+            contact_radius: ns.contact_radius[l],
+            normal_stiffness: ns.stiffness[l],
+            coulomb_limit: p.sliding_friction * limit_normal_force,
+        };
+        let (f_t, spring) = tangential.tangential_lane(p, damping, &input);
         for a in 0..3 {
-            let capped = trial[a] * ratio;
-            let slipped_delta = -(capped + eta * vt[a]) / st;
-            f_t[a] = select(springy, select(slipping, capped, trial[a]), 0.0);
-            h[a][l] = select(in_contact && springy, select(slipping, slipped_delta, delta[a]), 0.0);
+            h[a][l] = select(in_contact, spring[a], 0.0);
         }
         h_normal[l] = select(in_contact, ns.history[l], 0.0);
         let n_cross_ft = cross(n, f_t);
@@ -804,87 +764,6 @@ fn evaluate_queue<const AVX2: bool, N: LaneNormal>(law: &Scalar<N>, batch: &Pair
     }
 }
 
-/// Cube roots of `x`, lane by lane: the fast path of the correctly rounded cube root that
-/// `f64::cbrt` is here (CORE-MATH's, as Rust's libm ports it, round to nearest) in branch-free
-/// form, and `f64::cbrt` itself for the lanes that leave it (zero, subnormal, infinite or NaN
-/// input, and the rare results near a rounding boundary). The same bits as `f64::cbrt` (tested).
-#[inline(always)]
-fn cube_roots(x: &Lanes) -> Lanes {
-    let (mut root, slow) = cube_roots_fast(x);
-    for l in 0..LANES {
-        if slow[l] {
-            root[l] = x[l].cbrt();
-        }
-    }
-    root
-}
-
-/// The fast path of [`cube_roots`] and the lanes it does not decide.
-#[inline(always)]
-fn cube_roots_fast(x: &Lanes) -> (Lanes, [bool; LANES]) {
-    const SIG_MASK: u64 = (1 << 52) - 1;
-    const ESCALE_1: u64 = 0x3ff428a2f98d728b; // 2^(1/3)
-    const ESCALE_2: u64 = 0x3ff965fea53d6e3d; // 2^(2/3)
-    let c = [f64::from_bits(0x3fe1b0babccfef9c), f64::from_bits(0x3fe2c9a3e94d1da5), f64::from_bits(0xbfc4dc30b1a1ddba), f64::from_bits(0x3f97a8d3e4ec9b07)];
-    let (u0, u1) = (f64::from_bits(0x3fd5555555555555), f64::from_bits(0x3fcc71c71c71c71c));
-    let (tiny_75, ulp_52, half_ulp) = (f64::from_bits((1023 - 75) << 52), f64::from_bits((1023 - 52) << 52), f64::from_bits((1023 - 53) << 52));
-    let mut root = Lanes::ZERO;
-    let mut slow = [false; LANES];
-    for l in 0..LANES {
-        let hx = x[l].to_bits();
-        let mant = hx & SIG_MASK;
-        let sign = hx >> 63;
-        let e0 = (hx >> 52) as u32 & 0x7ff;
-        let special = ((e0 + 1) & 0x7ff) < 2;
-        let e = e0.wrapping_add(3072);
-        let cvt1 = mant | (0x3ff << 52);
-        let (et, it) = (e / 3, e % 3);
-        let zz = f64::from_bits((cvt1 + ((it as u64) << 52)) | (sign << 63));
-        let escale = if it == 0 {
-            1.0f64.to_bits()
-        } else if it == 1 {
-            ESCALE_1
-        } else {
-            ESCALE_2
-        };
-        let isc = f64::from_bits(escale | (sign << 63));
-        let z = f64::from_bits(cvt1);
-        let r = 1.0 / z;
-        let scale = if it == 0 {
-            1.0
-        } else if it == 1 {
-            0.5
-        } else {
-            0.25
-        };
-        let rr = r * if sign == 1 { -scale } else { scale };
-        let z2 = z * z;
-        let c0 = c[0] + z * c[1];
-        let c2 = c[2] + z * c[3];
-        let mut y = c0 + z2 * c2;
-        let y2 = y * y;
-        let h = y2 * (y * r) - 1.0;
-        y -= (h * y) * (u0 - u1 * h);
-        y *= isc;
-        let y2 = y * y;
-        let y2l = y.mul_add(y, -y2);
-        let y3 = y2 * y;
-        let y3l = y.mul_add(y2, -y3) + y * y2l;
-        let h = ((y3 - zz) + y3l) * rr;
-        let mut dy = h * (y * u0);
-        let y1 = y - dy;
-        dy = (y - y1) - dy;
-        let ady = dy.abs();
-        let near_half = (ady - half_ulp).abs() < tiny_75 || (ady - (ulp_52 + half_ulp)).abs() < tiny_75;
-        let cvt3 = y1.to_bits().wrapping_add((et.wrapping_sub(342).wrapping_sub(1023) as u64) << 52);
-        let m0 = cvt3 << 30;
-        let near_boundary = (m0 ^ (m0 >> 63)) <= (1u64 << 30);
-        root[l] = f64::from_bits(cvt3);
-        slow[l] = special | near_half | near_boundary;
-    }
-    (root, slow)
-}
-
 /// nalgebra's cross product, component by component.
 #[inline(always)]
 fn cross(a: [f64; 3], b: [f64; 3]) -> [f64; 3] {
@@ -892,231 +771,4 @@ fn cross(a: [f64; 3], b: [f64; 3]) -> [f64; 3] {
 }
 
 #[cfg(test)]
-mod tests {
-    use super::*;
-    use demcal_core::contact::batch::{ForceSums, PeriodicImages};
-    use demcal_core::contact::PartSpec;
-    use demcal_core::domain::Domain;
-    use demcal_core::material::tsuji_beta;
-    use demcal_core::params::Params;
-    use rand::{Rng, SeedableRng};
-
-    const STRIDE: usize = 5;
-
-    /// A random bed: overlapping, sliding and separated pairs, fixed particles, pairs across the
-    /// periodic boundary, one pair with an unwrapped position, pairs spread over the tensile
-    /// range of JKR (down to beyond its cut-off), bonded and unbonded, stale history on pairs out
-    /// of reach and history slots the law does not own.
-    struct Case {
-        points: Vec<PairPoint>,
-        bodies: Vec<PairBody>,
-        pairs: Vec<[u32; 2]>,
-        history: Vec<f64>,
-        images: PeriodicImages,
-        properties: PairProperties,
-    }
-
-    fn case(seed: u64, tensile_range: f64) -> Case {
-        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(seed);
-        let l = 0.006;
-        let domain = Domain::new(Vec3::zeros(), Vec3::new(l, l, l), [true, true, false]);
-        let n = 120;
-        let mut points: Vec<PairPoint> = (0..n)
-            .map(|_| PairPoint {
-                position: Vec3::new(rng.gen::<f64>() * l, rng.gen::<f64>() * l, rng.gen::<f64>() * l),
-                radius: 5e-4 + 2e-4 * rng.gen::<f64>(),
-            })
-            .collect();
-        // Two coincident centres, and one position outside the box (the scalar minimum image's
-        // fallback).
-        points[1].position = points[0].position;
-        points[2].position.x += 2.0 * l;
-        // Pairs (k, k + 1) at gaps from touching to twice the tensile range.
-        for k in (20..60).step_by(2) {
-            let gap = tensile_range * 2.0 * rng.gen::<f64>() - 0.2 * tensile_range;
-            let dir = Vec3::new(rng.gen::<f64>() - 0.5, rng.gen::<f64>() - 0.5, rng.gen::<f64>() - 0.5).normalize();
-            points[k + 1].position = points[k].position + dir * (points[k].radius + points[k + 1].radius + gap);
-        }
-        let v = |rng: &mut rand_chacha::ChaCha8Rng, s: f64| Vec3::new(rng.gen::<f64>() - 0.5, rng.gen::<f64>() - 0.5, rng.gen::<f64>() - 0.5) * s;
-        let bodies: Vec<PairBody> = (0..n)
-            .map(|k| PairBody {
-                velocity: v(&mut rng, 1.0),
-                radius: points[k].radius,
-                angular_velocity: v(&mut rng, 100.0),
-                mass: if k % 17 == 3 { f64::INFINITY } else { 1000.0 * 4.0 / 3.0 * std::f64::consts::PI * points[k].radius.powi(3) },
-            })
-            .collect();
-        let images = PeriodicImages::new(&domain);
-        let mut pairs = Vec::new();
-        for i in 0..n {
-            for j in i + 1..n {
-                let d = images.minimum_image(points[i].position - points[j].position);
-                if d.norm() < points[i].radius + points[j].radius + 4e-4 || (i == 2 && j < 12) {
-                    pairs.push(if rng.gen::<bool>() { [i as u32, j as u32] } else { [j as u32, i as u32] });
-                }
-            }
-        }
-        let history: Vec<f64> = (0..pairs.len() * STRIDE)
-            .map(|k| match (k % STRIDE == 0, rng.gen::<f64>() < 0.6) {
-                (true, bonded) => bonded as u8 as f64,
-                (false, true) => (rng.gen::<f64>() - 0.5) * 2e-5,
-                (false, false) => 0.0,
-            })
-            .collect();
-        let restitution = 0.5;
-        let properties = PairProperties { e_star: 1e7, g_star: 4e6, restitution, beta: tsuji_beta(restitution), sliding_friction: 0.3, rolling_friction: 0.0 };
-        Case { points, bodies, pairs, history, images, properties }
-    }
-
-    struct Outcome {
-        history: Vec<u64>,
-        outputs: Vec<ContactOutput>,
-        active: Vec<bool>,
-        sums: Vec<Vec3>,
-    }
-
-    /// With `hint`, the engine vouches that the pairs flagged inactive have zero history (the
-    /// flags are set so: every pair with history, and a third of the others).
-    /// Without `record`, no outputs are passed (they keep their initial values).
-    fn run(c: &Case, gap_bound: f64, (summing, hint, record): (bool, bool, bool), evaluate: impl Fn(&PairBatch<'_>, &mut PairResults<'_>)) -> Outcome {
-        let n = c.pairs.len();
-        let mut history = c.history.clone();
-        let mut outputs = vec![ContactOutput { normal_force: 7.0, ..Default::default() }; n];
-        let mut active: Vec<bool> = (0..n).map(|k| k % 3 == 0 || history[k * STRIDE..(k + 1) * STRIDE].iter().any(|x| *x != 0.0)).collect();
-        let (mut force, mut torque) = (vec![Vec3::new(0.0, 0.0, -1e-5); c.bodies.len()], vec![Vec3::zeros(); c.bodies.len()]);
-        let batch = PairBatch { points: &c.points, bodies: &c.bodies, pairs: &c.pairs, images: &c.images, gap_bound, properties: &c.properties, dt: 1e-6 };
-        let mut results = PairResults {
-            history: &mut history,
-            stride: STRIDE,
-            outputs: record.then_some(&mut outputs[..]),
-            active: &mut active,
-            inactive_history_is_zero: hint,
-            sums: summing.then(|| ForceSums::new(&mut force, &mut torque)),
-        };
-        evaluate(&batch, &mut results);
-        force.extend(torque);
-        Outcome { history: history.iter().map(|x| x.to_bits()).collect(), outputs, active, sums: force }
-    }
-
-    fn spec(normal: &str) -> ContactSpec {
-        let spec = |name: &str| PartSpec { name: name.into(), params: Params::default() };
-        ContactSpec { normal: spec(normal), damping: spec("tsuji"), tangential: spec("mindlin"), rolling: None }
-    }
-
-    /// Every path of the lanes kernel against the scalar pair loop, bit for bit.
-    fn check<N: LaneNormal>(law: &LanesLaw<N>, label: &str) {
-        let r_max = 7e-4;
-        let gap_bound = law.max_gap(&case(0, 0.0).properties, 0.5 * r_max);
-        for seed in 0..4 {
-            let c = case(seed, if gap_bound > 0.0 { gap_bound } else { 2e-6 });
-            for (summing, hint, record) in [(true, true, true), (true, false, true), (true, true, false), (false, true, true), (false, false, true)] {
-                let flags = (summing, hint, record);
-                let reference = run(&c, gap_bound, flags, |b, r| evaluate_pairs_with(&law.scalar, b, r));
-                let contacts = reference.active.iter().filter(|a| **a).count();
-                assert!(contacts > 4 * LANES && contacts < c.pairs.len() - 20, "{label}, seed {seed}: {contacts} of {} pairs in contact", c.pairs.len());
-                // Both branches of the Coulomb limit are taken: |F_t| at mu |F_n + 2 F_po| and below it.
-                let (mut sliding, mut sticking, mut tensile) = (0, 0, 0);
-                for (k, pair) in c.pairs.iter().enumerate().filter(|(k, _)| reference.active[*k] && record) {
-                    let (pi, pj) = (&c.points[pair[0] as usize], &c.points[pair[1] as usize]);
-                    let d = c.images.minimum_image(pi.position - pj.position);
-                    tensile += (d.norm() > pi.radius + pj.radius) as usize;
-                    let o = &reference.outputs[k];
-                    let f_t = o.force_i - d.normalize() * o.normal_force;
-                    let pull_off = if gap_bound > 0.0 { 3.0 * PI * 0.05 * pi.radius * pj.radius / (pi.radius + pj.radius) } else { 0.0 };
-                    if f_t.norm() > 0.999 * c.properties.sliding_friction * (o.normal_force + 2.0 * pull_off).abs() {
-                        sliding += 1;
-                    } else {
-                        sticking += 1;
-                    }
-                }
-                assert!(!record || (sliding > LANES && sticking > LANES), "{label}, seed {seed}: {sliding} sliding, {sticking} sticking");
-                if gap_bound > 0.0 && record {
-                    assert!(tensile > 2, "{label}, seed {seed}: {tensile} pairs in contact at a gap");
-                }
-                let mut paths: Vec<(&str, Box<dyn Fn(&PairBatch<'_>, &mut PairResults<'_>)>)> =
-                    vec![("portable", Box::new(|b: &PairBatch<'_>, r: &mut PairResults<'_>| pair_loop::<false, false, N>(&law.scalar, b, r)))];
-                #[cfg(target_arch = "x86_64")]
-                if widest_simd_path() != SimdPath::Portable {
-                    paths.push(("avx2", Box::new(|b: &PairBatch<'_>, r: &mut PairResults<'_>| unsafe { pair_loop_avx2(&law.scalar, b, r) })));
-                }
-                #[cfg(target_arch = "x86_64")]
-                if widest_simd_path() == SimdPath::Avx512 {
-                    paths.push(("avx512", Box::new(|b: &PairBatch<'_>, r: &mut PairResults<'_>| unsafe { pair_loop_avx512(&law.scalar, b, r) })));
-                }
-                for (name, path) in paths {
-                    let got = run(&c, gap_bound, flags, path);
-                    let at = format!("{label}, seed {seed}, {name}, summing {summing}, hint {hint}, record {record}");
-                    let first = got.history.iter().zip(&reference.history).position(|(a, b)| a != b);
-                    assert_eq!(first, None, "{at}: history slot {first:?} differs");
-                    assert_eq!(got.active, reference.active, "{at}: contacts");
-                    if summing {
-                        let bits = |v: &[Vec3]| v.iter().flat_map(|x| x.iter().map(|y| y.to_bits()).collect::<Vec<_>>()).collect::<Vec<_>>();
-                        let first = bits(&got.sums).iter().zip(&bits(&reference.sums)).position(|(a, b)| a != b);
-                        assert_eq!(first, None, "{at}: force and torque sums differ at component {first:?}");
-                    }
-                    // Bits, as a pair of two fixed spheres has infinite and NaN components.
-                    let bits = |o: &ContactOutput| [o.force_i, o.torque_i, o.torque_j, Vec3::new(o.normal_force, 0.0, 0.0)].map(|v| v.map(f64::to_bits));
-                    for k in 0..c.pairs.len() {
-                        if !record {
-                            assert_eq!(got.outputs[k].normal_force, 7.0, "{at}: output of pair {k} written");
-                        } else if reference.active[k] {
-                            assert_eq!(bits(&got.outputs[k]), bits(&reference.outputs[k]), "{at}: output of pair {k}");
-                        }
-                    }
-                }
-            }
-        }
-    }
-
-    #[test]
-    fn hertz_lanes_give_the_scalar_kernel_bit_for_bit() {
-        check(&LanesLaw::new(&spec("hertz"), Hertz).unwrap(), "hertz");
-    }
-
-    #[test]
-    fn jkr_lanes_give_the_scalar_kernel_bit_for_bit() {
-        for hysteretic in [true, false] {
-            check(&LanesLaw::new(&spec("jkr"), Jkr { gamma: 0.05, hysteretic }).unwrap(), &format!("jkr, hysteretic {hysteretic}"));
-        }
-    }
-
-    /// The identity the JKR lanes use for the Newton start: `cbrt(2 x) = 2 cbrt(x / 4)` with
-    /// `x = c R*` (a correctly rounded cube root commutes with scaling by 8).
-    #[test]
-    fn one_cube_root_gives_both() {
-        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(1);
-        for _ in 0..200_000 {
-            let c = 10f64.powf(-6.0 + 4.0 * rng.gen::<f64>());
-            let r_star = 10f64.powf(-7.0 + 6.0 * rng.gen::<f64>());
-            let cr = c * r_star;
-            assert_eq!((2.0 * cr).cbrt().to_bits(), (2.0 * (0.25 * c * r_star).cbrt()).to_bits(), "c {c:e}, R* {r_star:e}");
-        }
-    }
-    /// The lanes' cube root against `f64::cbrt`, bit for bit, over the whole range (and the
-    /// special values that take the scalar path).
-    #[test]
-    fn lane_cube_roots_are_those_of_f64_cbrt() {
-        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(2);
-        let specials =
-            [0.0, -0.0, f64::MIN_POSITIVE, 1e-310, -1e-320, 1.0, -1.0, 8.0, 27.0, f64::MAX, f64::INFINITY, f64::NEG_INFINITY, f64::NAN, 1e-200, -3.5];
-        let mut x = Lanes::ZERO;
-        let mut fast = 0;
-        for k in 0..400_000 {
-            for l in 0..LANES {
-                x[l] = if k < 2 { specials[(k * LANES + l) % specials.len()] } else { f64::from_bits(rng.gen::<u64>()) };
-                if k % 2 == 0 && k >= 2 {
-                    // Mostly the magnitudes the JKR law meets.
-                    x[l] = 10f64.powf(-12.0 + 6.0 * rng.gen::<f64>());
-                }
-            }
-            let got = cube_roots(&x);
-            fast += cube_roots_fast(&x).1.iter().filter(|s| !**s).count();
-            for l in 0..LANES {
-                let want = x[l].cbrt();
-                assert!(got[l].to_bits() == want.to_bits() || (got[l].is_nan() && want.is_nan()), "cbrt({:e}) = {:e}, lanes {:e}", x[l], want, got[l]);
-            }
-        }
-        // The fast path decides nearly every lane (the test would hold trivially otherwise).
-        assert!(fast as f64 > 0.99 * (400_000 * LANES) as f64, "{fast} lanes on the fast path");
-    }
-}
+mod tests;
