@@ -3,7 +3,7 @@
 //!
 //! Two tiers. The reduced tests (four runs, one seed) run with `cargo test --release`: phi_crit
 //! rises with friction and the cohesion with the surface energy by margins an order of magnitude
-//! beyond the seed scatter the full study measures (1.7 deg, tens of Pa), and the servo holds.
+//! beyond the seed scatter the full study measures (0.6 deg, tens of Pa), and the servo holds.
 //! The full study (19 runs, three seeds per arm: the seed scatter itself, and the dimensional
 //! analysis of section 5.1) is the validation tier:
 //! `cargo test --release --test ring_shear -- --ignored --nocapture`.
@@ -133,7 +133,7 @@ fn reduced(name: &str, response: &str) -> f64 {
     r.response(response).unwrap_or_else(|| panic!("{name} has no {response}"))
 }
 
-/// phi_crit at mu = 0.1 and 0.5 (measured 22.7 and 44.4 deg over three seeds, scatter 1.7 deg):
+/// phi_crit at mu = 0.1 and 0.5 (measured 23.0 and 47.5 deg over three seeds, scatter 0.6 deg):
 /// one seed each must differ by far more than five times that scatter.
 #[test]
 fn reduced_critical_state_angle_rises_with_friction() {
@@ -146,9 +146,9 @@ fn reduced_critical_state_angle_rises_with_friction() {
 /// Without surface energy the linearized locus keeps a small intercept: the incipient points of
 /// the over-consolidated bed lie above its critical-state line and the locus of a cohesionless
 /// bed curves down to the origin (Schulze, Powders and Bulk Solids, section 3.3), so the straight
-/// line through 0.4 to 0.8 sigma_end meets the axis above zero (measured 103 Pa, 5% of
+/// line through 0.4 to 0.8 sigma_end meets the axis above zero (measured 76 Pa, 4% of
 /// sigma_end, at `quick`); it stays below 10% of sigma_end. Surface energy raises it by more
-/// than that again (measured 462 Pa at gamma = 0.5 J/m^2).
+/// than that again (measured 469 Pa at gamma = 0.5 J/m^2).
 #[test]
 fn reduced_cohesion_is_small_without_surface_energy_and_rises_with_it() {
     let (c0, c05) = (reduced("gamma0", "cohesion_pa"), reduced("gamma0.5", "cohesion_pa"));

@@ -23,7 +23,6 @@ pub mod insertion;
 pub mod io;
 pub mod material;
 pub mod math;
-pub mod memory;
 pub mod neighbor;
 pub mod observables;
 pub mod params;

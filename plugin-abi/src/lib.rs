@@ -555,7 +555,7 @@ macro_rules! __demcal_or {
 /// plain Rust functions of the law. Everything a library needs; the law is the two functions
 /// and its parameters.
 ///
-/// ```ignore
+/// ```text
 /// demcal_plugin_abi::export_normal_law! {
 ///     plugin: "square-well-cohesion",
 ///     version: "0.1.0",

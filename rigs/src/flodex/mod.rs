@@ -27,49 +27,13 @@
 //! calibrated parameter there. Scaling: `bond_number_flodex` = rho g d^2 / gamma, and
 //! [`density_for_bond_scaling`] gives the thesis's density scaling.
 //!
-//! Beverloo (an example, not a test): `cargo run --release --example beverloo`
-//! (`examples/beverloo.rs`, helpers in [`beverloo`]). Cohesionless spheres (hertz_mindlin,
-//! mu 0.5, e 0.5, free rotation, no rolling resistance; d = 2 mm, 10% size spread, E' = 2e5 Pa;
-//! walls mu 0.3) in a cylinder of 30 d (2.5 D for the largest orifice), 22,649 spheres settled to
-//! a bed 28 d deep (2.3 D to 4.6 D); discharge through D = 6, 8, 10 and 12 d with recycling
-//! (`protocol.recycle`: the head stays constant, so the flow is steady and the bed never drains
-//! below 2.3 D). Window rule: W is the least-squares slope of the discharged mass against time
-//! from 0.2 s (14 sqrt(d/g)) after opening, past the start-up (over by about 0.15 s), to the end
-//! of the run, each run long enough for about 1,500 spheres to pass in the window (0.25 to 0.75 s);
-//! its error is the scatter of four block rates. C and k by weighted least squares on W^(2/5)
-//! against D, with rho_b the settled beds' bulk density. Run once (seed 11):
+//! Beverloo's law (orifice discharge of cohesionless spheres) is the example
+//! `cargo run --release --example beverloo` ([`beverloo`] fits C and k); its figures are in
+//! docs/validation.md.
 //!
-//! | D / d | W (kg/s) | block-rate error |
-//! | --- | --- | --- |
-//! | 6 | 7.67e-3 | 1.6% |
-//! | 8 | 1.957e-2 | 0.7% |
-//! | 10 | 3.84e-2 | 1.1% |
-//! | 12 | 6.57e-2 | 1.8% |
-//!
-//! rho_b = 616 kg/m^3 (solid fraction 0.62), **C = 0.542 +- 0.013, k = 1.58 +- 0.06** (inside
-//! the expected C 0.5-0.7 and k 1-3; unweighted fit C = 0.543, k = 1.59). Starting the window
-//! at 0.15, 0.25 or 0.3 s, or using only its second half, gives C 0.529-0.545 and k 1.53-1.59
-//! (the 6 d rate drifts down by about 6% across its 0.75 s window, within its fluctuations).
-//! Stiffness: 8 d at E' = 5e5 Pa gives W = 1.903e-2 kg/s (-2.8%) and rho_b = 607 kg/m^3
-//! (-1.6%), so W / rho_b, which sets C, moves by 1.2%, inside C's error. 1,984 s of CPU (80 min
-//! of wall time on a shared, overloaded 2-core machine; about 10 min expected on two free
-//! cores). The earlier attempt (an ignored test: C = 0.36, k = 0.74) drained a bed barely deeper
-//! than the orifice, measured inside the start-up transient and spanned only 6-9 d; it also
-//! removed the discharged particles, and removal drops every contact's tangential history (the
-//! engine renumbers the particles), which recycling avoids.
-//!
-//! Fixed: with `hertz_mindlin_jkr` and free rotation, runs blew up intermittently (overlaps of
-//! 0.3 to 1.2 r at dt_fraction 0.1 to 0.2 alike). The cause was the open region under the plate,
-//! not the time step: a sphere sticking to the plate's underside rolled out past the cylinder's
-//! radius, around the plate's outer rim (R + d) and up outside the cylinder, whose inner surface
-//! then saw an overlap of r + (rho - R) (about 4 r) and expelled it at about 100 m/s. The skirt
-//! below the plate closes that path (reproduced at gamma = 0.1 J/m^2, seed 3: a sphere at
-//! 80 m/s and a blow-up at 0.82 s before, none in 1.2 s after; seeds 4 and 5, gamma 0.1 and
-//! 0.0316, none either). That rotation-locked JKR and cohesionless runs never blew up fits: a
-//! locked sphere has to slide along the underside, a cohesionless one falls off. Blow-ups
-//! reported during the fill were not reproduced (the closed stopper leaves no path under the
-//! plate); should one recur, the cylinder's open top end (no rim contact, the same inside-only
-//! surface) is the next place to look.
+//! The skirt matters for cohesive, freely rotating spheres: without it a sphere stuck to the
+//! plate's underside can roll out past the cylinder's radius, around the plate's rim and up
+//! outside the cylinder, whose inner surface then sees an overlap of about 4 r and expels it.
 
 pub mod beverloo;
 pub mod config;

@@ -16,12 +16,8 @@
 //!    The `quick` profile keeps both travels fixed (its caps equal its first travels) and
 //!    reports `preshear_converged` and `shear_points_failed` instead.
 //!
-//!    Why the wait matters (measured, `standard`, JKR gamma 0.1 J/m^2, mu 0.4, 2 kPa, seeds 1
-//!    and 3, 24 d of pre-shear, `examples/ring_shear_long_preshear.toml`): the loose fill (solid fraction 0.47) compacts under shear and
-//!    tau rises from 1,850 Pa at 6 d to a plateau of 2,100-2,240 Pa, where section 5.2's rule
-//!    first holds at 11 and 10 d; phi_crit is 47.1 and 47.3 deg at 24 d against 42.7 and
-//!    43.3 deg after the fixed 6 d, and shear points started from the 6 d state had not
-//!    failed within their 2 d (no drop after the maximum).
+//!    The wait matters: a loose fill compacts under shear, so a fixed short pre-shear
+//!    measures phi_crit on a bed still compacting (docs/validation.md gives the figures).
 //! 5. evaluate the linearized yield locus ([`evaluation`]).
 //!
 //! Stresses are measured on the top plate: tau = F_x / A and sigma = F_z / A, with A the plate
