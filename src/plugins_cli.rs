@@ -71,7 +71,7 @@ fn fused_kernels(registry: &Registry) -> Vec<(String, String)> {
         })
         .collect();
     fused.sort();
-    fused.extend(registry.pair_laws().map(|l| (l.label(), format!(" [loaded from {}]", l.path().display()))));
+    fused.extend(registry.pair_laws().map(|l| (l.label(), format!(" [loaded from {}]", l.origin().display()))));
     fused
 }
 

@@ -1,7 +1,7 @@
 //! `demcal run CONFIG`: a scene (has `[simulation]`) or a registered rig (has `type = "..."`).
 
-use demcal_core::io::write_atomic;
 use demcal_core::config::{build_scene, parse_scene, run_plan, validate_scene, TimeStep};
+use demcal_core::io::write_atomic;
 use demcal_core::registry::Registry;
 use demcal_core::rig::{RigContext, RigOutput};
 use demcal_core::Simulation;

@@ -247,8 +247,12 @@ fn kill_campaign(root: &Path, trials: usize, rng: &mut impl Rng) -> Tally {
         let (ok, o, e) = demcal(&["campaign", "plan", cfg.to_str().unwrap(), "--dir", camp.to_str().unwrap()]);
         assert!(ok, "{o}{e}");
         let cases = camp.join("cases");
-        let mut child =
-            Command::new(BIN).args(["campaign", "run", camp.to_str().unwrap(), "--jobs", "2", "--quiet"]).stdout(Stdio::null()).stderr(Stdio::null()).spawn().unwrap();
+        let mut child = Command::new(BIN)
+            .args(["campaign", "run", camp.to_str().unwrap(), "--jobs", "2", "--quiet"])
+            .stdout(Stdio::null())
+            .stderr(Stdio::null())
+            .spawn()
+            .unwrap();
         let target = rng.gen_range(0..30);
         let t0 = Instant::now();
         while result_files(&cases).len() < target && t0.elapsed() < Duration::from_secs(60) {

@@ -302,14 +302,29 @@ mod older {
 
     impl From<&Settings> for SettingsV4 {
         fn from(s: &Settings) -> Self {
-            SettingsV4 { dt: s.dt, skin: s.skin, gravity: s.gravity, max_overlap_fraction: s.max_overlap_fraction, check_every: s.check_every, threads: s.threads }
+            SettingsV4 {
+                dt: s.dt,
+                skin: s.skin,
+                gravity: s.gravity,
+                max_overlap_fraction: s.max_overlap_fraction,
+                check_every: s.check_every,
+                threads: s.threads,
+            }
         }
     }
 
     impl From<SettingsV4> for Settings {
         /// Never sorted: the sort came after.
         fn from(s: SettingsV4) -> Self {
-            Settings { dt: s.dt, skin: s.skin, gravity: s.gravity, max_overlap_fraction: s.max_overlap_fraction, check_every: s.check_every, threads: s.threads, sort_every: 0 }
+            Settings {
+                dt: s.dt,
+                skin: s.skin,
+                gravity: s.gravity,
+                max_overlap_fraction: s.max_overlap_fraction,
+                check_every: s.check_every,
+                threads: s.threads,
+                sort_every: 0,
+            }
         }
     }
 
@@ -496,7 +511,10 @@ pub fn validate(s: &State) -> std::result::Result<(), String> {
             return Err(format!("clump {k}: mass {:e} kg, principal moments {:?} kg m^2 must be positive", b.mass, b.inertia.as_slice()));
         }
         let q = b.orientation.coords;
-        if ![b.position, b.velocity, b.angular_momentum, b.force, b.torque].iter().all(finite) || !q.iter().all(|x| x.is_finite()) || b.offsets.iter().any(|o| !finite(o)) {
+        if ![b.position, b.velocity, b.angular_momentum, b.force, b.torque].iter().all(finite)
+            || !q.iter().all(|x| x.is_finite())
+            || b.offsets.iter().any(|o| !finite(o))
+        {
             return Err(format!("clump {k}: position, velocity, orientation, angular momentum, force or torque is not finite"));
         }
     }

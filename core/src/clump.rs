@@ -19,10 +19,10 @@
 //! member, which the sum removes. A member's `mass` is its share of the body's mass (by sphere
 //! volume; the shares sum to the body's mass), which is what the contact laws see as its mass.
 
+use crate::domain::Domain;
 use crate::error::{CoreError, Result};
 use crate::math::{Mat3, Quat, Vec3};
 use crate::particles::{Particles, SphereSpec, NO_CLUMP};
-use crate::simulation::{Simulation, State};
 use serde::{Deserialize, Serialize};
 use std::f64::consts::PI;
 
@@ -318,9 +318,8 @@ fn rotate(body: &mut ClumpBody, dt: f64) {
 }
 
 /// Half kick of every body; member velocities follow.
-pub(crate) fn half_kick(s: &mut State, dt: f64) {
+pub(crate) fn half_kick(clumps: &mut Clumps, particles: &mut Particles, dt: f64) {
     let h = 0.5 * dt;
-    let State { clumps, particles, .. } = s;
     for b in &mut clumps.bodies {
         b.velocity += b.force * (h / b.mass);
         if !b.rotation_locked {
@@ -336,22 +335,18 @@ pub(crate) fn half_kick(s: &mut State, dt: f64) {
 }
 
 /// Drift of every body (translation and free rotation); members are placed on the body.
-pub(crate) fn drift(s: &mut State, dt: f64) {
-    let domain = s.domain;
-    let State { clumps, particles, .. } = s;
+pub(crate) fn drift(clumps: &mut Clumps, particles: &mut Particles, domain: &Domain, dt: f64) {
     for b in &mut clumps.bodies {
         b.position = domain.wrap(b.position + b.velocity * dt);
         if !b.rotation_locked {
             rotate(b, dt);
         }
-        b.place_members(particles, &domain);
+        b.place_members(particles, domain);
     }
 }
 
 /// Sums member forces and torques on each body, in member order; gravity once at the centre.
-pub(crate) fn gather_forces(s: &mut State) {
-    let g = s.settings.gravity;
-    let State { clumps, particles, .. } = s;
+pub(crate) fn gather_forces(clumps: &mut Clumps, particles: &Particles, g: Vec3) {
     for b in &mut clumps.bodies {
         let mut f = g * b.mass;
         let mut t = Vec3::zeros();
@@ -368,9 +363,9 @@ pub(crate) fn gather_forces(s: &mut State) {
 }
 
 /// The removal mask with whole clumps: a clump goes when any of its members goes.
-pub(crate) fn whole_clumps(s: &State, keep: &[bool]) -> Vec<bool> {
+pub(crate) fn whole_clumps(clumps: &Clumps, keep: &[bool]) -> Vec<bool> {
     let mut keep = keep.to_vec();
-    for b in &s.clumps.bodies {
+    for b in &clumps.bodies {
         if b.members.iter().any(|&m| !keep[m as usize]) {
             for &m in &b.members {
                 keep[m as usize] = false;
@@ -382,7 +377,7 @@ pub(crate) fn whole_clumps(s: &State, keep: &[bool]) -> Vec<bool> {
 
 /// Drops removed bodies and renumbers members and clump ids for `Particles::retain(keep)`
 /// (`keep` from [`whole_clumps`]).
-pub(crate) fn renumber(s: &mut State, keep: &[bool]) {
+pub(crate) fn renumber(clumps: &mut Clumps, particles: &mut Particles, keep: &[bool]) {
     let mut new_id = vec![u32::MAX; keep.len()];
     let mut next = 0u32;
     for (i, k) in keep.iter().enumerate() {
@@ -391,74 +386,62 @@ pub(crate) fn renumber(s: &mut State, keep: &[bool]) {
             next += 1;
         }
     }
-    let old = std::mem::take(&mut s.clumps.bodies);
+    let old = std::mem::take(&mut clumps.bodies);
     let mut body_id = vec![NO_CLUMP; old.len()];
     for (k, mut b) in old.into_iter().enumerate() {
         if b.members.iter().all(|&m| keep[m as usize]) {
-            body_id[k] = s.clumps.bodies.len() as u32;
+            body_id[k] = clumps.bodies.len() as u32;
             b.members.iter_mut().for_each(|m| *m = new_id[*m as usize]);
-            s.clumps.bodies.push(b);
+            clumps.bodies.push(b);
         }
     }
-    for c in &mut s.particles.clump {
+    for c in &mut particles.clump {
         if *c != NO_CLUMP {
             *c = body_id[*c as usize];
         }
     }
 }
 
-impl Simulation {
-    /// Adds a rigid clump (its member spheres become particles of the clump); returns the
-    /// body's index in `state.clumps.bodies`. The density is the material's.
-    pub fn add_clump(&mut self, spec: &ClumpSpec) -> Result<usize> {
-        let material = spec.material as usize;
-        if material >= self.state.materials.len() {
-            return Err(CoreError::config(format!("clump: material index {material} is not defined ({} materials)", self.state.materials.len())));
-        }
-        if spec.shape.spheres.is_empty() {
-            return Err(CoreError::config("clump: the shape has no spheres"));
-        }
-        let density = self.state.materials.get(material).density_kg_m3;
-        let mass = density * spec.shape.volume;
-        let sphere_volume = |r: f64| 4.0 / 3.0 * PI * r * r * r;
-        let total: f64 = spec.shape.spheres.iter().map(|s| sphere_volume(s.radius)).sum();
-        let id = self.state.clumps.bodies.len() as u32;
-        let mut body = ClumpBody {
-            members: Vec::new(),
-            offsets: spec.shape.spheres.iter().map(|s| s.centre).collect(),
-            mass,
-            inertia: spec.shape.inertia_per_density * density,
+/// Adds a rigid clump of density `density` (its member spheres become particles of the clump);
+/// returns the body's index in `clumps.bodies`.
+pub(crate) fn add(clumps: &mut Clumps, particles: &mut Particles, domain: &Domain, spec: &ClumpSpec, density: f64) -> usize {
+    let mass = density * spec.shape.volume;
+    let sphere_volume = |r: f64| 4.0 / 3.0 * PI * r * r * r;
+    let total: f64 = spec.shape.spheres.iter().map(|s| sphere_volume(s.radius)).sum();
+    let id = clumps.bodies.len() as u32;
+    let mut body = ClumpBody {
+        members: Vec::new(),
+        offsets: spec.shape.spheres.iter().map(|s| s.centre).collect(),
+        mass,
+        inertia: spec.shape.inertia_per_density * density,
+        position: spec.position,
+        velocity: spec.velocity,
+        orientation: spec.orientation,
+        angular_momentum: Vec3::zeros(),
+        force: Vec3::zeros(),
+        torque: Vec3::zeros(),
+        rotation_locked: spec.rotation_locked,
+    };
+    if !spec.rotation_locked {
+        body.angular_momentum = body.inertia_world() * spec.angular_velocity;
+    }
+    for s in &spec.shape.spheres {
+        let p = &mut *particles;
+        let i = p.push(SphereSpec {
             position: spec.position,
             velocity: spec.velocity,
-            orientation: spec.orientation,
-            angular_momentum: Vec3::zeros(),
-            force: Vec3::zeros(),
-            torque: Vec3::zeros(),
+            radius: s.radius,
+            material: spec.material,
+            density,
             rotation_locked: spec.rotation_locked,
-        };
-        if !spec.rotation_locked {
-            body.angular_momentum = body.inertia_world() * spec.angular_velocity;
-        }
-        for s in &spec.shape.spheres {
-            let p = &mut self.state.particles;
-            let i = p.push(SphereSpec {
-                position: spec.position,
-                velocity: spec.velocity,
-                radius: s.radius,
-                material: spec.material,
-                density,
-                rotation_locked: spec.rotation_locked,
-            });
-            let share = mass * sphere_volume(s.radius) / total;
-            p.mass[i] = share;
-            p.inertia[i] = 0.4 * share * s.radius * s.radius;
-            p.clump[i] = id;
-            body.members.push(i as u32);
-        }
-        let domain = self.state.domain;
-        body.place_members(&mut self.state.particles, &domain);
-        self.state.clumps.bodies.push(body);
-        self.after_particles_changed();
-        Ok(id as usize)
+        });
+        let share = mass * sphere_volume(s.radius) / total;
+        p.mass[i] = share;
+        p.inertia[i] = 0.4 * share * s.radius * s.radius;
+        p.clump[i] = id;
+        body.members.push(i as u32);
     }
+    body.place_members(particles, domain);
+    clumps.bodies.push(body);
+    id as usize
 }

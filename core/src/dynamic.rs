@@ -308,10 +308,11 @@ pub fn load_library(registry: &mut Registry, path: &Path) -> Result<LoadedPlugin
             last_error,
         };
         let law = LibraryPairLaw { inner: Arc::new(fns) };
-        if let Some(old) = pair_laws.iter().chain(registry.pair_laws()).find(|o| o.label() == law.label()) {
+        let taken = pair_laws.iter().map(|o| (o.label(), o.path().to_path_buf())).chain(registry.pair_laws().map(|o| (o.label(), o.origin().to_path_buf())));
+        if let Some((_, by)) = taken.into_iter().find(|(l, _)| *l == law.label()) {
             return Err(plugin_err(
                 path,
-                format!("a pair law for `{label}` is already declared (by {}); a combination of parts can have one pair law: drop one", old.path().display()),
+                format!("a pair law for `{label}` is already declared (by {}); a combination of parts can have one pair law: drop one", by.display()),
             ));
         }
         pair_laws.push(law);
@@ -332,7 +333,7 @@ pub fn load_library(registry: &mut Registry, path: &Path) -> Result<LoadedPlugin
         })?;
     }
     for l in &pair_laws {
-        registry.insert_pair_law(l.clone());
+        registry.insert_pair_law(Arc::new(l.clone()));
     }
     // Never unloaded: the function pointers above live as long as the process.
     std::mem::forget(lib);

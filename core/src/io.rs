@@ -15,9 +15,8 @@ pub fn write_atomic(path: &Path, bytes: &[u8]) -> Result<()> {
     let dir = path.parent().filter(|d| !d.as_os_str().is_empty()).unwrap_or(Path::new("."));
     std::fs::create_dir_all(dir).map_err(|e| CoreError::io(format!("creating {}", dir.display()), e))?;
     let tmp = temporary_path(dir, path);
-    let written = write_and_sync(&tmp, bytes).and_then(|()| {
-        std::fs::rename(&tmp, path).map_err(|e| CoreError::io(format!("renaming {} to {}", tmp.display(), path.display()), e))
-    });
+    let written = write_and_sync(&tmp, bytes)
+        .and_then(|()| std::fs::rename(&tmp, path).map_err(|e| CoreError::io(format!("renaming {} to {}", tmp.display(), path.display()), e)));
     if written.is_err() {
         let _ = std::fs::remove_file(&tmp);
         return written;

@@ -148,7 +148,23 @@ pub struct Registry {
     /// Never pick a fused kernel (for tests and benchmarks of the composed path).
     composed_only: bool,
     /// The pair laws of loaded libraries (whole laws for one combination of parts each).
-    pair_laws: Vec<crate::dynamic::LibraryPairLaw>,
+    pair_laws: Vec<Arc<dyn ExternalPairLaw>>,
+}
+
+/// A whole contact law for one combination of part names that comes from outside the binary
+/// (a loaded library's pair law): the registry picks it for a spec that names exactly its
+/// parts, as it picks a built-in fused kernel.
+pub trait ExternalPairLaw: Send + Sync {
+    /// `normal+damping+tangential[+rolling]`, as [`ContactSpec::label`] writes it.
+    fn label(&self) -> String;
+    fn description(&self) -> &str;
+    /// Where it comes from (a library's path).
+    fn origin(&self) -> &std::path::Path;
+    /// Whether `spec` names exactly its parts.
+    fn matches(&self, spec: &ContactSpec) -> bool;
+    /// The law for `spec`, with its parts' parameter values ([`Registry::part_values`]) and
+    /// its normal part (which gives the gap the law reaches).
+    fn instantiate(&self, spec: &ContactSpec, values: &[f64], normal: Arc<dyn NormalModel>) -> Result<Arc<dyn ContactLaw>>;
 }
 
 /// The parts a contact table may name, in the fixed order.
@@ -278,28 +294,28 @@ impl Registry {
         }
         if let Some(law) = self.pair_law(spec) {
             let values = self.part_values(spec)?;
-            return Ok(Arc::new(law.instantiate(spec, &values, self.build_normal(&spec.normal)?)?));
+            return law.instantiate(spec, &values, self.build_normal(&spec.normal)?);
         }
         Ok(Arc::new(composed))
     }
 
     /// Adds a loaded library's pair law (`demcal_core::dynamic::load_library` checks it first).
-    pub fn insert_pair_law(&mut self, law: crate::dynamic::LibraryPairLaw) {
+    pub fn insert_pair_law(&mut self, law: Arc<dyn ExternalPairLaw>) {
         self.pair_laws.push(law);
     }
 
     /// The pair laws of loaded libraries.
-    pub fn pair_laws(&self) -> impl Iterator<Item = &crate::dynamic::LibraryPairLaw> {
-        self.pair_laws.iter()
+    pub fn pair_laws(&self) -> impl Iterator<Item = &dyn ExternalPairLaw> {
+        self.pair_laws.iter().map(|l| l.as_ref())
     }
 
     /// The loaded pair law for exactly the parts of `spec`, where no built-in fused kernel is
     /// (and fused kernels are not turned off).
-    pub fn pair_law(&self, spec: &ContactSpec) -> Option<&crate::dynamic::LibraryPairLaw> {
+    pub fn pair_law(&self, spec: &ContactSpec) -> Option<&dyn ExternalPairLaw> {
         if self.composed_only || self.fused_kernel(spec).is_some() {
             return None;
         }
-        self.pair_laws.iter().find(|l| l.matches(spec))
+        self.pair_laws.iter().map(|l| l.as_ref()).find(|l| l.matches(spec))
     }
 
     /// The parameter values of a spec's parts as a pair law of the C interface takes them: the

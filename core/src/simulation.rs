@@ -387,8 +387,8 @@ impl Simulation {
     /// Removes particles (indices are renumbered, ids kept, and all contact history is dropped).
     pub fn remove_particles(&mut self, keep: &[bool]) {
         // A clump goes as a whole when any of its spheres goes.
-        let keep = &crate::clump::whole_clumps(&self.state, keep);
-        crate::clump::renumber(&mut self.state, keep);
+        let keep = &crate::clump::whole_clumps(&self.state.clumps, keep);
+        crate::clump::renumber(&mut self.state.clumps, &mut self.state.particles, keep);
         self.state.particles.retain(keep);
         self.state.pairs = PairList::default();
         self.state.wall_contacts = WallContactList::default();
@@ -530,7 +530,7 @@ impl Simulation {
 
     fn half_kick(&mut self, dt: f64) {
         if !self.state.clumps.is_empty() {
-            crate::clump::half_kick(&mut self.state, dt);
+            crate::clump::half_kick(&mut self.state.clumps, &mut self.state.particles, dt);
         }
         let p = &mut self.state.particles;
         let h = 0.5 * dt;
@@ -557,7 +557,8 @@ impl Simulation {
 
     fn drift(&mut self, dt: f64) {
         if !self.state.clumps.is_empty() {
-            crate::clump::drift(&mut self.state, dt);
+            let domain = self.state.domain;
+            crate::clump::drift(&mut self.state.clumps, &mut self.state.particles, &domain, dt);
         }
         let domain = self.state.domain;
         let p = &mut self.state.particles;
@@ -918,7 +919,8 @@ impl Simulation {
         }
         self.wall_contact_points = wpoints;
         if !s.clumps.is_empty() {
-            crate::clump::gather_forces(s);
+            let g = s.settings.gravity;
+            crate::clump::gather_forces(&mut s.clumps, &s.particles, g);
         }
         self.timings.wall_s += (t_sum - t_wall).as_secs_f64() + t_bodies.elapsed().as_secs_f64();
     }
@@ -1223,4 +1225,24 @@ fn rebuild_wall_contacts(s: &mut State, gap: f64, stride: usize) {
         }
     }
     s.wall_contacts = WallContactList { pairs, stride, history, offsets };
+}
+
+impl Simulation {
+    /// Adds a rigid clump (its member spheres become particles of the clump); returns the
+    /// body's index in `state.clumps.bodies`. The density is the material's.
+    pub fn add_clump(&mut self, spec: &crate::clump::ClumpSpec) -> Result<usize> {
+        let material = spec.material as usize;
+        if material >= self.state.materials.len() {
+            return Err(CoreError::config(format!("clump: material index {material} is not defined ({} materials)", self.state.materials.len())));
+        }
+        if spec.shape.spheres.is_empty() {
+            return Err(CoreError::config("clump: the shape has no spheres"));
+        }
+        let density = self.state.materials.get(material).density_kg_m3;
+        let domain = self.state.domain;
+        let State { clumps, particles, .. } = &mut self.state;
+        let id = crate::clump::add(clumps, particles, &domain, spec, density);
+        self.after_particles_changed();
+        Ok(id)
+    }
 }

@@ -164,7 +164,8 @@ fn circle_axes(n: &Vec3) -> (Vec3, Vec3) {
 /// for a file opened on its own).
 fn vtp_header(s: &mut String, time: f64) {
     let _ = writeln!(s, "<?xml version=\"1.0\"?>\n<VTKFile type=\"PolyData\" version=\"1.0\" byte_order=\"LittleEndian\" header_type=\"UInt64\">\n<PolyData>");
-    let _ = writeln!(s, "<FieldData>\n<DataArray type=\"Float64\" Name=\"TimeValue\" NumberOfTuples=\"1\" format=\"ascii\">{time:.12e}</DataArray>\n</FieldData>");
+    let _ =
+        writeln!(s, "<FieldData>\n<DataArray type=\"Float64\" Name=\"TimeValue\" NumberOfTuples=\"1\" format=\"ascii\">{time:.12e}</DataArray>\n</FieldData>");
 }
 
 /// A data array of `values`, one tuple a line.
@@ -295,12 +296,7 @@ impl VtkSeries {
         let mut series = Self::new(dir);
         let (path, _) = series.collection_paths();
         let text = std::fs::read_to_string(&path).map_err(|e| CoreError::io(format!("cannot resume the series {}", path.display()), e))?;
-        let times: Vec<f64> = text
-            .split("timestep=\"")
-            .skip(1)
-            .map_while(|rest| rest.split('"').next().and_then(|t| t.parse().ok()))
-            .take(frames)
-            .collect();
+        let times: Vec<f64> = text.split("timestep=\"").skip(1).map_while(|rest| rest.split('"').next().and_then(|t| t.parse().ok())).take(frames).collect();
         if times.len() < frames {
             return Err(CoreError::Config(format!(
                 "{} lists {} frames, the checkpoint comes after {frames}: rerun from the start",

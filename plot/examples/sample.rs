@@ -10,9 +10,25 @@ fn main() {
     p.vline(2.12, Style::named("red").dashed(), Some("t crit"));
     p.text(0.5, 20.0, "note");
     p.write(Path::new("/tmp/plotsamples/sample")).unwrap();
-    let boxes: Vec<BoxStats> = (0..3).map(|i| { let b = i as f64; BoxStats { label: format!("{}", 0.5 + b), q1: b + 1.0, median: b + 1.5, q3: b + 2.0, whisker_lo: b + 0.5, whisker_hi: b + 2.8, mean: Some(b + 1.6), outliers: vec![b + 4.0], points: vec![b + 0.5, b + 1.2, b + 1.8, b + 2.8] } }).collect();
+    let boxes: Vec<BoxStats> = (0..3)
+        .map(|i| {
+            let b = i as f64;
+            BoxStats {
+                label: format!("{}", 0.5 + b),
+                q1: b + 1.0,
+                median: b + 1.5,
+                q3: b + 2.0,
+                whisker_lo: b + 0.5,
+                whisker_hi: b + 2.8,
+                mean: Some(b + 1.6),
+                outliers: vec![b + 4.0],
+                points: vec![b + 0.5, b + 1.2, b + 1.8, b + 2.8],
+            }
+        })
+        .collect();
     let mut a = Plot::new("phi_inc_deg by gamma", "gamma", "phi_inc_deg");
-    a.width = 360.0; a.height = 300.0;
+    a.width = 360.0;
+    a.height = 300.0;
     a.boxes(boxes, Style::color(0));
     let mut b = Plot::new("Pareto of standardized effects: phi", "|t| (standardized effect)", "");
     b.height = 60.0 + 22.0 * 4.0;

@@ -210,7 +210,15 @@ impl Frame {
             }
         }
         // Ends inside stay exactly as given, so the runs of a polyline join up.
-        let at = |t: f64| if t == 0.0 { a } else if t == 1.0 { b } else { (a.0 + t * dx, a.1 + t * dy) };
+        let at = |t: f64| {
+            if t == 0.0 {
+                a
+            } else if t == 1.0 {
+                b
+            } else {
+                (a.0 + t * dx, a.1 + t * dy)
+            }
+        };
         (t0 <= t1).then(|| (at(t0), at(t1)))
     }
 
@@ -258,8 +266,11 @@ fn y_label_area<DB: DrawingBackend>(area: &DrawingArea<DB, Shift>, labels: &[Str
 fn draw_plot<DB: DrawingBackend>(p: &Plot, cell: &DrawingArea<DB, Shift>) -> Result<(), String> {
     let cell = cell.margin(px(4.0), 0, 0, 0);
     let area = if p.title.is_empty() { cell.clone() } else { cell.titled(&p.title, font(TITLE_SIZE)).map_err(err)? };
-    let box_labels: Vec<String> =
-        p.items.iter().find_map(|i| if let Item::Boxes { boxes, .. } = i { Some(boxes.iter().map(|b| b.label.clone()).collect()) } else { None }).unwrap_or_default();
+    let box_labels: Vec<String> = p
+        .items
+        .iter()
+        .find_map(|i| if let Item::Boxes { boxes, .. } = i { Some(boxes.iter().map(|b| b.label.clone()).collect()) } else { None })
+        .unwrap_or_default();
     let bar_labels: Vec<String> = p.items.iter().find_map(|i| if let Item::Bars { labels, .. } = i { Some(labels.clone()) } else { None }).unwrap_or_default();
     let has_boxes = p.items.iter().any(|i| matches!(i, Item::Boxes { .. }));
     let has_bars = p.items.iter().any(|i| matches!(i, Item::Bars { .. }));
@@ -522,11 +533,7 @@ fn draw_boxes<DB: DrawingBackend>(chart: &mut KeyedChart<'_, DB>, frame: &Frame,
             let corners = [frame.clamp((cx - half, b.q3)), frame.clamp((cx + half, b.q1))];
             chart.draw_series([Rectangle::new(corners, color.mix(0.2).filled()), Rectangle::new(corners, st)]).map_err(err)?;
         }
-        let mut segments = vec![
-            [(cx - half, b.median), (cx + half, b.median)],
-            [(cx, b.q3), (cx, b.whisker_hi)],
-            [(cx, b.q1), (cx, b.whisker_lo)],
-        ];
+        let mut segments = vec![[(cx - half, b.median), (cx + half, b.median)], [(cx, b.q3), (cx, b.whisker_hi)], [(cx, b.q1), (cx, b.whisker_lo)]];
         for w in [b.whisker_lo, b.whisker_hi] {
             segments.push([(cx - half / 2.0, w), (cx + half / 2.0, w)]);
         }

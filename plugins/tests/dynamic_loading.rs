@@ -107,7 +107,7 @@ fn loaded_dmt_is_listed_chosen_and_bit_identical_to_the_builtin() {
     assert_eq!((loaded.name.as_str(), loaded.laws.len()), ("demcal-dmt-dynamic", 1));
     // Its pair law is listed and chosen for exactly its parts, as a built-in fused kernel is.
     assert_eq!(loaded.pair_laws.iter().map(|l| l.label()).collect::<Vec<_>>(), ["dmt_dynamic+tsuji+mindlin"]);
-    assert_eq!(reg.pair_laws().map(|l| l.path().to_path_buf()).collect::<Vec<_>>(), [plugin().to_path_buf()]);
+    assert_eq!(reg.pair_laws().map(|l| l.origin().to_path_buf()).collect::<Vec<_>>(), [plugin().to_path_buf()]);
     // Listed like a built-in, with its origin and the same parameters as the built-in `dmt`.
     assert!(reg.names(PluginKind::Normal).contains(&"dmt_dynamic".to_string()), "listed: {:?}", reg.names(PluginKind::Normal));
     let entry = reg.get(PluginKind::Normal, "dmt_dynamic").unwrap();

@@ -41,6 +41,24 @@ impl std::fmt::Debug for LibraryPairLaw {
     }
 }
 
+impl crate::registry::ExternalPairLaw for LibraryPairLaw {
+    fn label(&self) -> String {
+        LibraryPairLaw::label(self)
+    }
+    fn description(&self) -> &str {
+        LibraryPairLaw::description(self)
+    }
+    fn origin(&self) -> &Path {
+        self.path()
+    }
+    fn matches(&self, spec: &ContactSpec) -> bool {
+        LibraryPairLaw::matches(self, spec)
+    }
+    fn instantiate(&self, spec: &ContactSpec, values: &[f64], normal: Arc<dyn NormalModel>) -> Result<Arc<dyn ContactLaw>> {
+        Ok(Arc::new(LibraryPairLaw::instantiate(self, spec, values, normal)?))
+    }
+}
+
 impl LibraryPairLaw {
     /// `normal+damping+tangential[+rolling]`, as [`ContactSpec::label`] writes it.
     pub fn label(&self) -> String {

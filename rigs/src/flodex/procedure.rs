@@ -10,11 +10,11 @@ use demcal_core::error::Result;
 use demcal_core::insertion::{insert_random, seeded_rng, InsertSpec, Region, SizeDistribution};
 use demcal_core::material::InteractionOverride;
 use demcal_core::math::Vec3;
-use demcal_plot::{Figure, Plot, Style};
 use demcal_core::registry::Registry;
 use demcal_core::scene::SceneBuilder;
 use demcal_core::simulation::Simulation;
 use demcal_core::walls::{WallBody, WallMotion, WallShape};
+use demcal_plot::{Figure, Plot, Style};
 use serde::Serialize;
 use std::path::PathBuf;
 

@@ -155,8 +155,13 @@ impl Cell {
             let clearance = 0.05 * d;
             let top = sim.body_index(TOP)?;
             let shift = sim.state.bodies[top].displacement;
-            let fins: Vec<(WallShape, Vec3)> =
-                sim.state.primitives.iter().filter(|q| q.body == top && matches!(q.shape, WallShape::Box { .. })).map(|q| (q.shape.clone(), q.origin + shift)).collect();
+            let fins: Vec<(WallShape, Vec3)> = sim
+                .state
+                .primitives
+                .iter()
+                .filter(|q| q.body == top && matches!(q.shape, WallShape::Box { .. }))
+                .map(|q| (q.shape.clone(), q.origin + shift))
+                .collect();
             let domain = sim.state.domain;
             let p = sim.particles();
             let keep: Vec<bool> = (0..p.len())

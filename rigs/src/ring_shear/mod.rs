@@ -124,8 +124,18 @@ pub const RESPONSES: &[ResponseDef] = &[
         description: "incipient yield angle (slope of the linearized locus)",
         read: Read::Locus(|_, l| Value::Defined(l.line.phi_deg)),
     },
-    ResponseDef { name: "cohesion_pa", unit: "Pa", description: "bulk cohesion (intercept of the locus)", read: Read::Locus(|_, l| Value::Defined(l.line.intercept_pa)) },
-    ResponseDef { name: "cohesion_star", unit: "-", description: "c / E'", read: Read::Locus(|m, l| Value::Defined(l.line.intercept_pa / m.effective_modulus_pa)) },
+    ResponseDef {
+        name: "cohesion_pa",
+        unit: "Pa",
+        description: "bulk cohesion (intercept of the locus)",
+        read: Read::Locus(|_, l| Value::Defined(l.line.intercept_pa)),
+    },
+    ResponseDef {
+        name: "cohesion_star",
+        unit: "-",
+        description: "c / E'",
+        read: Read::Locus(|m, l| Value::Defined(l.line.intercept_pa / m.effective_modulus_pa)),
+    },
     ResponseDef {
         name: "phi_crit_deg",
         unit: "deg",
@@ -133,7 +143,12 @@ pub const RESPONSES: &[ResponseDef] = &[
         read: Read::Always(|m| evaluation::critical_state_angle_deg(m.pre_shear.tau_pa, m.sigma_end_pa)),
     },
     ResponseDef { name: "tau_preshear_pa", unit: "Pa", description: "steady-state shear stress of the pre-shear", read: Read::Always(|m| m.pre_shear.tau_pa) },
-    ResponseDef { name: "sigma_1_pa", unit: "Pa", description: "major consolidation stress", read: Read::Locus(|_, l| mohr(l, "sigma_1_pa", |e| e.sigma_1_pa)) },
+    ResponseDef {
+        name: "sigma_1_pa",
+        unit: "Pa",
+        description: "major consolidation stress",
+        read: Read::Locus(|_, l| mohr(l, "sigma_1_pa", |e| e.sigma_1_pa)),
+    },
     ResponseDef {
         name: "f_c_pa",
         unit: "Pa",
@@ -142,7 +157,12 @@ pub const RESPONSES: &[ResponseDef] = &[
         read: Read::Locus(|_, l| Value::Defined(evaluation::unconfined_yield_strength_of_line(&l.line))),
     },
     ResponseDef { name: "ff_c", unit: "-", description: "flow function sigma_1 / f_c", read: Read::Locus(|_, l| mohr(l, "ff_c", |e| e.ff_c)) },
-    ResponseDef { name: "phi_e_deg", unit: "deg", description: "effective angle of internal friction", read: Read::Locus(|_, l| mohr(l, "phi_e_deg", |e| e.phi_e_deg)) },
+    ResponseDef {
+        name: "phi_e_deg",
+        unit: "deg",
+        description: "effective angle of internal friction",
+        read: Read::Locus(|_, l| mohr(l, "phi_e_deg", |e| e.phi_e_deg)),
+    },
     ResponseDef {
         name: "phi_sf_deg",
         unit: "deg",
@@ -175,7 +195,12 @@ pub const RESPONSES: &[ResponseDef] = &[
         description: "largest relative deviation of the window mean from sigma_end over the pre-shear",
         read: Read::Always(|m| m.servo_error),
     },
-    ResponseDef { name: "bed_weight_ratio", unit: "-", description: "bed weight over the plate area relative to sigma_end", read: Read::Always(|m| m.bed_weight_ratio) },
+    ResponseDef {
+        name: "bed_weight_ratio",
+        unit: "-",
+        description: "bed weight over the plate area relative to sigma_end",
+        read: Read::Always(|m| m.bed_weight_ratio),
+    },
     ResponseDef {
         name: "inertial_number",
         unit: "-",
@@ -189,7 +214,12 @@ pub const RESPONSES: &[ResponseDef] = &[
         description: "1 if the pre-shear reached steady state within the tolerance",
         read: Read::Always(|m| if m.preshear_converged { 1.0 } else { 0.0 }),
     },
-    ResponseDef { name: "preshear_travel_d", unit: "d", description: "wall travel of the pre-shear, in mean diameters", read: Read::Always(|m| m.preshear_travel_d) },
+    ResponseDef {
+        name: "preshear_travel_d",
+        unit: "d",
+        description: "wall travel of the pre-shear, in mean diameters",
+        read: Read::Always(|m| m.preshear_travel_d),
+    },
     ResponseDef {
         name: "shear_points_failed",
         unit: "-",
@@ -367,7 +397,9 @@ impl Rig for RingShearRig {
         // phi_e are undefined. A circle reaching into tension leaves phi_e alone undefined.
         let mohr = match evaluation::evaluate_locus_keeping_defined(pre_point, &points, fit, Some(bulk_density)) {
             Ok(e) => Ok(e),
-            Err(evaluation::LocusError::PreShearAboveLocus { sigma_pre_pa, tau_pre_pa, tau_locus_pa, .. }) => Err(no_circle(sigma_pre_pa, tau_pre_pa, tau_locus_pa)),
+            Err(evaluation::LocusError::PreShearAboveLocus { sigma_pre_pa, tau_pre_pa, tau_locus_pa, .. }) => {
+                Err(no_circle(sigma_pre_pa, tau_pre_pa, tau_locus_pa))
+            }
             Err(e) => return Err(rig_error(e)),
         };
         let line = evaluation::fit_locus(pre_point, &points, fit).map_err(rig_error)?;
