@@ -1,0 +1,184 @@
+//! Time stepping: velocity-Verlet with the servos and the clumps' rigid-body update.
+
+use super::*;
+
+impl Simulation {
+    /// Advances one time step.
+    pub fn step(&mut self) -> Result<()> {
+        let pool = self.pool.clone();
+        let models = self.models.clone();
+        pool.install(|| self.step_with(&models[..]))
+    }
+
+    /// Advances `n` steps.
+    pub fn run_steps(&mut self, n: u64) -> Result<()> {
+        let pool = self.pool.clone();
+        let models = self.models.clone();
+        pool.install(|| {
+            for _ in 0..n {
+                self.step_with(&models[..])?;
+            }
+            Ok(())
+        })
+    }
+
+    /// [`Simulation::run_steps`] with every contact law called as the concrete type `L`, with
+    /// no virtual call: the static dispatch that the dispatch benchmark compares the engine's
+    /// `Arc<dyn ContactLaw>` with. The same numbers, bit for bit. An error, naming the law,
+    /// where a material pair's law is not an `L`.
+    pub fn run_steps_static<L: ContactLaw + 'static>(&mut self, n: u64) -> Result<()> {
+        let models = self.models.clone();
+        let nmat = self.state.materials.len();
+        let mut laws = Vec::with_capacity(models.len());
+        for (k, m) in models.iter().enumerate() {
+            let any: &dyn std::any::Any = &**m;
+            let law = any.downcast_ref::<L>().ok_or_else(|| {
+                CoreError::config(format!(
+                    "the contact law of materials {} and {} is `{}` (fused: {}), not the type `{}` asked for",
+                    k / nmat,
+                    k % nmat,
+                    m.spec().label(),
+                    m.is_fused(),
+                    std::any::type_name::<L>()
+                ))
+            })?;
+            laws.push(law);
+        }
+        let table = StaticLaws(laws);
+        let pool = self.pool.clone();
+        pool.install(|| {
+            for _ in 0..n {
+                self.step_with(&table)?;
+            }
+            Ok(())
+        })
+    }
+
+    /// Advances by (at least) `duration` seconds, calling `observe` after every step.
+    pub fn run_for(&mut self, duration: f64, mut observe: impl FnMut(&Simulation)) -> Result<()> {
+        let steps = (duration / self.state.settings.dt).round().max(0.0) as u64;
+        for _ in 0..steps {
+            self.step()?;
+            observe(self);
+        }
+        Ok(())
+    }
+
+    pub(super) fn step_with<T: LawTable + ?Sized>(&mut self, laws: &T) -> Result<()> {
+        let dt = self.state.settings.dt;
+        if self.state.reference_positions.len() != self.state.particles.len() {
+            // First step (or particles changed): forces at the current positions. The history
+            // is restored so this evaluation does not advance the tangential springs twice.
+            self.rebuild_and_sort_if_due();
+            let w = self.state.wall_contacts.history.clone();
+            self.evaluate_forces(laws, true);
+            self.state.wall_contacts.history = w;
+        }
+        let t0 = std::time::Instant::now();
+        self.half_kick(dt);
+        self.drift(dt);
+        for b in &mut self.state.bodies {
+            b.displacement += b.velocity * dt;
+        }
+        let t1 = std::time::Instant::now();
+        if self.needs_rebuild() {
+            self.rebuild_and_sort_if_due();
+        }
+        self.timings.integrate_s += (t1 - t0).as_secs_f64();
+        self.timings.neighbor_s += t1.elapsed().as_secs_f64();
+        self.evaluate_forces(laws, false);
+        let t2 = std::time::Instant::now();
+        self.half_kick(dt);
+        self.update_servos(dt);
+        self.timings.integrate_s += t2.elapsed().as_secs_f64();
+        self.timings.steps += 1;
+        self.state.time += dt;
+        self.state.step += 1;
+        if self.state.step % self.state.settings.check_every.max(1) == 0 {
+            self.check_health()?;
+        }
+        Ok(())
+    }
+
+    pub(super) fn half_kick(&mut self, dt: f64) {
+        if !self.state.clumps.is_empty() {
+            crate::clump::half_kick(&mut self.state.clumps, &mut self.state.particles, dt);
+        }
+        let p = &mut self.state.particles;
+        let h = 0.5 * dt;
+        let clumps = &p.clump;
+        p.velocity
+            .par_iter_mut()
+            .zip(p.angular_velocity.par_iter_mut())
+            .zip(p.force.par_iter().zip(p.torque.par_iter()))
+            .zip(p.mass.par_iter().zip(p.inertia.par_iter()))
+            .zip(p.rotation_locked.par_iter().zip(p.fixed.par_iter()))
+            .zip(clumps.par_iter())
+            .for_each(|(((((v, w), (f, t)), (m, inertia)), (locked, fixed)), clump)| {
+                if *clump != crate::particles::NO_CLUMP {
+                    return;
+                }
+                if !*fixed {
+                    *v += f * (h / m);
+                }
+                if !*locked {
+                    *w += t * (h / inertia);
+                }
+            });
+    }
+
+    pub(super) fn drift(&mut self, dt: f64) {
+        if !self.state.clumps.is_empty() {
+            let domain = self.state.domain;
+            crate::clump::drift(&mut self.state.clumps, &mut self.state.particles, &domain, dt);
+        }
+        let domain = self.state.domain;
+        let p = &mut self.state.particles;
+        p.position.par_iter_mut().zip(p.velocity.par_iter()).zip(p.fixed.par_iter()).zip(p.clump.par_iter()).for_each(|(((x, v), fixed), clump)| {
+            if *clump != crate::particles::NO_CLUMP || *fixed {
+                return;
+            }
+            *x = domain.wrap(*x + v * dt);
+        });
+    }
+
+    pub(super) fn update_servos(&mut self, dt: f64) {
+        for b in &mut self.state.bodies {
+            if let WallMotion::Servo(servo) = &mut b.motion {
+                b.velocity = servo.update(&b.force, dt);
+            }
+        }
+    }
+}
+
+/// How the force loop reaches the law of material pair `k`: through the engine's trait
+/// objects, or as one concrete type ([`Simulation::run_steps_static`]).
+pub(super) trait LawTable: Sync {
+    fn evaluate_pairs(&self, k: usize, batch: &PairBatch<'_>, results: &mut PairResults<'_>);
+    fn evaluate(&self, k: usize, kin: &ContactKinematics, pair: &PairProperties, history: &mut [f64]) -> Option<ContactOutput>;
+}
+
+impl LawTable for [Arc<dyn ContactLaw>] {
+    #[inline]
+    fn evaluate_pairs(&self, k: usize, batch: &PairBatch<'_>, results: &mut PairResults<'_>) {
+        self[k].evaluate_pairs(batch, results)
+    }
+    #[inline]
+    fn evaluate(&self, k: usize, kin: &ContactKinematics, pair: &PairProperties, history: &mut [f64]) -> Option<ContactOutput> {
+        self[k].evaluate(kin, pair, history)
+    }
+}
+
+/// Every material pair's law as the concrete type `L`.
+pub(super) struct StaticLaws<'a, L>(Vec<&'a L>);
+
+impl<L: ContactLaw> LawTable for StaticLaws<'_, L> {
+    #[inline]
+    fn evaluate_pairs(&self, k: usize, batch: &PairBatch<'_>, results: &mut PairResults<'_>) {
+        self.0[k].evaluate_pairs(batch, results)
+    }
+    #[inline]
+    fn evaluate(&self, k: usize, kin: &ContactKinematics, pair: &PairProperties, history: &mut [f64]) -> Option<ContactOutput> {
+        self.0[k].evaluate(kin, pair, history)
+    }
+}
