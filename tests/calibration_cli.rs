@@ -3,6 +3,8 @@
 //! calibrate; failed cases stop analyses; `[calibration]` checked at plan time and kept out of
 //! the fingerprint; `--plugin` reaches campaign cases; bad input named.
 
+mod common;
+
 use std::collections::{BTreeMap, BTreeSet};
 use std::path::{Path, PathBuf};
 use std::process::{Command, Stdio};
@@ -20,63 +22,6 @@ fn tmpdir(name: &str) -> PathBuf {
 fn demcal(args: &[&str]) -> (bool, String, String) {
     let out = Command::new(BIN).args(args).output().expect("run demcal");
     (out.status.success(), String::from_utf8_lossy(&out.stdout).into_owned(), String::from_utf8_lossy(&out.stderr).into_owned())
-}
-
-/// A campaign config of Table 5.4's design on the synthetic rig.
-fn config(dir: &Path, rig_extra: &str) -> PathBuf {
-    let text = format!(
-        r#"schema = "demcal-campaign/1"
-name = "test"
-responses = ["phi_inc_deg", "phi_crit_deg", "cohesion_star"]
-case_index_key = "case_index"
-
-[design]
-kind = "full_factorial"
-[[design.factor]]
-name = "psd"
-levels = [0.07, 0.13]
-[[design.factor]]
-name = "sigma_star"
-levels = [0.70e-4, 3.47e-4, 6.94e-4]
-[[design.factor]]
-name = "gamma_star"
-levels = [8.68e-7, 4.34e-6, 4.34e-5]
-[[design.factor]]
-name = "mu"
-levels = [0.3, 0.5]
-
-[rig]
-type = "synthetic"
-effective_modulus_pa = 5.76e6
-mean_diameter_m = 2e-3
-{rig_extra}
-
-[references]
-E_pair = "effective_modulus_pa"
-d = "mean_diameter_m"
-
-[[space]]
-factor = "psd"
-path = "psd_relative_std"
-[[space]]
-factor = "sigma_star"
-path = "sigma_end_pa"
-multiply = ["E_pair"]
-[[space]]
-factor = "gamma_star"
-path = "surface_energy_j_m2"
-multiply = ["E_pair", "d"]
-bounds = [1e-8, 1e-3]
-log = true
-[[space]]
-factor = "mu"
-path = "sliding_friction"
-bounds = [0.0, 1.5]
-"#
-    );
-    let p = dir.join("campaign.toml");
-    std::fs::write(&p, text).unwrap();
-    p
 }
 
 fn result_files(cases: &Path) -> BTreeSet<usize> {
@@ -108,7 +53,7 @@ fn log_counts(lines: &[&str]) -> BTreeMap<(String, usize), usize> {
 fn killed_campaign_restarts_and_completes_every_case_exactly_once() {
     let dir = tmpdir("kill");
     let log = dir.join("runs.log");
-    let cfg = config(&dir, &format!("delay_ms = 100\nlog_file = \"{}\"\nfail_if = \"case_index == 5\"", log.display()));
+    let cfg = common::synthetic_campaign(&dir, &format!("delay_ms = 100\nlog_file = \"{}\"\nfail_if = \"case_index == 5\"", log.display()));
     let camp = dir.join("camp");
     let (ok, out, err) = demcal(&["campaign", "plan", cfg.to_str().unwrap(), "--dir", camp.to_str().unwrap()]);
     assert!(ok, "{out}{err}");
@@ -201,7 +146,7 @@ fn line_of(text: &str, key: &str) -> usize {
 #[test]
 fn calibration_settings_are_checked_at_plan_time_and_kept_out_of_the_fingerprint() {
     let dir = tmpdir("settings");
-    let base = std::fs::read_to_string(config(&dir, "")).unwrap();
+    let base = std::fs::read_to_string(common::synthetic_campaign(&dir, "")).unwrap();
     let camp = dir.join("camp");
     let c = camp.to_str().unwrap();
     let write = |name: &str, calibration: &str| {
@@ -333,7 +278,7 @@ path = "particles.sliding_friction"
 #[test]
 fn analyze_and_calibrate_a_synthetic_campaign() {
     let dir = tmpdir("calib");
-    let cfg = config(&dir, "noise_std_deg = 0.2\nseed = 3");
+    let cfg = common::synthetic_campaign(&dir, "noise_std_deg = 0.2\nseed = 3");
     let camp = dir.join("camp");
     let c = camp.to_str().unwrap();
     assert!(demcal(&["campaign", "plan", cfg.to_str().unwrap(), "--dir", c]).0);
@@ -366,7 +311,7 @@ fn analyze_and_calibrate_a_synthetic_campaign() {
 #[test]
 fn bad_input_is_named() {
     let dir = tmpdir("bad");
-    let cfg = config(&dir, "");
+    let cfg = common::synthetic_campaign(&dir, "");
     let camp = dir.join("camp");
     let c = camp.to_str().unwrap();
     // A space entry for an unknown factor leaves a design factor unmapped.
@@ -390,7 +335,8 @@ fn bad_input_is_named() {
     let (ok, _, err) = demcal(&["campaign", "plan", dir.join("other.toml").to_str().unwrap(), "--dir", c]);
     assert!(!ok && err.contains("different plan") && err.contains("--force"), "{err}");
     // An unknown rig parameter is caught at plan time.
-    let (ok, _, err) = demcal(&["campaign", "plan", config(&dir, "sliding_frictoin = 0.3").to_str().unwrap(), "--dir", dir.join("c2").to_str().unwrap()]);
+    let (ok, _, err) =
+        demcal(&["campaign", "plan", common::synthetic_campaign(&dir, "sliding_frictoin = 0.3").to_str().unwrap(), "--dir", dir.join("c2").to_str().unwrap()]);
     assert!(!ok && err.contains("unknown parameter `sliding_frictoin`"), "{err}");
     // The bundled thesis design prints 36 cases.
     let (ok, out, _) = demcal(&["doe"]);
