@@ -307,12 +307,11 @@ fn run_scene(text: &str, origin: &str, out: &Path, options: &RunOptions, registr
     // The observables table, appended and flushed a frame at a time; on resuming, cut back to
     // the checkpoint's frame (the initial one, one every `every` steps, the last).
     let frames_done = 1 + start.div_ceil(every);
-    if options.resume.is_some() {
-        // A run killed while writing left its temporary files here.
-        let stale = demcal_core::io::remove_temporaries(out, false);
-        if stale > 0 {
-            eprintln!("removed {stale} temporary file{} a stopped run left in {}", if stale == 1 { "" } else { "s" }, out.display());
-        }
+    // A run killed while writing left its temporary files in its output folder, which this
+    // run now owns (resumed, or started over).
+    let stale = demcal_core::io::remove_temporaries(out, false);
+    if stale > 0 {
+        eprintln!("removed {stale} temporary file{} a stopped run left in {}", if stale == 1 { "" } else { "s" }, out.display());
     }
     let mut obs = if options.resume.is_some() { Observables::resume(&obs_path, frames_done)? } else { Observables::create(&obs_path, &sim)? };
     // The ParaView series goes on from the checkpoint's frame, its collections listing the

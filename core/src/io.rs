@@ -30,7 +30,7 @@ pub fn write_atomic(path: &Path, bytes: &[u8]) -> Result<()> {
 
 /// Removes the temporary files [`write_atomic`] left in `dir`: this process's where
 /// `this_process_only` (after a write error), else every one (a killed process leaves its own
-/// behind: the run that resumes in `dir` clears them). Returns how many it removed.
+/// behind: the next run in `dir` clears them). Returns how many it removed.
 pub fn remove_temporaries(dir: &Path, this_process_only: bool) -> usize {
     let own = format!(".tmp-{}-", std::process::id());
     let Ok(entries) = std::fs::read_dir(dir) else { return 0 };
