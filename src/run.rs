@@ -309,7 +309,7 @@ fn run_scene(text: &str, origin: &str, out: &Path, options: &RunOptions, registr
     let frames_done = 1 + start.div_ceil(every);
     // A run killed while writing left its temporary files in its output folder, which this
     // run now owns (resumed, or started over).
-    let stale = demcal_core::io::remove_temporaries(out, false);
+    let stale = demcal_core::io::remove_temporaries(out, |_| true);
     if stale > 0 {
         eprintln!("removed {stale} temporary file{} a stopped run left in {}", if stale == 1 { "" } else { "s" }, out.display());
     }
@@ -359,7 +359,7 @@ fn run_scene(text: &str, origin: &str, out: &Path, options: &RunOptions, registr
     })();
     if let Err(e) = result {
         progress.abandon();
-        demcal_core::io::remove_temporaries(out, true);
+        demcal_core::io::remove_temporaries(out, |pid| pid == std::process::id());
         let kept = match checkpointed {
             Some((t, step)) => format!("checkpoint.bin at t = {t:.6} s (step {step}): continue with `demcal run {origin} --resume {}`", out.display()),
             None => "no checkpoint (set [output] checkpoint_every_s to be able to resume)".to_string(),

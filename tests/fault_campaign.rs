@@ -39,11 +39,6 @@ fn tmpdir(name: &str) -> PathBuf {
     d
 }
 
-fn demcal(args: &[&str]) -> (bool, String, String) {
-    let out = Command::new(BIN).args(args).output().expect("run demcal");
-    (out.status.success(), String::from_utf8_lossy(&out.stdout).into_owned(), String::from_utf8_lossy(&out.stderr).into_owned())
-}
-
 /// A scene of 400 spheres settling, 0.04 s, a frame and a checkpoint every 0.002 s (20 of
 /// each): about a second of CPU, so a kill lands anywhere in the run.
 fn scene(dir: &Path) -> PathBuf {
@@ -105,7 +100,7 @@ fn reference_scene(root: &Path) -> (String, Vec<u8>, Duration) {
     let cfg = scene(&dir);
     let out = dir.join("out");
     let t = Instant::now();
-    let (ok, o, e) = demcal(&["run", cfg.to_str().unwrap(), "--output", out.to_str().unwrap()]);
+    let (ok, o, e) = common::demcal(&["run", cfg.to_str().unwrap(), "--output", out.to_str().unwrap()]);
     assert!(ok, "{o}{e}");
     (std::fs::read_to_string(out.join("observables.csv")).unwrap(), std::fs::read(out.join("checkpoint.bin")).unwrap(), t.elapsed())
 }
@@ -130,13 +125,13 @@ fn kill_run(root: &Path, trials: usize, rng: &mut impl Rng, reference: &(String,
         let status = child.wait().unwrap();
         t.trials += 1;
         let (ok, o, e) = if out.join("checkpoint.bin").exists() {
-            let r = demcal(&["run", cfg.to_str().unwrap(), "--resume", out.to_str().unwrap()]);
+            let r = common::demcal(&["run", cfg.to_str().unwrap(), "--resume", out.to_str().unwrap()]);
             if r.0 && !status.success() {
                 t.resumed += 1;
             }
             r
         } else {
-            demcal(&["run", cfg.to_str().unwrap(), "--output", out.to_str().unwrap()])
+            common::demcal(&["run", cfg.to_str().unwrap(), "--output", out.to_str().unwrap()])
         };
         assert!(ok, "trial {k}: {o}{e}");
         let obs = std::fs::read_to_string(out.join("observables.csv")).unwrap_or_default();
@@ -155,19 +150,6 @@ fn kill_run(root: &Path, trials: usize, rng: &mut impl Rng, reference: &(String,
 
 fn no_temp_files(dir: &Path) -> bool {
     std::fs::read_dir(dir).map(|rd| rd.flatten().all(|e| !e.file_name().to_string_lossy().contains(".tmp"))).unwrap_or(true)
-}
-
-fn result_files(cases: &Path) -> BTreeSet<usize> {
-    std::fs::read_dir(cases)
-        .map(|rd| {
-            rd.flatten()
-                .filter_map(|e| {
-                    let n = e.file_name().to_string_lossy().into_owned();
-                    n.strip_prefix("case-").and_then(|r| r.strip_suffix(".json")).and_then(|i| i.parse().ok())
-                })
-                .collect()
-        })
-        .unwrap_or_default()
 }
 
 /// Ends of each case in the synthetic rig's log (`end i` lines).
@@ -192,7 +174,7 @@ fn kill_campaign(root: &Path, trials: usize, rng: &mut impl Rng) -> Tally {
         let log = dir.join("runs.log");
         let cfg = campaign(&dir, &log);
         let camp = dir.join("camp");
-        let (ok, o, e) = demcal(&["campaign", "plan", cfg.to_str().unwrap(), "--dir", camp.to_str().unwrap()]);
+        let (ok, o, e) = common::demcal(&["campaign", "plan", cfg.to_str().unwrap(), "--dir", camp.to_str().unwrap()]);
         assert!(ok, "{o}{e}");
         let cases = camp.join("cases");
         let mut child = Command::new(BIN)
@@ -203,18 +185,18 @@ fn kill_campaign(root: &Path, trials: usize, rng: &mut impl Rng) -> Tally {
             .unwrap();
         let target = rng.gen_range(0..30);
         let t0 = Instant::now();
-        while result_files(&cases).len() < target && t0.elapsed() < Duration::from_secs(60) {
+        while common::result_files(&cases).len() < target && t0.elapsed() < Duration::from_secs(60) {
             std::thread::sleep(Duration::from_millis(rng.gen_range(1..10)));
         }
         let _ = child.kill();
         child.wait().unwrap();
         t.trials += 1;
-        let done_at_kill = result_files(&cases);
+        let done_at_kill = common::result_files(&cases);
         let ends_before = ends(&log);
-        let (ok, o, e) = demcal(&["campaign", "run", camp.to_str().unwrap(), "--jobs", "2", "--quiet"]);
+        let (ok, o, e) = common::demcal(&["campaign", "run", camp.to_str().unwrap(), "--jobs", "2", "--quiet"]);
         assert!(ok, "trial {k}: {o}{e}");
         t.resumed += 1;
-        let after = result_files(&cases);
+        let after = common::result_files(&cases);
         t.lost += 36 - after.len();
         let ends_after = ends(&log);
         for i in &done_at_kill {
@@ -242,9 +224,9 @@ fn reference_campaign(root: &Path) -> PathBuf {
     let dir = root.join("reference-campaign");
     std::fs::create_dir_all(&dir).unwrap();
     let cfg = campaign(&dir, &dir.join("runs.log"));
-    let (ok, o, e) = demcal(&["campaign", "plan", cfg.to_str().unwrap(), "--dir", camp.to_str().unwrap()]);
+    let (ok, o, e) = common::demcal(&["campaign", "plan", cfg.to_str().unwrap(), "--dir", camp.to_str().unwrap()]);
     assert!(ok, "{o}{e}");
-    let (ok, o, e) = demcal(&["campaign", "run", camp.to_str().unwrap(), "--jobs", "2", "--quiet"]);
+    let (ok, o, e) = common::demcal(&["campaign", "run", camp.to_str().unwrap(), "--jobs", "2", "--quiet"]);
     assert!(ok, "{o}{e}");
     camp
 }
@@ -266,7 +248,7 @@ fn corrupt_checkpoint(root: &Path, trials: usize, rng: &mut impl Rng) -> Tally {
     std::fs::create_dir_all(&dir).unwrap();
     let cfg = scene(&dir);
     let out = dir.join("out");
-    let (ok, o, e) = demcal(&["run", cfg.to_str().unwrap(), "--output", out.to_str().unwrap()]);
+    let (ok, o, e) = common::demcal(&["run", cfg.to_str().unwrap(), "--output", out.to_str().unwrap()]);
     assert!(ok, "{o}{e}");
     let good = std::fs::read(out.join("checkpoint.bin")).unwrap();
     for k in 0..trials {
@@ -274,7 +256,7 @@ fn corrupt_checkpoint(root: &Path, trials: usize, rng: &mut impl Rng) -> Tally {
         let at = rng.gen_range(0..bad.len());
         bad[at] ^= 1 << rng.gen_range(0..8);
         std::fs::write(out.join("checkpoint.bin"), &bad).unwrap();
-        let (ok, o, e) = demcal(&["run", cfg.to_str().unwrap(), "--resume", out.to_str().unwrap()]);
+        let (ok, o, e) = common::demcal(&["run", cfg.to_str().unwrap(), "--resume", out.to_str().unwrap()]);
         t.trials += 1;
         if !ok && e.contains("corrupt checkpoint") {
             t.refused += 1;
@@ -309,7 +291,7 @@ fn corrupt_case(root: &Path, trials: usize, rng: &mut impl Rng) -> Tally {
         // A flip in the layout (a space for a tab) changes no value: nothing to detect.
         let parsed = |b: &[u8]| serde_json::from_slice::<serde_json::Value>(b).ok();
         let harmless = parsed(&bad).is_some() && parsed(&bad) == parsed(&good);
-        let (ok, o, e) = demcal(&["campaign", "analyze", camp.to_str().unwrap()]);
+        let (ok, o, e) = common::demcal(&["campaign", "analyze", camp.to_str().unwrap()]);
         if !ok && e.contains(&format!("case-{i:05}.json")) {
             t.refused += 1;
         } else if !harmless {
@@ -340,7 +322,7 @@ fn full_disk(root: &Path, trials: usize) -> Option<Tally> {
         let text = std::fs::read_to_string(&cfg).unwrap().replace("vtk = false", "vtk = true");
         std::fs::write(&cfg, text).unwrap();
         let out = mnt.join(format!("out-{k}"));
-        let (ok, o, e) = demcal(&["run", cfg.to_str().unwrap(), "--output", out.to_str().unwrap()]);
+        let (ok, o, e) = common::demcal(&["run", cfg.to_str().unwrap(), "--output", out.to_str().unwrap()]);
         t.trials += 1;
         assert!(!ok, "trial {k}: the run did not notice the full disk: {o}{e}");
         assert!(e.contains("kept") || e.contains("written"), "trial {k}: the message does not say what was kept: {e}");

@@ -1,21 +1,13 @@
 //! A law loaded at run time is listed and chosen by the CLI like a compiled-in one, from
 //! `--plugin PATH` or a config's `plugins = [...]`.
 
+mod common;
+
 use std::path::{Path, PathBuf};
 use std::process::Command;
 
 fn plugin() -> PathBuf {
-    let root = Path::new(env!("CARGO_MANIFEST_DIR"));
-    let exe = std::env::current_exe().unwrap();
-    let target = exe.parent().and_then(Path::parent).and_then(Path::parent).unwrap().to_path_buf();
-    let out = Command::new(env!("CARGO"))
-        .current_dir(root)
-        .args(["build", "--release", "-p", "demcal-dmt-dynamic"])
-        .env("CARGO_TARGET_DIR", &target)
-        .output()
-        .unwrap();
-    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
-    target.join("release").join(format!("{}demcal_dmt_dynamic{}", std::env::consts::DLL_PREFIX, std::env::consts::DLL_SUFFIX))
+    common::dmt_plugin()
 }
 
 #[test]

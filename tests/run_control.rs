@@ -44,6 +44,22 @@ fn run(args: &[&std::ffi::OsStr]) -> (bool, String) {
     (out.status.success(), String::from_utf8_lossy(&out.stderr).to_string())
 }
 
+/// Starts `demcal run CONFIG --output OUT` and kills it (SIGKILL) as soon as its first
+/// checkpoint is there, before the run ends.
+fn kill_after_first_checkpoint(config: &Path, out: &Path) {
+    let mut child = demcal().arg("run").arg(config).arg("--output").arg(out).stdout(Stdio::null()).stderr(Stdio::null()).spawn().unwrap();
+    let started = Instant::now();
+    while !out.join("checkpoint.bin").exists() {
+        assert!(child.try_wait().unwrap().is_none(), "the run ended before its first checkpoint");
+        assert!(started.elapsed() < Duration::from_secs(60), "no checkpoint after a minute");
+        std::thread::sleep(Duration::from_millis(1));
+    }
+    let finished_early = child.try_wait().unwrap().is_some();
+    child.kill().unwrap();
+    child.wait().unwrap();
+    assert!(!finished_early, "the run ended before it could be stopped; lengthen it");
+}
+
 /// A run killed (SIGKILL) after its first checkpoint and resumed with `--resume` ends with
 /// the same final checkpoint, byte for byte, and the same observables table as the run never
 /// stopped; the killed run's table already held every frame up to its checkpoint.
@@ -55,17 +71,7 @@ fn a_killed_run_resumed_from_its_checkpoint_is_bit_identical_to_one_never_stoppe
     let (ok, err) = run(&["run".as_ref(), config.as_os_str(), "--output".as_ref(), whole.as_os_str()]);
     assert!(ok, "{err}");
 
-    let mut child = demcal().arg("run").arg(&config).arg("--output").arg(&stopped).stdout(Stdio::null()).stderr(Stdio::null()).spawn().unwrap();
-    let started = Instant::now();
-    while !stopped.join("checkpoint.bin").exists() {
-        assert!(child.try_wait().unwrap().is_none(), "the run ended before its first checkpoint");
-        assert!(started.elapsed() < Duration::from_secs(60), "no checkpoint after a minute");
-        std::thread::sleep(Duration::from_millis(1));
-    }
-    let finished_early = child.try_wait().unwrap().is_some();
-    child.kill().unwrap();
-    child.wait().unwrap();
-    assert!(!finished_early, "the run ended before it could be stopped; lengthen it");
+    kill_after_first_checkpoint(&config, &stopped);
     let rows = std::fs::read_to_string(stopped.join("observables.csv")).unwrap().lines().count();
     // A header, the initial frame and four of 0.0025 s up to the checkpoint at 0.01 s.
     assert!(rows >= 6, "the observables up to the checkpoint were written as the run went: {rows} lines");
@@ -209,15 +215,7 @@ fn a_resumed_run_continues_its_paraview_series() {
     let (whole, stopped) = (dir.join("whole"), dir.join("stopped"));
     let (ok, err) = run(&["run".as_ref(), config.as_os_str(), "--output".as_ref(), whole.as_os_str()]);
     assert!(ok, "{err}");
-    let mut child = demcal().arg("run").arg(&config).arg("--output").arg(&stopped).stdout(Stdio::null()).stderr(Stdio::null()).spawn().unwrap();
-    let started = Instant::now();
-    while !stopped.join("checkpoint.bin").exists() {
-        assert!(child.try_wait().unwrap().is_none(), "the run ended before its first checkpoint");
-        assert!(started.elapsed() < Duration::from_secs(60), "no checkpoint after a minute");
-        std::thread::sleep(Duration::from_millis(1));
-    }
-    child.kill().unwrap();
-    child.wait().unwrap();
+    kill_after_first_checkpoint(&config, &stopped);
     let (ok, err) = run(&["run".as_ref(), config.as_os_str(), "--resume".as_ref(), stopped.as_os_str()]);
     assert!(ok, "{err}");
     for name in ["particles.pvd", "walls.pvd"] {

@@ -534,18 +534,8 @@ impl Campaign {
 
     /// Removes temp files of processes that are gone (a kill between create and rename).
     fn remove_stale_temps(&self) {
-        let Ok(rd) = std::fs::read_dir(self.dir.join("cases")) else {
-            return;
-        };
-        for e in rd.flatten() {
-            let n = e.file_name().to_string_lossy().into_owned();
-            if let Some(rest) = n.strip_prefix('.').and_then(|r| r.split_once(".tmp-")).map(|(_, r)| r.to_string()) {
-                let pid = rest.split('-').next().unwrap_or("");
-                if !Path::new("/proc").join(pid).exists() || pid == std::process::id().to_string() {
-                    let _ = std::fs::remove_file(e.path());
-                }
-            }
-        }
+        let own = std::process::id();
+        demcal_core::io::remove_temporaries(&self.dir.join("cases"), |pid| pid == own || !Path::new("/proc").join(pid.to_string()).exists());
     }
 
     /// Every stored result, in case order (pending cases are absent).

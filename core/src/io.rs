@@ -28,17 +28,19 @@ pub fn write_atomic(path: &Path, bytes: &[u8]) -> Result<()> {
     Ok(())
 }
 
-/// Removes the temporary files [`write_atomic`] left in `dir`: this process's where
-/// `this_process_only` (after a write error), else every one (a killed process leaves its own
-/// behind: the next run in `dir` clears them). Returns how many it removed.
-pub fn remove_temporaries(dir: &Path, this_process_only: bool) -> usize {
-    let own = format!(".tmp-{}-", std::process::id());
+/// Removes the temporary files [`write_atomic`] left in `dir` by the processes `remove` picks
+/// (given each file's process id): after a write error a process removes its own; a run that
+/// owns a folder removes all (a killed process leaves its own behind); a campaign, whose cases
+/// several processes may write at once, those of processes that are gone. Returns how many it
+/// removed.
+pub fn remove_temporaries(dir: &Path, remove: impl Fn(u32) -> bool) -> usize {
     let Ok(entries) = std::fs::read_dir(dir) else { return 0 };
     entries
         .flatten()
         .filter(|e| {
             let name = e.file_name().to_string_lossy().into_owned();
-            name.starts_with('.') && name.contains(".tmp-") && (!this_process_only || name.contains(&own))
+            let pid = name.strip_prefix('.').and_then(|r| r.split_once(".tmp-")).and_then(|(_, r)| r.split('-').next()?.parse().ok());
+            pid.is_some_and(&remove)
         })
         .filter(|e| std::fs::remove_file(e.path()).is_ok())
         .count()

@@ -1,6 +1,10 @@
 //! What several integration tests share.
 
+use std::collections::BTreeSet;
 use std::path::{Path, PathBuf};
+use std::process::Command;
+
+const BIN: &str = env!("CARGO_BIN_EXE_demcal");
 
 /// A campaign config of Table 5.4's design (36 cases) on the synthetic rig, written to
 /// `dir/campaign.toml`; `rig_extra` adds lines to its `[rig]` table.
@@ -59,4 +63,41 @@ bounds = [0.0, 1.5]
     let p = dir.join("campaign.toml");
     std::fs::write(&p, text).unwrap();
     p
+}
+
+/// Runs `demcal ARGS`: (success, stdout, stderr).
+#[allow(dead_code)]
+pub fn demcal(args: &[&str]) -> (bool, String, String) {
+    let out = Command::new(BIN).args(args).output().expect("run demcal");
+    (out.status.success(), String::from_utf8_lossy(&out.stdout).into_owned(), String::from_utf8_lossy(&out.stderr).into_owned())
+}
+
+/// The case indices that have a result file in a campaign's `cases/`.
+#[allow(dead_code)]
+pub fn result_files(cases: &Path) -> BTreeSet<usize> {
+    std::fs::read_dir(cases)
+        .map(|rd| {
+            rd.flatten()
+                .filter_map(|e| {
+                    let n = e.file_name().to_string_lossy().into_owned();
+                    n.strip_prefix("case-").and_then(|r| r.strip_suffix(".json")).and_then(|i| i.parse().ok())
+                })
+                .collect()
+        })
+        .unwrap_or_default()
+}
+
+/// The dynamic DMT library (`plugins-dynamic/dmt`), built into the tests' own target folder.
+#[allow(dead_code)]
+pub fn dmt_plugin() -> PathBuf {
+    let exe = std::env::current_exe().unwrap();
+    let target = exe.parent().and_then(Path::parent).and_then(Path::parent).unwrap().to_path_buf();
+    let out = Command::new(env!("CARGO"))
+        .current_dir(env!("CARGO_MANIFEST_DIR"))
+        .args(["build", "--release", "-p", "demcal-dmt-dynamic"])
+        .env("CARGO_TARGET_DIR", &target)
+        .output()
+        .unwrap();
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    target.join("release").join(format!("{}demcal_dmt_dynamic{}", std::env::consts::DLL_PREFIX, std::env::consts::DLL_SUFFIX))
 }
