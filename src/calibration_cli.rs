@@ -18,6 +18,8 @@ pub enum CalibrationCommand {
     },
     /// Calibrate a measured material against a campaign's response models (thesis 6.3).
     Calibrate(CalibrateArgs),
+    /// Calibrate measured powders on the response library, verify by DEM, and write one report.
+    Report(crate::report_cli::ReportArgs),
 }
 
 #[derive(Args)]
@@ -102,6 +104,12 @@ pub struct CalibrateArgs {
     /// Run the rig at the calibrated values and compare with the measurements.
     #[arg(long)]
     pub verify: bool,
+    /// Seeds of each verification (the campaign's base seed and the next ones).
+    #[arg(long, default_value_t = 2)]
+    pub verify_seeds: usize,
+    /// Verification runs at once (default: the number of cores).
+    #[arg(long)]
+    pub jobs: Option<usize>,
     /// Interpolate the calibrated values at these sigma_end (kPa), comma separated.
     #[arg(long, value_delimiter = ',')]
     pub interpolate_kpa: Vec<f64>,
@@ -141,6 +149,7 @@ pub fn run(cmd: CalibrationCommand, plugins: &[PathBuf]) -> Result<(), String> {
             }
             campaign(cmd, plugins)
         }
+        CalibrationCommand::Report(a) => crate::report_cli::run(a, plugins),
         CalibrationCommand::Calibrate(a) => {
             if !a.verify {
                 builds_no_rig("calibrate` without `--verify");
@@ -221,6 +230,9 @@ fn campaign(cmd: CampaignCommand, plugins: &[PathBuf]) -> Result<(), String> {
             let c = open(&dir)?;
             let s = c.run(&reg, &cal::campaign::RunOptions { jobs, retry_failed, progress: !quiet }).map_err(e2s)?;
             println!("ran {} cases ({} failed), skipped {} already done", s.ran, s.failed, s.skipped);
+            let m = cal::library::Manifest::of(&c, demcal::provenance()).map_err(e2s)?;
+            let p = m.write(&dir).map_err(e2s)?;
+            println!("{}: {:.0} CPU-s over {} cases (median {:.1} CPU-s)", p.display(), m.cpu_s_total, m.ok + m.failed, m.cpu_s_median.unwrap_or(f64::NAN));
             print_status(&c)
         }
         CampaignCommand::RunCase { dir, index, force } => {
@@ -248,6 +260,8 @@ fn campaign(cmd: CampaignCommand, plugins: &[PathBuf]) -> Result<(), String> {
             let (p, n) = c.collect().map_err(e2s)?;
             let total = c.plan.design.cases.len();
             println!("wrote {} ({n} of {total} cases)", p.display());
+            let m = cal::library::Manifest::of(&c, demcal::provenance()).map_err(e2s)?;
+            println!("wrote {}", m.write(&dir).map_err(e2s)?.display());
             if n < total {
                 eprintln!("warning: {} cases are still pending; run `demcal campaign run {}`", total - n, dir.display());
             }
@@ -339,8 +353,12 @@ fn calibrate(a: CalibrateArgs, plugins: &[PathBuf]) -> Result<(), String> {
     let material = measured.material(&a.material).map_err(e2s)?;
     let settings = cal::workflow::CalibrationSettings::from_plan(&c.plan).map_err(e2s)?;
     let reg = if a.verify { Some(registry(plugins)?) } else { None };
+    let out = a.out.clone().unwrap_or_else(|| a.campaign.join(format!("calibration-{}", material.name)));
     let options = cal::workflow::CalibrateOptions {
         verify: reg.as_ref(),
+        verify_seeds: verify_seeds(&c, a.verify_seeds),
+        jobs: a.jobs.unwrap_or_else(rayon::current_num_threads),
+        verify_out: a.verify.then(|| out.join("verify")),
         interpolate_kpa: a.interpolate_kpa.clone(),
         skip_failed: a.skip_failed,
         allow_unconverged: a.allow_unconverged,
@@ -360,7 +378,6 @@ fn calibrate(a: CalibrateArgs, plugins: &[PathBuf]) -> Result<(), String> {
     for w in report.rows.first().map(|r| r.warnings.iter().filter(|w| w.contains("--allow-unconverged"))).into_iter().flatten() {
         eprintln!("warning: {w}");
     }
-    let out = a.out.unwrap_or_else(|| a.campaign.join(format!("calibration-{}", material.name)));
     std::fs::create_dir_all(&out).map_err(|e| format!("creating {}: {e}", out.display()))?;
     let target_names: Vec<String> = settings.targets.iter().map(|t| t.response.clone()).collect();
     println!(
@@ -433,8 +450,16 @@ fn calibrate(a: CalibrateArgs, plugins: &[PathBuf]) -> Result<(), String> {
         if let Some((name, pred, meas, e)) = &r.validation {
             println!("  partial validation: model {name} = {pred:.3} vs measured {meas:.3} ({:.2}%)", 100.0 * e);
         }
-        for (name, y, meas, e) in &r.verify {
-            println!("  verify (rig run): {name} = {y:.4e} vs measured {meas:.4e} ({:.2}%)", 100.0 * e);
+        for v in &r.verify {
+            println!(
+                "  verify (rig, seeds {:?}): {} = {:.4e}{} vs measured {:.4e} ({:.2}%)",
+                v.seeds,
+                v.response,
+                v.mean,
+                v.std.map(|s| format!(" +- {s:.2e}")).unwrap_or_default(),
+                v.measured,
+                100.0 * v.rel_error
+            );
         }
         for w in &r.warnings {
             println!("  warning: {w}");
@@ -459,4 +484,16 @@ fn calibrate(a: CalibrateArgs, plugins: &[PathBuf]) -> Result<(), String> {
     cal::campaign::write_atomic(&out.join("report.json"), json.as_bytes()).map_err(e2s)?;
     println!("report and plots in {}", out.display());
     Ok(())
+}
+
+/// `n` verification seeds: the campaign's base seed and the ones after it.
+pub fn verify_seeds(c: &cal::campaign::Campaign, n: usize) -> Vec<i64> {
+    let Some(key) = &c.plan.seed_key else {
+        if n > 1 {
+            eprintln!("note: campaign {} names no `seed_key`, so each verification runs once, at its config's seed", c.dir.display());
+        }
+        return Vec::new();
+    };
+    let base = cal::space::get_path(&c.plan.rig, key).and_then(|v| v.as_integer()).unwrap_or(1);
+    (0..n.max(1) as i64).map(|k| base + k).collect()
 }

@@ -18,3 +18,8 @@ pub fn builtin_registry() -> demcal_core::Result<Registry> {
     demcal_rigs::link();
     Registry::from_inventory()
 }
+
+/// The version and git commit of this binary, for a library manifest's provenance.
+pub fn provenance() -> demcal_calibration::library::Provenance {
+    demcal_calibration::library::Provenance { demcal_version: env!("CARGO_PKG_VERSION").into(), commit: env!("DEMCAL_COMMIT").into() }
+}

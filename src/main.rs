@@ -5,6 +5,7 @@ mod calibration_cli;
 mod locus_cli;
 mod memory;
 mod plugins_cli;
+mod report_cli;
 mod run;
 
 /// demcal: a DEM engine with plugin contact laws, virtual test rigs and a calibration toolkit.

@@ -57,6 +57,10 @@ pub struct CampaignConfig {
     /// A rig config key that receives the case index (for rigs that log it).
     #[serde(default)]
     pub case_index_key: Option<String>,
+    /// The rig config key of the random seed: replicate `r` of a design case runs with the
+    /// base config's seed plus `r`, so replicates measure the seed scatter.
+    #[serde(default)]
+    pub seed_key: Option<String>,
     /// Settings of `demcal calibrate` (see `workflow::CalibrationSettings`), checked at plan
     /// time; no part of the fingerprint.
     #[serde(default)]
@@ -71,6 +75,8 @@ pub struct Plan {
     pub responses: Vec<String>,
     #[serde(default)]
     pub case_index_key: Option<String>,
+    #[serde(default)]
+    pub seed_key: Option<String>,
     pub rig: toml::Table,
     pub references: BTreeMap<String, Reference>,
     pub space: Vec<SpaceEntry>,
@@ -134,6 +140,10 @@ pub struct CaseResult {
     pub cpu_s: Option<f64>,
     #[serde(default)]
     pub cpu_measure: Option<crate::cputime::CpuMeasure>,
+    /// The fingerprint of the case's own rig config ([`Campaign::case_config_hash`]): a replan
+    /// keeps a result whose case config is unchanged.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub config_hash: Option<String>,
 }
 
 /// The key of a case result's checksum.
@@ -274,6 +284,7 @@ impl Campaign {
             name: cfg.name.clone().unwrap_or_else(|| config_path.file_stem().map(|s| s.to_string_lossy().into_owned()).unwrap_or_default()),
             responses,
             case_index_key: cfg.case_index_key.clone(),
+            seed_key: cfg.seed_key.clone(),
             rig: cfg.rig.clone(),
             references: cfg.references.clone(),
             space: cfg.space.clone(),
@@ -296,6 +307,7 @@ impl Campaign {
         let text = plan.to_text()?;
         let path = Self::plan_path(dir);
         let mut keep = None;
+        let mut moved: BTreeMap<String, CaseResult> = BTreeMap::new();
         if path.exists() {
             let old = read(&path)?;
             if old != text {
@@ -303,8 +315,12 @@ impl Campaign {
                 if same_cases {
                     keep = Some(Self::open(dir)?);
                 } else if !force {
-                    return Err(CalibError::file(&path, "holds a different plan; use a new directory, or `--force` to replace it and delete its results"));
+                    return Err(CalibError::file(
+                        &path,
+                        "holds a different plan; use a new directory, or `--force` to replace it (results whose case config is unchanged are kept, the others deleted)",
+                    ));
                 } else {
+                    moved = Self::results_by_case_config(dir).unwrap_or_default();
                     let _ = std::fs::remove_dir_all(dir.join("cases"));
                 }
             }
@@ -322,7 +338,35 @@ impl Campaign {
             }
         }
         write_atomic(&path, text.as_bytes())?;
-        Self::open(dir)
+        let c = Self::open(dir)?;
+        // Results of the replaced plan whose case config is one of the new plan's cases.
+        for i in 0..plan.design.cases.len() {
+            if let Some(mut r) = moved.remove(&Self::case_config_hash(plan, i)?) {
+                r.index = i;
+                r.plan_fingerprint = c.fingerprint.clone();
+                r.config_hash = Some(Self::case_config_hash(plan, i)?);
+                c.write_result(&r)?;
+            }
+        }
+        Ok(c)
+    }
+
+    /// The fingerprint of case `index`'s rig config (the table the rig is built from).
+    pub fn case_config_hash(plan: &Plan, index: usize) -> Result<String> {
+        let (t, _) = Self::case_config(plan, index)?;
+        Ok(fingerprint(&toml::to_string(&t).map_err(|e| CalibError::invalid(format!("cannot write a case config: {e}")))?))
+    }
+
+    /// The valid results of the campaign in `dir`, by their case config's fingerprint.
+    fn results_by_case_config(dir: &Path) -> Result<BTreeMap<String, CaseResult>> {
+        let old = Self::open(dir)?;
+        let mut m = BTreeMap::new();
+        for i in 0..old.plan.design.cases.len() {
+            if let Ok(Some(r)) = old.load_result(i) {
+                m.insert(Self::case_config_hash(&old.plan, i)?, r);
+            }
+        }
+        Ok(m)
     }
 
     pub fn open(dir: &Path) -> Result<Campaign> {
@@ -369,6 +413,15 @@ impl Campaign {
         let (mut t, set) = plan.parameter_space().apply(&plan.rig, &plan.design.factor_names(), &case.values)?;
         if let Some(k) = &plan.case_index_key {
             crate::space::set_path(&mut t, k, index as f64)?;
+        }
+        if let Some(k) = &plan.seed_key {
+            let base = crate::space::get_path(&plan.rig, k)
+                .and_then(|v| v.as_integer())
+                .ok_or_else(|| CalibError::invalid(format!("seed_key = \"{k}\": the base [rig] config has no integer `{k}`; set one (e.g. `{k} = 1`)")))?;
+            crate::space::set_path_value(&mut t, k, toml::Value::Integer(base + case.replicate as i64))?;
+            let mut set: BTreeMap<String, f64> = set.into_iter().collect();
+            set.insert(k.clone(), (base + case.replicate as i64) as f64);
+            return Ok((t, set));
         }
         Ok((t, set.into_iter().collect()))
     }
@@ -450,6 +503,7 @@ impl Campaign {
             wall_s: times.wall_s,
             cpu_s: times.cpu_s.is_finite().then_some(times.cpu_s),
             cpu_measure: Some(times.cpu_measure),
+            config_hash: Self::case_config_hash(&self.plan, index).ok(),
         }
     }
 

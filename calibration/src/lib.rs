@@ -8,8 +8,10 @@
 //! - [`design`]: full, two-level, fractional factorial, Latin hypercube, centre points, replicates.
 //! - [`space`]: the named parameter space mapping Pi values onto rig config paths.
 //! - [`campaign`]: plan, run (parallel, restartable, atomic per-case results), status, collect.
+//! - [`library`]: the response library: campaign families stored as data with a manifest.
 //! - [`cputime`]: a case's own wall and CPU time.
 //! - [`stats`]: Student t, F and beta distributions, quantiles, Holm, Pearson.
+//! - [`region`]: the attainable region of two response models; a calibrated value's trend over stress.
 //! - [`regression`]: OLS with standard errors, t statistics and p-values.
 //! - [`factorial`]: contrasts, ANOVA, box plots, effects, Pareto, term selection (section 6.1).
 //! - [`response`]: response models (Eq. 6.1 to 6.3), fixed-factor fits, correlation (6.2).
@@ -29,9 +31,11 @@ pub mod design;
 pub mod dimensional;
 pub mod error;
 pub mod factorial;
+pub mod library;
 pub mod measured;
 pub mod optimize;
 pub mod plots;
+pub mod region;
 pub mod regression;
 pub mod response;
 pub mod space;

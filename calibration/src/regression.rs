@@ -43,6 +43,16 @@ pub fn ols(names: &[String], x: &DMatrix<f64>, y: &[f64], has_intercept: bool) -
         )));
     }
     let yv = DVector::from_column_slice(y);
+    // Columns scaled to unit length first: natural-unit terms such as sigma_star*gamma_star
+    // (about 1e-9) beside the constant would otherwise read as rank deficient.
+    let norms: Vec<f64> = (0..k).map(|j| x.column(j).norm()).collect();
+    let mut xs = x.clone();
+    for (j, c) in norms.iter().enumerate() {
+        if *c > 0.0 {
+            xs.column_mut(j).scale_mut(1.0 / c);
+        }
+    }
+    let x = &xs;
     let svd = x.clone().svd(true, true);
     let smax = svd.singular_values.max();
     let tol = smax * 1e-10 * (n.max(k) as f64);
@@ -73,7 +83,7 @@ pub fn ols(names: &[String], x: &DMatrix<f64>, y: &[f64], has_intercept: bool) -
     for i in 0..k {
         w[i] = uty[i] / s[i];
     }
-    let b = vt.transpose() * w;
+    let mut b = vt.transpose() * w;
     let fitted = x * &b;
     let resid = &yv - &fitted;
     let rss = resid.norm_squared();
@@ -86,7 +96,10 @@ pub fn ols(names: &[String], x: &DMatrix<f64>, y: &[f64], has_intercept: bool) -
         for i in 0..k {
             v += (vt[(i, j)] / s[i]).powi(2);
         }
-        *s_j = (sigma2 * v).sqrt();
+        *s_j = (sigma2 * v).sqrt() / norms[j];
+    }
+    for j in 0..k {
+        b[j] /= norms[j];
     }
     let coef: Vec<f64> = b.iter().copied().collect();
     let t: Vec<f64> = coef.iter().zip(&se).map(|(c, s)| c / s).collect();
@@ -139,5 +152,16 @@ mod tests {
         });
         let e = ols(&["const".into(), "a".into(), "b".into()], &x, &[1.0, 2.0, 3.0, 5.0, 4.0], true).unwrap_err().to_string();
         assert!(e.contains("`b` is aliased"), "{e}");
+    }
+
+    /// A natural-unit product term of order 1e-9 beside the constant (sigma_star*gamma_star)
+    /// is fitted, not refused as aliased: y = 2 + 3e8 z exactly.
+    #[test]
+    fn tiny_columns_are_not_aliased() {
+        let z = [1e-9, 3e-9, 2e-9, 5e-9, 4e-9];
+        let x = DMatrix::from_fn(5, 2, |i, j| if j == 0 { 1.0 } else { z[i] });
+        let y: Vec<f64> = z.iter().map(|v| 2.0 + 3e8 * v).collect();
+        let fit = ols(&["const".into(), "z".into()], &x, &y, true).unwrap();
+        assert!((fit.coef[0] - 2.0).abs() < 1e-9 && (fit.coef[1] / 3e8 - 1.0).abs() < 1e-9, "{:?}", fit.coef);
     }
 }

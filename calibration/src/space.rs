@@ -53,6 +53,11 @@ pub fn get_path<'a>(table: &'a toml::Table, path: &str) -> Option<&'a toml::Valu
 /// Sets a number at a dotted path, creating missing tables; a non-table on the way or a
 /// non-number at the end is an error.
 pub fn set_path(table: &mut toml::Table, path: &str, value: f64) -> Result<()> {
+    set_path_value(table, path, toml::Value::Float(value))
+}
+
+/// Sets a number (float or integer) at a dotted path, as [`set_path`].
+pub fn set_path_value(table: &mut toml::Table, path: &str, value: toml::Value) -> Result<()> {
     let parts: Vec<&str> = path.split('.').collect();
     if parts.iter().any(|p| p.is_empty()) {
         return Err(CalibError::invalid(format!("path `{path}` has an empty part; write it like `material.powder.sliding_friction`")));
@@ -69,7 +74,7 @@ pub fn set_path(table: &mut toml::Table, path: &str, value: f64) -> Result<()> {
             return Err(CalibError::invalid(format!("path `{path}` holds {old} in the rig config, not a number")));
         }
     }
-    cur.insert(last.to_string(), toml::Value::Float(value));
+    cur.insert(last.to_string(), value);
     Ok(())
 }
 

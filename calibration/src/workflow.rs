@@ -263,8 +263,12 @@ pub struct RowReport {
     pub inputs: BTreeMap<String, f64>,
     /// Partial validation: (response, model prediction, measured, relative error).
     pub validation: Option<(String, f64, f64, f64)>,
-    /// `--verify`: (response, rig value, measured, relative error) for every target and the validation.
-    pub verify: Vec<(String, f64, f64, f64)>,
+    /// `--verify`: the rig run at the calibrated values, per seed, against every target and
+    /// the validation.
+    pub verify: Vec<Verified>,
+    /// The rig config at the calibrated values (what `--verify` runs).
+    #[serde(skip)]
+    pub rig_config: toml::Table,
     pub warnings: Vec<String>,
 }
 
@@ -276,6 +280,23 @@ pub struct MaterialReport {
     pub interpolations: Vec<(String, Interpolated)>,
 }
 
+/// A response of the rig run at the calibrated values (one run per seed) against its
+/// measurement.
+#[derive(Clone, Debug, Serialize)]
+pub struct Verified {
+    pub response: String,
+    pub measured: f64,
+    pub seeds: Vec<i64>,
+    /// The rig's value per seed (`None`: undefined in that run).
+    pub values: Vec<Option<f64>>,
+    /// Mean over the seeds that define it.
+    pub mean: f64,
+    /// Sample standard deviation over the seeds (`None` below two runs).
+    pub std: Option<f64>,
+    /// |mean - measured| / |measured|.
+    pub rel_error: f64,
+}
+
 /// The response a rig reports as 1 when its pre-shear reached steady state and 0 when not.
 pub const PRESHEAR_CONVERGED: &str = "preshear_converged";
 
@@ -284,6 +305,12 @@ pub const PRESHEAR_CONVERGED: &str = "preshear_converged";
 pub struct CalibrateOptions<'a> {
     /// Run the rig at the calibrated values with this registry and compare.
     pub verify: Option<&'a Registry>,
+    /// Seeds of the verification runs (the rig's `seed_key`; empty: the base config's seed).
+    pub verify_seeds: Vec<i64>,
+    /// Verification runs at once (default 1).
+    pub jobs: usize,
+    /// Where each verification run writes its files (`<dir>/<sigma_end>kPa-seed<N>/`).
+    pub verify_out: Option<std::path::PathBuf>,
     /// sigma_end (kPa) to interpolate the calibrated values at.
     pub interpolate_kpa: Vec<f64>,
     /// Leave failed cases out instead of stopping.
@@ -423,20 +450,6 @@ pub fn calibrate_material(
             })
             .collect();
         let (cfg, set) = space.apply(&plan.rig, &names, &values)?;
-        let mut verified = Vec::new();
-        if let Some(reg) = options.verify {
-            let rig = reg.build_rig(&cfg)?;
-            let out = rig.run(&RigContext { registry: reg, output_dir: None, threads: 1, progress: None })?;
-            let mut checks: Vec<&TargetSpec> = settings.targets.iter().collect();
-            if let Some(v) = &settings.validation {
-                checks.push(v);
-            }
-            for t in checks {
-                if let (Some(y), Ok(meas)) = (out.response(&t.response), measured_value(row, &t.measured, settings.pair_modulus_pa)) {
-                    verified.push((t.response.clone(), y, meas, ((y - meas) / meas).abs()));
-                }
-            }
-        }
         rows.push(RowReport {
             sigma_end_kpa: row.sigma_end_kpa,
             stress_value: s,
@@ -445,9 +458,13 @@ pub fn calibrate_material(
             calibration: cal,
             inputs: set.into_iter().collect(),
             validation,
-            verify: verified,
+            verify: Vec::new(),
+            rig_config: cfg,
             warnings,
         });
+    }
+    if let Some(reg) = options.verify {
+        verify_rows(campaign, material, settings, &mut rows, reg, options)?;
     }
     let mut interpolations = Vec::new();
     for v in &settings.variables {
@@ -457,4 +474,89 @@ pub fn calibrate_material(
         }
     }
     Ok(MaterialReport { material: material.name.clone(), rows, interpolations })
+}
+
+/// Runs the rig at each row's calibrated values once per seed (on `options.jobs` threads)
+/// and fills the rows' `verify`: every target and the validation, simulated against measured.
+fn verify_rows(
+    campaign: &Campaign,
+    material: &Material,
+    settings: &CalibrationSettings,
+    rows: &mut [RowReport],
+    registry: &Registry,
+    options: &CalibrateOptions<'_>,
+) -> Result<()> {
+    let plan = &campaign.plan;
+    let base_seed = plan.seed_key.as_ref().and_then(|k| crate::space::get_path(&plan.rig, k)).and_then(|v| v.as_integer());
+    let seeds: Vec<i64> = if options.verify_seeds.is_empty() { vec![base_seed.unwrap_or(1)] } else { options.verify_seeds.clone() };
+    if seeds.len() > 1 && plan.seed_key.is_none() {
+        return Err(CalibError::invalid(format!(
+            "verification with {} seeds needs the campaign's `seed_key` (the rig config key of its seed, e.g. `seed_key = \"seed\"`) in {}",
+            seeds.len(),
+            campaign.dir.display()
+        )));
+    }
+    let mut jobs_list = Vec::new();
+    for (ri, row) in rows.iter().enumerate() {
+        for &seed in &seeds {
+            let mut cfg = row.rig_config.clone();
+            if let Some(k) = &plan.seed_key {
+                crate::space::set_path_value(&mut cfg, k, toml::Value::Integer(seed))?;
+            }
+            jobs_list.push((ri, seed, cfg));
+        }
+    }
+    let next = std::sync::atomic::AtomicUsize::new(0);
+    let results = std::sync::Mutex::new(Vec::new());
+    std::thread::scope(|scope| {
+        for _ in 0..options.jobs.max(1).min(jobs_list.len()) {
+            scope.spawn(|| loop {
+                let k = next.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
+                let Some((ri, seed, cfg)) = jobs_list.get(k) else { break };
+                let out_dir = options.verify_out.as_ref().map(|d| d.join(format!("{}kPa-seed{seed}", rows[*ri].sigma_end_kpa)));
+                let run = registry.build_rig(cfg).and_then(|rig| rig.run(&RigContext { registry, output_dir: out_dir, threads: 1, progress: None }));
+                results.lock().unwrap_or_else(|p| p.into_inner()).push((*ri, *seed, run));
+            });
+        }
+    });
+    let mut results = results.into_inner().unwrap_or_else(|p| p.into_inner());
+    results.sort_by_key(|(ri, seed, _)| (*ri, *seed));
+    let mut checks: Vec<&TargetSpec> = settings.targets.iter().collect();
+    checks.extend(settings.validation.iter());
+    for (ri, row) in rows.iter_mut().enumerate() {
+        let runs: Vec<(i64, demcal_core::rig::RigOutput)> = results
+            .iter()
+            .filter(|(r, _, _)| *r == ri)
+            .map(|(_, seed, run)| match run {
+                Ok(o) => Ok((*seed, o.clone())),
+                Err(e) => Err(CalibError::invalid(format!(
+                    "{}: the verification run at {} kPa (seed {seed}) failed: {e}",
+                    material.name, row.sigma_end_kpa
+                ))),
+            })
+            .collect::<Result<_>>()?;
+        let shear_row = material.shear_cell.iter().find(|r| r.sigma_end_kpa == row.sigma_end_kpa).expect("rows follow the material's shear cell rows");
+        for t in &checks {
+            let Ok(measured) = measured_value(shear_row, &t.measured, settings.pair_modulus_pa) else { continue };
+            let values: Vec<Option<f64>> = runs.iter().map(|(_, o)| o.response(&t.response).filter(|v| v.is_finite())).collect();
+            let defined: Vec<f64> = values.iter().flatten().copied().collect();
+            if defined.is_empty() {
+                row.warnings.push(format!("verification: `{}` is undefined in every run", t.response));
+                continue;
+            }
+            let mean = crate::stats::mean(&defined);
+            let std = (defined.len() > 1)
+                .then(|| (defined.iter().map(|v| (v - mean).powi(2)).sum::<f64>() / (defined.len() - 1) as f64).sqrt());
+            row.verify.push(Verified {
+                response: t.response.clone(),
+                measured,
+                seeds: runs.iter().map(|(s, _)| *s).collect(),
+                values,
+                mean,
+                std,
+                rel_error: ((mean - measured) / measured).abs(),
+            });
+        }
+    }
+    Ok(())
 }

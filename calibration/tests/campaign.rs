@@ -228,3 +228,39 @@ fn calibration_refuses_cases_whose_preshear_did_not_converge() {
     assert!(!e.contains("steady state"), "{e}");
     let _ = std::fs::remove_dir_all(&d);
 }
+
+#[test]
+fn a_replan_keeps_the_cases_whose_config_is_unchanged_and_replicates_get_their_seeds() {
+    let reg = registry();
+    let (d, cfg) = setup("replan", "[1.0, 5.0]");
+    // Two seeds per design point (`seed_key`): replicate r runs at the base seed + r.
+    let text = std::fs::read_to_string(&cfg).unwrap().replace("kind = \"full_factorial\"", "kind = \"full_factorial\"\nreplicates = 2");
+    let text = text.replace("scale = 10.0", "scale = 10.0\nseed = 7").replacen("schema = \"demcal-campaign/1\"", "schema = \"demcal-campaign/1\"\nseed_key = \"seed\"", 1);
+    std::fs::write(&cfg, &text).unwrap();
+    let plan = Campaign::plan_from_config(&cfg, &reg).unwrap();
+    assert_eq!(plan.design.cases.len(), 8);
+    let dir = d.join("camp");
+    let c = Campaign::create(&dir, &plan, false).unwrap();
+    c.run(&reg, &RunOptions { jobs: Some(2), ..Default::default() }).unwrap();
+    let seeds: Vec<f64> = c.results().unwrap().iter().map(|r| r.inputs["seed"]).collect();
+    assert_eq!(seeds, [7.0, 7.0, 7.0, 7.0, 8.0, 8.0, 8.0, 8.0]);
+    let m = demcal_calibration::library::Manifest::of(&c, demcal_calibration::library::Provenance { demcal_version: "t".into(), commit: "c".into() }).unwrap();
+    assert_eq!((m.cases, m.ok, m.seeds.clone()), (8, 8, vec![7, 8]));
+    assert_eq!(m.config_hash, c.fingerprint);
+    // A third x level: the 8 computed cases keep their results under their new indices, the
+    // 4 new ones are pending.
+    std::fs::write(&cfg, text.replace("levels = [1.0, 5.0]", "levels = [1.0, 3.0, 5.0]")).unwrap();
+    let wider = Campaign::plan_from_config(&cfg, &reg).unwrap();
+    assert!(Campaign::create(&dir, &wider, false).is_err(), "a different plan needs --force");
+    let c2 = Campaign::create(&dir, &wider, true).unwrap();
+    let st = c2.status().unwrap();
+    assert_eq!((st.total, st.ok, st.pending.len()), (12, 8, 4));
+    for i in 0..12 {
+        if let Some(r) = c2.load_result(i).unwrap() {
+            assert_eq!(r.factors["x_star"], wider.design.cases[i].values[0]);
+            assert_eq!(r.config_hash.as_deref(), Some(Campaign::case_config_hash(&wider, i).unwrap().as_str()));
+        }
+    }
+    assert_eq!(c2.run(&reg, &RunOptions::default()).unwrap().ran, 4);
+    let _ = std::fs::remove_dir_all(&d);
+}
