@@ -105,6 +105,8 @@ struct FamilyReport {
     /// E' of the Pi groups (Pa) and the model particles' mean diameter (m).
     pair_modulus_pa: f64,
     model_diameter_m: f64,
+    /// The particles' aspect ratio (1: spheres).
+    aspect_ratio: f64,
     manifest: Option<cal::library::Manifest>,
     models: Vec<ModelRow>,
     materials: Vec<cal::workflow::MaterialReport>,
@@ -169,9 +171,12 @@ pub fn run(a: ReportArgs, plugins: &[PathBuf]) -> Result<(), String> {
             Some(cal::space::Reference::Path(p)) => cal::space::get_path(&c.plan.rig, p).and_then(|v| v.as_float()).unwrap_or(f64::NAN),
             None => f64::NAN,
         };
-        let mut fr = FamilyReport { family: family.clone(), pair_modulus_pa: settings.pair_modulus_pa, model_diameter_m, manifest, models: vec![], materials: vec![], gamma_trends: vec![], regions: vec![], warnings: vec![] };
+        let shape = cal::space::get_path(&c.plan.rig, "particles.shape").and_then(|v| v.as_str()).unwrap_or("sphere");
+        let aspect_ratio =
+            if shape == "sphere" { 1.0 } else { cal::space::get_path(&c.plan.rig, "particles.aspect_ratio").and_then(|v| v.as_float()).unwrap_or(1.0) };
+        let mut fr = FamilyReport { family: family.clone(), pair_modulus_pa: settings.pair_modulus_pa, model_diameter_m, aspect_ratio, manifest, models: vec![], materials: vec![], gamma_trends: vec![], regions: vec![], warnings: vec![] };
         let sk = data.factor_index(&settings.stress_factor).map_err(e2s)?;
-        for m in &materials {
+        for m in materials.iter().filter(|m| settings.materials.is_empty() || settings.materials.contains(&m.name)) {
             eprintln!("  calibrating {} ...", m.name);
             let options = cal::workflow::CalibrateOptions {
                 verify: (!a.no_verify).then_some(&reg),
@@ -260,7 +265,7 @@ pub fn run(a: ReportArgs, plugins: &[PathBuf]) -> Result<(), String> {
             }
             fr.materials.push(r);
         }
-        params_figure(&fr, &settings, &thesis, &materials).write(&fam_fig.join("calibrated-over-sigma_end")).map_err(e2s)?;
+        params_figure(&fr, &settings, &thesis).write(&fam_fig.join("calibrated-over-sigma_end")).map_err(e2s)?;
         reports.push(fr);
     }
     let md = markdown(&a, &reports, &thesis, &materials, thesis_path.as_deref());
@@ -312,7 +317,6 @@ fn params_figure(
     fr: &FamilyReport,
     s: &cal::workflow::CalibrationSettings,
     thesis: &Option<toml::Table>,
-    materials: &[&cal::measured::Material],
 ) -> demcal::plot::Figure {
     use demcal::plot::{Figure, Plot, Style};
     let mut plots = Vec::new();
@@ -323,7 +327,7 @@ fn params_figure(
             let y: Vec<f64> = r.rows.iter().map(|row| row.calibration.best().values[v]).collect();
             p.line(&x, &y, Style::color(i + 1), Some(&format!("{} (demcal)", r.material)));
             p.scatter(&x, &y, Style::color(i + 1), None);
-            let t = thesis_rows(thesis, &materials[i].name, 1.0);
+            let t = thesis_rows(thesis, &r.material, fr.aspect_ratio);
             let (tx, ty): (Vec<f64>, Vec<f64>) =
                 t.iter().filter_map(|row| if v == "mu" { row.mu } else { row.gamma_star }.map(|y| (row.sigma_end_kpa, y))).unzip();
             if !tx.is_empty() {
@@ -405,6 +409,37 @@ fn markdown(a: &ReportArgs, reports: &[FamilyReport], thesis: &Option<toml::Tabl
             None => {
                 let _ = writeln!(s, "| {} | - | - | - | - | - | - | no manifest.json: `demcal campaign collect {}/{}` | - |", fr.family, a.library.display(), fr.family);
             }
+        }
+    }
+    // Where a case's time goes: the stages of the verification runs (each a full rig case).
+    let mut stages: Vec<(String, Vec<f64>)> = Vec::new();
+    let mut runs = 0;
+    if let Ok(families) = std::fs::read_dir(a.out.join("runs")) {
+        for f in families.flatten() {
+            for m in std::fs::read_dir(f.path()).into_iter().flatten().flatten() {
+                for r in std::fs::read_dir(m.path()).into_iter().flatten().flatten() {
+                    let Ok(text) = std::fs::read_to_string(r.path().join("results.json")) else { continue };
+                    let Ok(v) = serde_json::from_str::<serde_json::Value>(&text) else { continue };
+                    runs += 1;
+                    for st in v["stage_times"].as_array().into_iter().flatten() {
+                        let (name, cpu) = (st["stage"].as_str().unwrap_or("?").to_string(), st["cpu_s"].as_f64().unwrap_or(0.0));
+                        match stages.iter_mut().find(|(n, _)| *n == name) {
+                            Some((_, v)) => v.push(cpu),
+                            None => stages.push((name, vec![cpu])),
+                        }
+                    }
+                }
+            }
+        }
+    }
+    if runs > 0 && !stages.is_empty() {
+        let total: f64 = stages.iter().map(|(_, v)| v.iter().sum::<f64>()).sum();
+        let _ = writeln!(s, "\nWhere a case's time goes, over this report's {runs} verification runs (CPU-s of the thread that ran each stage):\n");
+        let _ = writeln!(s, "| stage | mean CPU-s | share |");
+        let _ = writeln!(s, "|---|---|---|");
+        for (name, v) in &stages {
+            let sum: f64 = v.iter().sum();
+            let _ = writeln!(s, "| {name} | {:.1} | {:.0}% |", sum / v.len() as f64, 100.0 * sum / total.max(1e-300));
         }
     }
     let _ = writeln!(s, "\nRegenerate a family with `demcal campaign plan {0}/FAMILY/campaign.toml --dir {0}/FAMILY && demcal campaign run {0}/FAMILY`.\n", a.library.display());
@@ -516,9 +551,10 @@ fn markdown(a: &ReportArgs, reports: &[FamilyReport], thesis: &Option<toml::Tabl
                     let _ = writeln!(s, "\nYield loci with Mohr circles of the verification runs: {}", loci.join(", "));
                 }
             }
-            let t = thesis_rows(thesis, &m.material, 1.0);
+            let t = thesis_rows(thesis, &m.material, fr.aspect_ratio);
             if !t.is_empty() {
-                let _ = writeln!(s, "\nThe thesis's figures (EDEM, spheres, Table 6.3) beside demcal's:\n");
+                let what = if fr.aspect_ratio == 1.0 { "spheres, Table 6.3".to_string() } else { format!("A_r = {}, Table 6.4", fr.aspect_ratio) };
+                let _ = writeln!(s, "\nThe thesis's figures (EDEM, {what}) beside demcal's:\n");
                 let _ = writeln!(s, "| sigma_end (kPa) | mu thesis | mu demcal | gamma* thesis | gamma* demcal | partial validation thesis (%) | phi_crit by DEM, demcal (%) |");
                 let _ = writeln!(s, "|---|---|---|---|---|---|---|");
                 for tr in &t {

@@ -42,6 +42,8 @@ impl Factor {
         let hi = self.high.or_else(|| self.levels.iter().copied().reduce(f64::max));
         match (lo, hi) {
             (Some(l), Some(h)) if l < h && (!self.log || l > 0.0) => Ok((l, h)),
+            // One level: a factor held at one value (the analyses leave it out).
+            (Some(l), Some(h)) if l == h && self.levels.len() == 1 && self.low.is_none() && self.high.is_none() => Ok((l, h)),
             (Some(l), Some(h)) if l >= h => Err(CalibError::invalid(format!("factor `{}`: low {l} must be below high {h}", self.name))),
             (Some(_), Some(_)) => Err(CalibError::invalid(format!("factor `{}`: a log-scale factor needs a positive range", self.name))),
             _ => Err(CalibError::invalid(format!("factor `{}` needs `levels = [...]` or `low` and `high`", self.name))),

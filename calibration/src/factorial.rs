@@ -37,6 +37,18 @@ impl Dataset {
     pub fn response(&self, name: &str) -> Result<&[f64]> {
         self.responses.get(name).map(|v| v.as_slice()).ok_or_else(|| CalibError::unknown("response", name, self.responses.keys().cloned()))
     }
+    /// The dataset without the factors that take a single value (held, so nothing to
+    /// analyze), and their names.
+    pub fn varying(&self) -> (Dataset, Vec<String>) {
+        let keep: Vec<usize> = (0..self.factors.len()).filter(|&k| self.levels(k).len() > 1).collect();
+        let held = (0..self.factors.len()).filter(|k| !keep.contains(k)).map(|k| self.factors[k].clone()).collect();
+        let d = Dataset {
+            factors: keep.iter().map(|&k| self.factors[k].clone()).collect(),
+            rows: self.rows.iter().map(|r| keep.iter().map(|&k| r[k]).collect()).collect(),
+            responses: self.responses.clone(),
+        };
+        (d, held)
+    }
     /// The distinct values of a factor, sorted.
     pub fn levels(&self, k: usize) -> Vec<f64> {
         let mut l: Vec<f64> = self.rows.iter().map(|r| r[k]).collect();

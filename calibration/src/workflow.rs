@@ -33,6 +33,9 @@ pub struct Analysis {
 
 /// ANOVA, term selection and a model per response; plots into `out_dir` when given.
 pub fn analyze(data: &Dataset, responses: &[String], opts: &AnovaOptions, out_dir: Option<&Path>) -> Result<Analysis> {
+    // A factor held at one value in every run has no effect to estimate.
+    let (varying, _held) = data.varying();
+    let data = &varying;
     let mut out = Vec::new();
     if let Some(d) = out_dir {
         std::fs::create_dir_all(d).map_err(|e| CalibError::io(format!("creating {}", d.display()), e))?;
@@ -86,6 +89,9 @@ pub struct CalibrationSettings {
     pub seed: u64,
     pub population: usize,
     pub generations: usize,
+    /// The measured materials this campaign is the model of (`demcal report` calibrates only
+    /// these on it); empty: every material.
+    pub materials: Vec<String>,
 }
 
 impl Default for CalibrationSettings {
@@ -108,6 +114,7 @@ impl Default for CalibrationSettings {
             seed: 1,
             population: 60,
             generations: 120,
+            materials: vec![],
         }
     }
 }
@@ -357,7 +364,7 @@ pub fn calibrate_material(
         data.response(r)?;
         let t = match settings.models.get(r) {
             Some(t) => t.clone(),
-            None => anova(&data, r, &AnovaOptions { alpha: settings.alpha, holm: settings.holm, interactions: true })?.selected(),
+            None => anova(&data.varying().0, r, &AnovaOptions { alpha: settings.alpha, holm: settings.holm, interactions: true })?.selected(),
         };
         terms.insert(r.clone(), t);
     }
@@ -514,7 +521,16 @@ fn verify_rows(
                 let k = next.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
                 let Some((ri, seed, cfg)) = jobs_list.get(k) else { break };
                 let out_dir = options.verify_out.as_ref().map(|d| d.join(format!("{}kPa-seed{seed}", rows[*ri].sigma_end_kpa)));
-                let run = registry.build_rig(cfg).and_then(|rig| rig.run(&RigContext { registry, output_dir: out_dir, threads: 1, progress: None }));
+                if let Some(d) = &out_dir {
+                    let _ = std::fs::create_dir_all(d);
+                }
+                let run = registry.build_rig(cfg).and_then(|rig| rig.run(&RigContext { registry, output_dir: out_dir.clone(), threads: 1, progress: None }));
+                // Each run's whole output (responses, details, stage times) beside its files.
+                if let (Some(d), Ok(o)) = (&out_dir, &run) {
+                    if let Ok(json) = serde_json::to_string_pretty(o) {
+                        let _ = crate::campaign::write_atomic(&d.join("results.json"), json.as_bytes());
+                    }
+                }
                 results.lock().unwrap_or_else(|p| p.into_inner()).push((*ri, *seed, run));
             });
         }

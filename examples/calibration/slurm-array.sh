@@ -7,7 +7,8 @@
 #   sbatch --array=0-35 examples/calibration/slurm-array.sh runs/synthetic
 #   demcal campaign collect runs/synthetic
 #
-# A throw-away local cluster for trying this: ../shared/tools/slurm-local.sh (not used by CI).
+# A throw-away local cluster for trying this (as root): tools/slurm-local.sh all; tests/slurm.rs
+# runs a campaign through it.
 #SBATCH --job-name=demcal-case
 #SBATCH --cpus-per-task=1
 #SBATCH --output=slurm-%A_%a.out
