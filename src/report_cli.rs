@@ -149,6 +149,14 @@ pub fn run(a: ReportArgs, plugins: &[PathBuf]) -> Result<(), String> {
     let jobs = a.jobs.unwrap_or_else(rayon::current_num_threads);
     let mut reports = Vec::new();
     for family in &families {
+        // A family that models none of the requested materials is left out before it is checked.
+        if let Ok(plan) = cal::campaign::Campaign::open(&a.library.join(family)) {
+            let s = cal::workflow::CalibrationSettings::from_plan(&plan.plan).map_err(e2s)?;
+            if !s.materials.is_empty() && !materials.iter().any(|m| s.materials.contains(&m.name)) {
+                eprintln!("family {family}: models {} only; left out", s.materials.join(", "));
+                continue;
+            }
+        }
         let c = cal::library::open_family(&a.library, family, &reg).map_err(e2s)?;
         let settings = cal::workflow::CalibrationSettings::from_plan(&c.plan).map_err(e2s)?;
         if settings.targets.is_empty() {

@@ -344,3 +344,53 @@ sigma_end_pa = {sigma_end:.1}
     }
     check_servo(&runs);
 }
+
+/// The densest force chains the rig accepts: spheres of the widest PSD of Table 5.4 (0.13),
+/// mu 0.5 and gamma 0.5 J/m^2 at 4 kPa (sigma_end / E' = 6.94e-4), seed 2, the pre-shear to
+/// steady state. Its smallest spheres hold steady overlaps near 0.3 of their radius, which the
+/// engine's default check (0.3) took for a blow-up; the rig's check (0.5) lets the case run,
+/// and the largest overlap it reports stays clear of that limit.
+#[test]
+#[ignore = "validation tier: one ring shear case at 4 kPa, about 40 s"]
+fn the_stiffest_force_chains_of_the_design_run_to_the_end() {
+    let cfg: toml::Table = r#"type = "ring_shear"
+profile = "quick"
+seed = 2
+[particles]
+effective_modulus_pa = 5.76e6
+mean_diameter_m = 2e-3
+psd_relative_std = 0.13
+sliding_friction = 0.5
+rotation_locked = true
+[contact]
+type = "hertz_mindlin_jkr"
+surface_energy_j_m2 = 0.499968
+[protocol]
+sigma_end_pa = 3999.744
+preshear_max_travel_d = 12.0
+"#
+    .parse()
+    .unwrap();
+    let runs = run_cases(vec![("chains".into(), cfg)]);
+    let r = &runs["chains"];
+    let overlap = r.response("max_overlap_fraction").unwrap();
+    eprintln!("largest overlap at the pre-shear samples: {overlap:.3} of the smaller radius");
+    assert!(overlap > 0.2 && overlap < 0.45, "steady overlaps near 0.3 expected, clear of the 0.5 limit: {overlap}");
+    for k in ["phi_inc_deg", "cohesion_pa", "phi_crit_deg"] {
+        assert!(r.response(k).is_some_and(f64::is_finite), "{k}");
+    }
+}
+
+/// The rig's looser overlap check still stops a run whose time step is past the stability
+/// limit (the Rayleigh time itself, dt_fraction = 1): the overlaps run through the limit within
+/// the first check intervals.
+#[test]
+fn a_time_step_past_the_stability_limit_still_stops_the_run() {
+    demcal_plugins::link();
+    let registry = demcal::builtin_registry().unwrap();
+    let cfg: toml::Table = "type = \"ring_shear\"\nprofile = \"quick\"\n[particles]\nsliding_friction = 0.5\n[protocol]\nsigma_end_pa = 4000.0\ndt_fraction = 1.0\n"
+        .parse()
+        .unwrap();
+    let e = registry.build_rig(&cfg).unwrap().run(&RigContext::new(&registry)).err().expect("the unstable run must stop").to_string();
+    assert!(e.contains("blew up") && e.contains("limit 0.5") && e.contains("time step is too large"), "{e}");
+}

@@ -137,7 +137,8 @@ pub struct Calibration {
 }
 
 impl Calibration {
-    /// The chosen compromise (smallest largest error).
+    /// The chosen solution: a converged one inside the design before one outside it, then the
+    /// smallest largest error.
     pub fn best(&self) -> &Solution {
         &self.solutions[0]
     }
@@ -210,7 +211,11 @@ pub fn calibrate_observed(
     let converged = !distinct.is_empty();
     let mut warnings = Vec::new();
     let solutions: Vec<Solution> = if converged {
-        distinct.into_iter().map(|(_, s)| s).collect()
+        // Every converged solution meets the tolerance; one the response models were fitted
+        // around (inside the design) comes before one they extrapolate to.
+        let mut v: Vec<Solution> = distinct.into_iter().map(|(_, s)| s).collect();
+        v.sort_by_key(|s| !s.extrapolated.is_empty());
+        v
     } else {
         let best = polished
             .first()

@@ -22,7 +22,7 @@ pub enum CoreError {
     #[error("duplicate registration of {kind} `{name}` ({first} and {second}); give one of them another name")]
     DuplicateName { kind: String, name: String, first: String, second: String },
 
-    #[error("simulation blew up at step {step} (t = {time:.6e} s): particle {particle}: {reason}. Likely cause: the time step is too large for the stiffest contact (use dt = \"auto\" or a smaller dt_fraction){}", checkpoint.as_ref().map(|p| format!("; last good state kept in {}", p.display())).unwrap_or_default())]
+    #[error("simulation blew up at step {step} (t = {time:.6e} s): particle {particle}: {reason}. Likely cause: the time step is too large for the stiffest contact (use dt = \"auto\" or a smaller dt_fraction), or a load the particles' stiffness cannot carry (a steady overlap: raise the modulus, or the overlap limit){}", checkpoint.as_ref().map(|p| format!("; last good state kept in {}", p.display())).unwrap_or_default())]
     BlowUp { step: u64, time: f64, particle: usize, reason: String, checkpoint: Option<PathBuf> },
 
     #[error("invalid configuration: {0}")]

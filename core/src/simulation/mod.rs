@@ -477,6 +477,21 @@ impl Simulation {
         Ok(())
     }
 
+    /// The largest overlap of a particle pair over the smaller radius (0 without contacts): how
+    /// far the stiffest force chain is from the blow-up check's limit.
+    pub fn max_overlap_fraction(&self) -> f64 {
+        let s = &self.state;
+        let p = &s.particles;
+        let mut worst: f64 = 0.0;
+        for (n, [i, j]) in s.pairs.particle_pairs().enumerate() {
+            if s.pair_active.get(n).copied().unwrap_or(false) {
+                let d = s.domain.minimum_image(p.position[i] - p.position[j]).norm();
+                worst = worst.max((p.radius[i] + p.radius[j] - d) / p.radius[i].min(p.radius[j]));
+            }
+        }
+        worst
+    }
+
     /// Kinetic energy, translational plus rotational (clump members count once, as their body).
     pub fn kinetic_energy(&self) -> f64 {
         let p = &self.state.particles;

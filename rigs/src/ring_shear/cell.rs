@@ -33,6 +33,8 @@ pub struct Cell {
     pub sim: Simulation,
     pub dims: Resolved,
     pub area: f64,
+    /// The largest pair overlap over the smaller radius seen at the shear samples.
+    pub max_overlap_fraction: f64,
 }
 
 /// The top plate's servo (PI). The proportional gain keeps the loop gain `kp dt K / F` near
@@ -88,7 +90,8 @@ impl Cell {
             let xt = (x + 0.5 * pitch) % l;
             top.push((WallShape::Box { half: half_fin }, Vec3::new(xt, 0.5 * w, top0 - 0.5 * dims.fin_height), "wall"));
         }
-        let settings = common::settings(d, cfg.protocol.gravity_m_s2, threads);
+        let mut settings = common::settings(d, cfg.protocol.gravity_m_s2, threads);
+        settings.max_overlap_fraction = cfg.protocol.max_overlap_fraction;
         let mut sim = SceneBuilder::new(domain)
             .material(particle_material)
             .material(wall_material)
@@ -180,7 +183,7 @@ impl Cell {
         fill_time.wall_s = (fill_time.wall_s - settle_time.wall_s).max(0.0);
         times.push(fill_time);
         times.push(settle_time);
-        Ok(Cell { sim, dims, area })
+        Ok(Cell { sim, dims, area, max_overlap_fraction: 0.0 })
     }
 
     /// Lowers the top plate under servo control to the target normal stress and waits until
@@ -232,6 +235,7 @@ impl Cell {
                 sigma_pa: top.force.z / self.area,
                 top_z_m: top.displacement.z,
             });
+            self.max_overlap_fraction = self.max_overlap_fraction.max(self.sim.max_overlap_fraction());
             progress(done as f64 / steps as f64);
         }
         self.sim.set_motion(BOTTOM, WallMotion::Fixed)?;

@@ -31,7 +31,7 @@ pub enum Profile {
 }
 
 /// The ring shear rig's own keys (besides the shared particles, wall and simulation settings).
-const OWN_PARAMS: [ParamSpec; 32] = [
+const OWN_PARAMS: [ParamSpec; 33] = [
     ParamSpec::choice("profile", "-", "fidelity profile (cell size, travels, windows, time step)", &["quick", "standard", "thesis"]).default_word("quick"),
     ParamSpec::choice("particles.distribution", "-", "diameter distribution (normal truncated at 2 sigma)", &["normal", "log_normal"]).default_word("normal"),
     ParamSpec::choice(
@@ -118,12 +118,21 @@ const OWN_PARAMS: [ParamSpec; 32] = [
         .above(0.0)
         .default(1.8e-3),
     ParamSpec::flag("protocol.yield_locus", "shear the locus points (false: the critical state only)", true),
+    // 0.5, not the engine's 0.3: at the largest accepted sigma_end / E' (1e-3) the stiffest force
+    // chains on the smallest spheres hold steady overlaps of 0.28 to 0.30 of their radius
+    // (spheres, psd 0.13, mu 0.5, gamma 0.5 J/m^2 at 4 kPa: the `max_overlap_fraction`
+    // response), while a time step past the stability limit drives overlaps through 0.5 within
+    // a check interval.
+    ParamSpec::number("protocol.max_overlap_fraction", "-", "the blow-up check: a run stops where a pair overlaps by more than this fraction of the smaller radius")
+        .above(0.0)
+        .at_most(1.0)
+        .default(0.5),
     ParamSpec::flag("output.vtk", "VTK snapshots at the end of each stage", false),
     ParamSpec::flag("output.plot", "a yield locus plot with its Mohr circles (yield_locus.svg)", true),
 ];
 
 /// Every key of a ring shear config, registered with the rig.
-pub const PARAMS: [ParamSpec; 47] =
+pub const PARAMS: [ParamSpec; 48] =
     common::concat(common::simulation_specs(), common::particle_specs(RigDefaults::RingShear), common::wall_specs(RigDefaults::RingShear), OWN_PARAMS);
 
 /// `[particles]`: the shared keys and the ring shear's shapes and distributions.
@@ -179,6 +188,7 @@ pub struct ProtocolConfig {
     pub settle_energy_fraction: f64,
     pub target_inertial_number: f64,
     pub yield_locus: bool,
+    pub max_overlap_fraction: f64,
 }
 
 #[derive(Clone, Debug, Serialize, Deserialize)]

@@ -66,6 +66,8 @@ pub struct Measured {
     pub particle_count: usize,
     pub preshear_converged: bool,
     pub preshear_travel_d: f64,
+    /// The largest pair overlap over the smaller radius at the shear samples.
+    pub max_overlap_fraction: f64,
     /// The yield locus, in runs with `protocol.yield_locus = true`.
     pub locus: Option<Locus>,
 }
@@ -209,6 +211,12 @@ pub const RESPONSES: &[ResponseDef] = &[
     },
     ResponseDef { name: "particle_count", unit: "-", description: "number of particles", read: Read::Always(|m| m.particle_count as f64) },
     ResponseDef {
+        name: "max_overlap_fraction",
+        unit: "-",
+        description: "largest pair overlap over the smaller radius at the pre-shear samples, at sigma_end (the blow-up check stops a run at protocol.max_overlap_fraction)",
+        read: Read::Always(|m| m.max_overlap_fraction),
+    },
+    ResponseDef {
         name: "preshear_converged",
         unit: "-",
         description: "1 if the pre-shear reached steady state within the tolerance",
@@ -333,12 +341,14 @@ impl Rig for RingShearRig {
             particle_count: cell.sim.particles().len(),
             preshear_converged: steady.converged,
             preshear_travel_d,
+            max_overlap_fraction: cell.max_overlap_fraction,
             locus: None,
         };
         let warnings: Vec<String> =
             preshear_warning(steady.converged, preshear_travel_d, dims.steady_travel / dims.d, cfg.protocol.steady_tolerance).into_iter().collect();
         if !cfg.protocol.yield_locus {
-            let mut out = measured.output();
+            measured.max_overlap_fraction = cell.max_overlap_fraction;
+        let mut out = measured.output();
             out.series = series;
             out.details =
                 serde_json::json!({ "profile": cfg.profile, "dimensions_m": dims, "stress_measured_on": "top plate", "effective_modulus_pa": e_star });
@@ -355,7 +365,7 @@ impl Rig for RingShearRig {
             let mut lap = StageClock::start();
             let mut sim = Simulation::from_state(state.clone(), registry)?;
             sim.set_threads(1)?;
-            let mut c = Cell { sim, dims: dims.clone(), area: cell.area };
+            let mut c = Cell { sim, dims: dims.clone(), area: cell.area, max_overlap_fraction: 0.0 };
             c.consolidate(cfg, f * sigma_end)?;
             let failed = |s: &[Sample]| {
                 let (x, tau): (Vec<f64>, Vec<f64>) = s.iter().map(|s| (s.travel_m, s.tau_pa)).unzip();
@@ -417,6 +427,7 @@ impl Rig for RingShearRig {
             "stress_measured_on": "top plate",
         });
         measured.locus = Some(Locus { line, mohr, dilatancy_angle_deg: dilatancy, shear_points_failed: failed_points });
+        measured.max_overlap_fraction = cell.max_overlap_fraction;
         let mut out = measured.output();
         out.series = series;
         out.details = details;
@@ -525,6 +536,7 @@ mod tests {
         "bed_weight_ratio",
         "inertial_number",
         "particle_count",
+        "max_overlap_fraction",
         "preshear_converged",
         "preshear_travel_d",
         "shear_points_failed",
@@ -544,6 +556,7 @@ mod tests {
             particle_count: 1400,
             preshear_converged: false,
             preshear_travel_d: 2.5,
+            max_overlap_fraction: 0.05,
             locus: None,
         }
     }
