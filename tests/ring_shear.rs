@@ -304,14 +304,17 @@ steady_travel_d = 0.5
 
 /// The most demanding beds the rig accepts: rotation-locked capsules at the largest aspect
 /// ratio and sphere count (A_r = 3, 8 spheres), cohesive (JKR, gamma = 0.03 J/m^2), at the
-/// thesis's highest consolidation stress (4 kPa, sigma_end / E' = 6.94e-4), three seeds, with
-/// the yield locus. Every case runs to the end (the seed-13 bed blew up under a lid seated on
-/// its one highest particle), and the servo holds sigma_end within 2%.
+/// thesis's highest consolidation stress (4 kPa, sigma_end / E' = 6.94e-4) and beyond it
+/// (8 kPa on a stiffer E' = 11.52 MPa, the same ratio), three seeds each, with the yield locus.
+/// Every case runs to the end (the seed-13 bed blew up under a lid seated on its one highest
+/// particle; at 8 kPa seeds 11 and 13 stopped on the engine's 0.3 overlap check while their
+/// member spheres held steady overlaps near it), the largest overlap stays below the rig's
+/// check, and the servo holds sigma_end within 2%.
 #[test]
-#[ignore = "validation tier: three capsule runs at A_r = 3 and 4 kPa"]
+#[ignore = "validation tier: six capsule runs at A_r = 3, 4 and 8 kPa"]
 fn the_most_demanding_capsule_beds_run_to_the_end() {
     let mut cases = Vec::new();
-    for (sigma_end, modulus) in [(4000.0, 5.76e6)] {
+    for (sigma_end, modulus) in [(4000.0, 5.76e6), (8000.0, 11.52e6)] {
         for seed in [11, 12, 13] {
             let text = format!(
                 r#"type = "ring_shear"
@@ -336,11 +339,14 @@ sigma_end_pa = {sigma_end:.1}
         }
     }
     let runs = run_cases(cases);
-    assert_eq!(runs.len(), 3);
+    assert_eq!(runs.len(), 6);
     for (name, r) in &runs {
         for k in ["phi_inc_deg", "cohesion_pa", "phi_crit_deg"] {
             assert!(r.response(k).is_some_and(f64::is_finite), "{name}: {k} = {:?}", r.response(k));
         }
+        let overlap = r.response("max_overlap_fraction").unwrap();
+        eprintln!("{name}: largest overlap {overlap:.3} of the smaller radius");
+        assert!(overlap < 0.45, "{name}: overlap {overlap} close to the rig's 0.5 check");
     }
     check_servo(&runs);
 }
