@@ -430,7 +430,7 @@ fn markdown(a: &ReportArgs, reports: &[FamilyReport], thesis: &Option<toml::Tabl
                     let Ok(v) = serde_json::from_str::<serde_json::Value>(&text) else { continue };
                     runs += 1;
                     for st in v["stage_times"].as_array().into_iter().flatten() {
-                        let (name, cpu) = (st["stage"].as_str().unwrap_or("?").to_string(), st["cpu_s"].as_f64().unwrap_or(0.0));
+                        let (name, cpu) = (st["stage"].as_str().unwrap_or("?").to_string(), st["wall_s"].as_f64().unwrap_or(0.0));
                         match stages.iter_mut().find(|(n, _)| *n == name) {
                             Some((_, v)) => v.push(cpu),
                             None => stages.push((name, vec![cpu])),
@@ -442,8 +442,12 @@ fn markdown(a: &ReportArgs, reports: &[FamilyReport], thesis: &Option<toml::Tabl
     }
     if runs > 0 && !stages.is_empty() {
         let total: f64 = stages.iter().map(|(_, v)| v.iter().sum::<f64>()).sum();
-        let _ = writeln!(s, "\nWhere a case's time goes, over this report's {runs} verification runs (CPU-s of the thread that ran each stage):\n");
-        let _ = writeln!(s, "| stage | mean CPU-s | share |");
+        let _ = writeln!(
+            s,
+            "\nWhere a case's time goes, over this report's {runs} verification runs (wall seconds of each stage; each run \
+             single-threaded, as many at once as there are cores, so wall is CPU time):\n"
+        );
+        let _ = writeln!(s, "| stage | mean s | share |");
         let _ = writeln!(s, "|---|---|---|");
         for (name, v) in &stages {
             let sum: f64 = v.iter().sum();

@@ -525,9 +525,11 @@ fn verify_rows(
                     let _ = std::fs::create_dir_all(d);
                 }
                 let run = registry.build_rig(cfg).and_then(|rig| rig.run(&RigContext { registry, output_dir: out_dir.clone(), threads: 1, progress: None }));
-                // Each run's whole output (responses, details, stage times) beside its files.
+                // Each run's output (responses, details, stage times; not its time series)
+                // beside its files.
                 if let (Some(d), Ok(o)) = (&out_dir, &run) {
-                    if let Ok(json) = serde_json::to_string_pretty(o) {
+                    let kept = demcal_core::rig::RigOutput { series: Vec::new(), ..o.clone() };
+                    if let Ok(json) = serde_json::to_string_pretty(&kept) {
                         let _ = crate::campaign::write_atomic(&d.join("results.json"), json.as_bytes());
                     }
                 }

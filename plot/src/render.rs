@@ -80,6 +80,10 @@ pub(crate) fn png(fig: &Figure) -> Result<Vec<u8>, String> {
     let mut enc = png::Encoder::new(&mut out, w, h);
     enc.set_color(png::ColorType::Rgb);
     enc.set_depth(png::BitDepth::Eight);
+    // Charts are mostly flat colour: the best deflate with adaptive filtering makes them a few
+    // times smaller than the defaults.
+    enc.set_compression(png::Compression::Best);
+    enc.set_adaptive_filter(png::AdaptiveFilterType::Adaptive);
     let mut writer = enc.write_header().map_err(err)?;
     writer.write_image_data(&rgb).map_err(err)?;
     writer.finish().map_err(err)?;
