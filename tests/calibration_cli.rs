@@ -278,7 +278,7 @@ fn analyze_and_calibrate_a_synthetic_campaign() {
     ]);
     assert!(ok, "{out}{err}");
     assert!(out.contains("err phi_inc_deg %") && out.contains("0.40 kPa") && out.contains("2.00 kPa"), "{out}");
-    assert!(out.contains("verify (rig run)") && out.contains("partial validation"), "{out}");
+    assert!(out.contains("verify (rig, seeds") && out.contains("partial validation"), "{out}");
     assert!(out.contains("EXTRAPOLATED"), "{out}");
     assert!(camp.join("calibration-lactose").join("report.json").exists());
     let (ok, _, err) = common::demcal(&["calibrate", "--campaign", c, "--measured", measured.to_str().unwrap(), "--material", "sugar"]);

@@ -516,7 +516,7 @@ mod tests {
     use evaluation::{evaluate_locus_keeping_defined, fit_locus};
 
     /// The responses as the rig listed them before they came from one table, in order.
-    const NAMES: [&str; 22] = [
+    const NAMES: [&str; 23] = [
         "phi_inc_deg",
         "cohesion_pa",
         "cohesion_star",
@@ -602,6 +602,7 @@ mod tests {
                 "bed_weight_ratio",
                 "inertial_number",
                 "particle_count",
+                "max_overlap_fraction",
                 "preshear_converged",
                 "preshear_travel_d"
             ]
