@@ -4,8 +4,8 @@
 //! `campaign collect` gathers exactly one result per case. The array is then submitted again,
 //! as after a pre-emption: every task finds its result and skips, nothing runs twice.
 //!
-//! Skipped, saying so, where Slurm is not installed or the test does not run as root
-//! (`.ci/run` installs it with `tools/slurm-local.sh install`).
+//! Skipped, saying so, where Slurm is not installed, the test does not run as root, or the
+//! local daemons cannot start (`.ci/run` installs Slurm with `tools/slurm-local.sh install`).
 
 mod common;
 
@@ -105,7 +105,16 @@ fn a_campaign_runs_as_a_slurm_job_array_and_collects_one_result_per_case() {
     let (ok, _, err) = demcal(&["campaign", "plan", cfg.to_str().unwrap(), "--dir", camp.to_str().unwrap()]);
     assert!(ok, "{err}");
     let n = 36;
-    let cluster = Cluster::start(&dir.join("cluster")).unwrap_or_else(|e| panic!("the local Slurm cluster did not start: {e}"));
+    // A machine whose Slurm is installed but cannot run daemons here (no munge key rights, ports
+    // taken) is no machine to test on: said, not failed.
+    let cluster = match Cluster::start(&dir.join("cluster")) {
+        Ok(c) => c,
+        Err(e) => {
+            eprintln!("SKIPPED: Slurm is installed but the local cluster did not start: {e}");
+            let _ = std::fs::remove_dir_all(&dir);
+            return;
+        }
+    };
     let job = cluster.run_array(&camp, n);
     assert_eq!(result_files(&camp.join("cases")), (0..n).collect(), "one result per case after array job {job}");
     let logs: Vec<String> = std::fs::read_dir(dir.join("cluster/jobs"))
