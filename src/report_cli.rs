@@ -131,17 +131,11 @@ pub fn run(a: ReportArgs, plugins: &[PathBuf]) -> Result<(), String> {
     };
     let families = if a.family.is_empty() { cal::library::families(&a.library).map_err(e2s)? } else { a.family.clone() };
     if families.is_empty() {
-        return Err(format!(
-            "the library {} holds no family; build one with {}",
-            a.library.display(),
-            cal::library::build_commands(&a.library, "spheres_jkr")
-        ));
+        return Err(format!("the library {} holds no family; build one with {}", a.library.display(), cal::library::build_commands(&a.library, "spheres_jkr")));
     }
     let thesis_path = a.thesis.clone().or_else(|| Some(PathBuf::from("data/thesis-simulation-results.toml")).filter(|p| p.exists()));
     let thesis: Option<toml::Table> = match &thesis_path {
-        Some(p) => Some(
-            std::fs::read_to_string(p).map_err(|e| format!("reading {}: {e}", p.display()))?.parse().map_err(|e| format!("{}: {e}", p.display()))?,
-        ),
+        Some(p) => Some(std::fs::read_to_string(p).map_err(|e| format!("reading {}: {e}", p.display()))?.parse().map_err(|e| format!("{}: {e}", p.display()))?),
         None => None,
     };
     let fig = a.out.join("figures");
@@ -171,8 +165,13 @@ pub fn run(a: ReportArgs, plugins: &[PathBuf]) -> Result<(), String> {
         let data = c.dataset(&responses, false).map_err(e2s)?;
         // Factorial analysis: main effects, interactions and Pareto charts per response.
         let fam_fig = fig.join(family);
-        cal::workflow::analyze(&data, &responses, &cal::factorial::AnovaOptions { alpha: settings.alpha, holm: settings.holm, interactions: true }, Some(&fam_fig))
-            .map_err(e2s)?;
+        cal::workflow::analyze(
+            &data,
+            &responses,
+            &cal::factorial::AnovaOptions { alpha: settings.alpha, holm: settings.holm, interactions: true },
+            Some(&fam_fig),
+        )
+        .map_err(e2s)?;
         // The model particles' d: the Pi groups' reference `d` (a value or a rig config path).
         let model_diameter_m = match c.plan.references.get("d") {
             Some(cal::space::Reference::Value(v)) => *v,
@@ -182,7 +181,18 @@ pub fn run(a: ReportArgs, plugins: &[PathBuf]) -> Result<(), String> {
         let shape = cal::space::get_path(&c.plan.rig, "particles.shape").and_then(|v| v.as_str()).unwrap_or("sphere");
         let aspect_ratio =
             if shape == "sphere" { 1.0 } else { cal::space::get_path(&c.plan.rig, "particles.aspect_ratio").and_then(|v| v.as_float()).unwrap_or(1.0) };
-        let mut fr = FamilyReport { family: family.clone(), pair_modulus_pa: settings.pair_modulus_pa, model_diameter_m, aspect_ratio, manifest, models: vec![], materials: vec![], gamma_trends: vec![], regions: vec![], warnings: vec![] };
+        let mut fr = FamilyReport {
+            family: family.clone(),
+            pair_modulus_pa: settings.pair_modulus_pa,
+            model_diameter_m,
+            aspect_ratio,
+            manifest,
+            models: vec![],
+            materials: vec![],
+            gamma_trends: vec![],
+            regions: vec![],
+            warnings: vec![],
+        };
         let sk = data.factor_index(&settings.stress_factor).map_err(e2s)?;
         for m in materials.iter().filter(|m| settings.materials.is_empty() || settings.materials.contains(&m.name)) {
             eprintln!("  calibrating {} ...", m.name);
@@ -237,7 +247,9 @@ pub fn run(a: ReportArgs, plugins: &[PathBuf]) -> Result<(), String> {
             let target_y = settings.validation.as_ref().map(|t| t.response.clone());
             if let (Some(xr), Some(yr)) = (target_x, target_y) {
                 for (row, srow) in r.rows.iter().zip(&m.shear_cell) {
-                    let (Some(xm), Some(ym)) = (row.models.iter().find(|md| md.response == xr), row.models.iter().find(|md| md.response == yr)) else { continue };
+                    let (Some(xm), Some(ym)) = (row.models.iter().find(|md| md.response == xr), row.models.iter().find(|md| md.response == yr)) else {
+                        continue;
+                    };
                     let (Ok(mx), Ok(my)) = (
                         cal::workflow::measured_value(srow, &settings.targets[0].measured, settings.pair_modulus_pa),
                         cal::workflow::measured_value(srow, &settings.validation.as_ref().unwrap().measured, settings.pair_modulus_pa),
@@ -267,7 +279,9 @@ pub fn run(a: ReportArgs, plugins: &[PathBuf]) -> Result<(), String> {
                         nearest_point: reg.nearest_point,
                     });
                     if m.name == materials[0].name || !fam_fig.join(format!("attainable-{}kPa.svg", row.sigma_end_kpa)).exists() {
-                        region_figure(&reg, family, row.sigma_end_kpa, &materials, &settings).write(&fam_fig.join(format!("attainable-{}kPa", row.sigma_end_kpa))).map_err(e2s)?;
+                        region_figure(&reg, family, row.sigma_end_kpa, &materials, &settings)
+                            .write(&fam_fig.join(format!("attainable-{}kPa", row.sigma_end_kpa)))
+                            .map_err(e2s)?;
                     }
                 }
             }
@@ -286,7 +300,11 @@ pub fn run(a: ReportArgs, plugins: &[PathBuf]) -> Result<(), String> {
 }
 
 /// The calibrated variables with their design ranges (the levels the library spans).
-fn design_variables(c: &cal::campaign::Campaign, data: &cal::factorial::Dataset, s: &cal::workflow::CalibrationSettings) -> cal::Result<Vec<cal::calibrate::Variable>> {
+fn design_variables(
+    c: &cal::campaign::Campaign,
+    data: &cal::factorial::Dataset,
+    s: &cal::workflow::CalibrationSettings,
+) -> cal::Result<Vec<cal::calibrate::Variable>> {
     let space = c.plan.parameter_space();
     s.variables
         .iter()
@@ -321,11 +339,7 @@ fn region_figure(
     p.into()
 }
 
-fn params_figure(
-    fr: &FamilyReport,
-    s: &cal::workflow::CalibrationSettings,
-    thesis: &Option<toml::Table>,
-) -> demcal::plot::Figure {
+fn params_figure(fr: &FamilyReport, s: &cal::workflow::CalibrationSettings, thesis: &Option<toml::Table>) -> demcal::plot::Figure {
     use demcal::plot::{Figure, Plot, Style};
     let mut plots = Vec::new();
     for v in &s.variables {
@@ -363,7 +377,13 @@ fn summary(reports: &[FamilyReport]) -> String {
                         format!("{name} {:.3} vs {:.3} ({:.1}%)", k * v.mean, k * v.measured, 100.0 * v.rel_error)
                     })
                     .collect();
-                let _ = writeln!(s, "  {:>4} kPa: {}; DEM: {}", row.sigma_end_kpa, v.join(", "), if ver.is_empty() { "not verified".into() } else { ver.join(", ") });
+                let _ = writeln!(
+                    s,
+                    "  {:>4} kPa: {}; DEM: {}",
+                    row.sigma_end_kpa,
+                    v.join(", "),
+                    if ver.is_empty() { "not verified".into() } else { ver.join(", ") }
+                );
             }
         }
     }
@@ -374,7 +394,13 @@ fn value_of<'a>(row: &'a cal::workflow::RowReport, response: &str) -> Option<&'a
     row.verify.iter().find(|v| v.response == response)
 }
 
-fn markdown(a: &ReportArgs, reports: &[FamilyReport], thesis: &Option<toml::Table>, materials: &[&cal::measured::Material], thesis_path: Option<&Path>) -> String {
+fn markdown(
+    a: &ReportArgs,
+    reports: &[FamilyReport],
+    thesis: &Option<toml::Table>,
+    materials: &[&cal::measured::Material],
+    thesis_path: Option<&Path>,
+) -> String {
     let p = demcal::provenance();
     let mut s = String::new();
     let _ = writeln!(s, "# The thesis's calibration on demcal's DEM\n");
@@ -415,7 +441,13 @@ fn markdown(a: &ReportArgs, reports: &[FamilyReport], thesis: &Option<toml::Tabl
                 );
             }
             None => {
-                let _ = writeln!(s, "| {} | - | - | - | - | - | - | no manifest.json: `demcal campaign collect {}/{}` | - |", fr.family, a.library.display(), fr.family);
+                let _ = writeln!(
+                    s,
+                    "| {} | - | - | - | - | - | - | no manifest.json: `demcal campaign collect {}/{}` | - |",
+                    fr.family,
+                    a.library.display(),
+                    fr.family
+                );
             }
         }
     }
@@ -454,7 +486,11 @@ fn markdown(a: &ReportArgs, reports: &[FamilyReport], thesis: &Option<toml::Tabl
             let _ = writeln!(s, "| {name} | {:.1} | {:.0}% |", sum / v.len() as f64, 100.0 * sum / total.max(1e-300));
         }
     }
-    let _ = writeln!(s, "\nRegenerate a family with `demcal campaign plan {0}/FAMILY/campaign.toml --dir {0}/FAMILY && demcal campaign run {0}/FAMILY`.\n", a.library.display());
+    let _ = writeln!(
+        s,
+        "\nRegenerate a family with `demcal campaign plan {0}/FAMILY/campaign.toml --dir {0}/FAMILY && demcal campaign run {0}/FAMILY`.\n",
+        a.library.display()
+    );
     for fr in reports {
         let _ = writeln!(s, "## Family `{}`\n", fr.family);
         let _ = writeln!(s, "### Response models\n");
@@ -567,7 +603,10 @@ fn markdown(a: &ReportArgs, reports: &[FamilyReport], thesis: &Option<toml::Tabl
             if !t.is_empty() {
                 let what = if fr.aspect_ratio == 1.0 { "spheres, Table 6.3".to_string() } else { format!("A_r = {}, Table 6.4", fr.aspect_ratio) };
                 let _ = writeln!(s, "\nThe thesis's figures (EDEM, {what}) beside demcal's:\n");
-                let _ = writeln!(s, "| sigma_end (kPa) | mu thesis | mu demcal | gamma* thesis | gamma* demcal | partial validation thesis (%) | phi_crit by DEM, demcal (%) |");
+                let _ = writeln!(
+                    s,
+                    "| sigma_end (kPa) | mu thesis | mu demcal | gamma* thesis | gamma* demcal | partial validation thesis (%) | phi_crit by DEM, demcal (%) |"
+                );
                 let _ = writeln!(s, "|---|---|---|---|---|---|---|");
                 for tr in &t {
                     let row = m.rows.iter().find(|r| r.sigma_end_kpa == tr.sigma_end_kpa);
@@ -614,7 +653,8 @@ fn markdown(a: &ReportArgs, reports: &[FamilyReport], thesis: &Option<toml::Tabl
             let _ = writeln!(s, "| material | sigma_end (kPa) | measured (phi_inc, phi_crit) | inside | distance (deg) | nearest attainable | at |");
             let _ = writeln!(s, "|---|---|---|---|---|---|---|");
             for r in &fr.regions {
-                let at: Vec<String> = r.nearest.iter().filter(|(k, _)| k.as_str() != "sigma_star" && k.as_str() != "psd").map(|(k, v)| format!("{k} = {v:.3e}")).collect();
+                let at: Vec<String> =
+                    r.nearest.iter().filter(|(k, _)| k.as_str() != "sigma_star" && k.as_str() != "psd").map(|(k, v)| format!("{k} = {v:.3e}")).collect();
                 let _ = writeln!(
                     s,
                     "| {} | {} | ({:.1}, {:.1}) | {} | {:.2} | ({:.1}, {:.1}) | {} |",

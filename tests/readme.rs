@@ -3,7 +3,6 @@
 //! (the calibration and report in seconds; the DEM verification is the ring shear calibration
 //! test's and the validation tier's).
 
-
 use std::path::Path;
 
 #[test]

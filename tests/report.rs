@@ -31,8 +31,7 @@ fn measured() -> String {
 fn the_report_writes_every_section_and_figure_and_verifies_each_row() {
     let root = library("full");
     let out = root.join("report");
-    let (ok, stdout, err) =
-        demcal(&["report", "--library", root.to_str().unwrap(), "--measured", &measured(), "--out", out.to_str().unwrap(), "--jobs", "2"]);
+    let (ok, stdout, err) = demcal(&["report", "--library", root.to_str().unwrap(), "--measured", &measured(), "--out", out.to_str().unwrap(), "--jobs", "2"]);
     assert!(ok, "{err}");
     assert!(stdout.contains("lactose on synthetic") && stdout.contains("c_pa"), "{stdout}");
     let md = std::fs::read_to_string(out.join("report.md")).unwrap();

@@ -394,9 +394,10 @@ preshear_max_travel_d = 12.0
 fn a_time_step_past_the_stability_limit_still_stops_the_run() {
     demcal_plugins::link();
     let registry = demcal::builtin_registry().unwrap();
-    let cfg: toml::Table = "type = \"ring_shear\"\nprofile = \"quick\"\n[particles]\nsliding_friction = 0.5\n[protocol]\nsigma_end_pa = 4000.0\ndt_fraction = 1.0\n"
-        .parse()
-        .unwrap();
+    let cfg: toml::Table =
+        "type = \"ring_shear\"\nprofile = \"quick\"\n[particles]\nsliding_friction = 0.5\n[protocol]\nsigma_end_pa = 4000.0\ndt_fraction = 1.0\n"
+            .parse()
+            .unwrap();
     let e = registry.build_rig(&cfg).unwrap().run(&RigContext::new(&registry)).err().expect("the unstable run must stop").to_string();
     assert!(e.contains("blew up") && e.contains("limit 0.5") && e.contains("time step is too large"), "{e}");
 }

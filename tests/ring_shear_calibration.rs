@@ -209,8 +209,13 @@ fn a_hidden_parameter_set_run_by_dem_is_recovered_within_the_seed_scatter() {
     let mean_at = |mu: &str| {
         let head: Vec<&str> = csv.lines().next().unwrap().split(',').collect();
         let (km, ky) = (head.iter().position(|h| *h == "mu").unwrap(), head.iter().position(|h| *h == "phi_inc_deg").unwrap());
-        let v: Vec<f64> =
-            csv.lines().skip(1).map(|l| l.split(',').collect::<Vec<_>>()).filter(|f| f[km].parse::<f64>().unwrap() == mu.parse::<f64>().unwrap()).map(|f| f[ky].parse().unwrap()).collect();
+        let v: Vec<f64> = csv
+            .lines()
+            .skip(1)
+            .map(|l| l.split(',').collect::<Vec<_>>())
+            .filter(|f| f[km].parse::<f64>().unwrap() == mu.parse::<f64>().unwrap())
+            .map(|f| f[ky].parse().unwrap())
+            .collect();
         v.iter().sum::<f64>() / v.len() as f64
     };
     let slope = (mean_at("0.45") - mean_at("0.2")) / 0.25;

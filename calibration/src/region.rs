@@ -166,10 +166,7 @@ mod tests {
         // (0,0), (1,1), (2,0), (1,-1).
         let x = model("x", &["mu", "g"], &[0.0, 1.0, 1.0]);
         let y = model("y", &["mu", "g"], &[0.0, 1.0, -1.0]);
-        let vars = vec![
-            Variable { name: "mu".into(), low: 0.0, high: 1.0, log: false },
-            Variable { name: "g".into(), low: 0.0, high: 1.0, log: false },
-        ];
+        let vars = vec![Variable { name: "mu".into(), low: 0.0, high: 1.0, log: false }, Variable { name: "g".into(), low: 0.0, high: 1.0, log: false }];
         let a = attainable(&x, &y, &vars, &BTreeMap::new(), (1.0, 0.5), 11).unwrap();
         assert!(a.inside && a.distance == 0.0);
         // (1, 2) lies 1 above the top corner (1, 1).

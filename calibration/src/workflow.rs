@@ -547,10 +547,7 @@ fn verify_rows(
             .filter(|(r, _, _)| *r == ri)
             .map(|(_, seed, run)| match run {
                 Ok(o) => Ok((*seed, o.clone())),
-                Err(e) => Err(CalibError::invalid(format!(
-                    "{}: the verification run at {} kPa (seed {seed}) failed: {e}",
-                    material.name, row.sigma_end_kpa
-                ))),
+                Err(e) => Err(CalibError::invalid(format!("{}: the verification run at {} kPa (seed {seed}) failed: {e}", material.name, row.sigma_end_kpa))),
             })
             .collect::<Result<_>>()?;
         let shear_row = material.shear_cell.iter().find(|r| r.sigma_end_kpa == row.sigma_end_kpa).expect("rows follow the material's shear cell rows");
@@ -563,8 +560,7 @@ fn verify_rows(
                 continue;
             }
             let mean = crate::stats::mean(&defined);
-            let std = (defined.len() > 1)
-                .then(|| (defined.iter().map(|v| (v - mean).powi(2)).sum::<f64>() / (defined.len() - 1) as f64).sqrt());
+            let std = (defined.len() > 1).then(|| (defined.iter().map(|v| (v - mean).powi(2)).sum::<f64>() / (defined.len() - 1) as f64).sqrt());
             row.verify.push(Verified {
                 response: t.response.clone(),
                 measured,

@@ -235,7 +235,11 @@ fn a_replan_keeps_the_cases_whose_config_is_unchanged_and_replicates_get_their_s
     let (d, cfg) = setup("replan", "[1.0, 5.0]");
     // Two seeds per design point (`seed_key`): replicate r runs at the base seed + r.
     let text = std::fs::read_to_string(&cfg).unwrap().replace("kind = \"full_factorial\"", "kind = \"full_factorial\"\nreplicates = 2");
-    let text = text.replace("scale = 10.0", "scale = 10.0\nseed = 7").replacen("schema = \"demcal-campaign/1\"", "schema = \"demcal-campaign/1\"\nseed_key = \"seed\"", 1);
+    let text = text.replace("scale = 10.0", "scale = 10.0\nseed = 7").replacen(
+        "schema = \"demcal-campaign/1\"",
+        "schema = \"demcal-campaign/1\"\nseed_key = \"seed\"",
+        1,
+    );
     std::fs::write(&cfg, &text).unwrap();
     let plan = Campaign::plan_from_config(&cfg, &reg).unwrap();
     assert_eq!(plan.design.cases.len(), 8);

@@ -123,10 +123,14 @@ const OWN_PARAMS: [ParamSpec; 33] = [
     // (spheres, psd 0.13, mu 0.5, gamma 0.5 J/m^2 at 4 kPa: the `max_overlap_fraction`
     // response), while a time step past the stability limit drives overlaps through 0.5 within
     // a check interval.
-    ParamSpec::number("protocol.max_overlap_fraction", "-", "the blow-up check: a run stops where a pair overlaps by more than this fraction of the smaller radius")
-        .above(0.0)
-        .at_most(1.0)
-        .default(0.5),
+    ParamSpec::number(
+        "protocol.max_overlap_fraction",
+        "-",
+        "the blow-up check: a run stops where a pair overlaps by more than this fraction of the smaller radius",
+    )
+    .above(0.0)
+    .at_most(1.0)
+    .default(0.5),
     ParamSpec::flag("output.vtk", "VTK snapshots at the end of each stage", false),
     ParamSpec::flag("output.plot", "a yield locus plot with its Mohr circles (yield_locus.svg)", true),
 ];

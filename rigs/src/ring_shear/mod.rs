@@ -348,7 +348,7 @@ impl Rig for RingShearRig {
             preshear_warning(steady.converged, preshear_travel_d, dims.steady_travel / dims.d, cfg.protocol.steady_tolerance).into_iter().collect();
         if !cfg.protocol.yield_locus {
             measured.max_overlap_fraction = cell.max_overlap_fraction;
-        let mut out = measured.output();
+            let mut out = measured.output();
             out.series = series;
             out.details =
                 serde_json::json!({ "profile": cfg.profile, "dimensions_m": dims, "stress_measured_on": "top plate", "effective_modulus_pa": e_star });
