@@ -194,6 +194,7 @@ pub fn run(a: ReportArgs, plugins: &[PathBuf]) -> Result<(), String> {
             warnings: vec![],
         };
         let sk = data.factor_index(&settings.stress_factor).map_err(e2s)?;
+        let mut drawn_regions = std::collections::BTreeSet::new();
         for m in materials.iter().filter(|m| settings.materials.is_empty() || settings.materials.contains(&m.name)) {
             eprintln!("  calibrating {} ...", m.name);
             let options = cal::workflow::CalibrateOptions {
@@ -278,7 +279,8 @@ pub fn run(a: ReportArgs, plugins: &[PathBuf]) -> Result<(), String> {
                         nearest: reg.nearest.clone(),
                         nearest_point: reg.nearest_point,
                     });
-                    if m.name == materials[0].name || !fam_fig.join(format!("attainable-{}kPa.svg", row.sigma_end_kpa)).exists() {
+                    // The region is the models' (the same for every material); drawn once per stress.
+                    if drawn_regions.insert(row.sigma_end_kpa.to_bits()) {
                         region_figure(&reg, family, row.sigma_end_kpa, &materials, &settings)
                             .write(&fam_fig.join(format!("attainable-{}kPa", row.sigma_end_kpa)))
                             .map_err(e2s)?;
