@@ -11,6 +11,9 @@
 mod common;
 
 use common::demcal;
+use demcal::calibration::campaign::Campaign;
+use demcal::calibration::factorial::main_effects;
+use demcal::calibration::library::seed_scatter;
 use rand::{Rng, SeedableRng};
 
 const SEED: u64 = 20261222;
@@ -112,26 +115,6 @@ fn response(results: &serde_json::Value, name: &str) -> f64 {
     results["responses"][name].as_f64().unwrap_or(f64::NAN)
 }
 
-/// Pooled standard deviation of the replicate pairs of a campaign's results.csv column.
-fn pooled_scatter(csv: &str, column: &str) -> f64 {
-    let mut lines = csv.lines();
-    let head: Vec<&str> = lines.next().unwrap().split(',').collect();
-    let col = |n: &str| head.iter().position(|h| *h == n).unwrap();
-    let (kg, km, ky) = (col("gamma_star"), col("mu"), col(column));
-    let mut groups: std::collections::BTreeMap<(String, String), Vec<f64>> = Default::default();
-    for l in lines {
-        let f: Vec<&str> = l.split(',').collect();
-        groups.entry((f[kg].to_string(), f[km].to_string())).or_default().push(f[ky].parse().unwrap());
-    }
-    let (mut ss, mut dof) = (0.0, 0);
-    for g in groups.values() {
-        let m = g.iter().sum::<f64>() / g.len() as f64;
-        ss += g.iter().map(|v| (v - m).powi(2)).sum::<f64>();
-        dof += g.len() - 1;
-    }
-    (ss / dof as f64).sqrt()
-}
-
 #[test]
 fn a_hidden_parameter_set_run_by_dem_is_recovered_within_the_seed_scatter() {
     let dir = std::env::temp_dir().join(format!("demcal-recovery-{}", std::process::id()));
@@ -178,9 +161,10 @@ fn a_hidden_parameter_set_run_by_dem_is_recovered_within_the_seed_scatter() {
         let (ok, out, err) = demcal(&args);
         assert!(ok, "{tell}: {args:?}: {out}{err}");
     }
-    let csv = std::fs::read_to_string(camp.join("results.csv")).unwrap();
-    let s_phi = pooled_scatter(&csv, "phi_inc_deg");
-    let s_c = pooled_scatter(&csv, "cohesion_star") * 5.76e6;
+    // The replicates' scatter (the library's pooled seed scatter) from the campaign's cases.
+    let data = Campaign::open(&camp).unwrap().dataset(&["phi_inc_deg".into(), "cohesion_star".into()], false).unwrap();
+    let s_phi = seed_scatter(&data, "phi_inc_deg").unwrap().unwrap().0;
+    let s_c = seed_scatter(&data, "cohesion_star").unwrap().unwrap().0 * 5.76e6;
     let out = dir.join("cal");
     let (ok, stdout, err) = demcal(&[
         "calibrate",
@@ -206,19 +190,9 @@ fn a_hidden_parameter_set_run_by_dem_is_recovered_within_the_seed_scatter() {
     // The tolerance the replicates justify: a measurement and a verification run each scatter
     // by s, so their difference by s sqrt(2); three of those. In parameter space the same
     // through the design's slope of phi_inc over mu (the mean over the gamma* levels).
-    let mean_at = |mu: &str| {
-        let head: Vec<&str> = csv.lines().next().unwrap().split(',').collect();
-        let (km, ky) = (head.iter().position(|h| *h == "mu").unwrap(), head.iter().position(|h| *h == "phi_inc_deg").unwrap());
-        let v: Vec<f64> = csv
-            .lines()
-            .skip(1)
-            .map(|l| l.split(',').collect::<Vec<_>>())
-            .filter(|f| f[km].parse::<f64>().unwrap() == mu.parse::<f64>().unwrap())
-            .map(|f| f[ky].parse().unwrap())
-            .collect();
-        v.iter().sum::<f64>() / v.len() as f64
-    };
-    let slope = (mean_at("0.45") - mean_at("0.2")) / 0.25;
+    let mu_effect = main_effects(&data, "phi_inc_deg").unwrap().into_iter().find(|e| e.factor == "mu").unwrap();
+    let mean_at = |k: usize| mu_effect.values[k].iter().sum::<f64>() / mu_effect.values[k].len() as f64;
+    let slope = (mean_at(1) - mean_at(0)) / (mu_effect.levels[1] - mu_effect.levels[0]);
     let k = 3.0 * 2f64.sqrt();
     let mu_tol = k * s_phi / slope.abs();
     eprintln!(
