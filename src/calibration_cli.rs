@@ -20,6 +20,9 @@ pub enum CalibrationCommand {
     Calibrate(CalibrateArgs),
     /// Calibrate measured powders on the response library, verify by DEM, and write one report.
     Report(crate::report_cli::ReportArgs),
+    /// Diagnose a material: what the baseline model gets wrong, the candidate extension that
+    /// explains it, and the gain, verified by DEM.
+    Diagnose(crate::diagnose_cli::DiagnoseArgs),
 }
 
 #[derive(Args)]
@@ -150,6 +153,7 @@ pub fn run(cmd: CalibrationCommand, plugins: &[PathBuf]) -> Result<(), String> {
             campaign(cmd, plugins)
         }
         CalibrationCommand::Report(a) => crate::report_cli::run(a, plugins),
+        CalibrationCommand::Diagnose(a) => crate::diagnose_cli::run(a, plugins),
         CalibrationCommand::Calibrate(a) => {
             if !a.verify {
                 builds_no_rig("calibrate` without `--verify");

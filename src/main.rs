@@ -2,6 +2,7 @@ use clap::{Parser, Subcommand};
 use std::path::PathBuf;
 
 mod calibration_cli;
+mod diagnose_cli;
 mod locus_cli;
 mod memory;
 mod plugins_cli;

@@ -129,7 +129,21 @@ pub fn run(a: ReportArgs, plugins: &[PathBuf]) -> Result<(), String> {
     } else {
         a.material.iter().map(|m| measured.material(m)).collect::<cal::Result<_>>().map_err(e2s)?
     };
-    let families = if a.family.is_empty() { cal::library::families(&a.library).map_err(e2s)? } else { a.family.clone() };
+    // Without --family: every family whose [calibration] does not say `report = false`.
+    let families = if a.family.is_empty() {
+        cal::library::families(&a.library)
+            .map_err(e2s)?
+            .into_iter()
+            .filter(|f| {
+                cal::campaign::Campaign::open(&a.library.join(f))
+                    .ok()
+                    .and_then(|c| cal::workflow::CalibrationSettings::from_plan(&c.plan).ok())
+                    .is_none_or(|s| s.report)
+            })
+            .collect()
+    } else {
+        a.family.clone()
+    };
     if families.is_empty() {
         return Err(format!("the library {} holds no family; build one with {}", a.library.display(), cal::library::build_commands(&a.library, "spheres_jkr")));
     }

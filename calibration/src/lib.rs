@@ -16,8 +16,10 @@
 //! - [`factorial`]: contrasts, ANOVA, box plots, effects, Pareto, term selection (section 6.1).
 //! - [`response`]: response models (Eq. 6.1 to 6.3), fixed-factor fits, correlation (6.2).
 //! - [`optimize`]: problems, solvers (NSGA-II, Nelder-Mead) and observers, as argmin keeps them apart.
+//! - [`diagnose`]: what the baseline model gets wrong, the candidate extension that explains it, the gain.
 //! - [`calibrate`]: the calibration of section 6.3 (Eq. 6.5, 6.6) and interpolation over sigma_end.
 //! - [`measured`]: the `measured-powders/1` schema.
+//! - [`planted`]: a virtual tester that hides an effect in DEM-made measurements (for tests).
 //! - [`plots`]: SVG charts of the analyses.
 //! - [`workflow`]: the analysis and calibration workflows of the CLI.
 
@@ -28,12 +30,14 @@ pub mod calibrate;
 pub mod campaign;
 pub mod cputime;
 pub mod design;
+pub mod diagnose;
 pub mod dimensional;
 pub mod error;
 pub mod factorial;
 pub mod library;
 pub mod measured;
 pub mod optimize;
+pub mod planted;
 pub mod plots;
 pub mod region;
 pub mod regression;

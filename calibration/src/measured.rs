@@ -17,6 +17,46 @@ pub struct ShearCellRow {
     pub cohesion_kpa: f64,
     #[serde(default)]
     pub phi_crit_deg: Option<f64>,
+    /// Standard uncertainty of `phi_inc_deg` (default [`DEFAULT_PHI_UNCERTAINTY_DEG`]).
+    #[serde(default)]
+    pub phi_inc_uncertainty_deg: Option<f64>,
+    /// Standard uncertainty of `cohesion_kpa` (default [`default_cohesion_uncertainty_kpa`]).
+    #[serde(default)]
+    pub cohesion_uncertainty_kpa: Option<f64>,
+    /// Standard uncertainty of `phi_crit_deg` (default [`DEFAULT_PHI_UNCERTAINTY_DEG`]).
+    #[serde(default)]
+    pub phi_crit_uncertainty_deg: Option<f64>,
+}
+
+/// The default standard uncertainty of a measured internal friction angle: 1 degree. Schulze
+/// (Powders and Bulk Solids, 2008, section 3.3) gives the ring shear tester's repeatability as
+/// about 5% of the shear stresses of a yield locus; on a locus at a friction angle of 30 to 45
+/// degrees a 5% change of the shear stress turns the angle by 1 to 1.4 degrees at the
+/// pre-shear point, and repeated RST-XS tests of one powder scatter by about 1 degree.
+pub const DEFAULT_PHI_UNCERTAINTY_DEG: f64 = 1.0;
+
+/// The default standard uncertainty of a measured cohesion (kPa): Schulze's 5% repeatability of
+/// the locus's shear stresses moves its intercept by 5% of the cohesion where the locus keeps
+/// its slope, and by a share of the shear stresses themselves where it tilts; taken as 5% of the
+/// cohesion plus 1% of sigma_end (0.004 kPa at 0.4 kPa, 0.04 kPa at 4 kPa).
+pub fn default_cohesion_uncertainty_kpa(row: &ShearCellRow) -> f64 {
+    0.05 * row.cohesion_kpa + 0.01 * row.sigma_end_kpa
+}
+
+impl ShearCellRow {
+    /// The standard uncertainty of a measured quantity (the row's, else the documented
+    /// default), in the quantity's own units; `cohesion_star` in units of c / E'.
+    pub fn uncertainty(&self, quantity: &str, pair_modulus_pa: f64) -> Option<f64> {
+        let c = self.cohesion_uncertainty_kpa.unwrap_or_else(|| default_cohesion_uncertainty_kpa(self));
+        match quantity {
+            "phi_inc_deg" => Some(self.phi_inc_uncertainty_deg.unwrap_or(DEFAULT_PHI_UNCERTAINTY_DEG)),
+            "phi_crit_deg" => Some(self.phi_crit_uncertainty_deg.unwrap_or(DEFAULT_PHI_UNCERTAINTY_DEG)),
+            "cohesion_kpa" => Some(c),
+            "cohesion_pa" => Some(c * 1e3),
+            "cohesion_star" => Some(c * 1e3 / pair_modulus_pa),
+            _ => None,
+        }
+    }
 }
 
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
@@ -71,6 +111,18 @@ impl MeasuredFile {
         }
         for m in &f.materials {
             for r in &m.shear_cell {
+                for (k, u) in [
+                    ("phi_inc_uncertainty_deg", r.phi_inc_uncertainty_deg),
+                    ("cohesion_uncertainty_kpa", r.cohesion_uncertainty_kpa),
+                    ("phi_crit_uncertainty_deg", r.phi_crit_uncertainty_deg),
+                ] {
+                    if u.is_some_and(|u| !(u > 0.0)) {
+                        return Err(CalibError::file(
+                            origin,
+                            format!("material `{}`: {k} at {} kPa must be positive (a standard uncertainty)", m.name, r.sigma_end_kpa),
+                        ));
+                    }
+                }
                 if !(r.sigma_end_kpa > 0.0) || !(r.phi_inc_deg > 0.0 && r.phi_inc_deg < 90.0) || r.cohesion_kpa < 0.0 {
                     return Err(CalibError::file(
                         origin,

@@ -180,6 +180,76 @@ pub fn pearson(x: &[f64], y: &[f64]) -> (f64, f64) {
     (r, p)
 }
 
+/// The regularized upper incomplete gamma function Q(a, x) (series below a + 1, Lentz's
+/// continued fraction above; Numerical Recipes 6.2).
+pub fn gamma_q(a: f64, x: f64) -> f64 {
+    if x <= 0.0 {
+        return 1.0;
+    }
+    if !x.is_finite() {
+        return 0.0;
+    }
+    let gln = ln_gamma(a);
+    if x < a + 1.0 {
+        let (mut ap, mut sum) = (a, 1.0 / a);
+        let mut del = sum;
+        for _ in 0..500 {
+            ap += 1.0;
+            del *= x / ap;
+            sum += del;
+            if del.abs() < sum.abs() * 1e-16 {
+                break;
+            }
+        }
+        1.0 - sum * (-x + a * x.ln() - gln).exp()
+    } else {
+        let tiny = 1e-300;
+        let mut b = x + 1.0 - a;
+        let mut c = 1.0 / tiny;
+        let mut d = 1.0 / b;
+        let mut h = d;
+        for i in 1..500 {
+            let an = -(i as f64) * (i as f64 - a);
+            b += 2.0;
+            d = an * d + b;
+            if d.abs() < tiny {
+                d = tiny;
+            }
+            c = b + an / c;
+            if c.abs() < tiny {
+                c = tiny;
+            }
+            d = 1.0 / d;
+            let del = d * c;
+            h *= del;
+            if (del - 1.0).abs() < 1e-16 {
+                break;
+            }
+        }
+        (-x + a * x.ln() - gln).exp() * h
+    }
+}
+
+/// Upper tail P(X >= x) of the chi-square distribution with `dof` degrees of freedom.
+pub fn chi2_sf(x: f64, dof: f64) -> f64 {
+    gamma_q(0.5 * dof, 0.5 * x)
+}
+
+/// The standard normal distribution function Phi(z) (erfc from Q(1/2, z^2/2)).
+pub fn normal_cdf(z: f64) -> f64 {
+    let tail = 0.5 * gamma_q(0.5, 0.5 * z * z);
+    if z >= 0.0 {
+        1.0 - tail
+    } else {
+        tail
+    }
+}
+
+/// Two-sided p-value of a standard normal statistic.
+pub fn normal_two_sided_p(z: f64) -> f64 {
+    gamma_q(0.5, 0.5 * z * z)
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -222,5 +292,17 @@ mod tests {
         let (r, p) = pearson(&[1.0, 2.0, 3.0, 4.0, 5.0], &[2.0, 4.0, 5.0, 4.0, 5.0]);
         // r = 0.7745967, p = 0.1240 (scipy.stats.pearsonr)
         assert!((r - 0.774_596_7).abs() < 1e-6 && (p - 0.1240).abs() < 1e-3, "{r} {p}");
+    }
+
+    #[test]
+    fn chi_square_and_normal_tails_match_tables() {
+        // Reference values (R: pchisq(x, k, lower = FALSE), pnorm).
+        assert!((chi2_sf(3.841458820694124, 1.0) - 0.05).abs() < 1e-12);
+        assert!((chi2_sf(11.070497693516351, 5.0) - 0.05).abs() < 1e-12);
+        assert!((chi2_sf(2.0, 2.0) - (-1.0f64).exp()).abs() < 1e-14);
+        assert!((chi2_sf(40.0, 10.0) - 1.694e-5).abs() < 1e-8);
+        assert!((normal_cdf(1.959963984540054) - 0.975).abs() < 1e-12);
+        assert!((normal_cdf(-1.0) - 0.15865525393145707).abs() < 1e-12);
+        assert!((normal_two_sided_p(2.5758293035489004) - 0.01).abs() < 1e-12);
     }
 }

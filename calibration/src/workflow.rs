@@ -92,6 +92,9 @@ pub struct CalibrationSettings {
     /// The measured materials this campaign is the model of (`demcal report` calibrates only
     /// these on it); empty: every material.
     pub materials: Vec<String>,
+    /// Whether `demcal report` takes this family when no `--family` is given (false: a family
+    /// only the diagnosis's candidates use).
+    pub report: bool,
 }
 
 impl Default for CalibrationSettings {
@@ -115,6 +118,7 @@ impl Default for CalibrationSettings {
             population: 60,
             generations: 120,
             materials: vec![],
+            report: true,
         }
     }
 }
@@ -268,6 +272,9 @@ pub struct RowReport {
     pub calibration: Calibration,
     /// Rig inputs at the best solution (path, value).
     pub inputs: BTreeMap<String, f64>,
+    /// Every factor the models use at the best solution: the calibrated values, the stress
+    /// factor's level and the held factors.
+    pub point: BTreeMap<String, f64>,
     /// Partial validation: (response, model prediction, measured, relative error).
     pub validation: Option<(String, f64, f64, f64)>,
     /// `--verify`: the rig run at the calibrated values, per seed, against every target and
@@ -464,6 +471,7 @@ pub fn calibrate_material(
             models,
             calibration: cal,
             inputs: set.into_iter().collect(),
+            point: point.clone(),
             validation,
             verify: Vec::new(),
             rig_config: cfg,

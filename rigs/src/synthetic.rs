@@ -9,6 +9,10 @@
 //! - `cohesion_star = 2e-6 + 1.2 gamma* + 0.02 sigma* + 1e-6 mu + 1.0 mu gamma* + 600 sigma* gamma*`
 //! - `cohesion_pa = cohesion_star E'`
 //!
+//! `stress_cohesion_gain` (default 0) adds `600 k sigma* gamma*` to the cohesion: a
+//! stress-dependent cohesion the model without it cannot reproduce with one gamma* (the
+//! diagnosis's tests plant it).
+//!
 //! Test options: `delay_ms` sleeps before answering (kill and restart tests); `fail_if` makes
 //! chosen cases fail (`"mu > 0.45"`, `"case_index == 3"`, or a list of such conditions, any of
 //! which fails), as an error, a blow-up or a panic (`fail_kind`); `log_file` appends
@@ -27,6 +31,7 @@ const PARAMS: &[ParamSpec] = &[
     ParamSpec::positive_or("mean_diameter_m", "m", "mean particle diameter d", 2e-3),
     ParamSpec::number_or("psd_relative_std", "-", "relative standard deviation of the size distribution", 0.0, 1.0, 0.1),
     ParamSpec::positive_or("sigma_end_pa", "Pa", "end consolidation stress", 2000.0),
+    ParamSpec::number_or("stress_cohesion_gain", "-", "gain k of the stress-dependent cohesion term 600 k sigma* gamma*", 0.0, 100.0, 0.0),
     ParamSpec::number_or("noise_std_deg", "deg", "standard deviation of the noise on the angles", 0.0, 90.0, 0.0),
     ParamSpec::number_or("noise_rel_cohesion", "-", "relative standard deviation of the noise on the cohesion", 0.0, 10.0, 0.0),
     ParamSpec::number_or("seed", "-", "noise seed", 0.0, 1e15, 0.0),
@@ -83,6 +88,8 @@ pub struct SyntheticInputs {
     pub gamma_star: f64,
     pub sigma_star: f64,
     pub psd: f64,
+    /// `stress_cohesion_gain`.
+    pub stress_cohesion_gain: f64,
 }
 
 /// The noise-free responses (phi_inc_deg, phi_crit_deg, cohesion_star).
@@ -90,7 +97,12 @@ pub fn synthetic_responses(x: &SyntheticInputs) -> (f64, f64, f64) {
     let g = x.gamma_star / 1e-5;
     let phi_inc = 18.0 + 35.0 * x.mu + 8.0 * x.mu * g;
     let phi_crit = 22.0 + 38.0 * x.mu - 3000.0 * x.sigma_star + 0.8 * g + 6.0 * x.mu * g;
-    let c_star = 2e-6 + 1.2 * x.gamma_star + 0.02 * x.sigma_star + 1e-6 * x.mu + 1.0 * x.mu * x.gamma_star + 600.0 * x.sigma_star * x.gamma_star;
+    let c_star = 2e-6
+        + 1.2 * x.gamma_star
+        + 0.02 * x.sigma_star
+        + 1e-6 * x.mu
+        + 1.0 * x.mu * x.gamma_star
+        + 600.0 * (1.0 + x.stress_cohesion_gain) * x.sigma_star * x.gamma_star;
     (phi_inc, phi_crit, c_star)
 }
 
@@ -129,6 +141,7 @@ impl SyntheticRig {
             gamma_star: p.number("surface_energy_j_m2") / (e * d),
             sigma_star: p.number("sigma_end_pa") / e,
             psd: p.number("psd_relative_std"),
+            stress_cohesion_gain: p.number("stress_cohesion_gain"),
         }
     }
 

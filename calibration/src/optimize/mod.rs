@@ -18,10 +18,12 @@
 mod nelder_mead;
 mod nsga2;
 mod observer;
+mod smc;
 
 pub use nelder_mead::NelderMead;
 pub use nsga2::{non_dominated_fronts, Individual, Nsga2, Nsga2Result};
 pub use observer::{FnObserver, NoObserver, Observer, Progress, Recorder};
+pub use smc::{Smc, SmcResult};
 
 use std::sync::atomic::{AtomicUsize, Ordering};
 

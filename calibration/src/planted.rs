@@ -1,0 +1,172 @@
+//! A virtual tester for tests that hide an effect: it draws a hidden truth (a model of the
+//! candidates file, or the baseline, with parameters inside its family's design range), runs the
+//! DEM rig at it at each consolidation stress, adds measurement noise and writes what a tester
+//! reports, a `measured-powders/1` file, and nothing else. The truth stays with the caller; the
+//! diagnosis sees only the file.
+//!
+//! The reported uncertainty is the tester's repeatability: the measurement noise added here
+//! (the documented defaults of [`crate::measured`]) combined with the scatter of the rig itself
+//! from one fill to the next, which a tester would see in repeated tests. The latter is the
+//! baseline family's seed scatter at that stress (its replicated cases), so it is known without
+//! the truth.
+
+use crate::campaign::Campaign;
+use crate::diagnose::CandidatesFile;
+use crate::error::{CalibError, Result};
+use crate::measured::{default_cohesion_uncertainty_kpa, ShearCellRow, DEFAULT_PHI_UNCERTAINTY_DEG};
+use crate::workflow::CalibrationSettings;
+use demcal_core::registry::Registry;
+use demcal_core::rig::{RigContext, RigOutput};
+use rand::{Rng, SeedableRng};
+use std::collections::BTreeMap;
+use std::fmt::Write as _;
+use std::path::Path;
+
+/// The hidden truth of a planted measurement.
+#[derive(Clone, Debug, PartialEq, serde::Serialize)]
+pub struct Truth {
+    /// `none` (the baseline model) or a candidate's name.
+    pub cause: String,
+    pub family: String,
+    /// The family's calibrated variables at the truth.
+    pub parameters: BTreeMap<String, f64>,
+    pub seed: u64,
+}
+
+/// A standard normal draw (Box-Muller).
+fn normal(rng: &mut rand_chacha::ChaCha8Rng) -> f64 {
+    let (u1, u2): (f64, f64) = (rng.gen::<f64>().max(1e-300), rng.gen());
+    (-2.0 * u1.ln()).sqrt() * (std::f64::consts::TAU * u2).cos()
+}
+
+/// Draws a truth with `seed`: the cause (`cause`, or uniformly among `none` and the
+/// candidates), and each variable of its family uniformly (in log10 for log variables) over
+/// the central `inner` fraction of its design range, or of the range `within` gives it (the
+/// effect size a test states; clipped to the design range).
+pub fn draw(
+    file: &CandidatesFile,
+    library: &Path,
+    registry: &Registry,
+    seed: u64,
+    cause: Option<&str>,
+    inner: f64,
+    within: &BTreeMap<String, (f64, f64)>,
+) -> Result<Truth> {
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(seed);
+    let names: Vec<String> = std::iter::once("none".to_string()).chain(file.candidates.iter().map(|c| c.name.clone())).collect();
+    let cause = match cause {
+        Some(c) if names.iter().any(|n| n == c) => c.to_string(),
+        Some(c) => return Err(CalibError::unknown("cause", c, names)),
+        None => names[rng.gen_range(0..names.len())].clone(),
+    };
+    let family =
+        if cause == "none" { file.baseline.family.clone() } else { file.candidates.iter().find(|c| c.name == cause).expect("a known cause").family.clone() };
+    let campaign = crate::library::open_family(library, &family, registry)?;
+    let settings = CalibrationSettings::from_plan(&campaign.plan)?;
+    let data = campaign.dataset(&settings.responses(), false)?;
+    let space = campaign.plan.parameter_space();
+    let mut parameters = BTreeMap::new();
+    for v in &settings.variables {
+        let l = data.levels(data.factor_index(v)?);
+        let (mut lo, mut hi) = (l[0], l[l.len() - 1]);
+        if let Some((a, b)) = within.get(v) {
+            (lo, hi) = (a.max(lo), b.min(hi));
+        }
+        let f = 0.5 * (1.0 - inner) + inner * rng.gen::<f64>();
+        let x = if space.entry(v)?.log { 10f64.powf(lo.log10() + f * (hi.log10() - lo.log10())) } else { lo + f * (hi - lo) };
+        parameters.insert(v.clone(), x);
+    }
+    Ok(Truth { cause, family, parameters, seed })
+}
+
+/// The rig config of `campaign` at the named factor values, the others at the centre of their
+/// design levels.
+pub fn family_config(campaign: &Campaign, values: &BTreeMap<String, f64>, responses: &[String]) -> Result<toml::Table> {
+    let names = campaign.plan.design.factor_names();
+    let data = campaign.dataset(responses, false)?;
+    let v: Vec<f64> = names
+        .iter()
+        .enumerate()
+        .map(|(k, n)| {
+            values.get(n).copied().unwrap_or_else(|| {
+                let l = data.levels(k);
+                0.5 * (l[0] + l[l.len() - 1])
+            })
+        })
+        .collect();
+    Ok(campaign.plan.parameter_space().apply(&campaign.plan.rig, &names, &v)?.0)
+}
+
+/// Runs the rig at `truth` at each of the baseline family's stress levels (one fill per stress,
+/// seeded `1000 + truth.seed`, apart from the library's seeds), adds the tester's noise and
+/// returns the measured-data file's text (one material, `name`).
+pub fn measure(truth: &Truth, file: &CandidatesFile, library: &Path, registry: &Registry, name: &str, jobs: usize) -> Result<String> {
+    let campaign = crate::library::open_family(library, &truth.family, registry)?;
+    let settings = CalibrationSettings::from_plan(&campaign.plan)?;
+    let baseline = crate::library::open_family(library, &file.baseline.family, registry)?;
+    let bset = CalibrationSettings::from_plan(&baseline.plan)?;
+    let bdata = baseline.dataset(&bset.responses(), false)?;
+    let sk = bdata.factor_index(&bset.stress_factor)?;
+    let levels = bdata.levels(sk);
+    let responses = settings.responses();
+    let mut jobs_list = Vec::new();
+    for &s in &levels {
+        let mut values = truth.parameters.clone();
+        values.insert(settings.stress_factor.clone(), s);
+        let mut cfg = family_config(&campaign, &values, &responses)?;
+        if let Some(k) = &campaign.plan.seed_key {
+            crate::space::set_path_value(&mut cfg, k, toml::Value::Integer(1000 + truth.seed as i64))?;
+        }
+        jobs_list.push((s, cfg));
+    }
+    let next = std::sync::atomic::AtomicUsize::new(0);
+    let results = std::sync::Mutex::new(Vec::new());
+    std::thread::scope(|scope| {
+        for _ in 0..jobs.max(1).min(jobs_list.len()) {
+            scope.spawn(|| loop {
+                let k = next.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
+                let Some((_, cfg)) = jobs_list.get(k) else { break };
+                let r = registry.build_rig(cfg).and_then(|rig| rig.run(&RigContext { registry, output_dir: None, threads: 1, progress: None }));
+                results.lock().unwrap_or_else(|p| p.into_inner()).push((k, r));
+            });
+        }
+    });
+    let mut results = results.into_inner().unwrap_or_else(|p| p.into_inner());
+    results.sort_by_key(|r| r.0);
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(truth.seed ^ 0x7e57_e5);
+    let e = settings.pair_modulus_pa;
+    let mut text = format!("schema = \"{}\"\n\n[[material]]\nname = \"{name}\"\nshear_cell = [\n", crate::measured::MEASURED_SCHEMA);
+    for (k, r) in results {
+        let o: RigOutput = r.map_err(|err| CalibError::invalid(format!("the planted measurement at level {} failed: {err}", jobs_list[k].0)))?;
+        let s = jobs_list[k].0;
+        let get =
+            |resp: &str| o.response(resp).filter(|v| v.is_finite()).ok_or_else(|| CalibError::invalid(format!("the planted run at {s} gives no `{resp}`")));
+        let (phi_inc, phi_crit, c_star) = (get("phi_inc_deg")?, get("phi_crit_deg")?, get("cohesion_star")?);
+        // As a tester writes it: 0.4, 2, 4 kPa.
+        let sigma_end_kpa = (s * e / 1e3 * 100.0).round() / 100.0;
+        let row = ShearCellRow {
+            sigma_end_kpa,
+            phi_inc_deg: 0.0,
+            cohesion_kpa: (c_star * e / 1e3).max(0.0),
+            phi_crit_deg: None,
+            phi_inc_uncertainty_deg: None,
+            cohesion_uncertainty_kpa: None,
+            phi_crit_uncertainty_deg: None,
+        };
+        let u_c = default_cohesion_uncertainty_kpa(&row);
+        let level = bdata.subset(sk, s);
+        let scatter = |resp: &str| crate::library::seed_scatter(&level, resp).ok().flatten().map(|x| x.0).unwrap_or(0.0);
+        let phi_inc_m = phi_inc + DEFAULT_PHI_UNCERTAINTY_DEG * normal(&mut rng);
+        let c_m = (row.cohesion_kpa + u_c * normal(&mut rng)).max(1e-3);
+        let phi_crit_m = phi_crit + DEFAULT_PHI_UNCERTAINTY_DEG * normal(&mut rng);
+        let u_inc = (DEFAULT_PHI_UNCERTAINTY_DEG.powi(2) + scatter("phi_inc_deg").powi(2)).sqrt();
+        let u_crit = (DEFAULT_PHI_UNCERTAINTY_DEG.powi(2) + scatter("phi_crit_deg").powi(2)).sqrt();
+        let u_cm = (u_c.powi(2) + (scatter("cohesion_star") * e / 1e3).powi(2)).sqrt();
+        let _ = writeln!(
+            text,
+            "  {{ sigma_end_kpa = {sigma_end_kpa}, phi_inc_deg = {phi_inc_m:.2}, cohesion_kpa = {c_m:.4}, phi_crit_deg = {phi_crit_m:.2}, phi_inc_uncertainty_deg = {u_inc:.2}, cohesion_uncertainty_kpa = {u_cm:.4}, phi_crit_uncertainty_deg = {u_crit:.2} }},"
+        );
+    }
+    text.push_str("]\n");
+    Ok(text)
+}

@@ -1,0 +1,110 @@
+//! The diagnosis's power and size: over `--draws` planted truths per cause (each candidate of
+//! `library/candidates.toml`, and `none` for the false-alarm rate), the rate at which the
+//! diagnosis names the planted cause. Each draw is three DEM runs of the truth's family at 0.4, 2
+//! and 4 kPa with the tester's noise (`demcal_calibration::planted`), diagnosed on the response
+//! models (no verification runs). Resumable: each draw's result is kept in `--out` and not rerun.
+//!
+//! `cargo run --release --example diagnosis_power -- --draws 20 --out out/diagnosis-power`
+//! (about 3 CPU-hours for 20 draws of four causes; `--causes none,eepa_plasticity` for fewer,
+//! `--candidates a,b` to diagnose against some candidates only).
+
+use demcal::calibration as cal;
+use std::collections::BTreeMap;
+use std::path::{Path, PathBuf};
+
+fn arg(args: &[String], key: &str) -> Option<String> {
+    args.iter().position(|a| a == key).and_then(|i| args.get(i + 1)).cloned()
+}
+
+fn main() {
+    let args: Vec<String> = std::env::args().collect();
+    let draws: u64 = arg(&args, "--draws").and_then(|s| s.parse().ok()).unwrap_or(20);
+    let out = PathBuf::from(arg(&args, "--out").unwrap_or_else(|| "out/diagnosis-power".into()));
+    let jobs: usize = arg(&args, "--jobs").and_then(|s| s.parse().ok()).unwrap_or(2);
+    let library = PathBuf::from(arg(&args, "--library").unwrap_or_else(|| "library".into()));
+    let reg = demcal::builtin_registry().expect("the registry");
+    let file = cal::diagnose::CandidatesFile::load(&library.join(cal::diagnose::CANDIDATES_FILE)).expect("the candidates file");
+    let causes: Vec<String> = match arg(&args, "--causes") {
+        Some(s) => s.split(',').map(|x| x.to_string()).collect(),
+        None => std::iter::once("none".to_string()).chain(file.candidates.iter().map(|c| c.name.clone())).collect(),
+    };
+    // `--within gain=3:4,gamma_star=2e-5:4.34e-5`: the effect size drawn (ranges inside the
+    // families' design ranges); the control draws over the central 80% of the baseline's.
+    let within: BTreeMap<String, (f64, f64)> = arg(&args, "--within")
+        .map(|s| {
+            s.split(',')
+                .map(|kv| {
+                    let (k, r) = kv.split_once('=').expect("--within name=low:high");
+                    let (a, b) = r.split_once(':').expect("--within name=low:high");
+                    (k.to_string(), (a.parse().expect("a number"), b.parse().expect("a number")))
+                })
+                .collect()
+        })
+        .unwrap_or_default();
+    let candidates = file
+        .select(&arg(&args, "--candidates").map(|s| s.split(',').map(|x| x.to_string()).collect::<Vec<String>>()).unwrap_or_default())
+        .expect("known candidates");
+    std::fs::create_dir_all(&out).expect("the output folder");
+    let empty = BTreeMap::new();
+    let mut table: BTreeMap<String, (usize, usize, BTreeMap<String, usize>)> = BTreeMap::new();
+    for (ci, cause) in causes.iter().enumerate() {
+        for i in 0..draws {
+            let seed = 10_000 + 100 * ci as u64 + i;
+            let path = out.join(format!("{cause}-{i:03}.json"));
+            let named = match std::fs::read_to_string(&path).ok().and_then(|t| serde_json::from_str::<serde_json::Value>(&t).ok()) {
+                Some(v) => v["named_cause"].as_str().unwrap_or("?").to_string(),
+                None => match run_draw(&file, &candidates, &library, &reg, cause, seed, jobs, &path, if cause == "none" { &empty } else { &within }) {
+                    Ok(n) => n,
+                    Err(e) => {
+                        eprintln!("{cause} draw {i} (seed {seed}): {e}");
+                        continue;
+                    }
+                },
+            };
+            let e = table.entry(cause.clone()).or_default();
+            e.0 += 1;
+            if &named == cause {
+                e.1 += 1;
+            }
+            *e.2.entry(named).or_default() += 1;
+        }
+    }
+    println!("| planted cause | draws | named correctly | rate | named as |\n| --- | --- | --- | --- | --- |");
+    for (cause, (n, ok, by)) in &table {
+        let named: Vec<String> = by.iter().map(|(k, v)| format!("{k} {v}")).collect();
+        println!("| {cause} | {n} | {ok} | {:.2} | {} |", *ok as f64 / (*n).max(1) as f64, named.join(", "));
+    }
+}
+
+#[allow(clippy::too_many_arguments)]
+fn run_draw(
+    file: &cal::diagnose::CandidatesFile,
+    candidates: &[cal::diagnose::ModelSpec],
+    library: &Path,
+    reg: &demcal::core::registry::Registry,
+    cause: &str,
+    seed: u64,
+    jobs: usize,
+    path: &Path,
+    within: &BTreeMap<String, (f64, f64)>,
+) -> Result<String, String> {
+    let t0 = std::time::Instant::now();
+    let truth = cal::planted::draw(file, library, reg, seed, Some(cause), 0.8, within).map_err(|e| e.to_string())?;
+    let text = cal::planted::measure(&truth, file, library, reg, "planted", jobs).map_err(|e| e.to_string())?;
+    let measured = cal::measured::MeasuredFile::parse(&text, Path::new("planted.toml")).map_err(|e| e.to_string())?;
+    let material = measured.material("planted").map_err(|e| e.to_string())?;
+    let quiet = |_: &str| {};
+    let opts = cal::diagnose::DiagnoseOptions { registry: reg, verify_seeds: None, jobs, runs_dir: None, log: &quiet };
+    let d = cal::diagnose::diagnose(library, file, candidates, material, &opts).map_err(|e| e.to_string())?;
+    let record = serde_json::json!({
+        "truth": truth,
+        "measured": text,
+        "named_cause": d.named_cause,
+        "candidates": d.candidates.iter().map(|c| serde_json::json!({"name": c.name, "evidence": c.evidence, "heldout_error": c.heldout_error})).collect::<Vec<_>>(),
+        "baseline_chi2": d.baseline_score.chi2,
+        "wall_s": t0.elapsed().as_secs_f64(),
+    });
+    cal::campaign::write_atomic(path, serde_json::to_string_pretty(&record).unwrap().as_bytes()).map_err(|e| e.to_string())?;
+    eprintln!("{cause} seed {seed}: named {} ({:.0} s)", d.named_cause, t0.elapsed().as_secs_f64());
+    Ok(d.named_cause)
+}
