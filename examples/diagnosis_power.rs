@@ -20,6 +20,8 @@ fn main() {
     let args: Vec<String> = std::env::args().collect();
     let draws: u64 = arg(&args, "--draws").and_then(|s| s.parse().ok()).unwrap_or(20);
     let out = PathBuf::from(arg(&args, "--out").unwrap_or_else(|| "out/diagnosis-power".into()));
+    // `--repeats N`: the virtual tester averages N fills per stress (a tester's repeated tests).
+    let repeats: usize = arg(&args, "--repeats").and_then(|s| s.parse().ok()).unwrap_or(1);
     let jobs: usize = arg(&args, "--jobs").and_then(|s| s.parse().ok()).unwrap_or(2);
     let library = PathBuf::from(arg(&args, "--library").unwrap_or_else(|| "library".into()));
     let reg = demcal::builtin_registry().expect("the registry");
@@ -53,7 +55,7 @@ fn main() {
             let path = out.join(format!("{cause}-{i:03}.json"));
             let named = match std::fs::read_to_string(&path).ok().and_then(|t| serde_json::from_str::<serde_json::Value>(&t).ok()) {
                 Some(v) => v["named_cause"].as_str().unwrap_or("?").to_string(),
-                None => match run_draw(&file, &candidates, &library, &reg, cause, seed, jobs, &path, if cause == "none" { &empty } else { &within }) {
+                None => match run_draw(&file, &candidates, &library, &reg, cause, seed, jobs, &path, if cause == "none" { &empty } else { &within }, repeats) {
                     Ok(n) => n,
                     Err(e) => {
                         eprintln!("{cause} draw {i} (seed {seed}): {e}");
@@ -87,10 +89,11 @@ fn run_draw(
     jobs: usize,
     path: &Path,
     within: &BTreeMap<String, (f64, f64)>,
+    repeats: usize,
 ) -> Result<String, String> {
     let t0 = std::time::Instant::now();
     let truth = cal::planted::draw(file, library, reg, seed, Some(cause), 0.8, within).map_err(|e| e.to_string())?;
-    let text = cal::planted::measure(&truth, file, library, reg, "planted", jobs).map_err(|e| e.to_string())?;
+    let text = cal::planted::measure(&truth, file, library, reg, "planted", repeats, jobs).map_err(|e| e.to_string())?;
     let measured = cal::measured::MeasuredFile::parse(&text, Path::new("planted.toml")).map_err(|e| e.to_string())?;
     let material = measured.material("planted").map_err(|e| e.to_string())?;
     let quiet = |_: &str| {};

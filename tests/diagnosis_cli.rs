@@ -50,7 +50,7 @@ fn plant(root: &Path, cause: &str, seed: u64) -> (cal::planted::Truth, PathBuf) 
     let reg = demcal::builtin_registry().unwrap();
     let file = cal::diagnose::CandidatesFile::load(&root.join("candidates.toml")).unwrap();
     let truth = cal::planted::draw(&file, root, &reg, seed, Some(cause), 0.8, &within(cause)).unwrap();
-    let text = cal::planted::measure(&truth, &file, root, &reg, "planted", 2).unwrap();
+    let text = cal::planted::measure(&truth, &file, root, &reg, "planted", 1, 2).unwrap();
     let path = root.join(format!("measured-{cause}-{seed}.toml"));
     std::fs::write(&path, text).unwrap();
     (truth, path)

@@ -97,10 +97,13 @@ pub fn family_config(campaign: &Campaign, values: &BTreeMap<String, f64>, respon
     Ok(campaign.plan.parameter_space().apply(&campaign.plan.rig, &names, &v)?.0)
 }
 
-/// Runs the rig at `truth` at each of the baseline family's stress levels (one fill per stress,
-/// seeded `1000 + truth.seed`, apart from the library's seeds), adds the tester's noise and
-/// returns the measured-data file's text (one material, `name`).
-pub fn measure(truth: &Truth, file: &CandidatesFile, library: &Path, registry: &Registry, name: &str, jobs: usize) -> Result<String> {
+/// Runs the rig at `truth` at each of the baseline family's stress levels, `repeats` fills per
+/// stress (seeds `1000 + 10 truth.seed + r`, apart from the library's seeds) averaged as a tester
+/// averages repeated tests, adds the tester's noise and returns the measured-data file's text
+/// (one material, `name`); the reported uncertainty is `sqrt(u^2 + s^2 / repeats)`, s the
+/// baseline family's seed scatter at that stress.
+pub fn measure(truth: &Truth, file: &CandidatesFile, library: &Path, registry: &Registry, name: &str, repeats: usize, jobs: usize) -> Result<String> {
+    let repeats = repeats.max(1);
     let campaign = crate::library::open_family(library, &truth.family, registry)?;
     let settings = CalibrationSettings::from_plan(&campaign.plan)?;
     let baseline = crate::library::open_family(library, &file.baseline.family, registry)?;
@@ -113,11 +116,14 @@ pub fn measure(truth: &Truth, file: &CandidatesFile, library: &Path, registry: &
     for &s in &levels {
         let mut values = truth.parameters.clone();
         values.insert(settings.stress_factor.clone(), s);
-        let mut cfg = family_config(&campaign, &values, &responses)?;
-        if let Some(k) = &campaign.plan.seed_key {
-            crate::space::set_path_value(&mut cfg, k, toml::Value::Integer(1000 + truth.seed as i64))?;
+        let base = family_config(&campaign, &values, &responses)?;
+        for r in 0..repeats {
+            let mut cfg = base.clone();
+            if let Some(k) = &campaign.plan.seed_key {
+                crate::space::set_path_value(&mut cfg, k, toml::Value::Integer(1000 + 10 * truth.seed as i64 + r as i64))?;
+            }
+            jobs_list.push((s, cfg));
         }
-        jobs_list.push((s, cfg));
     }
     let next = std::sync::atomic::AtomicUsize::new(0);
     let results = std::sync::Mutex::new(Vec::new());
@@ -136,12 +142,20 @@ pub fn measure(truth: &Truth, file: &CandidatesFile, library: &Path, registry: &
     let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(truth.seed ^ 0x7e57_e5);
     let e = settings.pair_modulus_pa;
     let mut text = format!("schema = \"{}\"\n\n[[material]]\nname = \"{name}\"\nshear_cell = [\n", crate::measured::MEASURED_SCHEMA);
+    let mut outputs: Vec<RigOutput> = Vec::new();
     for (k, r) in results {
-        let o: RigOutput = r.map_err(|err| CalibError::invalid(format!("the planted measurement at level {} failed: {err}", jobs_list[k].0)))?;
-        let s = jobs_list[k].0;
-        let get =
-            |resp: &str| o.response(resp).filter(|v| v.is_finite()).ok_or_else(|| CalibError::invalid(format!("the planted run at {s} gives no `{resp}`")));
-        let (phi_inc, phi_crit, c_star) = (get("phi_inc_deg")?, get("phi_crit_deg")?, get("cohesion_star")?);
+        outputs.push(r.map_err(|err| CalibError::invalid(format!("the planted measurement at level {} failed: {err}", jobs_list[k].0)))?);
+    }
+    for (li, &s) in levels.iter().enumerate() {
+        let runs = &outputs[li * repeats..(li + 1) * repeats];
+        let mean = |resp: &str| -> Result<f64> {
+            let v: Vec<f64> = runs.iter().filter_map(|o| o.response(resp)).filter(|v| v.is_finite()).collect();
+            if v.is_empty() {
+                return Err(CalibError::invalid(format!("the planted runs at {s} give no `{resp}`")));
+            }
+            Ok(crate::stats::mean(&v))
+        };
+        let (phi_inc, phi_crit, c_star) = (mean("phi_inc_deg")?, mean("phi_crit_deg")?, mean("cohesion_star")?);
         // As a tester writes it: 0.4, 2, 4 kPa.
         let sigma_end_kpa = (s * e / 1e3 * 100.0).round() / 100.0;
         let row = ShearCellRow {
@@ -155,13 +169,14 @@ pub fn measure(truth: &Truth, file: &CandidatesFile, library: &Path, registry: &
         };
         let u_c = default_cohesion_uncertainty_kpa(&row);
         let level = bdata.subset(sk, s);
+        let n = repeats as f64;
         let scatter = |resp: &str| crate::library::seed_scatter(&level, resp).ok().flatten().map(|x| x.0).unwrap_or(0.0);
         let phi_inc_m = phi_inc + DEFAULT_PHI_UNCERTAINTY_DEG * normal(&mut rng);
         let c_m = (row.cohesion_kpa + u_c * normal(&mut rng)).max(1e-3);
         let phi_crit_m = phi_crit + DEFAULT_PHI_UNCERTAINTY_DEG * normal(&mut rng);
-        let u_inc = (DEFAULT_PHI_UNCERTAINTY_DEG.powi(2) + scatter("phi_inc_deg").powi(2)).sqrt();
-        let u_crit = (DEFAULT_PHI_UNCERTAINTY_DEG.powi(2) + scatter("phi_crit_deg").powi(2)).sqrt();
-        let u_cm = (u_c.powi(2) + (scatter("cohesion_star") * e / 1e3).powi(2)).sqrt();
+        let u_inc = (DEFAULT_PHI_UNCERTAINTY_DEG.powi(2) + scatter("phi_inc_deg").powi(2) / n).sqrt();
+        let u_crit = (DEFAULT_PHI_UNCERTAINTY_DEG.powi(2) + scatter("phi_crit_deg").powi(2) / n).sqrt();
+        let u_cm = (u_c.powi(2) + (scatter("cohesion_star") * e / 1e3).powi(2) / n).sqrt();
         let _ = writeln!(
             text,
             "  {{ sigma_end_kpa = {sigma_end_kpa}, phi_inc_deg = {phi_inc_m:.2}, cohesion_kpa = {c_m:.4}, phi_crit_deg = {phi_crit_m:.2}, phi_inc_uncertainty_deg = {u_inc:.2}, cohesion_uncertainty_kpa = {u_cm:.4}, phi_crit_uncertainty_deg = {u_crit:.2} }},"
