@@ -111,6 +111,15 @@ fn the_diagnosis_names_a_planted_stress_dependent_cohesion_and_none_for_a_contro
             let (lo, hi) = (c["posterior"]["gain"]["low"].as_f64().unwrap(), c["posterior"]["gain"]["high"].as_f64().unwrap());
             assert!(lo <= truth.parameters["gain"] && truth.parameters["gain"] <= hi, "gain {} outside [{lo}, {hi}]", truth.parameters["gain"]);
         }
+        // Run again into the same folder: every verification run is found with its config and
+        // not run again, and the diagnosis is the same bits.
+        let json = std::fs::read_to_string(out.join("diagnosis.json")).unwrap();
+        let run_file = std::fs::read_dir(out.join("runs").join("baseline")).unwrap().next().unwrap().unwrap().path().join("results.json");
+        let stamp = std::fs::metadata(&run_file).unwrap().modified().unwrap();
+        let (ok, _, err) = diagnose(&root, &measured, &out, &["--verify-seeds", "2"]);
+        assert!(ok, "{err}");
+        assert_eq!(std::fs::metadata(&run_file).unwrap().modified().unwrap(), stamp, "a verification run was repeated");
+        assert_eq!(std::fs::read_to_string(out.join("diagnosis.json")).unwrap(), json);
         let md = std::fs::read_to_string(out.join("diagnosis.md")).unwrap();
         for section in ["## Baseline", "### Residuals of the global baseline", "## Findings", "## Candidates", "## Gain"] {
             assert!(md.contains(section), "diagnosis.md lacks `{section}`");

@@ -287,19 +287,9 @@ impl FittedModel {
     /// The rig config of the family at `theta` and `sigma_end_kpa` (held factors as fitted).
     pub fn rig_config(&self, sigma_end_kpa: f64, theta: &BTreeMap<String, f64>) -> Result<toml::Table> {
         let l = self.level(sigma_end_kpa).ok_or_else(|| CalibError::invalid(format!("model `{}` has no fit at {sigma_end_kpa} kPa", self.spec.name)))?;
-        let names = self.campaign.plan.design.factor_names();
-        let data = self.campaign.dataset(&self.settings.responses(), false)?;
-        let values: Vec<f64> = names
-            .iter()
-            .enumerate()
-            .map(|(k, n)| {
-                theta.get(n).or_else(|| l.held.get(n)).copied().unwrap_or_else(|| {
-                    let lv = data.levels(k);
-                    0.5 * (lv[0] + lv[lv.len() - 1])
-                })
-            })
-            .collect();
-        Ok(self.campaign.plan.parameter_space().apply(&self.campaign.plan.rig, &names, &values)?.0)
+        let mut values = l.held.clone();
+        values.extend(theta.iter().map(|(k, v)| (k.clone(), *v)));
+        crate::library::config_at(&self.campaign, &values, &self.settings.responses())
     }
 }
 
@@ -547,9 +537,7 @@ fn score(model: &FittedModel, obs: &[Observation], decision: &Decision, baseline
     let fit = Fit { model, obs: all };
     let smc = Smc { particles: decision.smc_particles, seed: decision.seed, ..Default::default() };
     let r = smc.run(&fit, &mut NoObserver);
-    let b = fit.bounds();
-    let box_volume: f64 = b.iter().map(|(l, h)| h - l).product();
-    let _ = box_volume; // the prior is uniform on the box: Z is L averaged over it, no volume enters
+    // The prior is uniform on the box: Z is the likelihood averaged over it.
     let ln_evidence = r.ln_evidence + model.ln_normalization(obs);
     let mut posterior = BTreeMap::new();
     for (i, v) in model.variables.iter().enumerate() {
@@ -606,14 +594,27 @@ fn run_dem(
                 if let Some(d) = &out {
                     let _ = std::fs::create_dir_all(d);
                 }
-                let run = opts
-                    .registry
-                    .build_rig(cfg)
-                    .and_then(|rig| rig.run(&RigContext { registry: opts.registry, output_dir: out.clone(), threads: 1, progress: None }));
-                if let (Some(d), Ok(o)) = (&out, &run) {
+                // A run whose folder holds its result for the same config is not run again (a
+                // stopped diagnosis resumes).
+                let cfg_text = toml::to_string(cfg).unwrap_or_default();
+                let cached = out.as_ref().and_then(|d| {
+                    let same = std::fs::read_to_string(d.join("config.toml")).ok()? == cfg_text;
+                    let o: RigOutput = serde_json::from_str(&std::fs::read_to_string(d.join("results.json")).ok()?).ok()?;
+                    same.then_some(o)
+                });
+                let fresh = cached.is_none();
+                let run = match cached {
+                    Some(o) => Ok(o),
+                    None => opts
+                        .registry
+                        .build_rig(cfg)
+                        .and_then(|rig| rig.run(&RigContext { registry: opts.registry, output_dir: out.clone(), threads: 1, progress: None })),
+                };
+                if let (Some(d), Ok(o), true) = (&out, &run, fresh) {
                     let kept = RigOutput { series: Vec::new(), ..o.clone() };
                     if let Ok(json) = serde_json::to_string_pretty(&kept) {
                         let _ = crate::campaign::write_atomic(&d.join("results.json"), json.as_bytes());
+                        let _ = crate::campaign::write_atomic(&d.join("config.toml"), cfg_text.as_bytes());
                     }
                 }
                 results.lock().unwrap_or_else(|p| p.into_inner()).push((k, *s, *seed, run));

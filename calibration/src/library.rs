@@ -219,6 +219,24 @@ pub fn open_family(root: &Path, family: &str, registry: &Registry) -> Result<Cam
     Ok(campaign)
 }
 
+/// The rig config of `campaign` at the named factor values, the others at the centre of their
+/// design levels.
+pub fn config_at(campaign: &Campaign, values: &BTreeMap<String, f64>, responses: &[String]) -> Result<toml::Table> {
+    let names = campaign.plan.design.factor_names();
+    let data = campaign.dataset(responses, false)?;
+    let v: Vec<f64> = names
+        .iter()
+        .enumerate()
+        .map(|(k, n)| {
+            values.get(n).copied().unwrap_or_else(|| {
+                let l = data.levels(k);
+                0.5 * (l[0] + l[l.len() - 1])
+            })
+        })
+        .collect();
+    Ok(campaign.plan.parameter_space().apply(&campaign.plan.rig, &names, &v)?.0)
+}
+
 /// The seed scatter of a response: the pooled standard deviation of runs that share every
 /// factor value (replicates differing only in their seed), with its degrees of freedom;
 /// `None` where no design point was replicated.

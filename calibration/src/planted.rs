@@ -10,7 +10,6 @@
 //! baseline family's seed scatter at that stress (its replicated cases), so it is known without
 //! the truth.
 
-use crate::campaign::Campaign;
 use crate::diagnose::CandidatesFile;
 use crate::error::{CalibError, Result};
 use crate::measured::{default_cohesion_uncertainty_kpa, ShearCellRow, DEFAULT_PHI_UNCERTAINTY_DEG};
@@ -79,24 +78,6 @@ pub fn draw(
     Ok(Truth { cause, family, parameters, seed })
 }
 
-/// The rig config of `campaign` at the named factor values, the others at the centre of their
-/// design levels.
-pub fn family_config(campaign: &Campaign, values: &BTreeMap<String, f64>, responses: &[String]) -> Result<toml::Table> {
-    let names = campaign.plan.design.factor_names();
-    let data = campaign.dataset(responses, false)?;
-    let v: Vec<f64> = names
-        .iter()
-        .enumerate()
-        .map(|(k, n)| {
-            values.get(n).copied().unwrap_or_else(|| {
-                let l = data.levels(k);
-                0.5 * (l[0] + l[l.len() - 1])
-            })
-        })
-        .collect();
-    Ok(campaign.plan.parameter_space().apply(&campaign.plan.rig, &names, &v)?.0)
-}
-
 /// Runs the rig at `truth` at each of the baseline family's stress levels, `repeats` fills per
 /// stress (seeds `1000 + 10 truth.seed + r`, apart from the library's seeds) averaged as a tester
 /// averages repeated tests, adds the tester's noise and returns the measured-data file's text
@@ -116,7 +97,7 @@ pub fn measure(truth: &Truth, file: &CandidatesFile, library: &Path, registry: &
     for &s in &levels {
         let mut values = truth.parameters.clone();
         values.insert(settings.stress_factor.clone(), s);
-        let base = family_config(&campaign, &values, &responses)?;
+        let base = crate::library::config_at(&campaign, &values, &responses)?;
         for r in 0..repeats {
             let mut cfg = base.clone();
             if let Some(k) = &campaign.plan.seed_key {
