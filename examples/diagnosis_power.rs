@@ -97,7 +97,7 @@ fn run_draw(
     let measured = cal::measured::MeasuredFile::parse(&text, Path::new("planted.toml")).map_err(|e| e.to_string())?;
     let material = measured.material("planted").map_err(|e| e.to_string())?;
     let quiet = |_: &str| {};
-    let opts = cal::diagnose::DiagnoseOptions { registry: reg, verify_seeds: None, jobs, runs_dir: None, log: &quiet };
+    let opts = cal::diagnose::DiagnoseOptions { registry: reg, verify_seeds: None, jobs, runs_dir: None, log: &quiet, independent: None };
     let d = cal::diagnose::diagnose(library, file, candidates, material, &opts).map_err(|e| e.to_string())?;
     let record = serde_json::json!({
         "truth": truth,

@@ -40,6 +40,11 @@ pub struct DiagnoseArgs {
     /// DEM runs at once (default: the number of cores).
     #[arg(long)]
     pub jobs: Option<usize>,
+    /// Also run the Flodex index search (thesis section 6.5, `<library>/flodex.toml`) at the
+    /// baseline's and the named extension's global calibration, against the measured
+    /// `flodex_index_mm` (minutes per search).
+    #[arg(long)]
+    pub flodex: bool,
 }
 
 fn e2s<E: std::fmt::Display>(e: E) -> String {
@@ -66,12 +71,45 @@ pub fn run(a: DiagnoseArgs, plugins: &[PathBuf]) -> Result<(), String> {
     }
     let jobs = a.jobs.unwrap_or_else(rayon::current_num_threads);
     let log = |s: &str| eprintln!("{s}");
+    // The Flodex check: the template, the material's measured index and poured bulk density.
+    let flodex = if a.flodex {
+        let measured = material.flodex_index_mm.ok_or_else(|| {
+            format!("--flodex: material `{}` of {} has no flodex_index_mm; add it or leave --flodex out", material.name, a.measured.display())
+        })?;
+        Some((crate::flodex_validation::template(&a.library)?, measured))
+    } else {
+        None
+    };
+    let poured = material.poured_bulk_density_g_cm3.map(|g| 1000.0 * g);
+    let reg_ref = &reg;
+    let runs = a.out.join("runs");
+    let flodex_run = |ring: &toml::Table, label: &str| -> cal::Result<cal::diagnose::IndependentValue> {
+        let (template, _) = flodex.as_ref().expect("the check runs only with --flodex");
+        let inputs = crate::flodex_validation::FlodexInputs { poured_bulk_density_kg_m3: poured, gamma_star_over_sigma_end: None, factory: 1, seed: 1 };
+        let cfg = crate::flodex_validation::config(template, ring, &inputs).map_err(cal::CalibError::invalid)?;
+        let o = crate::flodex_validation::run(reg_ref, &cfg, &runs.join(format!("flodex-{label}"))).map_err(cal::CalibError::invalid)?;
+        Ok(cal::diagnose::IndependentValue {
+            value: o.index_mm.unwrap_or(f64::NAN),
+            detail: format!(
+                "index {} in {} runs (factory 1); bed bulk density {:.0} kg/m^3 at particle density {:.0}; bottom stress {:.0} Pa; {:.0} CPU-s",
+                o.label, o.runs, o.bulk_density_kg_m3, o.particle_density_kg_m3, o.bottom_pressure_pa, o.cpu_s
+            ),
+        })
+    };
+    let check = flodex.as_ref().map(|(_, measured)| cal::diagnose::IndependentCheck {
+        name: "flodex_index_mm".into(),
+        unit: "mm".into(),
+        measured: *measured,
+        tolerance: 2.0,
+        run: &flodex_run,
+    });
     let opts = cal::diagnose::DiagnoseOptions {
         registry: &reg,
         verify_seeds: (!a.no_verify).then(|| (1..=a.verify_seeds.max(1) as i64).collect()),
         jobs,
         runs_dir: Some(a.out.join("runs")),
         log: &log,
+        independent: check.as_ref(),
     };
     let d = cal::diagnose::diagnose(&a.library, &file, &candidates, material, &opts).map_err(e2s)?;
     let fig = a.out.join("figures");
@@ -179,6 +217,17 @@ fn summary(d: &cal::diagnose::Diagnosis) -> String {
         d.gain.heldout_before.map(|v| format!("{v:.2}")).unwrap_or_else(|| "-".into()),
         d.gain.heldout_after.map(|v| format!("{v:.2}")).unwrap_or_else(|| "-".into())
     );
+    if let Some(ind) = &d.independent {
+        let v = |x: &cal::diagnose::IndependentValue| if x.value.is_finite() { format!("{}", x.value) } else { "-".into() };
+        let _ = writeln!(
+            s,
+            "  {} measured {}: baseline {}{}",
+            ind.name,
+            ind.measured,
+            v(&ind.before),
+            ind.after.as_ref().map(|a| format!(", after {}", v(a))).unwrap_or_default()
+        );
+    }
     s
 }
 
@@ -285,6 +334,19 @@ fn markdown(d: &cal::diagnose::Diagnosis, a: &DiagnoseArgs) -> String {
         d.gain.heldout_before.map(|v| format!("{v:.2}")).unwrap_or_else(|| "-".into()),
         d.gain.heldout_after.map(|v| format!("{v:.2}")).unwrap_or_else(|| "-".into())
     );
+    if let Some(ind) = &d.independent {
+        let _ = writeln!(
+            s,
+            "## Independent check: {} (thesis section 6.5)\n\nMeasured {} {}; within one disk (+-{} {}) counts as a match.\n\n| model | simulated | detail |\n| --- | --- | --- |",
+            ind.name, ind.measured, ind.unit, ind.tolerance, ind.unit
+        );
+        let v = |x: &cal::diagnose::IndependentValue| if x.value.is_finite() { format!("{} {}", x.value, ind.unit) } else { "-".into() };
+        let _ = writeln!(s, "| baseline | {} | {} |", v(&ind.before), ind.before.detail);
+        if let Some(after) = &ind.after {
+            let _ = writeln!(s, "| {} | {} | {} |", d.named_cause, v(after), after.detail);
+        }
+        let _ = writeln!(s);
+    }
     if !d.limitations.is_empty() {
         let _ = writeln!(s, "## Limitations\n");
         for l in &d.limitations {

@@ -3,6 +3,7 @@ use std::path::PathBuf;
 
 mod calibration_cli;
 mod diagnose_cli;
+mod flodex_validation;
 mod locus_cli;
 mod memory;
 mod plugins_cli;

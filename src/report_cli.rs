@@ -43,6 +43,28 @@ pub struct ReportArgs {
     /// where it exists).
     #[arg(long)]
     pub thesis: Option<PathBuf>,
+    /// Run the Flodex index search (thesis section 6.5, `<library>/flodex.toml`) with each
+    /// material's calibrated set, against its measured `flodex_index_mm` (minutes per search).
+    #[arg(long)]
+    pub flodex: bool,
+    /// The thesis's particle factories to run with --flodex (Fig. 6.17), comma separated.
+    #[arg(long, value_delimiter = ',', default_value = "1")]
+    pub flodex_factories: Vec<u8>,
+}
+
+/// One Flodex index search of Table 6.6.
+#[derive(Serialize)]
+struct FlodexRow {
+    material: String,
+    measured_mm: f64,
+    within_one_disk: bool,
+    /// The thesis's DEM index for this material and factory (where its shape matches).
+    thesis_mm: Option<f64>,
+    measured_poured_kg_m3: Option<f64>,
+    /// Poured bulk over apparent (particle) density: the powder's poured solid fraction.
+    measured_solid_fraction: Option<f64>,
+    mu: f64,
+    outcome: crate::flodex_validation::FlodexOutcome,
 }
 
 fn e2s<E: std::fmt::Display>(e: E) -> String {
@@ -112,7 +134,20 @@ struct FamilyReport {
     materials: Vec<cal::workflow::MaterialReport>,
     gamma_trends: Vec<(String, Option<cal::region::Trend>)>,
     regions: Vec<RegionRow>,
+    flodex: Vec<FlodexRow>,
     warnings: Vec<String>,
+}
+
+/// The thesis's DEM Flodex index (Tables 6.6 and 6.7) for a material, factory and shape.
+fn thesis_flodex(thesis: &Option<toml::Table>, material: &str, factory: u8, aspect_ratio: f64) -> Option<f64> {
+    let rows = thesis.as_ref()?.get("flodex")?.as_array()?;
+    let row = rows.iter().find(|r| r.get("material").and_then(|v| v.as_str()) == Some(material))?;
+    let ar = row.get("aspect_ratio").and_then(|v| v.as_float().or_else(|| v.as_integer().map(|i| i as f64)))?;
+    if (ar - aspect_ratio).abs() > 1e-9 {
+        return None;
+    }
+    let v = row.get("dem_mm")?.get(format!("factory{factory}"))?;
+    v.as_float().or_else(|| v.as_integer().map(|i| i as f64))
 }
 
 fn fmt_opt(v: Option<f64>, f: impl Fn(f64) -> String) -> String {
@@ -205,6 +240,7 @@ pub fn run(a: ReportArgs, plugins: &[PathBuf]) -> Result<(), String> {
             materials: vec![],
             gamma_trends: vec![],
             regions: vec![],
+            flodex: vec![],
             warnings: vec![],
         };
         let sk = data.factor_index(&settings.stress_factor).map_err(e2s)?;
@@ -299,6 +335,39 @@ pub fn run(a: ReportArgs, plugins: &[PathBuf]) -> Result<(), String> {
                             .write(&fam_fig.join(format!("attainable-{}kPa", row.sigma_end_kpa)))
                             .map_err(e2s)?;
                     }
+                }
+            }
+            // Section 6.5: the Flodex index with the calibrated set (mu of the lowest sigma_end,
+            // the nearest to the bed's stress; gamma* over sigma_end applied at the bottom stress).
+            if let (true, Some(measured_mm), Some(lowest)) = (a.flodex, m.flodex_index_mm, r.rows.first()) {
+                let template = crate::flodex_validation::template(&a.library)?;
+                let gamma_var = settings.variables.iter().find(|v| v.contains("gamma")).cloned();
+                let stress = gamma_var.map(|g| {
+                    (r.rows.iter().map(|row| 1000.0 * row.sigma_end_kpa).collect(), r.rows.iter().map(|row| row.calibration.best().values[&g]).collect())
+                });
+                let mu = lowest.calibration.best().values.get("mu").copied().unwrap_or(f64::NAN);
+                for &factory in &a.flodex_factories {
+                    eprintln!("  Flodex index search for {} (factory {factory}) ...", m.name);
+                    let inputs = crate::flodex_validation::FlodexInputs {
+                        poured_bulk_density_kg_m3: m.poured_bulk_density_g_cm3.map(|g| 1000.0 * g),
+                        gamma_star_over_sigma_end: stress.clone(),
+                        factory,
+                        seed: 1,
+                    };
+                    let cfg = crate::flodex_validation::config(&template, &lowest.rig_config, &inputs)?;
+                    let dir = a.out.join("runs").join(family).join(&m.name).join(format!("flodex-factory{factory}"));
+                    let outcome = crate::flodex_validation::run(&reg, &cfg, &dir)?;
+                    let disks = crate::flodex_validation::disks(&template);
+                    fr.flodex.push(FlodexRow {
+                        material: m.name.clone(),
+                        measured_mm,
+                        within_one_disk: crate::flodex_validation::within_one_disk(&disks, measured_mm, outcome.index_mm),
+                        thesis_mm: thesis_flodex(&thesis, &m.name, factory, aspect_ratio),
+                        measured_poured_kg_m3: m.poured_bulk_density_g_cm3.map(|g| 1000.0 * g),
+                        measured_solid_fraction: m.poured_bulk_density_g_cm3.zip(m.apparent_density_g_cm3).map(|(p, a)| p / a),
+                        mu,
+                        outcome,
+                    });
                 }
             }
             fr.materials.push(r);
@@ -657,6 +726,45 @@ fn markdown(
                     let _ = writeln!(s, "| {m} | - | fewer than three sigma_end | - |");
                 }
             }
+        }
+        if !fr.flodex.is_empty() {
+            let _ = writeln!(s, "\n### Flodex validation (Table 6.6)\n");
+            let _ = writeln!(
+                s,
+                "Hanson's index search with each powder's calibrated set (thesis section 6.5): `library/flodex.toml`'s geometry, \
+                 the calibrated particles and contact law, mu of the lowest sigma_end, gamma* over sigma_end evaluated at the bed's \
+                 bottom stress on a probe fill (below 0.4 kPa: the 0.4 kPa value) and applied to the law, particle density = poured \
+                 bulk density / 0.6 times d / (the disk scale's mm), the thesis's Bond-number scaling carried to the reduced \
+                 geometry (4 at d / 4 per mm). One seed per search. Within one disk of the measurement counts as a match (the thesis's \
+                 lactose and HPMC were one disk off).\n"
+            );
+            let _ = writeln!(
+                s,
+                "| material | factory | simulated index | measured (mm) | within one disk | thesis DEM (mm) | mu | gamma* applied | bottom stress (Pa) | particle density (kg/m^3) | bed solid fraction | measured poured solid fraction | runs | CPU-s |"
+            );
+            let _ = writeln!(s, "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|");
+            for f in &fr.flodex {
+                let o = &f.outcome;
+                let _ = writeln!(
+                    s,
+                    "| {} | {} | {} | {} | {} | {} | {:.3} | {} | {:.0} | {:.0} | {} | {} | {} | {:.0} |",
+                    f.material,
+                    o.factory,
+                    o.label,
+                    f.measured_mm,
+                    if f.within_one_disk { "yes" } else { "no" },
+                    fmt_opt(f.thesis_mm, |v| format!("{v}")),
+                    f.mu,
+                    fmt_opt(o.gamma_star_applied, |v| format!("{v:.3e}")),
+                    o.bottom_pressure_pa,
+                    o.particle_density_kg_m3,
+                    format!("{:.3}", o.bulk_density_kg_m3 / o.particle_density_kg_m3),
+                    fmt_opt(f.measured_solid_fraction, |v| format!("{v:.3}")),
+                    o.runs,
+                    o.cpu_s
+                );
+            }
+            let _ = writeln!(s, "\nSide views of each run: `runs/{}/<material>/flodex-factory<N>/`.", fr.family);
         }
         if !fr.regions.is_empty() {
             let _ = writeln!(s, "\n### What the family can reach\n");

@@ -2,6 +2,7 @@
 //! cylinder of 12 d x 15 d filled to two thirds (about 1,300 particles), short settling.
 
 use demcal::core::registry::Registry;
+use demcal::core::rig::Rig;
 use demcal::rigs::flodex::config::FlodexConfig;
 use demcal::rigs::flodex::hanson::{scripted_search, IndexOutcome, SearchRule, HANSON_DISKS_MM};
 use demcal::rigs::flodex::{interpolate_at_stress, FlodexRig};
@@ -388,4 +389,50 @@ values = [1.0e-3, 1.4e-3, 1.6e-3]
     let series = out.series.iter().find(|s| s.name == "success_fraction").unwrap();
     assert_eq!(series.values, vec![0.0, 1.0]);
     assert!(dir.join("percent_success.svg").exists() && dir.join("curve_disk6_side_view.svg").exists() && dir.join("curve_disk28_side_view.svg").exists());
+}
+
+/// Section 6.5's rule applied, not only reported: with `stress.apply` the rig measures the
+/// bottom stress of a probe fill and runs with the law's surface energy gamma* E' d, gamma*
+/// interpolated there (log-linear between the calibrated sigma_end).
+#[test]
+fn stress_apply_sets_the_surface_energy_at_the_probes_bottom_stress() {
+    let reg = registry();
+    let r = rig("mode = \"single\"\n[contact]\ntype = \"hertz_mindlin_jkr\"\nsurface_energy_j_m2 = 0.001\n\
+         [geometry]\ncylinder_diameter_d = 10.0\ncylinder_height_d = 5.0\nfactory_height_d = 5.0\norifice_diameter_d = 6.0\n\
+         [protocol]\nflow_time_limit_s = 0.05\n\
+         [stress]\nname = \"gamma_star\"\nsigma_end_pa = [10.0, 1000.0]\nvalues = [1.0e-6, 3.0e-6]\napply = true\n");
+    let out = r.run(&demcal::core::rig::RigContext { registry: &reg, output_dir: None, threads: 2, progress: None }).unwrap();
+    let v = |n: &str| out.response(n).unwrap_or_else(|| panic!("no {n}"));
+    let probe = v("probe_bottom_pressure_pa");
+    assert!(probe > 10.0 && probe < 1000.0, "probe bottom stress {probe} Pa");
+    let expected = interpolate_at_stress(&[10.0, 1000.0], &[1.0e-6, 3.0e-6], probe, "clamp").unwrap().value;
+    assert_eq!(v("gamma_star_applied"), expected);
+    // The law ran with gamma* E' d (E' = 5e6 Pa, d = 2 mm), not the configured 0.001 J/m^2.
+    let gamma = v("surface_energy_applied_j_m2");
+    assert!((gamma - expected * 5e6 * D).abs() < 1e-15, "surface energy {gamma}");
+    assert_eq!(out.details["surface_energy_j_m2"].as_f64(), Some(gamma));
+    // A name other than gamma_star cannot be applied.
+    let mut t: toml::Table = toml::from_str("type = \"flodex\"\n[stress]\nname = \"mu\"\nsigma_end_pa = [1.0]\nvalues = [0.3]\napply = true").unwrap();
+    t.insert("seed".into(), 1.into());
+    let e = FlodexConfig::from_table(&t).unwrap_err().to_string();
+    assert!(e.contains("stress.apply") && e.contains("gamma_star"), "{e}");
+}
+
+/// Capsules of five glued spheres (A_r = 2, the ring shear rig's HPMC shape) fill the cylinder
+/// as whole clumps and discharge through a wide orifice, leaving with every member sphere.
+#[test]
+fn capsules_fill_and_discharge_as_whole_clumps() {
+    let reg = registry();
+    let r = rig("[particles]\nshape = \"capsule\"\naspect_ratio = 2.0\nspheres_per_capsule = 5\nrotation_locked = true\n\
+         [geometry]\ncylinder_diameter_d = 10.0\ncylinder_height_d = 6.0\nfactory_height_d = 6.0\n\
+         [protocol]\nflow_time_limit_s = 0.6\n");
+    let t = r.trial(&reg, 7.0 * D, 3, 2, true).unwrap();
+    eprintln!("{} spheres, fill {:.2}, discharged {:.2}, coverage {:.2}", t.particle_count, t.fill_height_ratio, t.discharged_fraction, t.coverage_fraction);
+    assert_eq!(t.particle_count % 5, 0, "a capsule's spheres come in fives");
+    assert!(t.fill_height_ratio > 0.4 && t.fill_height_ratio < 0.95, "fill {}", t.fill_height_ratio);
+    assert!(t.discharged_fraction > 0.3, "discharged {}", t.discharged_fraction);
+    // Capsules cannot be recycled as single spheres.
+    let mut bad: toml::Table = toml::from_str("type = \"flodex\"\n[particles]\nshape = \"capsule\"\n[protocol]\nrecycle = true").unwrap();
+    bad.insert("seed".into(), 1.into());
+    assert!(FlodexConfig::from_table(&bad).unwrap_err().to_string().contains("protocol.recycle"));
 }

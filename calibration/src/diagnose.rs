@@ -491,6 +491,41 @@ pub struct Diagnosis {
     pub limitations: Vec<String>,
     /// DEM verification seeds (empty: the residuals are the response models').
     pub verify_seeds: Vec<i64>,
+    /// The independent check (e.g. the Flodex index) before and after; `None` where none was run.
+    pub independent: Option<IndependentResult>,
+}
+
+/// An independent validation on another rig (the CLI's Flodex index search, thesis section
+/// 6.5): a measured value and a run from a calibrated rig config of the library.
+pub struct IndependentCheck<'a> {
+    /// The measured quantity, e.g. `flodex_index_mm`.
+    pub name: String,
+    pub unit: String,
+    pub measured: f64,
+    /// How a value is judged against the measurement (e.g. "within one disk").
+    pub tolerance: f64,
+    /// Runs the check from the library family's rig config at the calibrated values (`label`:
+    /// `baseline` or the candidate's name).
+    pub run: &'a (dyn Fn(&toml::Table, &str) -> Result<IndependentValue> + Sync),
+}
+
+/// One run of the independent check.
+#[derive(Clone, Debug, Serialize, Deserialize)]
+pub struct IndependentValue {
+    /// NaN where the check gave no number (say why in `detail`).
+    pub value: f64,
+    pub detail: String,
+}
+
+/// The independent check before (the global baseline) and after (the named extension).
+#[derive(Clone, Debug, Serialize)]
+pub struct IndependentResult {
+    pub name: String,
+    pub unit: String,
+    pub measured: f64,
+    pub tolerance: f64,
+    pub before: IndependentValue,
+    pub after: Option<IndependentValue>,
 }
 
 /// How the diagnosis runs.
@@ -503,6 +538,8 @@ pub struct DiagnoseOptions<'a> {
     pub runs_dir: Option<PathBuf>,
     /// Progress lines (to stderr in the CLI).
     pub log: &'a (dyn Fn(&str) + Sync),
+    /// An independent check run before and after (None: not run).
+    pub independent: Option<&'a IndependentCheck<'a>>,
 }
 
 fn rms(z: &[f64]) -> f64 {
@@ -896,8 +933,26 @@ pub fn diagnose(library: &Path, file: &CandidatesFile, candidates: &[ModelSpec],
     let zb: Vec<f64> = residuals_before.iter().map(|r| r.z).collect();
     let za: Vec<f64> = residuals_after.iter().map(|r| r.z).collect();
     let gain = Gain { rms_before: rms(&zb), rms_after: rms(&za), heldout_before: base_score.heldout_error, heldout_after };
+    // The independent check, from the rig config at the lowest sigma_end (the global
+    // calibration's particles and contact law are the same at every sigma_end).
+    let independent = match opts.independent {
+        Some(ch) => {
+            (opts.log)(&format!("independent check {} (baseline)", ch.name));
+            let before = (ch.run)(&base.rig_config(sigmas[0], &base_score.parameters)?, "baseline")?;
+            let after = match named {
+                Some(i) => {
+                    (opts.log)(&format!("independent check {} ({})", ch.name, scored[i].name));
+                    Some((ch.run)(&fitted[i].rig_config(sigmas[0], &scored[i].parameters)?, &scored[i].name)?)
+                }
+                None => None,
+            };
+            Some(IndependentResult { name: ch.name.clone(), unit: ch.unit.clone(), measured: ch.measured, tolerance: ch.tolerance, before, after })
+        }
+        None => None,
+    };
     let ranked: Vec<Scored> = order.iter().map(|&i| scored[i].clone()).collect();
     Ok(Diagnosis {
+        independent,
         material: material.name.clone(),
         pair_modulus_pa: base.settings.pair_modulus_pa,
         baseline: Baseline {

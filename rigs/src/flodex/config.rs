@@ -43,7 +43,16 @@ pub enum Mode {
 }
 
 /// The Flodex rig's own keys (besides the shared particles, wall and simulation settings).
-const OWN_PARAMS: [ParamSpec; 44] = [
+const OWN_PARAMS: [ParamSpec; 48] = [
+    ParamSpec::choice(
+        "particles.shape",
+        "-",
+        "glued spheres in a row for capsules (section 6.4, as in the ring shear rig); the size distribution is the volume-equivalent diameter's",
+        &["sphere", "capsule"],
+    )
+    .default_word("sphere"),
+    ParamSpec::number("particles.aspect_ratio", "-", "capsule aspect ratio A_r (length over width)").at_least(1.0).at_most(3.0).default(2.0),
+    ParamSpec::integer("particles.spheres_per_capsule", "-", "spheres per capsule (5 for A_r = 2, Fig. 6.13)").at_least(2.0).at_most(8.0).default_int(5),
     ParamSpec::choice("mode", "-", "single: one run; index: the Hanson index search; curve: the percent-success curve", &["single", "index", "curve"])
         .default_word("single"),
     ParamSpec::choice("geometry.profile", "-", "geometry profile: device (57 x 70 mm, assumed) or reduced (12 d x 15 d)", &["device", "reduced"]).default_word("reduced"),
@@ -63,7 +72,10 @@ const OWN_PARAMS: [ParamSpec; 44] = [
     ParamSpec::number("geometry.factory_height_d", "d", "factory height in mean diameters").above(0.0).derived("see factory_height_m"),
     ParamSpec::number("geometry.stopper_gap_d", "d", "gap between the orifice plate and the stopper below it").above(0.0).default(0.05),
     ParamSpec::number("protocol.fill_fraction", "-", "fill to this fraction of the cylinder height (thesis section 4.3)").above(0.0).at_most(1.0).default(2.0 / 3.0),
-    ParamSpec::number("protocol.fill_solid_fraction", "-", "solid fraction assumed to size the fill (random packing)").above(0.0).below(1.0).default(0.6),
+    ParamSpec::number("protocol.fill_solid_fraction", "-", "solid fraction assumed to size the fill (random packing)")
+        .above(0.0)
+        .below(1.0)
+        .derived("spheres 0.6; capsules 0.4 (rotation-locked A_r = 2 capsules pack that loosely here)"),
     ParamSpec::number("protocol.settle_time_s", "s", "settling time after the last particle has landed (the thesis's DEM: 1 s)").at_least(0.0).default(1.0),
     ParamSpec::number("protocol.flow_time_limit_s", "s", "longest discharge after opening").above(0.0).default(5.0),
     ParamSpec::number("protocol.stall_time_s", "s", "the flow has stopped when less than one mean particle mass was discharged over this long").above(0.0).default(0.2),
@@ -99,6 +111,11 @@ const OWN_PARAMS: [ParamSpec; 44] = [
     ParamSpec::numbers("stress.values", "-", "its value at each sigma_end"),
     ParamSpec::choice("stress.policy", "-", "outside the calibrated range: the end value (clamp) or linear in ln sigma (extrapolate), with a warning", &["clamp", "extrapolate"])
         .default_word("clamp"),
+    ParamSpec::flag(
+        "stress.apply",
+        "set the contact's surface energy to gamma_star E' d at the bottom stress of a probe fill (section 6.5); needs name = \"gamma_star\"",
+        false,
+    ),
     ParamSpec::flag("output.vtk", "VTK snapshots after settling and at the end of each run", false),
     ParamSpec::flag("output.plot", "the percent-success curve SVG", true),
     ParamSpec::flag("output.side_view", "a side view SVG of the bed at the end of each run", true),
@@ -106,7 +123,7 @@ const OWN_PARAMS: [ParamSpec; 44] = [
 ];
 
 /// Every key of a Flodex config, registered with the rig.
-pub const PARAMS: [ParamSpec; 59] =
+pub const PARAMS: [ParamSpec; 63] =
     common::concat(common::simulation_specs(), common::particle_specs(RigDefaults::Flodex), common::wall_specs(RigDefaults::Flodex), OWN_PARAMS);
 
 /// Geometry; unset keys take the profile's default (see [`PARAMS`]).
@@ -130,7 +147,7 @@ pub struct GeometryConfig {
 #[derive(Clone, Debug, Serialize, Deserialize)]
 pub struct ProtocolConfig {
     pub fill_fraction: f64,
-    pub fill_solid_fraction: f64,
+    pub fill_solid_fraction: Option<f64>,
     pub settle_time_s: f64,
     pub flow_time_limit_s: f64,
     pub stall_time_s: f64,
@@ -172,6 +189,8 @@ pub struct StressConfig {
     pub values: Vec<f64>,
     /// `clamp` or `extrapolate`.
     pub policy: String,
+    /// Apply the value to the contact law (only for `gamma_star`), not only report it.
+    pub apply: bool,
 }
 
 #[derive(Clone, Debug, Serialize, Deserialize)]
@@ -182,6 +201,30 @@ pub struct OutputConfig {
     pub slab_half_d: f64,
 }
 
+/// `[particles]`: the shared keys and the shape.
+#[derive(Clone, Debug, Serialize, Deserialize)]
+pub struct FlodexParticles {
+    #[serde(flatten)]
+    pub base: Particles,
+    /// `sphere` or `capsule`.
+    pub shape: String,
+    pub aspect_ratio: f64,
+    pub spheres_per_capsule: usize,
+}
+
+impl std::ops::Deref for FlodexParticles {
+    type Target = Particles;
+    fn deref(&self) -> &Particles {
+        &self.base
+    }
+}
+
+impl FlodexParticles {
+    pub fn is_capsule(&self) -> bool {
+        self.shape == "capsule"
+    }
+}
+
 /// A Flodex config, every key in [`PARAMS`] (see there for meanings and defaults).
 #[derive(Clone, Debug, Serialize, Deserialize)]
 pub struct FlodexConfig {
@@ -189,7 +232,7 @@ pub struct FlodexConfig {
     pub rig_type: String,
     pub mode: Mode,
     pub seed: u64,
-    pub particles: Particles,
+    pub particles: FlodexParticles,
     /// The contact model by name (default `hertz_mindlin`), e.g.
     /// `{ type = "hertz_mindlin_jkr", surface_energy_j_m2 = 0.01 }`.
     pub contact: Option<toml::Table>,
@@ -232,9 +275,21 @@ impl FlodexConfig {
     /// What the parameters' ranges cannot say: the stress table's points, the orifice and the
     /// disks against the cylinder.
     fn validate(&self) -> Result<()> {
+        if self.particles.is_capsule() && self.protocol.recycle {
+            return Err(
+                rig_err("protocol.recycle puts single spheres back on top; capsules cannot be recycled (set recycle = false)").at_key("protocol.recycle")
+            );
+        }
         if let Some(s) = &self.stress {
             if s.sigma_end_pa.windows(2).any(|w| !(w[0] < w[1])) {
                 return Err(rig_err("stress.sigma_end_pa must be ascending").at_key("stress.sigma_end_pa"));
+            }
+            if s.apply && s.name != "gamma_star" {
+                return Err(rig_err(format!(
+                    "stress.apply sets the surface energy from gamma_star = gamma / (E' d); `{}` cannot be applied (name it gamma_star or set apply = false)",
+                    s.name
+                ))
+                .at_key("stress.apply"));
             }
             if s.sigma_end_pa.len() != s.values.len() {
                 return Err(

@@ -210,6 +210,38 @@ impl FlodexRig {
         Some(r)
     }
 
+    /// With `stress.apply`: the config whose contact surface energy is gamma_star E' d, gamma_star
+    /// evaluated at the bottom stress of a probe fill (fill and settle at the configured surface
+    /// energy, seed `seed`, not opened), the thesis's rule of section 6.5; `None` otherwise. The
+    /// search's runs then start from new fills with that surface energy.
+    fn applied(&self, ctx: &RigContext<'_>) -> Result<Option<(FlodexConfig, Interpolated)>> {
+        let Some(st) = self.cfg.stress.as_ref().filter(|s| s.apply) else {
+            return Ok(None);
+        };
+        ctx.report(0.0, "probe fill for the bottom stress");
+        let dims = self.cfg.resolve();
+        let probe = procedure::run_trial(
+            &self.cfg,
+            dims.orifice_diameter,
+            self.cfg.seed,
+            &RunOptions { registry: ctx.registry, threads: ctx.threads, vtk: None, open: false },
+        )?;
+        let r = interpolate_at_stress(&st.sigma_end_pa, &st.values, probe.stress.wall_pressure_pa, &st.policy).map_err(rig_err)?;
+        if let Some(w) = &r.warning {
+            eprintln!("[flodex] warning: {w} (gamma_star applied)");
+        }
+        let gamma = r.value * self.cfg.particles.effective_modulus_pa * dims.d;
+        let mut cfg = self.cfg.clone();
+        let contact = cfg.contact.as_mut().ok_or_else(|| {
+            rig_err("stress.apply needs a cohesive contact law: add [contact] with type = \"hertz_mindlin_jkr\" (or another with surface_energy_j_m2)")
+                .at_key("stress.apply")
+        })?;
+        contact.insert("surface_energy_j_m2".into(), toml::Value::Float(gamma));
+        // The law must take the key (a law without a surface energy refuses it by name).
+        ctx.registry.resolve_contact(contact)?;
+        Ok(Some((cfg, r)))
+    }
+
     /// Runs one trial (exposed for examples and tests).
     pub fn trial(&self, registry: &Registry, orifice: f64, seed: u64, threads: usize, open: bool) -> Result<Trial> {
         procedure::run_trial(&self.cfg, orifice, seed, &RunOptions { registry, threads, vtk: None, open })
@@ -222,11 +254,17 @@ impl Rig for FlodexRig {
     }
 
     fn run(&self, ctx: &RigContext<'_>) -> Result<RigOutput> {
-        let cfg = &self.cfg;
+        let applied = self.applied(ctx)?;
+        let cfg = applied.as_ref().map(|a| &a.0).unwrap_or(&self.cfg);
         let dims = cfg.resolve();
         let gamma = surface_energy(cfg, ctx.registry)?;
         let unit = dims.disk_unit;
         let mut out = RigOutput::default();
+        if let Some((_, probe)) = &applied {
+            out.push("probe_bottom_pressure_pa", "Pa", probe.sigma_pa);
+            out.push("gamma_star_applied", "-", probe.value);
+            out.push("surface_energy_applied_j_m2", "J/m^2", gamma);
+        }
         let opts = |stem: String, threads: usize| RunOptions { registry: ctx.registry, threads, vtk: ctx.output_dir.clone().map(|d| (d, stem)), open: true };
         let save_view = |t: &Trial, stem: &str| -> Result<()> {
             if let (Some(dir), Some(svg)) = (&ctx.output_dir, &t.side_view_svg) {

@@ -5,6 +5,7 @@
 
 use super::config::{rig_err, Dimensions, FlodexConfig};
 use crate::common;
+use demcal_core::clump_insertion::{capsules_by_volume_equivalent_diameter, insert_random_clumps, ClumpInsertSpec};
 use demcal_core::domain::Domain;
 use demcal_core::error::Result;
 use demcal_core::insertion::{insert_random, seeded_rng, InsertSpec, Region, SizeDistribution};
@@ -152,7 +153,13 @@ pub fn build(cfg: &FlodexConfig, dims: &Dimensions, orifice: f64, registry: &Reg
             )],
         )
         .build(registry)?;
-    let dt = cfg.protocol.dt_fraction * demcal_core::timestep::rayleigh_time(0.5 * d, sim.state.materials.get(0));
+    // Capsules: the Rayleigh time of their member spheres, the ones that touch.
+    let contact_d = if cfg.particles.is_capsule() {
+        demcal_core::clump_insertion::capsule_sphere_diameter(cfg.particles.spheres_per_capsule, cfg.particles.aspect_ratio, d)?
+    } else {
+        d
+    };
+    let dt = cfg.protocol.dt_fraction * demcal_core::timestep::rayleigh_time(0.5 * contact_d, sim.state.materials.get(0));
     sim.set_dt(dt)?;
     Ok(sim)
 }
@@ -176,7 +183,8 @@ pub fn fill(sim: &mut Simulation, cfg: &FlodexConfig, dims: &Dimensions, seed: u
     let pr = &cfg.protocol;
     let g = pr.gravity_m_s2.max(1e-9);
     let fill_h = pr.fill_fraction * dims.cylinder_height;
-    let vol = std::f64::consts::PI * dims.cylinder_radius.powi(2) * fill_h * pr.fill_solid_fraction;
+    let solid = pr.fill_solid_fraction.unwrap_or(if cfg.particles.is_capsule() { 0.4 } else { 0.6 });
+    let vol = std::f64::consts::PI * dims.cylinder_radius.powi(2) * fill_h * solid;
     let mean_v = std::f64::consts::PI / 6.0 * d.powi(3) * (1.0 + 3.0 * cfg.particles.psd_relative_std.powi(2));
     let target = (vol / mean_v).round() as usize;
     let spec = InsertSpec {
@@ -190,9 +198,21 @@ pub fn fill(sim: &mut Simulation, cfg: &FlodexConfig, dims: &Dimensions, seed: u
     let batch_time = (2.0 * dims.factory_height / g).sqrt();
     let dt = sim.dt();
     let mut idle = 0;
-    while sim.particles().len() < target {
-        let left = target - sim.particles().len();
-        let added = insert_random(sim, &spec, left, &mut rng, 60)?;
+    // Capsules (random orientations) count as particles of their volume-equivalent diameter.
+    let mut shapes = if cfg.particles.is_capsule() {
+        Some(capsules_by_volume_equivalent_diameter(cfg.particles.spheres_per_capsule, cfg.particles.aspect_ratio, spec.sizes.clone())?)
+    } else {
+        None
+    };
+    let clump_spec =
+        ClumpInsertSpec { region: spec.region.clone(), material: 0, rotation_locked: spec.rotation_locked, random_orientation: true, velocity: Vec3::zeros() };
+    let count = |sim: &Simulation| if cfg.particles.is_capsule() { sim.state.clumps.len() } else { sim.particles().len() };
+    while count(sim) < target {
+        let left = target - count(sim);
+        let added = match shapes.as_mut() {
+            Some(shapes) => insert_random_clumps(sim, &clump_spec, shapes, left, &mut rng, 60)?,
+            None => insert_random(sim, &spec, left, &mut rng, 60)?,
+        };
         if added == 0 {
             idle += 1;
             // The factory is blocked by particles piled up to it (thesis Fig. 6.20).
