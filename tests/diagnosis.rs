@@ -1,0 +1,94 @@
+//! The diagnosis against effects hidden in DEM-made measurements. A seeded draw picks the
+//! hidden truth (a candidate extension of `library/candidates.toml`, or none) and its
+//! parameters inside the family's design range; the DEM rig runs at it at 0.4, 2 and 4 kPa, the
+//! tester's noise is added, and only the measured-data file reaches `demcal diagnose`, which
+//! must name the planted cause (and `none` for the control) and, where it names one, lower the
+//! DEM-verified residual.
+//!
+//! At `quick` the library's fill-to-fill scatter (4.7 degrees on phi_inc at 0.4 kPa, 0.13 to
+//! 0.16 kPa on c at 2 to 4 kPa) is as large as the planted effects, and the diagnosis misses them
+//! (docs/diagnosis.md, "Power and size"): the test runs only with `DEMCAL_DEM_PLANTED=1`, six
+//! planted runs and up to twelve verification runs, about 6 minutes on 2 cores.
+//! `DEMCAL_PLANT_SEED=N` draws another truth; the seed is printed on failure.
+
+use demcal::calibration as cal;
+use std::path::{Path, PathBuf};
+use std::process::Command;
+
+fn library() -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR")).join("library")
+}
+
+fn seed() -> u64 {
+    std::env::var("DEMCAL_PLANT_SEED").ok().and_then(|s| s.parse().ok()).unwrap_or(7)
+}
+
+/// Plants `truth`, writes the measured file into `dir` and runs `demcal diagnose` on it (the
+/// binary, which is given nothing but the file); returns diagnosis.json.
+fn diagnose_planted(truth: &cal::planted::Truth, dir: &Path, reg: &demcal::core::registry::Registry) -> serde_json::Value {
+    let file = cal::diagnose::CandidatesFile::load(&library().join(cal::diagnose::CANDIDATES_FILE)).unwrap();
+    let text = cal::planted::measure(truth, &file, &library(), reg, "planted", 1, 2).unwrap();
+    std::fs::create_dir_all(dir).unwrap();
+    let measured = dir.join("measured.toml");
+    std::fs::write(&measured, &text).unwrap();
+    eprintln!("measured (planted, seed {}):\n{text}", truth.seed);
+    let out = dir.join("diagnosis");
+    let st = Command::new(env!("CARGO_BIN_EXE_demcal"))
+        .args(["diagnose", "--measured"])
+        .arg(&measured)
+        .args(["--material", "planted", "--library"])
+        .arg(library())
+        .arg("--out")
+        .arg(&out)
+        .args(["--verify-seeds", "1", "--jobs", "2"])
+        .status()
+        .unwrap();
+    assert!(st.success(), "demcal diagnose failed (seed {})", truth.seed);
+    serde_json::from_str(&std::fs::read_to_string(out.join("diagnosis.json")).unwrap()).unwrap()
+}
+
+#[test]
+#[ignore = "validation tier; runs only with DEMCAL_DEM_PLANTED=1 (the planted effects are below the quick cell's scatter)"]
+fn the_diagnosis_names_a_planted_cause_and_none_for_the_control() {
+    if std::env::var_os("DEMCAL_DEM_PLANTED").is_none() {
+        eprintln!("skipped: the DEM-planted diagnosis does not resolve its effects at `quick` (docs/diagnosis.md); DEMCAL_DEM_PLANTED=1 runs it");
+        return;
+    }
+    let reg = demcal::builtin_registry().unwrap();
+    let file = cal::diagnose::CandidatesFile::load(&library().join(cal::diagnose::CANDIDATES_FILE)).unwrap();
+    let seed = seed();
+    // The planted cause is drawn among the candidates; the control has none. Parameters over
+    // the central 80% of each design range.
+    let names: Vec<&str> = file.candidates.iter().map(|c| c.name.as_str()).collect();
+    let planted_cause = names[(seed as usize) % names.len()];
+    let planted = cal::planted::draw(&file, &library(), &reg, seed, Some(planted_cause), 0.8, &Default::default()).unwrap();
+    let control = cal::planted::draw(&file, &library(), &reg, seed + 1, Some("none"), 0.8, &Default::default()).unwrap();
+    let tmp = std::env::temp_dir().join(format!("demcal-diagnosis-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&tmp);
+    for (truth, label) in [(&control, "control"), (&planted, "planted")] {
+        let d = diagnose_planted(truth, &tmp.join(label), &reg);
+        let named = d["named_cause"].as_str().unwrap().to_string();
+        let gain = &d["gain"];
+        eprintln!(
+            "{label} (seed {}): truth {} {:?}; named {named}; RMS {} -> {}; candidates {}",
+            truth.seed,
+            truth.cause,
+            truth.parameters,
+            gain["rms_before"],
+            gain["rms_after"],
+            d["candidates"]
+                .as_array()
+                .unwrap()
+                .iter()
+                .map(|c| format!("{} ln B {:.2}", c["name"].as_str().unwrap(), c["evidence"].as_f64().unwrap()))
+                .collect::<Vec<_>>()
+                .join(", ")
+        );
+        assert_eq!(named, truth.cause, "{label}: the diagnosis named `{named}`, the planted cause is `{}` (DEMCAL_PLANT_SEED={seed})", truth.cause);
+        if truth.cause != "none" {
+            let (b, a) = (gain["rms_before"].as_f64().unwrap(), gain["rms_after"].as_f64().unwrap());
+            assert!(a < b, "{label}: the DEM-verified RMS residual does not fall ({b:.2} -> {a:.2}; DEMCAL_PLANT_SEED={seed})");
+        }
+    }
+    let _ = std::fs::remove_dir_all(&tmp);
+}
