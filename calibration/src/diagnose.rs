@@ -346,6 +346,29 @@ impl Problem for Fit<'_> {
     }
 }
 
+/// The calibrated variables within 1% of their design range's ends (in log10 for log factors),
+/// each as `name = value (low|high end)`.
+fn edge_variables(model: &FittedModel, theta: &BTreeMap<String, f64>) -> Vec<String> {
+    model
+        .variables
+        .iter()
+        .filter_map(|v| {
+            let x = *theta.get(&v.name)?;
+            let f = |a: f64| if v.log { a.log10() } else { a };
+            let (lo, hi, t) = (f(v.low), f(v.high), f(x));
+            let tol = 0.01 * (hi - lo);
+            let shown = if v.log { format!("{x:.3e}") } else { format!("{x:.3}") };
+            if t <= lo + tol {
+                Some(format!("{} = {shown} (low end)", v.name))
+            } else if t >= hi - tol {
+                Some(format!("{} = {shown} (high end)", v.name))
+            } else {
+                None
+            }
+        })
+        .collect()
+}
+
 /// A global calibration: one parameter set for every sigma_end.
 #[derive(Clone, Debug, Serialize)]
 pub struct GlobalFit {
@@ -933,6 +956,19 @@ pub fn diagnose(library: &Path, file: &CandidatesFile, candidates: &[ModelSpec],
     let zb: Vec<f64> = residuals_before.iter().map(|r| r.z).collect();
     let za: Vec<f64> = residuals_after.iter().map(|r| r.z).collect();
     let gain = Gain { rms_before: rms(&zb), rms_after: rms(&za), heldout_before: base_score.heldout_error, heldout_after };
+    // A global calibration on the edge of its family's design: the evidence is what the box
+    // allows, and the family's design should extend there.
+    for (m, sc) in std::iter::once((&base, &base_score)).chain(named.map(|i| (&fitted[i], &scored[i]))) {
+        let edges = edge_variables(m, &sc.parameters);
+        if !edges.is_empty() {
+            limitations.push(format!(
+                "`{}`'s global calibration lies on the edge of family `{}`'s design in {}: the response models do not reach beyond it; extend the family's design there and rerun",
+                sc.name,
+                sc.family,
+                edges.join(", ")
+            ));
+        }
+    }
     // The independent check, from the rig config at the lowest sigma_end (the global
     // calibration's particles and contact law are the same at every sigma_end).
     let independent = match opts.independent {

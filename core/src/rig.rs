@@ -12,7 +12,14 @@ use std::path::PathBuf;
 pub struct Response {
     pub name: String,
     pub unit: String,
+    /// NaN where undefined: written as JSON `null`, and read back from it.
+    #[serde(deserialize_with = "null_as_nan")]
     pub value: f64,
+}
+
+/// JSON has no NaN: serde_json writes it as `null`; read `null` back as NaN.
+fn null_as_nan<'de, D: serde::Deserializer<'de>>(d: D) -> std::result::Result<f64, D::Error> {
+    Ok(<Option<f64> as serde::Deserialize>::deserialize(d)?.unwrap_or(f64::NAN))
 }
 
 /// A named time series (x in `x_unit`, typically seconds or metres of wall travel).
@@ -192,6 +199,20 @@ pub trait Rig: Send + Sync {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// An undefined response (NaN, `null` in JSON) reads back as NaN, so a stored run can be
+    /// reused (a Flodex index above the largest disk, an undefined phi_e).
+    #[test]
+    fn an_output_with_an_undefined_response_round_trips_through_json() {
+        let mut o = RigOutput::default();
+        o.push("flowability_index_mm", "mm", f64::NAN);
+        o.push("index_runs", "-", 10.0);
+        let json = serde_json::to_string(&o).unwrap();
+        assert!(json.contains("null"), "{json}");
+        let back: RigOutput = serde_json::from_str(&json).unwrap();
+        assert!(back.response("flowability_index_mm").unwrap().is_nan());
+        assert_eq!(back.response("index_runs"), Some(10.0));
+    }
 
     #[test]
     fn thread_cpu_time_counts_work_on_this_thread_only() {
