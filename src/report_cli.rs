@@ -497,7 +497,7 @@ fn markdown(
         a.library.display(),
         a.measured.display(),
         a.out.display(),
-        if a.no_verify { " --no-verify" } else { "" },
+        format!("{}{}", if a.no_verify { " --no-verify" } else { "" }, if a.flodex { " --flodex" } else { "" }),
         p.demcal_version,
         p.commit,
         if a.no_verify { " (skipped in this report: `--no-verify`)".to_string() } else { format!(", {} seeds each", a.verify_seeds) },
@@ -545,8 +545,10 @@ fn markdown(
                 for r in std::fs::read_dir(m.path()).into_iter().flatten().flatten() {
                     let Ok(text) = std::fs::read_to_string(r.path().join("results.json")) else { continue };
                     let Ok(v) = serde_json::from_str::<serde_json::Value>(&text) else { continue };
+                    // Ring shear runs only (a Flodex search has no stage times).
+                    let Some(times) = v["stage_times"].as_array().filter(|t| !t.is_empty()) else { continue };
                     runs += 1;
-                    for st in v["stage_times"].as_array().into_iter().flatten() {
+                    for st in times {
                         let (name, cpu) = (st["stage"].as_str().unwrap_or("?").to_string(), st["wall_s"].as_f64().unwrap_or(0.0));
                         match stages.iter_mut().find(|(n, _)| *n == name) {
                             Some((_, v)) => v.push(cpu),
