@@ -16,7 +16,6 @@
 
 use demcal::calibration as cal;
 use demcal::core::registry::Registry;
-use demcal::core::rig::{RigContext, RigOutput};
 use serde::Serialize;
 use std::path::Path;
 
@@ -145,32 +144,8 @@ pub fn config(template: &toml::Table, ring: &toml::Table, inputs: &FlodexInputs)
 /// Runs the index search in `dir` (its side views, `results.json` and `config.toml`); a folder
 /// that holds the result of the same config is not run again.
 pub fn run(registry: &Registry, cfg: &toml::Table, dir: &Path) -> Result<FlodexOutcome, String> {
-    let text = toml::to_string(cfg).map_err(|e| e.to_string())?;
-    let cached: Option<(RigOutput, f64)> = (|| {
-        if std::fs::read_to_string(dir.join("config.toml")).ok()? != text {
-            return None;
-        }
-        let v: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(dir.join("results.json")).ok()?).ok()?;
-        let cpu = v.get("cpu_s")?.as_f64()?;
-        Some((serde_json::from_value(v.get("output")?.clone()).ok()?, cpu))
-    })();
-    let (out, cpu_s) = match cached {
-        Some(c) => c,
-        None => {
-            std::fs::create_dir_all(dir).map_err(|e| format!("creating {}: {e}", dir.display()))?;
-            let rig = registry.build_rig(cfg).map_err(|e| e.to_string())?;
-            let clock = cal::cputime::CaseClock::start();
-            let o = rig
-                .run(&RigContext { registry, output_dir: Some(dir.to_path_buf()), threads: 1, progress: None })
-                .map_err(|e| format!("the Flodex run in {}: {e}", dir.display()))?;
-            let cpu = clock.stop().cpu_s;
-            let kept = RigOutput { series: Vec::new(), ..o.clone() };
-            let json = serde_json::to_string_pretty(&serde_json::json!({ "cpu_s": cpu, "output": kept })).map_err(|e| e.to_string())?;
-            cal::campaign::write_atomic(&dir.join("results.json"), json.as_bytes()).map_err(|e| e.to_string())?;
-            cal::campaign::write_atomic(&dir.join("config.toml"), text.as_bytes()).map_err(|e| e.to_string())?;
-            (o, cpu)
-        }
-    };
+    let kept = cal::library::run_kept(registry, cfg, dir).map_err(|e| format!("the Flodex run in {}: {e}", dir.display()))?;
+    let (out, cpu_s) = (kept.output, kept.cpu_s.unwrap_or(f64::NAN));
     let r = |n: &str| out.response(n).unwrap_or(f64::NAN);
     let index = r("flowability_index_mm");
     let label = out.details.get("index").and_then(|v| v.as_str()).unwrap_or("undecided").to_string();

@@ -546,7 +546,8 @@ fn markdown(
                     let Ok(text) = std::fs::read_to_string(r.path().join("results.json")) else { continue };
                     let Ok(v) = serde_json::from_str::<serde_json::Value>(&text) else { continue };
                     // Ring shear runs only (a Flodex search has no stage times).
-                    let Some(times) = v["stage_times"].as_array().filter(|t| !t.is_empty()) else { continue };
+                    let output = v.get("output").unwrap_or(&v);
+                    let Some(times) = output["stage_times"].as_array().filter(|t| !t.is_empty()) else { continue };
                     runs += 1;
                     for st in times {
                         let (name, cpu) = (st["stage"].as_str().unwrap_or("?").to_string(), st["wall_s"].as_f64().unwrap_or(0.0));

@@ -650,33 +650,15 @@ fn run_dem(
             scope.spawn(|| loop {
                 let k = next.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
                 let Some((s, seed, cfg)) = jobs.get(k) else { break };
-                let out = opts.runs_dir.as_ref().map(|d| d.join(label).join(format!("{s}kPa-seed{seed}")));
-                if let Some(d) = &out {
-                    let _ = std::fs::create_dir_all(d);
-                }
-                // A run whose folder holds its result for the same config is not run again (a
-                // stopped diagnosis resumes).
-                let cfg_text = toml::to_string(cfg).unwrap_or_default();
-                let cached = out.as_ref().and_then(|d| {
-                    let same = std::fs::read_to_string(d.join("config.toml")).ok()? == cfg_text;
-                    let o: RigOutput = serde_json::from_str(&std::fs::read_to_string(d.join("results.json")).ok()?).ok()?;
-                    same.then_some(o)
-                });
-                let fresh = cached.is_none();
-                let run = match cached {
-                    Some(o) => Ok(o),
+                // Kept in its folder: a stopped diagnosis resumes.
+                let run = match opts.runs_dir.as_ref().map(|d| d.join(label).join(format!("{s}kPa-seed{seed}"))) {
+                    Some(dir) => crate::library::run_kept(opts.registry, cfg, &dir).map(|k| k.output).map_err(|e| e.to_string()),
                     None => opts
                         .registry
                         .build_rig(cfg)
-                        .and_then(|rig| rig.run(&RigContext { registry: opts.registry, output_dir: out.clone(), threads: 1, progress: None })),
+                        .and_then(|rig| rig.run(&RigContext { registry: opts.registry, output_dir: None, threads: 1, progress: None }))
+                        .map_err(|e| e.to_string()),
                 };
-                if let (Some(d), Ok(o), true) = (&out, &run, fresh) {
-                    let kept = RigOutput { series: Vec::new(), ..o.clone() };
-                    if let Ok(json) = serde_json::to_string_pretty(&kept) {
-                        let _ = crate::campaign::write_atomic(&d.join("results.json"), json.as_bytes());
-                        let _ = crate::campaign::write_atomic(&d.join("config.toml"), cfg_text.as_bytes());
-                    }
-                }
                 results.lock().unwrap_or_else(|p| p.into_inner()).push((k, *s, *seed, run));
             });
         }

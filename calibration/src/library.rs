@@ -14,6 +14,7 @@ use crate::campaign::{Campaign, CaseStatus};
 use crate::error::{CalibError, Result};
 use crate::factorial::Dataset;
 use demcal_core::registry::Registry;
+use demcal_core::rig::{RigContext, RigOutput};
 use serde::{Deserialize, Serialize};
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
@@ -219,6 +220,47 @@ pub fn open_family(root: &Path, family: &str, registry: &Registry) -> Result<Cam
     Ok(campaign)
 }
 
+/// A rig run kept in a folder (see [`run_kept`]).
+pub struct KeptRun {
+    pub output: RigOutput,
+    /// CPU seconds of the run (every thread it started); `None` for a result kept without them.
+    pub cpu_s: Option<f64>,
+    /// Run now, not read back.
+    pub fresh: bool,
+}
+
+/// Runs `cfg` on one thread with its files in `dir`, and keeps `config.toml` (the config run) and
+/// `results.json` (the output without its time series, and the CPU seconds), each written
+/// atomically. A folder that holds the result of the same config is read instead of run again,
+/// so a stopped diagnosis or report resumes where it stopped.
+pub fn run_kept(registry: &Registry, cfg: &toml::Table, dir: &Path) -> Result<KeptRun> {
+    let text = toml::to_string(cfg).map_err(|e| CalibError::invalid(format!("the rig config cannot be written as TOML: {e}")))?;
+    if std::fs::read_to_string(dir.join("config.toml")).ok().as_deref() == Some(text.as_str()) {
+        if let Some(k) = read_kept(&dir.join("results.json")) {
+            return Ok(k);
+        }
+    }
+    std::fs::create_dir_all(dir).map_err(|e| CalibError::io(format!("creating {}", dir.display()), e))?;
+    let clock = crate::cputime::CaseClock::start();
+    let rig = registry.build_rig(cfg)?;
+    let output = rig.run(&RigContext { registry, output_dir: Some(dir.to_path_buf()), threads: 1, progress: None })?;
+    let cpu_s = clock.stop().cpu_s;
+    let kept = serde_json::json!({ "cpu_s": cpu_s, "output": RigOutput { series: Vec::new(), ..output.clone() } });
+    let json = serde_json::to_string_pretty(&kept).map_err(|e| CalibError::invalid(e.to_string()))?;
+    crate::campaign::write_atomic(&dir.join("results.json"), json.as_bytes())?;
+    crate::campaign::write_atomic(&dir.join("config.toml"), text.as_bytes())?;
+    Ok(KeptRun { output, cpu_s: Some(cpu_s), fresh: true })
+}
+
+/// A kept result: `{cpu_s, output}`, or a bare rig output (kept without its CPU time).
+fn read_kept(path: &Path) -> Option<KeptRun> {
+    let v: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(path).ok()?).ok()?;
+    match v.get("output") {
+        Some(o) => Some(KeptRun { output: serde_json::from_value(o.clone()).ok()?, cpu_s: v.get("cpu_s").and_then(|c| c.as_f64()), fresh: false }),
+        None => Some(KeptRun { output: serde_json::from_value(v).ok()?, cpu_s: None, fresh: false }),
+    }
+}
+
 /// The rig config of `campaign` at the named factor values, the others at the centre of their
 /// design levels.
 pub fn config_at(campaign: &Campaign, values: &BTreeMap<String, f64>, responses: &[String]) -> Result<toml::Table> {
@@ -258,6 +300,28 @@ pub fn seed_scatter(data: &Dataset, response: &str) -> Result<Option<(f64, usize
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// A kept result reads back in both forms, `{cpu_s, output}` and a bare rig output, with an
+    /// undefined response as NaN; a malformed one is not a result (the run is done again).
+    #[test]
+    fn kept_results_read_back_in_either_form() {
+        let dir = std::env::temp_dir().join(format!("demcal-kept-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let p = dir.join("results.json");
+        let mut o = RigOutput::default();
+        o.push("flowability_index_mm", "mm", f64::NAN);
+        o.push("index_runs", "-", 7.0);
+        std::fs::write(&p, serde_json::json!({ "cpu_s": 12.5, "output": o }).to_string()).unwrap();
+        let k = read_kept(&p).unwrap();
+        assert_eq!((k.cpu_s, k.fresh, k.output.response("index_runs")), (Some(12.5), false, Some(7.0)));
+        assert!(k.output.response("flowability_index_mm").unwrap().is_nan());
+        std::fs::write(&p, serde_json::to_string(&o).unwrap()).unwrap();
+        let k = read_kept(&p).unwrap();
+        assert_eq!((k.cpu_s, k.output.response("index_runs")), (None, Some(7.0)));
+        std::fs::write(&p, "{\"output\": 3}").unwrap();
+        assert!(read_kept(&p).is_none());
+        let _ = std::fs::remove_dir_all(&dir);
+    }
 
     #[test]
     fn seed_scatter_pools_the_replicates_only() {

@@ -528,19 +528,15 @@ fn verify_rows(
             scope.spawn(|| loop {
                 let k = next.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
                 let Some((ri, seed, cfg)) = jobs_list.get(k) else { break };
-                let out_dir = options.verify_out.as_ref().map(|d| d.join(format!("{}kPa-seed{seed}", rows[*ri].sigma_end_kpa)));
-                if let Some(d) = &out_dir {
-                    let _ = std::fs::create_dir_all(d);
-                }
-                let run = registry.build_rig(cfg).and_then(|rig| rig.run(&RigContext { registry, output_dir: out_dir.clone(), threads: 1, progress: None }));
-                // Each run's output (responses, details, stage times; not its time series)
-                // beside its files.
-                if let (Some(d), Ok(o)) = (&out_dir, &run) {
-                    let kept = demcal_core::rig::RigOutput { series: Vec::new(), ..o.clone() };
-                    if let Ok(json) = serde_json::to_string_pretty(&kept) {
-                        let _ = crate::campaign::write_atomic(&d.join("results.json"), json.as_bytes());
-                    }
-                }
+                // Each run kept beside its files (responses, details, stage times; not its time
+                // series): a stopped report resumes, a rerun reads what it has.
+                let run = match options.verify_out.as_ref().map(|d| d.join(format!("{}kPa-seed{seed}", rows[*ri].sigma_end_kpa))) {
+                    Some(dir) => crate::library::run_kept(registry, cfg, &dir).map(|k| k.output).map_err(|e| e.to_string()),
+                    None => registry
+                        .build_rig(cfg)
+                        .and_then(|rig| rig.run(&RigContext { registry, output_dir: None, threads: 1, progress: None }))
+                        .map_err(|e| e.to_string()),
+                };
                 results.lock().unwrap_or_else(|p| p.into_inner()).push((*ri, *seed, run));
             });
         }
