@@ -88,8 +88,10 @@ pub fn run(a: DiagnoseArgs, plugins: &[PathBuf]) -> Result<(), String> {
         let inputs = crate::flodex_validation::FlodexInputs { poured_bulk_density_kg_m3: poured, gamma_star_over_sigma_end: None, factory: 1, seed: 1 };
         let cfg = crate::flodex_validation::config(template, ring, &inputs).map_err(cal::CalibError::invalid)?;
         let o = crate::flodex_validation::run(reg_ref, &cfg, &runs.join(format!("flodex-{label}"))).map_err(cal::CalibError::invalid)?;
+        let disks = crate::flodex_validation::disks(template);
         Ok(cal::diagnose::IndependentValue {
             value: o.index_mm.unwrap_or(f64::NAN),
+            matches: crate::flodex_validation::within_one_disk(&disks, flodex.as_ref().map(|f| f.1).unwrap_or(f64::NAN), o.index_mm),
             detail: format!(
                 "index {} in {} runs (factory 1); bed bulk density {:.0} kg/m^3 at particle density {:.0}; bottom stress {:.0} Pa; {:.0} CPU-s",
                 o.label, o.runs, o.bulk_density_kg_m3, o.particle_density_kg_m3, o.bottom_pressure_pa, o.cpu_s
@@ -100,7 +102,7 @@ pub fn run(a: DiagnoseArgs, plugins: &[PathBuf]) -> Result<(), String> {
         name: "flodex_index_mm".into(),
         unit: "mm".into(),
         measured: *measured,
-        tolerance: 2.0,
+        tolerance: "within one disk of Hanson's scale (the thesis's lactose and HPMC were one disk off)".into(),
         run: &flodex_run,
     });
     let opts = cal::diagnose::DiagnoseOptions {
@@ -337,13 +339,14 @@ fn markdown(d: &cal::diagnose::Diagnosis, a: &DiagnoseArgs) -> String {
     if let Some(ind) = &d.independent {
         let _ = writeln!(
             s,
-            "## Independent check: {} (thesis section 6.5)\n\nMeasured {} {}; within one disk (+-{} {}) counts as a match.\n\n| model | simulated | detail |\n| --- | --- | --- |",
-            ind.name, ind.measured, ind.unit, ind.tolerance, ind.unit
+            "## Independent check: {} (thesis section 6.5)\n\nMeasured {} {}; a match is {}.\n\n| model | simulated | match | detail |\n| --- | --- | --- | --- |",
+            ind.name, ind.measured, ind.unit, ind.tolerance
         );
         let v = |x: &cal::diagnose::IndependentValue| if x.value.is_finite() { format!("{} {}", x.value, ind.unit) } else { "-".into() };
-        let _ = writeln!(s, "| baseline | {} | {} |", v(&ind.before), ind.before.detail);
+        let yn = |x: &cal::diagnose::IndependentValue| if x.matches { "yes" } else { "no" };
+        let _ = writeln!(s, "| baseline | {} | {} | {} |", v(&ind.before), yn(&ind.before), ind.before.detail);
         if let Some(after) = &ind.after {
-            let _ = writeln!(s, "| {} | {} | {} |", d.named_cause, v(after), after.detail);
+            let _ = writeln!(s, "| {} | {} | {} | {} |", d.named_cause, v(after), yn(after), after.detail);
         }
         let _ = writeln!(s);
     }

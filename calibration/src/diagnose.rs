@@ -525,8 +525,8 @@ pub struct IndependentCheck<'a> {
     pub name: String,
     pub unit: String,
     pub measured: f64,
-    /// How a value is judged against the measurement (e.g. "within one disk").
-    pub tolerance: f64,
+    /// How a value is judged against the measurement, in words (e.g. "within one disk").
+    pub tolerance: String,
     /// Runs the check from the library family's rig config at the calibrated values (`label`:
     /// `baseline` or the candidate's name).
     pub run: &'a (dyn Fn(&toml::Table, &str) -> Result<IndependentValue> + Sync),
@@ -537,6 +537,8 @@ pub struct IndependentCheck<'a> {
 pub struct IndependentValue {
     /// NaN where the check gave no number (say why in `detail`).
     pub value: f64,
+    /// Within the check's tolerance of the measurement.
+    pub matches: bool,
     pub detail: String,
 }
 
@@ -546,7 +548,7 @@ pub struct IndependentResult {
     pub name: String,
     pub unit: String,
     pub measured: f64,
-    pub tolerance: f64,
+    pub tolerance: String,
     pub before: IndependentValue,
     pub after: Option<IndependentValue>,
 }
@@ -964,7 +966,7 @@ pub fn diagnose(library: &Path, file: &CandidatesFile, candidates: &[ModelSpec],
                 }
                 None => None,
             };
-            Some(IndependentResult { name: ch.name.clone(), unit: ch.unit.clone(), measured: ch.measured, tolerance: ch.tolerance, before, after })
+            Some(IndependentResult { name: ch.name.clone(), unit: ch.unit.clone(), measured: ch.measured, tolerance: ch.tolerance.clone(), before, after })
         }
         None => None,
     };
