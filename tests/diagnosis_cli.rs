@@ -170,5 +170,29 @@ fn bad_input_is_refused_naming_the_problem_and_leaves_no_diagnosis() {
     let d: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(out.join("diagnosis.json")).unwrap()).unwrap();
     let lim = d["limitations"].to_string();
     assert!(lim.contains("drift") && lim.contains("held-out") && lim.contains("phi_crit"), "{lim}");
+    // --flodex needs the material's Flodex index.
+    let _ = std::fs::remove_dir_all(&out);
+    let (ok, _, err) = diagnose(&root, &measured, &out, &["--no-verify", "--flodex"]);
+    assert!(!ok && err.contains("flodex_index_mm"), "{err}");
+    assert!(!out.join("diagnosis.json").exists());
+    // With one, and the library's Flodex template (a small cohesionless cylinder here), the
+    // index search runs before and after and `independent` holds both against the measurement.
+    std::fs::write(
+        root.join("flodex.toml"),
+        "type = \"flodex\"\nmode = \"index\"\nseed = 1\n[particles]\nmean_diameter_m = 0.002\npsd_relative_std = 0.05\neffective_modulus_pa = 5e6\nsliding_friction = 0.5\n\
+         [geometry]\nprofile = \"reduced\"\ncylinder_diameter_d = 10.0\ncylinder_height_d = 5.0\nfactory_height_d = 5.0\n\
+         [protocol]\nsettle_time_s = 0.05\nflow_time_limit_s = 0.4\nstress_window_s = 0.01\n[index]\ndisks_mm = [8.0, 24.0, 32.0]\nstart_mm = 24.0\nmax_runs = 5\n",
+    )
+    .unwrap();
+    let with_index = root.join("with-index.toml");
+    std::fs::write(&with_index, std::fs::read_to_string(&measured).unwrap().replace("name = \"planted\"", "name = \"planted\"\nflodex_index_mm = 24")).unwrap();
+    let (ok, _, err) = diagnose(&root, &with_index, &out, &["--no-verify", "--flodex"]);
+    assert!(ok, "{err}");
+    let d: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(out.join("diagnosis.json")).unwrap()).unwrap();
+    let ind = &d["independent"];
+    assert_eq!(ind["name"], "flodex_index_mm", "{ind}");
+    assert_eq!(ind["measured"].as_f64(), Some(24.0));
+    assert!(ind["before"]["detail"].as_str().unwrap().contains("runs (factory 1)"), "{ind}");
+    assert!(std::fs::read_to_string(out.join("diagnosis.md")).unwrap().contains("## Independent check: flodex_index_mm"));
     let _ = std::fs::remove_dir_all(&root);
 }
