@@ -75,7 +75,6 @@ pub struct FlodexOutcome {
     /// The settled bed's bulk density (the poured bulk density of the simulation), kg/m^3.
     pub bulk_density_kg_m3: f64,
     pub cpu_s: f64,
-    pub factory: u8,
 }
 
 /// Loads the Flodex template of a library root.
@@ -150,16 +149,6 @@ pub fn run(registry: &Registry, cfg: &toml::Table, dir: &Path) -> Result<FlodexO
     let index = r("flowability_index_mm");
     let label = out.details.get("index").and_then(|v| v.as_str()).unwrap_or("undecided").to_string();
     let particle_density = cfg.get("particles").and_then(|p| p.get("density_kg_m3")).and_then(|v| v.as_float()).unwrap_or(f64::NAN);
-    let factory = match cfg.get("geometry").and_then(|g| g.get("factory_diameter_fraction")).and_then(|v| v.as_float()) {
-        Some(f) if f < 0.75 => {
-            if cfg.get("geometry").and_then(|g| g.get("factory_raise_m")).and_then(|v| v.as_float()).unwrap_or(0.0) > 0.0 {
-                3
-            } else {
-                2
-            }
-        }
-        _ => 1,
-    };
     Ok(FlodexOutcome {
         index_mm: index.is_finite().then_some(index),
         label,
@@ -170,7 +159,6 @@ pub fn run(registry: &Registry, cfg: &toml::Table, dir: &Path) -> Result<FlodexO
         particle_density_kg_m3: particle_density,
         bulk_density_kg_m3: r("bulk_density_kg_m3"),
         cpu_s,
-        factory,
     })
 }
 

@@ -56,6 +56,8 @@ pub struct ReportArgs {
 #[derive(Serialize)]
 struct FlodexRow {
     material: String,
+    /// The thesis's particle factory (Fig. 6.17).
+    factory: u8,
     measured_mm: f64,
     within_one_disk: bool,
     /// The thesis's DEM index for this material and factory (where its shape matches).
@@ -360,6 +362,7 @@ pub fn run(a: ReportArgs, plugins: &[PathBuf]) -> Result<(), String> {
                     let disks = crate::flodex_validation::disks(&template);
                     fr.flodex.push(FlodexRow {
                         material: m.name.clone(),
+                        factory,
                         measured_mm,
                         within_one_disk: crate::flodex_validation::within_one_disk(&disks, measured_mm, outcome.index_mm),
                         thesis_mm: thesis_flodex(&thesis, &m.name, factory, aspect_ratio),
@@ -752,7 +755,7 @@ fn markdown(
                     s,
                     "| {} | {} | {} | {} | {} | {} | {:.3} | {} | {:.0} | {:.0} | {} | {} | {} | {:.0} |",
                     f.material,
-                    o.factory,
+                    f.factory,
                     o.label,
                     f.measured_mm,
                     if f.within_one_disk { "yes" } else { "no" },
