@@ -266,7 +266,14 @@ fn read_kept(path: &Path) -> Option<KeptRun> {
 pub fn config_at(campaign: &Campaign, values: &BTreeMap<String, f64>, responses: &[String]) -> Result<toml::Table> {
     let names = campaign.plan.design.factor_names();
     let data = campaign.dataset(responses, false)?;
-    let v: Vec<f64> = names
+    let v = factor_values(&names, &data, values);
+    Ok(campaign.plan.parameter_space().apply(&campaign.plan.rig, &names, &v)?.0)
+}
+
+/// The value of each design factor in `names` (the dataset's factor order): from `values` where
+/// named, else the centre of its design levels.
+pub fn factor_values(names: &[String], data: &Dataset, values: &BTreeMap<String, f64>) -> Vec<f64> {
+    names
         .iter()
         .enumerate()
         .map(|(k, n)| {
@@ -275,8 +282,7 @@ pub fn config_at(campaign: &Campaign, values: &BTreeMap<String, f64>, responses:
                 0.5 * (l[0] + l[l.len() - 1])
             })
         })
-        .collect();
-    Ok(campaign.plan.parameter_space().apply(&campaign.plan.rig, &names, &v)?.0)
+        .collect()
 }
 
 /// The seed scatter of a response: the pooled standard deviation of runs that share every

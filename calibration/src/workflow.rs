@@ -453,16 +453,7 @@ pub fn calibrate_material(
         // Rig inputs at the best solution: design factors from the solution, the fixed values,
         // or the centre of their levels.
         let names = plan.design.factor_names();
-        let values: Vec<f64> = names
-            .iter()
-            .enumerate()
-            .map(|(k, n)| {
-                point.get(n).copied().unwrap_or_else(|| {
-                    let l = data.levels(k);
-                    0.5 * (l[0] + l[l.len() - 1])
-                })
-            })
-            .collect();
+        let values = crate::library::factor_values(&names, &data, &point);
         let (cfg, set) = space.apply(&plan.rig, &names, &values)?;
         rows.push(RowReport {
             sigma_end_kpa: row.sigma_end_kpa,
