@@ -39,7 +39,11 @@ D_MEAN = 2e-3
 G = 9.81
 EPSD_DAMPING = 0.3  # demcal's epsd default eta_r
 
-VARIANTS = ("base", "jkr", "rolling")
+VARIANTS = ("base", "jkr", "rolling", "capsule", "cell", "flodex")
+# The geometry variants: capsules of five spheres (A_r = 2, rotation-locked in demcal) over the
+# floor, and the sphere bed in the ring shear cell's finned plates or the Flodex's cylinder and
+# orifice plate. Only the capsule bed has a peer deck; the wall variants are demcal's own rows.
+PEER_VARIANTS = ("base", "jkr", "rolling", "capsule")
 CODES = ("demcal", "lammps", "liggghts")
 SIZES = (10_000, 40_000, 160_000)
 
@@ -53,6 +57,10 @@ LAW = {
     ("liggghts", "base"): "gran hertz, tangential history",
     ("liggghts", "jkr"): "gran hertz + cohesion sjkr (DIFFERENT LAW)",
     ("liggghts", "rolling"): "gran hertz + rolling_friction epsd2",
+    ("demcal", "capsule"): "hertz_mindlin; 2,000 rotation-locked capsules (5 spheres, A_r 2)",
+    ("lammps", "capsule"): "granular hertz/material, tsuji, mindlin; fix rigid/small molecule (rotating)",
+    ("demcal", "cell"): "hertz_mindlin; finned floor and servo lid (ring shear cell)",
+    ("demcal", "flodex"): "hertz_mindlin; cylinder, orifice plate, stopper (Flodex)",
 }
 
 
@@ -133,15 +141,27 @@ def lammps_models(variant):
     return pair, wall
 
 
+# How LAMMPS integrates the capsules (--lammps-rigid): `small`, fix rigid/small (the bodies
+# rotate: it has no torque switch), or `locked`, fix rigid with its torque off, rotation-locked
+# as demcal's capsules are.
+LAMMPS_RIGID = {"small": "fix integr all rigid/small molecule", "locked": "fix integr all rigid molecule torque * off off off"}
+lammps_rigid = "small"
+
+
 def lammps_physics(variant):
-    pair, wall = lammps_models(variant)
+    pair, wall = lammps_models("base" if variant == "capsule" else variant)
+    if variant == "capsule":
+        # Each capsule a rigid body of its molecule's spheres; no pairs inside a body.
+        exclude, integrate = " exclude molecule/intra all", LAMMPS_RIGID[lammps_rigid]
+    else:
+        exclude, integrate = "", "fix integr all nve/sphere"
     return f"""pair_style granular
 pair_coeff * * {pair}
 neighbor {SKIN} bin
-neigh_modify delay 0 every 1 check yes
+neigh_modify delay 0 every 1 check yes{exclude}
 fix wall all wall/gran granular {wall} zplane 0.0 NULL
 fix grav all gravity {G} vector 0 0 -1
-fix integr all nve/sphere
+{integrate}
 timestep {DT}
 compute tke all ke
 compute rke all erotate/sphere
@@ -180,9 +200,11 @@ variable kepp equal (c_tke+c_rke)/atoms
 
 # `processors * * 1`: split the box in x and y only; the default grid cuts the tall box in z
 # and leaves one process with (nearly) all of the settled bed.
-def header(code):
+def header(code, variant="base"):
     if code == "lammps":
-        return "units si\natom_style sphere\natom_modify map array\nboundary p p f\nnewton off\ncomm_modify vel yes\nprocessors * * 1\n"
+        # Capsules: a molecule id per atom (one molecule per capsule), read from the data file.
+        mol = "fix mol all property/atom mol ghost yes\n" if variant == "capsule" else ""
+        return "units si\natom_style sphere\natom_modify map array\nboundary p p f\nnewton off\ncomm_modify vel yes\nprocessors * * 1\n" + mol
     return "units si\natom_style granular\natom_modify map array\nboundary p p f\nnewton off\ncommunicate single vel yes\nprocessors * * 1\n"
 
 
@@ -191,7 +213,8 @@ def settle_deck(code, variant, data, dump, restart, a):
     chunks = max(1, a.settle_max // a.settle_check)
     thermo_mod = "thermo_modify norm no" if code == "lammps" else "thermo_modify norm no lost ignore"
     fmt = "format line" if code == "lammps" else "format"
-    return f"""{header(code)}read_data {data}
+    read = f"read_data {data} fix mol NULL Molecules" if variant == "capsule" else f"read_data {data}"
+    return f"""{header(code, variant)}{read}
 {physics}thermo_style custom step atoms c_tke c_rke v_kepp
 {thermo_mod}
 thermo {a.settle_check}
@@ -218,6 +241,9 @@ def timed_deck(code, variant, restart, steps):
     if code == "lammps":
         # The restart sets units, atom style, boundaries and newton; re-set communication and physics.
         pre, post = "processors * * 1\n", "comm_modify vel yes\n"
+        if variant == "capsule":
+            # The molecule ids come back from the restart once the fix is defined again.
+            post += "fix mol all property/atom mol ghost yes\n"
     else:
         pre, post = header(code), ""
     return f"""{pre}read_restart {restart}
@@ -503,7 +529,7 @@ def parse(argv):
     p.add_argument("--quick", action="store_true", help="smoke run: 2,000 timed steps, 1 repeat, N = 10,000 only")
     p.add_argument("--repeats", type=int, default=None, help="timed runs per configuration, median reported (default 3; 1 with --quick)")
     p.add_argument("--steps", type=int, default=None, help="timed steps (default 10,000; 2,000 with --quick)")
-    p.add_argument("--variants", default=",".join(VARIANTS), help="comma list of base, jkr, rolling")
+    p.add_argument("--variants", default="base,jkr,rolling", help="comma list of base, jkr, rolling, capsule, cell, flodex (default base,jkr,rolling)")
     p.add_argument("--sizes", default=None, help="comma list of particle counts (default 10000,40000,160000; 10000 with --quick)")
     p.add_argument("--codes", default=",".join(CODES), help="comma list of demcal, lammps, liggghts")
     p.add_argument("--procs", default="1,2", help="MPI processes (peers) and threads (demcal), comma list")
@@ -517,6 +543,8 @@ def parse(argv):
     p.add_argument("--out", default=os.path.join(HERE, "results", "latest.json"), help="results JSON (written atomically)")
     p.add_argument("--scaling", type=int, default=0, metavar="ROUNDS",
                    help="also measure demcal's size and thread scaling on its settled 10,000-sphere base bed, tiled (paired rounds; 0 = off, 20 or more for a 95%% interval)")
+    p.add_argument("--lammps-rigid", choices=sorted(LAMMPS_RIGID), default="small",
+                   help="capsule variant: LAMMPS's fix rigid/small (rotating bodies; default) or fix rigid with torque off (rotation-locked, as demcal's)")
     p.add_argument("--demcal-exe", default=None, help="the throughput example binary (the wrapper builds and passes it)")
     a = p.parse_args(argv)
     a.repeats = a.repeats if a.repeats is not None else (1 if a.quick else 3)
@@ -539,7 +567,11 @@ def parse(argv):
 
 
 def main(argv):
+    global lammps_rigid
     a = parse(argv)
+    lammps_rigid = a.lammps_rigid
+    LAW[("lammps", "capsule")] = "granular hertz/material, tsuji, mindlin; " + (
+        "fix rigid/small molecule (rotating)" if lammps_rigid == "small" else "fix rigid molecule, torque off (rotation-locked)")
     exe = a.demcal_exe or os.path.join(os.environ.get("CARGO_TARGET_DIR", os.path.join(ROOT, "target")), "release", "examples", "throughput")
     if "demcal" in a.codes and not os.path.exists(exe):
         sys.exit(f"compare-peers: {exe} not found; build it with cargo build --release -p demcal-plugins --example throughput")
@@ -559,18 +591,25 @@ def main(argv):
         data = os.path.join(work, "initial.data")
         data_lig = os.path.join(work, "initial-liggghts.data")
         subprocess.run([exe, "--n", str(n), "--write-only", "--write-lammps-data", data, "--write-liggghts-data", data_lig], check=True)
+        if "capsule" in a.variants and "lammps" in a.codes:
+            data_capsule = os.path.join(work, "initial-capsule.data")
+            subprocess.run([exe, "--n", str(n), "--variant", "capsule", "--write-only", "--write-lammps-data", data_capsule], check=True)
         for variant in a.variants:
             # Every code settles first; the timed runs then go round the codes, one run of each
             # code and process count per round, so that a slow or fast spell of this shared
             # machine falls on all codes alike rather than on whichever ran then.
             settled = {}
             for code in a.codes:
+                if code != "demcal" and (variant not in PEER_VARIANTS or (code, variant) not in LAW):
+                    log(f"{code} {variant}: no deck for this variant (demcal only)")
+                    continue
                 log(f"{code} {variant} N={n}: settle")
                 try:
                     if code == "demcal":
                         settle, dump, state = settle_demcal(variant, n, a, work, exe)
                     else:
-                        settle, dump, state = settle_peer(code, variant, n, a, work, data if code == "lammps" else data_lig)
+                        peer_data = data_capsule if variant == "capsule" else (data if code == "lammps" else data_lig)
+                        settle, dump, state = settle_peer(code, variant, n, a, work, peer_data)
                 except Exception as e:  # report and carry on with the other codes
                     log(f"  FAILED: {e}")
                     errors.append({"code": code, "variant": variant, "n": n, "error": str(e)[-2000:]})

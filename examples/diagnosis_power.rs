@@ -49,8 +49,10 @@ fn main() {
     std::fs::create_dir_all(&out).expect("the output folder");
     let empty = BTreeMap::new();
     let mut table: BTreeMap<String, (usize, usize, BTreeMap<String, usize>)> = BTreeMap::new();
-    for (ci, cause) in causes.iter().enumerate() {
-        for i in 0..draws {
+    // Draw by draw across the causes, so that a study stopped early holds as many draws of
+    // each cause (the seeds do not depend on the order).
+    for i in 0..draws {
+        for (ci, cause) in causes.iter().enumerate() {
             let seed = 10_000 + 100 * ci as u64 + i;
             let path = out.join(format!("{cause}-{i:03}.json"));
             let named = match std::fs::read_to_string(&path).ok().and_then(|t| serde_json::from_str::<serde_json::Value>(&t).ok()) {

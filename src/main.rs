@@ -120,6 +120,8 @@ fn die_quietly_on_a_closed_pipe() {
 fn main() {
     die_quietly_on_a_closed_pipe();
     memory::return_large_blocks_to_the_system();
+    // A run's stage CPU times count the simulation pools this thread starts from here on.
+    let _ = demcal_core::cputime::run_cpu_seconds();
     let cli = Cli::parse();
     let plugins = cli.plugins;
     let result = match cli.command {

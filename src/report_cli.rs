@@ -548,8 +548,11 @@ fn markdown(
                 for r in std::fs::read_dir(m.path()).into_iter().flatten().flatten() {
                     let Ok(text) = std::fs::read_to_string(r.path().join("results.json")) else { continue };
                     let Ok(v) = serde_json::from_str::<serde_json::Value>(&text) else { continue };
-                    // Ring shear runs only (a Flodex search has no stage times).
+                    // Ring shear runs only (a Flodex search's details name its mode).
                     let output = v.get("output").unwrap_or(&v);
+                    if output["details"]["mode"].is_string() {
+                        continue;
+                    }
                     let Some(times) = output["stage_times"].as_array().filter(|t| !t.is_empty()) else { continue };
                     runs += 1;
                     for st in times {

@@ -37,6 +37,8 @@ pub struct CaseClock {
 
 impl CaseClock {
     pub fn start() -> Self {
+        // The stage clock's counter for this thread opens now too, before the case's pools.
+        let _ = demcal_core::cputime::run_cpu_seconds();
         CaseClock { counter: TaskClock::open(), thread_cpu_s: thread_cpu_s(), wall: Instant::now() }
     }
 
@@ -55,86 +57,8 @@ pub fn thread_cpu_s() -> f64 {
     demcal_core::rig::thread_cpu_seconds()
 }
 
-/// A task-clock counter of the calling thread and the threads it starts afterwards.
-struct TaskClock {
-    #[cfg(target_os = "linux")]
-    fd: libc::c_int,
-}
-
-#[cfg(target_os = "linux")]
-impl TaskClock {
-    fn open() -> Option<Self> {
-        // struct perf_event_attr, first version (PERF_ATTR_SIZE_VER0 = 64 bytes): type, size,
-        // config, sample period, sample type, read format, then the flag bits.
-        const PERF_TYPE_SOFTWARE: u32 = 1;
-        const PERF_COUNT_SW_TASK_CLOCK: u64 = 1;
-        const INHERIT: u64 = 1 << 1;
-        const EXCLUDE_KERNEL: u64 = 1 << 5;
-        const PERF_FLAG_FD_CLOEXEC: libc::c_ulong = 1 << 3;
-        #[repr(C)]
-        struct Attr {
-            kind: u32,
-            size: u32,
-            config: u64,
-            sample_period: u64,
-            sample_type: u64,
-            read_format: u64,
-            flags: u64,
-            wakeup_events: u32,
-            bp_type: u32,
-            config1: u64,
-        }
-        // Kernel time too where allowed (the CPU time proper); user time alone otherwise.
-        for flags in [INHERIT, INHERIT | EXCLUDE_KERNEL] {
-            let attr = Attr {
-                kind: PERF_TYPE_SOFTWARE,
-                size: std::mem::size_of::<Attr>() as u32,
-                config: PERF_COUNT_SW_TASK_CLOCK,
-                sample_period: 0,
-                sample_type: 0,
-                read_format: 0,
-                flags,
-                wakeup_events: 0,
-                bp_type: 0,
-                config1: 0,
-            };
-            // SAFETY: perf_event_open reads one perf_event_attr of the size it states; pid 0
-            // and cpu -1 count the calling thread on any CPU.
-            let fd = unsafe {
-                libc::syscall(libc::SYS_perf_event_open, &attr as *const Attr, 0 as libc::pid_t, -1 as libc::c_int, -1 as libc::c_int, PERF_FLAG_FD_CLOEXEC)
-            };
-            if fd >= 0 {
-                return Some(TaskClock { fd: fd as libc::c_int });
-            }
-        }
-        None
-    }
-
-    fn read_s(&self) -> Option<f64> {
-        let mut ns: u64 = 0;
-        // SAFETY: a counter without read-format flags reads as one u64.
-        let n = unsafe { libc::read(self.fd, &mut ns as *mut u64 as *mut libc::c_void, 8) };
-        (n == 8).then(|| 1e-9 * ns as f64)
-    }
-}
-
-#[cfg(target_os = "linux")]
-impl Drop for TaskClock {
-    fn drop(&mut self) {
-        // SAFETY: the fd is this counter's own.
-        unsafe { libc::close(self.fd) };
-    }
-}
-
-#[cfg(not(target_os = "linux"))]
-impl TaskClock {
-    fn open() -> Option<Self> {
-        None
-    }
-    fn read_s(&self) -> Option<f64> {
-        None
-    }
-}
+/// The task clock of `demcal_core::cputime`: the calling thread and the threads it starts.
+use demcal_core::cputime::TaskClock;
 
 #[cfg(test)]
 mod tests {

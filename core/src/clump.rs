@@ -23,6 +23,7 @@ use crate::domain::Domain;
 use crate::error::{CoreError, Result};
 use crate::math::{Mat3, Quat, Vec3};
 use crate::particles::{Particles, SphereSpec, NO_CLUMP};
+use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 use std::f64::consts::PI;
 
@@ -231,9 +232,39 @@ pub struct ClumpBody {
     pub force: Vec3,
     pub torque: Vec3,
     pub rotation_locked: bool,
+    /// The member offsets in the world frame at the current orientation (a cache).
+    #[serde(skip)]
+    pub(crate) arms: WorldArms,
+}
+
+/// `orientation * offset` for each member, kept until the orientation changes: a locked body
+/// computes its arms once, a rotating one once per step, where every kick, drift and force
+/// gathering would otherwise rotate every offset again. The same expression, so the same bits.
+/// Not part of the state: two bodies compare equal whatever their caches hold.
+#[derive(Clone, Debug, Default)]
+pub(crate) struct WorldArms {
+    orientation: Option<Quat>,
+    arms: Vec<Vec3>,
+}
+
+impl PartialEq for WorldArms {
+    fn eq(&self, _: &Self) -> bool {
+        true
+    }
 }
 
 impl ClumpBody {
+    /// Brings the cached world-frame arms up to the current orientation.
+    #[inline]
+    fn refresh_arms(&mut self) {
+        if self.arms.orientation != Some(self.orientation) || self.arms.arms.len() != self.offsets.len() {
+            let q = self.orientation;
+            self.arms.arms.clear();
+            self.arms.arms.extend(self.offsets.iter().map(|off| q * off));
+            self.arms.orientation = Some(q);
+        }
+    }
+
     /// Inertia tensor about the centre of mass in the world frame, `R I R^T`.
     pub fn inertia_world(&self) -> Mat3 {
         let r = self.orientation.to_rotation_matrix();
@@ -255,13 +286,13 @@ impl ClumpBody {
         0.5 * self.mass * self.velocity.norm_squared() + 0.5 * self.angular_momentum.dot(&self.angular_velocity())
     }
     /// Sets member positions, velocities and angular velocities from the body's motion.
-    fn place_members(&self, p: &mut Particles, domain: &crate::domain::Domain) {
+    fn place_members(&mut self, p: &mut Particles, domain: &crate::domain::Domain) {
         let w = self.angular_velocity();
-        for (&m, b) in self.members.iter().zip(&self.offsets) {
-            let arm = self.orientation * b;
+        self.refresh_arms();
+        for (&m, arm) in self.members.iter().zip(&self.arms.arms) {
             let i = m as usize;
             p.position[i] = domain.wrap(self.position + arm);
-            p.velocity[i] = self.velocity + w.cross(&arm);
+            p.velocity[i] = self.velocity + w.cross(arm);
             p.angular_velocity[i] = w;
         }
     }
@@ -317,49 +348,110 @@ fn rotate(body: &mut ClumpBody, dt: f64) {
     body.orientation = Quat::new_normalize(q.into_inner());
 }
 
-/// Half kick of every body; member velocities follow.
-pub(crate) fn half_kick(clumps: &mut Clumps, particles: &mut Particles, dt: f64) {
+/// Writes to the member entries of a particle array from a parallel loop over bodies: every
+/// particle is a member of at most one body, so the bodies' writes never meet. The loops
+/// check it as they go ([`member_of`]): a member's `Particles::clump` names its body, and it
+/// can name only one.
+struct MemberWrites<T> {
+    ptr: *mut T,
+    len: usize,
+}
+
+// SAFETY: each index is written by one body alone (checked by `member_of` before each write:
+// the particle's clump id is the writing body's), and nothing reads the array while the loop
+// runs.
+unsafe impl<T: Send> Send for MemberWrites<T> {}
+unsafe impl<T: Send> Sync for MemberWrites<T> {}
+
+/// Member `m` of body `k`, checked to belong to it (the writes' safety rests on it).
+#[inline]
+fn member_of(clump: &[u32], k: usize, m: u32) -> usize {
+    let i = m as usize;
+    assert!(clump.get(i) == Some(&(k as u32)), "particle {i} is listed in clump {k} but its clump id is {:?}", clump.get(i));
+    i
+}
+
+impl<T> MemberWrites<T> {
+    fn new(v: &mut [T]) -> Self {
+        MemberWrites { ptr: v.as_mut_ptr(), len: v.len() }
+    }
+    #[inline]
+    fn set(&self, i: usize, value: T) {
+        assert!(i < self.len, "clump member {i} beyond the {} particles", self.len);
+        // SAFETY: in bounds, and no other body writes index i (see the type's doc).
+        unsafe { *self.ptr.add(i) = value }
+    }
+}
+
+/// Half kick of every body; member velocities follow where `members` (a drift that follows
+/// sets them anyway). The bodies run in parallel, each updated from its own values alone, so
+/// the bits do not depend on the thread count.
+pub(crate) fn half_kick(clumps: &mut Clumps, particles: &mut Particles, dt: f64, members: bool) {
     let h = 0.5 * dt;
-    for b in &mut clumps.bodies {
+    if !members {
+        clumps.bodies.par_iter_mut().for_each(|b| {
+            b.velocity += b.force * (h / b.mass);
+            if !b.rotation_locked {
+                b.angular_momentum += b.torque * h;
+            }
+        });
+        return;
+    }
+    let clump = &particles.clump;
+    let velocity = MemberWrites::new(&mut particles.velocity);
+    let angular = MemberWrites::new(&mut particles.angular_velocity);
+    clumps.bodies.par_iter_mut().enumerate().for_each(|(k, b)| {
         b.velocity += b.force * (h / b.mass);
         if !b.rotation_locked {
             b.angular_momentum += b.torque * h;
         }
         let w = b.angular_velocity();
-        for (&m, off) in b.members.iter().zip(&b.offsets) {
-            let arm = b.orientation * off;
-            particles.velocity[m as usize] = b.velocity + w.cross(&arm);
-            particles.angular_velocity[m as usize] = w;
+        b.refresh_arms();
+        for (&m, arm) in b.members.iter().zip(&b.arms.arms) {
+            let i = member_of(clump, k, m);
+            velocity.set(i, b.velocity + w.cross(arm));
+            angular.set(i, w);
         }
-    }
+    });
 }
 
 /// Drift of every body (translation and free rotation); members are placed on the body.
 pub(crate) fn drift(clumps: &mut Clumps, particles: &mut Particles, domain: &Domain, dt: f64) {
-    for b in &mut clumps.bodies {
+    let clump = &particles.clump;
+    let position = MemberWrites::new(&mut particles.position);
+    let velocity = MemberWrites::new(&mut particles.velocity);
+    let angular = MemberWrites::new(&mut particles.angular_velocity);
+    clumps.bodies.par_iter_mut().enumerate().for_each(|(k, b)| {
         b.position = domain.wrap(b.position + b.velocity * dt);
         if !b.rotation_locked {
             rotate(b, dt);
         }
-        b.place_members(particles, domain);
-    }
+        let w = b.angular_velocity();
+        b.refresh_arms();
+        for (&m, arm) in b.members.iter().zip(&b.arms.arms) {
+            let i = member_of(clump, k, m);
+            position.set(i, domain.wrap(b.position + arm));
+            velocity.set(i, b.velocity + w.cross(arm));
+            angular.set(i, w);
+        }
+    });
 }
 
 /// Sums member forces and torques on each body, in member order; gravity once at the centre.
 pub(crate) fn gather_forces(clumps: &mut Clumps, particles: &Particles, g: Vec3) {
-    for b in &mut clumps.bodies {
+    clumps.bodies.par_iter_mut().for_each(|b| {
         let mut f = g * b.mass;
         let mut t = Vec3::zeros();
-        for (&m, off) in b.members.iter().zip(&b.offsets) {
+        b.refresh_arms();
+        for (&m, arm) in b.members.iter().zip(&b.arms.arms) {
             let i = m as usize;
             let contact = particles.force[i] - g * particles.mass[i];
-            let arm = b.orientation * off;
             f += contact;
             t += particles.torque[i] + arm.cross(&contact);
         }
         b.force = f;
         b.torque = t;
-    }
+    });
 }
 
 /// The removal mask with whole clumps: a clump goes when any of its members goes.
@@ -421,6 +513,7 @@ pub(crate) fn add(clumps: &mut Clumps, particles: &mut Particles, domain: &Domai
         force: Vec3::zeros(),
         torque: Vec3::zeros(),
         rotation_locked: spec.rotation_locked,
+        arms: WorldArms::default(),
     };
     if !spec.rotation_locked {
         body.angular_momentum = body.inertia_world() * spec.angular_velocity;

@@ -16,6 +16,7 @@ pub mod clump;
 pub mod clump_insertion;
 pub mod config;
 pub mod contact;
+pub mod cputime;
 pub mod domain;
 pub mod dynamic;
 pub mod error;

@@ -37,9 +37,8 @@ pub struct TimeSeries {
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct StageTime {
     pub stage: String,
-    /// CPU seconds of the thread that ran the stage: the stage's whole CPU time where its
-    /// simulation runs on one thread (as campaign cases do); worker threads of a simulation on
-    /// more threads are not counted.
+    /// CPU seconds of the stage: the thread that ran it and the pools its simulations ran on
+    /// ([`crate::cputime::run_cpu_seconds`]).
     pub cpu_s: f64,
     pub wall_s: f64,
 }
@@ -131,7 +130,8 @@ mod wall_clock {
 }
 
 /// Measures the stages of a rig run: [`StageClock::lap`] closes the stage that ran since the
-/// last lap (or the start) on the calling thread.
+/// last lap (or the start), counting the CPU time of the calling thread and of the pools its
+/// simulations run on ([`crate::cputime::run_cpu_seconds`]).
 pub struct StageClock {
     cpu: f64,
     wall: std::time::Instant,
@@ -145,11 +145,11 @@ impl Default for StageClock {
 
 impl StageClock {
     pub fn start() -> Self {
-        StageClock { cpu: thread_cpu_seconds(), wall: std::time::Instant::now() }
+        StageClock { cpu: crate::cputime::run_cpu_seconds().0, wall: std::time::Instant::now() }
     }
     /// The stage that ran since the last lap, named `stage`; the clock restarts.
     pub fn lap(&mut self, stage: &str) -> StageTime {
-        let (cpu, wall) = (thread_cpu_seconds(), std::time::Instant::now());
+        let (cpu, wall) = (crate::cputime::run_cpu_seconds().0, std::time::Instant::now());
         let t = StageTime { stage: stage.into(), cpu_s: (cpu - self.cpu).max(0.0), wall_s: (wall - self.wall).as_secs_f64() };
         self.cpu = cpu;
         self.wall = wall;

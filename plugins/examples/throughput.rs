@@ -17,7 +17,21 @@
 //!     [--write-settled FILE] [--json] [--verbose] [--jitter 5e-5]
 //!     [--tile 2,4] [--resettle 2000] [--checkpoint FILE] [--pair-outputs] [--linearity ROUNDS]
 //!     [--layered] [--sorted] [--sort-every 1000]
+//!     [--paired base,capsule,cell,flodex --rounds R [--checkpoint-dir DIR]]
 //! ```
+//!
+//! Geometry variants (the base law): `capsule`, the same N spheres as N / 5 rotation-locked
+//! capsules of five spheres, A_r = 2 (Fig. 6.13), one per 5 mm cell of a lattice with the
+//! sphere lattice's footprint, diameters from the reference distribution, axes uniform on the
+//! sphere (seed 3); `cell`, the sphere lattice between the ring shear cell's finned plates (a
+//! floor with five fins 3 mm high, 1 mm thick across the box, and a finned lid on a servo at
+//! 500 Pa); `flodex`, the sphere lattice in a 72 mm cylinder standing on an orifice plate whose
+//! 16 mm hole the stopper closes. `--paired A,B,...` times the settled beds of the listed variants
+//! side by side (each settled once into `DIR/<variant>-<N>.ck`, default `bench/work/paired`):
+//! `--rounds R` rounds of `--steps` steps per variant and thread count, the order rotated every
+//! round; it prints each variant's median sphere-steps per second and phases, the median of the
+//! paired ratios to the first variant per thread count and each variant's speed-up, with their
+//! distribution-free 95% intervals.
 //!
 //! The timed runs keep no per-pair outputs (`Simulation::set_record_pair_outputs(false)`; the
 //! peers keep no per-pair forces either unless a compute asks); `--pair-outputs` keeps them, as
@@ -118,6 +132,9 @@ struct Options {
     sorted: bool,
     sort_every: u64,
     pair_outputs: bool,
+    /// `--paired`: variants timed side by side against the first.
+    paired: Vec<String>,
+    checkpoint_dir: Option<String>,
 }
 
 fn usage(msg: &str) -> ! {
@@ -152,6 +169,8 @@ fn parse_args() -> Options {
         sorted: false,
         sort_every: 1000,
         pair_outputs: false,
+        paired: Vec::new(),
+        checkpoint_dir: None,
     };
     let args: Vec<String> = std::env::args().skip(1).collect();
     let mut positional = Vec::new();
@@ -190,6 +209,9 @@ fn parse_args() -> Options {
             "--layered" => o.layered = true,
             "--sorted" => o.sorted = true,
             "--sort-every" => o.sort_every = num(a, value()),
+            "--paired" => o.paired = value().split(',').map(|v| v.trim().to_string()).filter(|v| !v.is_empty()).collect(),
+            "--rounds" => o.linearity = num(a, value()),
+            "--checkpoint-dir" => o.checkpoint_dir = Some(value()),
             "-h" | "--help" => usage("help"),
             s if s.starts_with("--") => usage(&format!("unknown flag {s}")),
             _ => positional.push(args[i].clone()),
@@ -226,7 +248,9 @@ fn variant_contact(variant: &str) -> String {
         // Hysteretic: the bond forms at first touch and breaks at -delta_c, as LAMMPS's jkr does.
         "jkr" => "type = \"hertz_mindlin_jkr\"\nnormal = { type = \"jkr\", surface_energy_j_m2 = 0.05, hysteretic = true }".into(),
         "rolling" => "type = \"hertz_mindlin\"\nrolling = { type = \"epsd\" }".into(),
-        other => usage(&format!("unknown variant `{other}` (base, jkr, rolling)")),
+        // The geometry variants run the base law.
+        "capsule" | "cell" | "flodex" => "type = \"hertz_mindlin\"".into(),
+        other => usage(&format!("unknown variant `{other}` (base, jkr, rolling, capsule, cell, flodex)")),
     }
 }
 
@@ -286,6 +310,34 @@ fn write_data(path: &str, particles: &[(Vec3, f64)], hi: Vec3, style_comment: bo
     write_atomic(path, &s);
 }
 
+/// The capsule bed for LAMMPS (`atom_style sphere` with `fix property/atom mol`): the member
+/// spheres as atoms, each capsule one molecule (`fix rigid ... molecule`), densities such that
+/// each body's mass is demcal's clump mass.
+fn write_capsule_data(path: &str, capsules: &[(Vec3, f64, demcal_core::math::Quat)], hi: Vec3) {
+    let members = capsule_members(capsules);
+    let mut s = String::new();
+    let _ = writeln!(
+        s,
+        "demcal throughput capsule bed: {} capsules of {CAPSULE_SPHERES} spheres (A_r = {CAPSULE_ASPECT_RATIO}), {} spheres, seeds 1 and 3\n",
+        capsules.len(),
+        members.len()
+    );
+    let _ = writeln!(s, "{} atoms", members.len());
+    let _ = writeln!(s, "1 atom types\n");
+    let _ = writeln!(s, "0 {:.17e} xlo xhi", hi.x);
+    let _ = writeln!(s, "0 {:.17e} ylo yhi", hi.y);
+    let _ = writeln!(s, "0 {:.17e} zlo zhi\n", hi.z);
+    let _ = writeln!(s, "Atoms # sphere\n");
+    for (k, (p, r, _, rho)) in members.iter().enumerate() {
+        let _ = writeln!(s, "{} 1 {:.17e} {:.17e} {:.17e} {:.17e} {:.17e}", k + 1, 2.0 * r, rho, p.x, p.y, p.z);
+    }
+    let _ = writeln!(s, "\nMolecules\n");
+    for (k, (_, _, body, _)) in members.iter().enumerate() {
+        let _ = writeln!(s, "{} {}", k + 1, body + 1);
+    }
+    write_atomic(path, &s);
+}
+
 fn write_settled(path: &str, sim: &Simulation, hi: Vec3) {
     let p = sim.particles();
     let mut s = String::new();
@@ -303,9 +355,194 @@ fn write_atomic(path: &str, text: &str) {
     demcal_core::io::write_atomic(std::path::Path::new(path), text.as_bytes()).unwrap_or_else(|e| panic!("cannot write {path}: {e}"));
 }
 
-/// The reference scene: the box `hi` (periodic in x and y) over a floor, with these spheres at rest.
-fn build(reg: &Registry, spec: &ContactSpec, hi: Vec3, threads: usize, sort_every: u64, particles: &[(Vec3, f64)]) -> Simulation {
-    let domain = Domain::new(Vec3::zeros(), hi, [true, true, false]);
+/// What a variant fills its box with and which walls bound it.
+#[derive(Clone, Copy, Debug, PartialEq)]
+enum Geometry {
+    /// The reference problem: periodic in x and y over a flat floor.
+    Periodic,
+    /// The periodic box between the ring shear cell's finned plates: a floor with
+    /// [`CELL_FINS`] fins across the box and a finned top plate on a servo at [`CELL_STRESS_PA`].
+    Cell,
+    /// The Flodex: the lattice inside a cylinder of radius [`FLODEX_RADIUS`], standing on an
+    /// orifice plate whose hole (radius [`FLODEX_HOLE_RADIUS`]) is closed by the stopper below.
+    Flodex,
+}
+
+/// The ring shear cell's fins (rigs/src/ring_shear/cell.rs at d = 2 mm): height 1.5 d,
+/// thickness 0.5 d, five per plate (pitch 5 d across the 50 mm box).
+const CELL_FINS: usize = 5;
+const FIN_HEIGHT: f64 = 3e-3;
+const FIN_THICKNESS: f64 = 1e-3;
+/// The top plate's normal stress (Pa), of the order of the cell's lowest pre-shear stress.
+const CELL_STRESS_PA: f64 = 500.0;
+/// The Flodex cylinder holds the whole 50 mm lattice (half diagonal 35.4 mm).
+const FLODEX_RADIUS: f64 = 0.036;
+const FLODEX_HOLE_RADIUS: f64 = 0.008;
+const FLODEX_STOPPER_GAP: f64 = 1e-3;
+/// Capsules of the `capsule` variant: five spheres, A_r = 2 (Fig. 6.13), rotation-locked, one
+/// per cell of twice the lattice spacing.
+const CAPSULE_SPHERES: usize = 5;
+const CAPSULE_ASPECT_RATIO: f64 = 2.0;
+
+fn geometry(variant: &str) -> Geometry {
+    match variant {
+        "cell" => Geometry::Cell,
+        "flodex" => Geometry::Flodex,
+        _ => Geometry::Periodic,
+    }
+}
+
+/// The scene's domain for the sphere lattice of `n` spheres (or the capsule lattice of the same
+/// footprint), `height` the lattice's top.
+fn domain_of(g: Geometry, hi: Vec3) -> Domain {
+    match g {
+        Geometry::Periodic => Domain::new(Vec3::zeros(), hi, [true, true, false]),
+        Geometry::Cell => Domain::new(Vec3::zeros(), Vec3::new(hi.x, hi.y, hi.z + 2.0 * FIN_HEIGHT + 4e-3), [true, true, false]),
+        Geometry::Flodex => {
+            let r = FLODEX_RADIUS + 4e-3;
+            Domain::new(Vec3::new(-r, -r, -FLODEX_STOPPER_GAP - 4e-3), Vec3::new(r, r, hi.z), [false, false, false])
+        }
+    }
+}
+
+/// Where the lattice of the periodic problem goes in a geometry: raised over the cell's fins,
+/// centred on the Flodex cylinder's axis.
+fn lattice_shift(g: Geometry, hi: Vec3) -> Vec3 {
+    match g {
+        Geometry::Periodic => Vec3::zeros(),
+        Geometry::Cell => Vec3::new(0.0, 0.0, FIN_HEIGHT),
+        Geometry::Flodex => Vec3::new(-0.5 * hi.x, -0.5 * hi.y, 0.0),
+    }
+}
+
+type Primitives = Vec<(WallShape, Vec3, &'static str)>;
+
+/// The wall bodies of a geometry.
+fn walls(g: Geometry, domain: &Domain) -> Vec<(WallBody, Primitives)> {
+    let l = domain.length();
+    match g {
+        Geometry::Periodic => vec![(WallBody::new("floor", WallMotion::Fixed), vec![(WallShape::infinite_plane(Vec3::z()), Vec3::zeros(), "m")])],
+        Geometry::Cell => {
+            let pitch = l.x / CELL_FINS as f64;
+            let half_fin = Vec3::new(0.5 * FIN_THICKNESS, l.y, 0.5 * FIN_HEIGHT);
+            let top0 = domain.hi.z - 2e-3;
+            let mut bottom = vec![(WallShape::infinite_plane(Vec3::z()), Vec3::zeros(), "m")];
+            let mut top = vec![(WallShape::infinite_plane(-Vec3::z()), Vec3::new(0.5 * l.x, 0.5 * l.y, top0), "m")];
+            for k in 0..CELL_FINS {
+                let x = (k as f64 + 0.5) * pitch;
+                bottom.push((WallShape::Box { half: half_fin }, Vec3::new(x, 0.5 * l.y, 0.5 * FIN_HEIGHT), "m"));
+                top.push((WallShape::Box { half: half_fin }, Vec3::new((x + 0.5 * pitch) % l.x, 0.5 * l.y, top0 - 0.5 * FIN_HEIGHT), "m"));
+            }
+            // The cell's servo gains (rigs/src/ring_shear/cell.rs) for a 30 mm bed of E' = 1e7 Pa
+            // at dt = 8e-6 s; it closes in on the bed at 0.1 m/s.
+            let force = CELL_STRESS_PA * l.x * l.y;
+            let kp = 0.25 * CELL_STRESS_PA * 0.03 / (1e7 * 8e-6);
+            let servo = demcal_core::walls::Servo::new(-Vec3::z(), force, kp, kp / (400.0 * 8e-6), 0.1, 200);
+            vec![(WallBody::new("bottom", WallMotion::Fixed), bottom), (WallBody::new("top", WallMotion::Servo(servo)), top)]
+        }
+        Geometry::Flodex => {
+            let r = FLODEX_RADIUS;
+            let h = domain.hi.z;
+            vec![
+                (
+                    WallBody::new("cylinder", WallMotion::Fixed),
+                    vec![(WallShape::CylinderInner { axis: Vec3::z(), radius: r, half_length: 0.5 * h }, Vec3::new(0.0, 0.0, 0.5 * h), "m")],
+                ),
+                (
+                    WallBody::new("plate", WallMotion::Fixed),
+                    vec![(WallShape::OrificePlate { normal: Vec3::z(), hole_radius: FLODEX_HOLE_RADIUS, outer_radius: r + 2e-3 }, Vec3::zeros(), "m")],
+                ),
+                (
+                    WallBody::new("stopper", WallMotion::Fixed),
+                    vec![(
+                        WallShape::Plane { normal: Vec3::z(), u: Vec3::x(), half_u: FLODEX_HOLE_RADIUS + 1e-3, half_v: FLODEX_HOLE_RADIUS + 1e-3 },
+                        Vec3::new(0.0, 0.0, -FLODEX_STOPPER_GAP),
+                        "m",
+                    )],
+                ),
+            ]
+        }
+    }
+}
+
+/// The initial capsules of the `capsule` variant for `n` spheres (n / 5 capsules): centres on a
+/// lattice of twice the sphere spacing over the same footprint (10 x 10 per layer at
+/// N = 10,000), diameters from the reference distribution (seed 1), axes uniform on the sphere
+/// (seed 3). A capsule reaches at most A_r d / 2 = 2.4 mm from its centre, so neighbours 5 mm
+/// apart start clear whatever their orientations.
+fn initial_capsules(n: usize) -> Vec<(Vec3, f64, demcal_core::math::Quat)> {
+    if n % CAPSULE_SPHERES != 0 {
+        usage(&format!("the capsule variant needs N divisible by {CAPSULE_SPHERES} (got {n})"));
+    }
+    let count = n / CAPSULE_SPHERES;
+    let side = (lattice(n).0 / 2).max(1);
+    let sizes = SizeDistribution::Normal { mean: 2e-3, std: 2e-4, truncate_sigmas: 2.0 };
+    let mut rng = seeded_rng(1);
+    let mut axes = seeded_rng(3);
+    let cell = 2.0 * SPACING;
+    let mut out = Vec::with_capacity(count);
+    'fill: for z in 0.. {
+        for y in 0..side {
+            for x in 0..side {
+                if out.len() == count {
+                    break 'fill;
+                }
+                let d = sizes.sample(&mut rng);
+                let u: f64 = axes.gen_range(-1.0..=1.0);
+                let phi: f64 = axes.gen_range(0.0..std::f64::consts::TAU);
+                let s = (1.0 - u * u).sqrt();
+                let axis = Vec3::new(s * phi.cos(), s * phi.sin(), u);
+                let q = demcal_core::math::Quat::rotation_between(&Vec3::z(), &axis)
+                    .unwrap_or_else(|| demcal_core::math::Quat::from_axis_angle(&Vec3::x_axis(), std::f64::consts::PI));
+                let pos = Vec3::new((x as f64 + 0.5) * cell, (y as f64 + 0.5) * cell, (z as f64 + 0.5) * cell + LIFT);
+                out.push((pos, d, q));
+            }
+        }
+    }
+    out
+}
+
+/// The box of the capsule lattice: the footprint of the sphere lattice, as many 5 mm layers as
+/// it takes.
+fn capsule_box(n: usize) -> Vec3 {
+    let count = n / CAPSULE_SPHERES;
+    let side = (lattice(n).0 / 2).max(1);
+    let cell = 2.0 * SPACING;
+    let layers = count.div_ceil(side * side);
+    Vec3::new(side as f64 * cell, side as f64 * cell, layers as f64 * cell + HEAD)
+}
+
+/// The capsule shape of diameter `d`.
+fn capsule_shape(d: f64) -> demcal_core::clump::ClumpShape {
+    demcal_core::clump::ClumpShape::capsule(CAPSULE_SPHERES, CAPSULE_ASPECT_RATIO, d).unwrap()
+}
+
+/// The member spheres of the capsules (world centres, radius, capsule index) and the density
+/// that gives LAMMPS's rigid bodies, whose mass sums the overlapping member spheres, demcal's
+/// clump mass (the density times the union's volume).
+fn capsule_members(capsules: &[(Vec3, f64, demcal_core::math::Quat)]) -> Vec<(Vec3, f64, usize, f64)> {
+    let mut out = Vec::new();
+    for (k, (c, d, q)) in capsules.iter().enumerate() {
+        let shape = capsule_shape(*d);
+        let spheres: f64 = shape.spheres.iter().map(|s| 4.0 / 3.0 * std::f64::consts::PI * s.radius.powi(3)).sum();
+        let density = DENSITY * shape.volume / spheres;
+        for s in &shape.spheres {
+            out.push((c + q * s.centre, s.radius, k, density));
+        }
+    }
+    out
+}
+
+/// The initial particles of a variant: spheres (positions, radii) or capsules.
+enum Fill {
+    Spheres(Vec<(Vec3, f64)>),
+    Capsules(Vec<(Vec3, f64, demcal_core::math::Quat)>),
+}
+
+/// The reference scene of a geometry over the box `hi` (periodic in x and y unless the Flodex),
+/// filled with these particles at rest.
+fn build(reg: &Registry, spec: &ContactSpec, g: Geometry, hi: Vec3, threads: usize, sort_every: u64, fill: &Fill) -> Simulation {
+    let domain = domain_of(g, hi);
     let m = Material {
         name: "m".into(),
         density_kg_m3: DENSITY,
@@ -316,24 +553,41 @@ fn build(reg: &Registry, spec: &ContactSpec, hi: Vec3, threads: usize, sort_ever
         rolling_friction: 0.1,
     };
     let settings = Settings { dt: 8e-6, skin: 4e-4, gravity: Vec3::new(0.0, 0.0, -9.81), max_overlap_fraction: 0.3, check_every: 1000, threads, sort_every };
-    let mut sim = SceneBuilder::new(domain)
-        .material(m)
-        .contact(spec.clone())
-        .settings(settings)
-        .wall(WallBody::new("floor", WallMotion::Fixed), vec![(WallShape::infinite_plane(Vec3::z()), Vec3::zeros(), "m")])
-        .build(reg)
-        .unwrap();
-    for (pos, radius) in particles {
-        sim.particles_mut().push(SphereSpec {
-            position: *pos,
-            velocity: Vec3::zeros(),
-            radius: *radius,
-            material: 0,
-            density: DENSITY,
-            rotation_locked: false,
-        });
+    let mut scene = SceneBuilder::new(domain).material(m).contact(spec.clone()).settings(settings);
+    for (body, prims) in walls(g, &domain) {
+        scene = scene.wall(body, prims);
     }
-    sim.after_particles_changed();
+    let mut sim = scene.build(reg).unwrap();
+    let shift = lattice_shift(g, hi);
+    match fill {
+        Fill::Spheres(list) => {
+            for (pos, radius) in list {
+                sim.particles_mut().push(SphereSpec {
+                    position: pos + shift,
+                    velocity: Vec3::zeros(),
+                    radius: *radius,
+                    material: 0,
+                    density: DENSITY,
+                    rotation_locked: false,
+                });
+            }
+            sim.after_particles_changed();
+        }
+        Fill::Capsules(list) => {
+            for (pos, d, q) in list {
+                let spec = demcal_core::clump::ClumpSpec {
+                    shape: capsule_shape(*d),
+                    position: pos + shift,
+                    orientation: *q,
+                    velocity: Vec3::zeros(),
+                    angular_velocity: Vec3::zeros(),
+                    material: 0,
+                    rotation_locked: true,
+                };
+                sim.add_clump(&spec).unwrap();
+            }
+        }
+    }
     sim
 }
 
@@ -364,7 +618,7 @@ fn tiled(reg: &Registry, spec: &ContactSpec, sim: &Simulation, hi: Vec3, k: usiz
         list = idx.iter().map(|&i| list[i]).collect();
         motion = idx.iter().map(|&i| motion[i]).collect();
     }
-    let mut big = build(reg, spec, Vec3::new(k as f64 * hi.x, k as f64 * hi.y, hi.z), threads, o.sort_every, &list);
+    let mut big = build(reg, spec, Geometry::Periodic, Vec3::new(k as f64 * hi.x, k as f64 * hi.y, hi.z), threads, o.sort_every, &Fill::Spheres(list));
     let q = big.particles_mut();
     for (i, (v, w)) in motion.into_iter().enumerate() {
         q.velocity[i] = v;
@@ -460,15 +714,33 @@ fn main() {
     let rss_empty = peak_rss_bytes();
     let o = parse_args();
     let n = o.n;
-    let hi = box_size(n);
-    let particles = initial_particles(n, o.jitter);
-    if let Some(path) = &o.lammps_data {
-        write_data(path, &particles, hi, true);
+    let g = geometry(&o.variant);
+    let capsules = o.variant == "capsule";
+    let hi = if capsules { capsule_box(n) } else { box_size(n) };
+    let fill = if capsules { Fill::Capsules(initial_capsules(n)) } else { Fill::Spheres(initial_particles(n, o.jitter)) };
+    if (g != Geometry::Periodic || capsules) && !o.tiles.is_empty() {
+        usage(&format!("--tile tiles the periodic sphere bed; the {} variant has no tiling", o.variant));
     }
-    if let Some(path) = &o.liggghts_data {
-        write_data(path, &particles, hi, false);
+    match &fill {
+        Fill::Spheres(particles) => {
+            if let Some(path) = &o.lammps_data {
+                write_data(path, particles, hi, true);
+            }
+            if let Some(path) = &o.liggghts_data {
+                write_data(path, particles, hi, false);
+            }
+        }
+        Fill::Capsules(list) => {
+            if let Some(path) = &o.lammps_data {
+                write_capsule_data(path, list, hi);
+            }
+        }
     }
     if o.write_only {
+        return;
+    }
+    if !o.paired.is_empty() {
+        paired_variants(&o);
         return;
     }
     let contact = o.contact.clone().unwrap_or_else(|| variant_contact(&o.variant));
@@ -492,7 +764,7 @@ fn main() {
         sim
     });
     let from_checkpoint = restored.is_some();
-    let mut sim = restored.unwrap_or_else(|| build(&reg, &spec, hi, settle_threads, o.sort_every, &particles));
+    let mut sim = restored.unwrap_or_else(|| build(&reg, &spec, g, hi, settle_threads, o.sort_every, &fill));
 
     let t = Instant::now();
     let mut settle_steps = 0;
@@ -588,8 +860,8 @@ fn time_runs(o: &Options, sim: &mut Simulation, tile: usize, rss_empty: Option<f
             if o.verbose {
                 let tm = sim.timings;
                 eprintln!(
-                    "  phases (s): integrate {:.3}, neighbor {:.3}, pair {:.3}, wall {:.3}, sum {:.3}",
-                    tm.integrate_s, tm.neighbor_s, tm.pair_s, tm.wall_s, tm.sum_s
+                    "  phases (s): integrate {:.3}, neighbor {:.3}, pair {:.3}, wall {:.3}, sum {:.3}, clumps {:.3}",
+                    tm.integrate_s, tm.neighbor_s, tm.pair_s, tm.wall_s, tm.sum_s, tm.clumps_s
                 );
             }
             let rebuilds = sim.state.rebuilds - rebuilds0;
@@ -618,6 +890,147 @@ fn time_runs(o: &Options, sim: &mut Simulation, tile: usize, rss_empty: Option<f
                     demcal_plugins::lanes::simd_path().name(),
                 );
             }
+        }
+    }
+}
+
+/// The settled bed of `variant` at N = `o.n`: restored from `dir/<variant>-<N>.ck` when it is
+/// there, settled (on the largest thread count) and saved there otherwise.
+fn settled_bed(o: &Options, reg: &Registry, variant: &str, dir: &std::path::Path) -> Simulation {
+    let n = o.n;
+    let g = geometry(variant);
+    let capsules = variant == "capsule";
+    let hi = if capsules { capsule_box(n) } else { box_size(n) };
+    let spec = reg.resolve_contact(&variant_contact(variant).parse().unwrap()).unwrap();
+    let threads = *o.threads.iter().max().unwrap();
+    let path = dir.join(format!("{variant}-{n}.ck"));
+    if path.exists() {
+        let mut sim = Simulation::load_checkpoint(&path, reg).unwrap_or_else(|e| usage(&format!("cannot restore {}: {e}", path.display())));
+        sim.state.settings.sort_every = o.sort_every;
+        return sim;
+    }
+    let fill = if capsules { Fill::Capsules(initial_capsules(n)) } else { Fill::Spheres(initial_particles(n, o.jitter)) };
+    let mut sim = build(reg, &spec, g, hi, threads, o.sort_every, &fill);
+    let t = Instant::now();
+    let mut steps = 0;
+    loop {
+        sim.run_steps(o.settle_check).unwrap();
+        steps += o.settle_check;
+        let ke = sim.kinetic_energy() / n as f64;
+        if ke < o.settle_ke || steps >= o.settle_max {
+            eprintln!(
+                "demcal {variant}: {} in {steps} steps ({:.1} s), KE per particle {ke:.3e} J",
+                if ke < o.settle_ke { "settled" } else { "NOT settled" },
+                t.elapsed().as_secs_f64()
+            );
+            break;
+        }
+    }
+    std::fs::create_dir_all(dir).unwrap_or_else(|e| usage(&format!("cannot create {}: {e}", dir.display())));
+    sim.save_checkpoint(&path).unwrap_or_else(|e| usage(&format!("cannot write {}: {e}", path.display())));
+    sim
+}
+
+/// `--paired A,B,...`: the settled bed of every listed variant, at every `--threads` count,
+/// timed in turn for `--steps` steps, `--rounds` times (the order rotated every round); per
+/// thread count the median ratio of each variant's sphere-steps per second to the first's,
+/// per variant the speed-up of each further thread count over the first, each with its 95%
+/// interval, and the phases of each variant's runs (summed over the rounds).
+fn paired_variants(o: &Options) {
+    if o.linearity == 0 {
+        usage("--paired needs --rounds R (R >= 1; 20 or more for a 95% interval)");
+    }
+    demcal_plugins::link();
+    let reg = Registry::from_inventory().unwrap();
+    let dir = std::path::PathBuf::from(o.checkpoint_dir.clone().unwrap_or_else(|| "bench/work/paired".into()));
+    let mut runs: Vec<(usize, usize, Simulation)> = Vec::new();
+    for (v, variant) in o.paired.iter().enumerate() {
+        let bed = settled_bed(o, &reg, variant, &dir);
+        for (t, &threads) in o.threads.iter().enumerate() {
+            let mut sim = bed.clone();
+            sim.set_threads(threads).unwrap();
+            sim.set_record_pair_outputs(o.pair_outputs);
+            sim.reset_timings();
+            runs.push((v, t, sim));
+        }
+    }
+    let mut rates = vec![Vec::new(); runs.len()];
+    for round in 0..o.linearity {
+        for k in 0..runs.len() {
+            let k = (k + round) % runs.len();
+            let sim = &mut runs[k].2;
+            let t = Instant::now();
+            sim.run_steps(o.steps).unwrap();
+            rates[k].push((sim.particles().len() as u64 * o.steps) as f64 / t.elapsed().as_secs_f64());
+        }
+    }
+    let rate_of = |v: usize, t: usize| &rates[runs.iter().position(|r| r.0 == v && r.1 == t).unwrap()];
+    let median_rate = |r: &[f64]| paired::median_ci(&paired::sorted(r)).0;
+    let simd = demcal_plugins::lanes::simd_path().name();
+    for (v, t, sim) in &runs {
+        let tm = sim.timings;
+        let total = tm.total_s().max(1e-300);
+        let frac = |x: f64| 100.0 * x / total;
+        let n = sim.particles().len();
+        let line = serde_json::json!({
+            "code": "demcal", "variant": o.paired[*v], "n": n, "threads": o.threads[*t], "rounds": o.linearity, "steps": o.steps,
+            "sphere_steps_per_s_median": median_rate(rate_of(*v, *t)), "coordination": sim.coordination_number(),
+            "clumps": sim.state.clumps.len(), "wall_contacts": sim.state.wall_contacts.pairs.len(),
+            "phases_s": { "integrate": tm.integrate_s, "neighbor": tm.neighbor_s, "pair": tm.pair_s, "wall": tm.wall_s, "sum": tm.sum_s, "clumps": tm.clumps_s },
+            "simd": simd,
+        });
+        if o.json {
+            println!("{line}");
+        } else {
+            println!(
+                "{:<8} threads {}: {:.3} M sphere-steps/s (median), coordination {:.2}, {} wall contacts in reach; phases: integrate {:.0}%, neighbor {:.0}%, pair {:.0}%, wall {:.0}%, sum {:.0}%, clumps {:.0}%",
+                o.paired[*v],
+                o.threads[*t],
+                median_rate(rate_of(*v, *t)) / 1e6,
+                sim.coordination_number(),
+                sim.state.wall_contacts.pairs.len(),
+                frac(tm.integrate_s),
+                frac(tm.neighbor_s),
+                frac(tm.pair_s),
+                frac(tm.wall_s),
+                frac(tm.sum_s),
+                frac(tm.clumps_s)
+            );
+        }
+    }
+    let report = |what: &str, label: String, a: &[f64], b: &[f64], extra: serde_json::Value| {
+        let (median, lo, hi) = paired::median_ci(&paired::sorted_ratios(a, b));
+        if o.json {
+            let mut line =
+                serde_json::json!({ "code": "demcal", "paired": what, "rounds": o.linearity, "ratio_median": median, "ratio_ci95": [lo, hi], "simd": simd });
+            line.as_object_mut().unwrap().extend(extra.as_object().unwrap().clone());
+            println!("{line}");
+        } else {
+            println!("{label}: median of {} paired rounds {median:.3} [95% {lo:.3}, {hi:.3}]", o.linearity);
+        }
+    };
+    let first = &o.paired[0];
+    for (t, &threads) in o.threads.iter().enumerate() {
+        for v in 1..o.paired.len() {
+            report(
+                "variant",
+                format!("threads = {threads}: {} / {first} sphere-steps per second", o.paired[v]),
+                rate_of(v, t),
+                rate_of(0, t),
+                serde_json::json!({ "variants": [o.paired[v], first], "threads": threads }),
+            );
+        }
+    }
+    let base = o.threads[0];
+    for (t, &threads) in o.threads.iter().enumerate().skip(1) {
+        for (v, variant) in o.paired.iter().enumerate() {
+            report(
+                "speedup",
+                format!("{variant}: {threads} threads / {base}"),
+                rate_of(v, t),
+                rate_of(v, 0),
+                serde_json::json!({ "variant": variant, "threads": [threads, base] }),
+            );
         }
     }
 }

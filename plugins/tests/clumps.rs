@@ -255,3 +255,124 @@ fn clumps_are_thread_count_independent_and_checkpoint_exactly() {
     assert_eq!(one, run(2, false), "1 and 2 threads must agree bitwise");
     assert_eq!(one, run(1, true), "a restored checkpoint must continue bitwise");
 }
+
+/// Capsules (A_r = 2, five spheres; half rotation-locked, half free) thrown into one of the
+/// rigs' wall sets: the ring shear cell's finned floor with a finned lid on a servo, periodic in
+/// x and y (`cell`), or the Flodex cylinder standing on its orifice plate with the stopper under
+/// the hole (`flodex`). Periodic spatial sorts every 500 steps renumber the members.
+fn capsule_bed_with_walls(cell: bool, threads: usize) -> Simulation {
+    use demcal_core::domain::Domain;
+    use demcal_core::walls::{Servo, WallBody, WallMotion, WallShape};
+    use rand::Rng;
+    let reg = registry();
+    let l = 0.012;
+    let (domain, walls) = if cell {
+        let fin = Vec3::new(0.5e-3, l, 1.5e-3);
+        let mut bottom = vec![(WallShape::infinite_plane(Vec3::z()), Vec3::zeros(), "m")];
+        let mut top = vec![(WallShape::infinite_plane(-Vec3::z()), Vec3::new(0.5 * l, 0.5 * l, 0.03), "m")];
+        for k in 0..2 {
+            let x = (k as f64 + 0.5) * 0.5 * l;
+            bottom.push((WallShape::Box { half: fin }, Vec3::new(x, 0.5 * l, 1.5e-3), "m"));
+            top.push((WallShape::Box { half: fin }, Vec3::new((x + 0.25 * l) % l, 0.5 * l, 0.03 - 1.5e-3), "m"));
+        }
+        let servo = Servo::new(-Vec3::z(), 0.05, 0.5, 0.0, 0.2, 200);
+        (
+            Domain::new(Vec3::zeros(), Vec3::new(l, l, 0.034), [true, true, false]),
+            vec![(WallBody::new("bottom", WallMotion::Fixed), bottom), (WallBody::new("top", WallMotion::Servo(servo)), top)],
+        )
+    } else {
+        let r = 0.5 * l;
+        (
+            Domain::new(Vec3::new(-l, -l, -0.004), Vec3::new(l, l, 0.03), [false; 3]),
+            vec![
+                (
+                    WallBody::new("cylinder", WallMotion::Fixed),
+                    vec![(WallShape::CylinderInner { axis: Vec3::z(), radius: r, half_length: 0.015 }, Vec3::new(0.0, 0.0, 0.015), "m")],
+                ),
+                (
+                    WallBody::new("plate", WallMotion::Fixed),
+                    vec![(WallShape::OrificePlate { normal: Vec3::z(), hole_radius: 2.5e-3, outer_radius: r + 1e-3 }, Vec3::zeros(), "m")],
+                ),
+                (
+                    WallBody::new("stopper", WallMotion::Fixed),
+                    vec![(WallShape::Plane { normal: Vec3::z(), u: Vec3::x(), half_u: 3e-3, half_v: 3e-3 }, Vec3::new(0.0, 0.0, -1e-3), "m")],
+                ),
+            ],
+        )
+    };
+    let mut s = settings(5e-6, 2e-4, Vec3::new(0.0, 0.0, -9.81));
+    s.threads = threads;
+    s.sort_every = 500;
+    let mut b = SceneBuilder::new(domain).material(material("m", 1e7, 0.5, 0.5)).contact(contact(&reg, "type = \"hertz_mindlin\"")).settings(s);
+    for (body, prims) in walls {
+        b = b.wall(body, prims);
+    }
+    let mut sim = b.build(&reg).unwrap();
+    let mut rng = demcal_core::insertion::seeded_rng(7);
+    // A 3 x 3 x 4 lattice of capsules 4 mm apart (each reaches 2.2 mm from its centre at most).
+    let origin = if cell { Vec3::new(2e-3, 2e-3, 5e-3) } else { Vec3::new(-4e-3, -4e-3, 3e-3) };
+    let mut k = 0;
+    for z in 0..4 {
+        for y in 0..3 {
+            for x in 0..3 {
+                let d = 2e-3 * rng.gen_range(0.9..1.1);
+                let axis = Vec3::new(rng.gen_range(-1.0..1.0), rng.gen_range(-1.0..1.0), rng.gen_range(-1.0..1.0)).normalize();
+                let spec = ClumpSpec {
+                    shape: ClumpShape::capsule(5, 2.0, d).unwrap(),
+                    position: origin + Vec3::new(x as f64, y as f64, z as f64) * 4.4e-3,
+                    orientation: Quat::rotation_between(&Vec3::z(), &axis).unwrap(),
+                    velocity: Vec3::new(rng.gen_range(-0.1..0.1), rng.gen_range(-0.1..0.1), -0.2),
+                    angular_velocity: Vec3::new(rng.gen_range(-20.0..20.0), rng.gen_range(-20.0..20.0), rng.gen_range(-20.0..20.0)),
+                    material: 0,
+                    rotation_locked: k % 2 == 0,
+                };
+                sim.add_clump(&spec).unwrap();
+                k += 1;
+            }
+        }
+    }
+    sim
+}
+
+/// The bits of every member sphere and every body.
+fn clump_bits(sim: &Simulation) -> Vec<u64> {
+    let p = sim.particles();
+    let mut out: Vec<u64> =
+        p.position.iter().chain(&p.velocity).chain(&p.angular_velocity).flat_map(|v| v.iter().map(|x| x.to_bits()).collect::<Vec<_>>()).collect();
+    for b in &sim.state.clumps.bodies {
+        out.extend(b.position.iter().chain(b.velocity.iter()).chain(b.angular_momentum.iter()).map(|x| x.to_bits()));
+        out.extend(b.orientation.coords.iter().map(|x| x.to_bits()));
+    }
+    out.extend(sim.state.bodies.iter().flat_map(|w| w.displacement.iter().map(|x| x.to_bits()).collect::<Vec<_>>()));
+    out
+}
+
+/// The same bits on 1 and 2 threads for capsule beds in the ring shear cell's and the Flodex's
+/// walls, through landing, sorts and a checkpoint restart in the middle of the run.
+#[test]
+fn capsule_beds_with_walls_give_the_same_bits_on_one_and_two_threads_and_across_a_restart() {
+    for cell in [true, false] {
+        let what = if cell { "cell" } else { "flodex" };
+        let mut a = capsule_bed_with_walls(cell, 1);
+        let mut b = capsule_bed_with_walls(cell, 2);
+        a.run_steps(12_000).unwrap();
+        b.run_steps(12_000).unwrap();
+        let dir = std::env::temp_dir().join(format!("demcal-capsule-walls-{what}-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let path = dir.join("mid.ck");
+        b.save_checkpoint(&path).unwrap();
+        let mut c = Simulation::load_checkpoint(&path, &registry()).unwrap();
+        c.set_threads(2).unwrap();
+        a.run_steps(12_000).unwrap();
+        b.run_steps(12_000).unwrap();
+        c.run_steps(12_000).unwrap();
+        std::fs::remove_dir_all(&dir).ok();
+        let (pairs, walls) = (a.state.pairs.len(), a.state.wall_contacts.pairs.len());
+        let h: u64 = clump_bits(&a).iter().fold(0xcbf29ce484222325u64, |h, x| (h ^ x).wrapping_mul(0x100000001b3));
+        println!("{what}: {} capsules, {pairs} pair and {walls} wall contacts in reach, bits hash {h:016x}", a.state.clumps.len());
+        assert!(pairs > 50 && walls > 10, "{what}: the bed must be in contact ({pairs} pairs, {walls} wall contacts in reach)");
+        assert!(a.state.clumps.bodies.iter().all(|q| q.position.z > -1.5e-3), "{what}: every capsule stays in the rig");
+        assert_eq!(clump_bits(&a), clump_bits(&b), "{what}: 1 and 2 threads");
+        assert_eq!(clump_bits(&b), clump_bits(&c), "{what}: restarted from the checkpoint");
+    }
+}

@@ -343,11 +343,13 @@ impl Simulation {
             }
         }
         self.wall_contact_points = wpoints;
+        self.timings.wall_s += (t_sum - t_wall).as_secs_f64() + t_bodies.elapsed().as_secs_f64();
         if !s.clumps.is_empty() {
+            let t_clumps = std::time::Instant::now();
             let g = s.settings.gravity;
             crate::clump::gather_forces(&mut s.clumps, &s.particles, g);
+            self.timings.clumps_s += t_clumps.elapsed().as_secs_f64();
         }
-        self.timings.wall_s += (t_sum - t_wall).as_secs_f64() + t_bodies.elapsed().as_secs_f64();
     }
 }
 

@@ -119,12 +119,15 @@ pub struct StepTimings {
     pub wall_s: f64,
     /// Per-particle force and torque sums.
     pub sum_s: f64,
+    /// Glued-sphere clumps: their kicks and drift, members placed on their bodies, member
+    /// forces gathered on each body.
+    pub clumps_s: f64,
     pub steps: u64,
 }
 
 impl StepTimings {
     pub fn total_s(&self) -> f64 {
-        self.integrate_s + self.neighbor_s + self.pair_s + self.wall_s + self.sum_s
+        self.integrate_s + self.neighbor_s + self.pair_s + self.wall_s + self.sum_s + self.clumps_s
     }
 }
 

@@ -75,7 +75,9 @@ impl Simulation {
             self.state.wall_contacts.history = w;
         }
         let t0 = std::time::Instant::now();
-        self.half_kick(dt);
+        let clumps0 = self.timings.clumps_s;
+        // The drift right after sets every clump member's velocity from its body again.
+        self.half_kick(dt, false);
         self.drift(dt);
         for b in &mut self.state.bodies {
             b.displacement += b.velocity * dt;
@@ -84,13 +86,14 @@ impl Simulation {
         if self.needs_rebuild() {
             self.rebuild_and_sort_if_due();
         }
-        self.timings.integrate_s += (t1 - t0).as_secs_f64();
+        self.timings.integrate_s += (t1 - t0).as_secs_f64() - (self.timings.clumps_s - clumps0);
         self.timings.neighbor_s += t1.elapsed().as_secs_f64();
         self.evaluate_forces(laws, false);
         let t2 = std::time::Instant::now();
-        self.half_kick(dt);
+        let clumps1 = self.timings.clumps_s;
+        self.half_kick(dt, true);
         self.update_servos(dt);
-        self.timings.integrate_s += t2.elapsed().as_secs_f64();
+        self.timings.integrate_s += t2.elapsed().as_secs_f64() - (self.timings.clumps_s - clumps1);
         self.timings.steps += 1;
         self.state.time += dt;
         self.state.step += 1;
@@ -100,9 +103,13 @@ impl Simulation {
         Ok(())
     }
 
-    pub(super) fn half_kick(&mut self, dt: f64) {
+    /// Half kick; `clump_members`: the members of clumps take their bodies' new velocities
+    /// (not needed before a drift, which sets them).
+    pub(super) fn half_kick(&mut self, dt: f64, clump_members: bool) {
         if !self.state.clumps.is_empty() {
-            crate::clump::half_kick(&mut self.state.clumps, &mut self.state.particles, dt);
+            let t = std::time::Instant::now();
+            crate::clump::half_kick(&mut self.state.clumps, &mut self.state.particles, dt, clump_members);
+            self.timings.clumps_s += t.elapsed().as_secs_f64();
         }
         let p = &mut self.state.particles;
         let h = 0.5 * dt;
@@ -129,8 +136,10 @@ impl Simulation {
 
     pub(super) fn drift(&mut self, dt: f64) {
         if !self.state.clumps.is_empty() {
+            let t = std::time::Instant::now();
             let domain = self.state.domain;
             crate::clump::drift(&mut self.state.clumps, &mut self.state.particles, &domain, dt);
+            self.timings.clumps_s += t.elapsed().as_secs_f64();
         }
         let domain = self.state.domain;
         let p = &mut self.state.particles;

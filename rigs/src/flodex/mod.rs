@@ -45,7 +45,7 @@ use config::{rig_err, FlodexConfig, Mode};
 use curve::DiskTrials;
 use demcal_core::error::Result;
 use demcal_core::registry::{Registration, Registry, StaticBuilder};
-use demcal_core::rig::{ResponseSpec, Rig, RigContext, RigOutput, TimeSeries};
+use demcal_core::rig::{ResponseSpec, Rig, RigContext, RigOutput, StageTime, TimeSeries};
 use procedure::{RunOptions, Trial};
 use rayon::prelude::*;
 use serde::Serialize;
@@ -214,7 +214,7 @@ impl FlodexRig {
     /// evaluated at the bottom stress of a probe fill (fill and settle at the configured surface
     /// energy, seed `seed`, not opened), the thesis's rule of section 6.5; `None` otherwise. The
     /// search's runs then start from new fills with that surface energy.
-    fn applied(&self, ctx: &RigContext<'_>) -> Result<Option<(FlodexConfig, Interpolated)>> {
+    fn applied(&self, ctx: &RigContext<'_>, times: &mut Vec<StageTime>) -> Result<Option<(FlodexConfig, Interpolated)>> {
         let Some(st) = self.cfg.stress.as_ref().filter(|s| s.apply) else {
             return Ok(None);
         };
@@ -226,6 +226,7 @@ impl FlodexRig {
             self.cfg.seed,
             &RunOptions { registry: ctx.registry, threads: ctx.threads, vtk: None, open: false },
         )?;
+        times.extend(probe.stage_times.iter().map(|t| StageTime { stage: format!("stress probe {}", t.stage), ..t.clone() }));
         let r = interpolate_at_stress(&st.sigma_end_pa, &st.values, probe.stress.wall_pressure_pa, &st.policy).map_err(rig_err)?;
         if let Some(w) = &r.warning {
             eprintln!("[flodex] warning: {w} (gamma_star applied)");
@@ -254,7 +255,8 @@ impl Rig for FlodexRig {
     }
 
     fn run(&self, ctx: &RigContext<'_>) -> Result<RigOutput> {
-        let applied = self.applied(ctx)?;
+        let mut times = Vec::new();
+        let applied = self.applied(ctx, &mut times)?;
         let cfg = applied.as_ref().map(|a| &a.0).unwrap_or(&self.cfg);
         let dims = cfg.resolve();
         let gamma = surface_energy(cfg, ctx.registry)?;
@@ -276,6 +278,7 @@ impl Rig for FlodexRig {
             Mode::Single => {
                 ctx.report(0.0, "single run");
                 let t = procedure::run_trial(cfg, dims.orifice_diameter, cfg.seed, &opts("single".into(), ctx.threads))?;
+                add_stage_times(&mut times, &t.stage_times);
                 save_view(&t, "single")?;
                 out.push("pass", "-", t.pass as u8 as f64);
                 out.push("coverage_fraction", "-", t.coverage_fraction);
@@ -298,6 +301,7 @@ impl Rig for FlodexRig {
                     ctx.report(k as f64 / rule.max_runs as f64, &format!("index run {} at disk {}", k + 1, disks[i]));
                     let t = procedure::run_trial(cfg, disks[i] * unit, cfg.seed.wrapping_add(k as u64), &opts(format!("index_run{:02}", k + 1), ctx.threads))?;
                     save_view(&t, &format!("index_run{:02}", k + 1))?;
+                    add_stage_times(&mut times, &t.stage_times);
                     let pass = t.pass;
                     trials.push(t);
                     Ok(pass)
@@ -349,7 +353,9 @@ impl Rig for FlodexRig {
                 });
                 let mut trials = Vec::new();
                 for r in results {
-                    trials.push(r?);
+                    let t = r?;
+                    add_stage_times(&mut times, &t.stage_times);
+                    trials.push(t);
                 }
                 let mut data: Vec<DiskTrials> = disks.iter().map(|&d| DiskTrials { diameter: d, trials: 0, passes: 0 }).collect();
                 for (&(i, _), t) in jobs.iter().zip(&trials) {
@@ -384,8 +390,22 @@ impl Rig for FlodexRig {
                 out.details = serde_json::json!({ "mode": "curve", "dimensions_m": dims, "disks": data, "fit": fit, "surface_energy_j_m2": gamma });
             }
         }
+        out.stage_times = times;
         ctx.report(1.0, "done");
         Ok(out)
+    }
+}
+
+/// Adds a trial's stage times to the run's, stage by stage (the runs of a search summed).
+fn add_stage_times(total: &mut Vec<StageTime>, trial: &[StageTime]) {
+    for t in trial {
+        match total.iter_mut().find(|x| x.stage == t.stage) {
+            Some(x) => {
+                x.cpu_s += t.cpu_s;
+                x.wall_s += t.wall_s;
+            }
+            None => total.push(t.clone()),
+        }
     }
 }
 

@@ -81,6 +81,9 @@ pub struct Trial {
     pub end_bed_height_m: f64,
     pub stress: BottomStress,
     pub discharge: Vec<DischargeSample>,
+    /// CPU time of the trial's stages: `fill` (the cylinder built and filled), `settle` (the
+    /// settling and the bottom-stress reading), `flow` (the stopper out until the flow stops).
+    pub stage_times: Vec<demcal_core::rig::StageTime>,
     #[serde(skip)]
     pub side_view_svg: Option<Figure>,
 }
@@ -420,12 +423,15 @@ pub fn run_trial(cfg: &FlodexConfig, orifice: f64, seed: u64, opts: &RunOptions<
     dims.orifice_diameter = orifice;
     let d = dims.d;
     let pr = &cfg.protocol;
+    let mut clock = demcal_core::rig::StageClock::start();
     let mut sim = build(cfg, &dims, orifice, opts.registry, opts.threads)?;
     fill(&mut sim, cfg, &dims, seed)?;
+    let mut stage_times = vec![clock.lap("fill")];
     let fill_time_s = sim.time();
     let dt = sim.dt();
     sim.run_steps((pr.settle_time_s / dt).round() as u64)?;
     let stress = bottom_stress(&mut sim, cfg, &dims)?;
+    stage_times.push(clock.lap("settle"));
     let count = sim.particles().len();
     let total_mass: f64 = sim.particles().mass.iter().sum();
     let fill_height_ratio = stress.bed_height_m / dims.cylinder_height;
@@ -487,6 +493,9 @@ pub fn run_trial(cfg: &FlodexConfig, orifice: f64, seed: u64, opts: &RunOptions<
             }
         }
     }
+    if opts.open {
+        stage_times.push(clock.lap("flow"));
+    }
     let coverage = orifice_coverage(&sim, hole, pr.coverage_inset_d * d, pr.coverage_grid);
     let final_mass = discharge.last().map(|s| s.mass_kg).unwrap_or(0.0);
     let rate = flow_rate(&discharge);
@@ -518,6 +527,7 @@ pub fn run_trial(cfg: &FlodexConfig, orifice: f64, seed: u64, opts: &RunOptions<
         fill_time_s,
         recycled_count,
         end_bed_height_m: bed_surface_height(&sim, &dims),
+        stage_times,
         stress,
         discharge,
         side_view_svg,
