@@ -348,6 +348,10 @@ fn rotate(body: &mut ClumpBody, dt: f64) {
     body.orientation = Quat::new_normalize(q.into_inner());
 }
 
+/// Bodies per parallel task of the clump loops: a body's update is tens of nanoseconds, so
+/// smaller tasks would cost more to hand out than to run.
+const BODIES_PER_TASK: usize = 256;
+
 /// Writes to the member entries of a particle array from a parallel loop over bodies: every
 /// particle is a member of at most one body, so the bodies' writes never meet. The loops
 /// check it as they go ([`member_of`]): a member's `Particles::clump` names its body, and it
@@ -389,7 +393,7 @@ impl<T> MemberWrites<T> {
 pub(crate) fn half_kick(clumps: &mut Clumps, particles: &mut Particles, dt: f64, members: bool) {
     let h = 0.5 * dt;
     if !members {
-        clumps.bodies.par_iter_mut().for_each(|b| {
+        clumps.bodies.par_iter_mut().with_min_len(BODIES_PER_TASK).for_each(|b| {
             b.velocity += b.force * (h / b.mass);
             if !b.rotation_locked {
                 b.angular_momentum += b.torque * h;
@@ -400,7 +404,7 @@ pub(crate) fn half_kick(clumps: &mut Clumps, particles: &mut Particles, dt: f64,
     let clump = &particles.clump;
     let velocity = MemberWrites::new(&mut particles.velocity);
     let angular = MemberWrites::new(&mut particles.angular_velocity);
-    clumps.bodies.par_iter_mut().enumerate().for_each(|(k, b)| {
+    clumps.bodies.par_iter_mut().with_min_len(BODIES_PER_TASK).enumerate().for_each(|(k, b)| {
         b.velocity += b.force * (h / b.mass);
         if !b.rotation_locked {
             b.angular_momentum += b.torque * h;
@@ -421,7 +425,7 @@ pub(crate) fn drift(clumps: &mut Clumps, particles: &mut Particles, domain: &Dom
     let position = MemberWrites::new(&mut particles.position);
     let velocity = MemberWrites::new(&mut particles.velocity);
     let angular = MemberWrites::new(&mut particles.angular_velocity);
-    clumps.bodies.par_iter_mut().enumerate().for_each(|(k, b)| {
+    clumps.bodies.par_iter_mut().with_min_len(BODIES_PER_TASK).enumerate().for_each(|(k, b)| {
         b.position = domain.wrap(b.position + b.velocity * dt);
         if !b.rotation_locked {
             rotate(b, dt);
@@ -439,7 +443,7 @@ pub(crate) fn drift(clumps: &mut Clumps, particles: &mut Particles, domain: &Dom
 
 /// Sums member forces and torques on each body, in member order; gravity once at the centre.
 pub(crate) fn gather_forces(clumps: &mut Clumps, particles: &Particles, g: Vec3) {
-    clumps.bodies.par_iter_mut().for_each(|b| {
+    clumps.bodies.par_iter_mut().with_min_len(BODIES_PER_TASK).for_each(|b| {
         let mut f = g * b.mass;
         let mut t = Vec3::zeros();
         b.refresh_arms();
