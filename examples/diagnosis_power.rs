@@ -51,8 +51,12 @@ fn main() {
     let mut table: BTreeMap<String, (usize, usize, BTreeMap<String, usize>)> = BTreeMap::new();
     // Draw by draw across the causes, so that a study stopped early holds as many draws of
     // each cause (the seeds do not depend on the order).
+    // A cause's seeds follow its place among all causes (`none`, then the candidates file's),
+    // so that studies of some causes (`--causes`) draw the same truths as the whole study.
+    let all: Vec<String> = std::iter::once("none".to_string()).chain(file.candidates.iter().map(|c| c.name.clone())).collect();
     for i in 0..draws {
-        for (ci, cause) in causes.iter().enumerate() {
+        for cause in &causes {
+            let ci = all.iter().position(|c| c == cause).unwrap_or(all.len());
             let seed = 10_000 + 100 * ci as u64 + i;
             let path = out.join(format!("{cause}-{i:03}.json"));
             let named = match std::fs::read_to_string(&path).ok().and_then(|t| serde_json::from_str::<serde_json::Value>(&t).ok()) {

@@ -11,7 +11,7 @@
 //!
 //! ```text
 //! cargo run --release -p demcal-plugins --example throughput -- \
-//!     [--n 10000] [--steps 10000] [--threads 1,2] [--repeats 1] [--variant base|jkr|rolling]
+//!     [--n 10000] [--steps 10000] [--threads 1,2] [--repeats 1] [--variant base|jkr|rolling|capsule|cell|flodex]
 //!     [--contact TOML] [--settle-ke 1e-12] [--settle-check 1000] [--settle-max 300000]
 //!     [--write-lammps-data FILE] [--write-liggghts-data FILE] [--write-only]
 //!     [--write-settled FILE] [--json] [--verbose] [--jitter 5e-5]
@@ -127,7 +127,8 @@ struct Options {
     tiles: Vec<usize>,
     resettle: u64,
     checkpoint: Option<String>,
-    linearity: usize,
+    /// Paired rounds of `--linearity` and `--paired` (0: neither).
+    rounds: usize,
     layered: bool,
     sorted: bool,
     sort_every: u64,
@@ -139,7 +140,7 @@ struct Options {
 
 fn usage(msg: &str) -> ! {
     eprintln!("throughput: {msg}");
-    eprintln!("usage: throughput [--n N] [--steps S] [--threads 1,2] [--repeats K] [--variant base|jkr|rolling] [--contact TOML] [--settle-ke J] [--settle-check S] [--settle-max S] [--write-lammps-data FILE] [--write-liggghts-data FILE] [--write-only] [--write-settled FILE] [--json] [--verbose] [--jitter M] [--tile K,...] [--resettle S] [--checkpoint FILE] [--pair-outputs] [--linearity ROUNDS] [--layered] [--sorted] [--sort-every S]");
+    eprintln!("usage: throughput [--n N] [--steps S] [--threads 1,2] [--repeats K] [--variant base|jkr|rolling|capsule|cell|flodex] [--contact TOML] [--settle-ke J] [--settle-check S] [--settle-max S] [--write-lammps-data FILE] [--write-liggghts-data FILE] [--write-only] [--write-settled FILE] [--json] [--verbose] [--jitter M] [--tile K,...] [--resettle S] [--checkpoint FILE] [--pair-outputs] [--linearity ROUNDS] [--layered] [--sorted] [--sort-every S] [--paired A,B,... --rounds R] [--checkpoint-dir DIR]");
     std::process::exit(2)
 }
 
@@ -164,7 +165,7 @@ fn parse_args() -> Options {
         tiles: Vec::new(),
         resettle: 2000,
         checkpoint: None,
-        linearity: 0,
+        rounds: 0,
         layered: false,
         sorted: false,
         sort_every: 1000,
@@ -205,12 +206,12 @@ fn parse_args() -> Options {
             "--tile" => o.tiles = value().split(',').map(|t| num(a, t.trim().to_string())).collect(),
             "--resettle" => o.resettle = num(a, value()),
             "--checkpoint" => o.checkpoint = Some(value()),
-            "--linearity" => o.linearity = num(a, value()),
+            "--linearity" => o.rounds = num(a, value()),
             "--layered" => o.layered = true,
             "--sorted" => o.sorted = true,
             "--sort-every" => o.sort_every = num(a, value()),
             "--paired" => o.paired = value().split(',').map(|v| v.trim().to_string()).filter(|v| !v.is_empty()).collect(),
-            "--rounds" => o.linearity = num(a, value()),
+            "--rounds" => o.rounds = num(a, value()),
             "--checkpoint-dir" => o.checkpoint_dir = Some(value()),
             "-h" | "--help" => usage("help"),
             s if s.starts_with("--") => usage(&format!("unknown flag {s}")),
@@ -649,7 +650,7 @@ fn linearity(o: &Options, small: &mut Simulation, big: &mut Simulation) {
         }
     }
     let mut rates = vec![Vec::new(); runs.len()];
-    for round in 0..o.linearity {
+    for round in 0..o.rounds {
         for k in 0..runs.len() {
             let k = (k + round) % runs.len();
             let (_, _, sim, steps) = &mut runs[k];
@@ -665,7 +666,7 @@ fn linearity(o: &Options, small: &mut Simulation, big: &mut Simulation) {
         let (median, lo, hi) = paired::median_ci(&paired::sorted_ratios(a, b));
         if o.json {
             let mut line = serde_json::json!({
-                "code": "demcal", "variant": o.variant, "paired": what, "rounds": o.linearity, "ratio_median": median, "ratio_ci95": [lo, hi],
+                "code": "demcal", "variant": o.variant, "paired": what, "rounds": o.rounds, "ratio_median": median, "ratio_ci95": [lo, hi],
                 "particle_steps_per_s_medians": [median_rate(a), median_rate(b)], "simd": simd,
             });
             line.as_object_mut().unwrap().extend(extra.as_object().unwrap().clone());
@@ -673,7 +674,7 @@ fn linearity(o: &Options, small: &mut Simulation, big: &mut Simulation) {
         } else {
             println!(
                 "{label}: median of {} paired rounds {median:.3} [95% {lo:.3}, {hi:.3}] ({:.3} M vs {:.3} M particle-steps/s), lanes {simd}",
-                o.linearity,
+                o.rounds,
                 median_rate(a) / 1e6,
                 median_rate(b) / 1e6
             );
@@ -804,7 +805,7 @@ fn main() {
     if let (Some(path), false) = (checkpoint, from_checkpoint) {
         sim.save_checkpoint(path).unwrap_or_else(|e| usage(&format!("cannot write {}: {e}", path.display())));
     }
-    if o.linearity > 0 {
+    if o.rounds > 0 {
         let &[k] = &o.tiles[..] else { usage("--linearity takes one --tile factor") };
         let mut big = tiled(&reg, &spec, &sim, hi, k, settle_threads, &o);
         big.run_steps(o.resettle).unwrap();
@@ -937,7 +938,7 @@ fn settled_bed(o: &Options, reg: &Registry, variant: &str, dir: &std::path::Path
 /// per variant the speed-up of each further thread count over the first, each with its 95%
 /// interval, and the phases of each variant's runs (summed over the rounds).
 fn paired_variants(o: &Options) {
-    if o.linearity == 0 {
+    if o.rounds == 0 {
         usage("--paired needs --rounds R (R >= 1; 20 or more for a 95% interval)");
     }
     demcal_plugins::link();
@@ -955,7 +956,7 @@ fn paired_variants(o: &Options) {
         }
     }
     let mut rates = vec![Vec::new(); runs.len()];
-    for round in 0..o.linearity {
+    for round in 0..o.rounds {
         for k in 0..runs.len() {
             let k = (k + round) % runs.len();
             let sim = &mut runs[k].2;
@@ -973,7 +974,7 @@ fn paired_variants(o: &Options) {
         let frac = |x: f64| 100.0 * x / total;
         let n = sim.particles().len();
         let line = serde_json::json!({
-            "code": "demcal", "variant": o.paired[*v], "n": n, "threads": o.threads[*t], "rounds": o.linearity, "steps": o.steps,
+            "code": "demcal", "variant": o.paired[*v], "n": n, "threads": o.threads[*t], "rounds": o.rounds, "steps": o.steps,
             "sphere_steps_per_s_median": median_rate(rate_of(*v, *t)), "coordination": sim.coordination_number(),
             "clumps": sim.state.clumps.len(), "wall_contacts": sim.state.wall_contacts.pairs.len(),
             "phases_s": { "integrate": tm.integrate_s, "neighbor": tm.neighbor_s, "pair": tm.pair_s, "wall": tm.wall_s, "sum": tm.sum_s, "clumps": tm.clumps_s },
@@ -1002,11 +1003,11 @@ fn paired_variants(o: &Options) {
         let (median, lo, hi) = paired::median_ci(&paired::sorted_ratios(a, b));
         if o.json {
             let mut line =
-                serde_json::json!({ "code": "demcal", "paired": what, "rounds": o.linearity, "ratio_median": median, "ratio_ci95": [lo, hi], "simd": simd });
+                serde_json::json!({ "code": "demcal", "paired": what, "rounds": o.rounds, "ratio_median": median, "ratio_ci95": [lo, hi], "simd": simd });
             line.as_object_mut().unwrap().extend(extra.as_object().unwrap().clone());
             println!("{line}");
         } else {
-            println!("{label}: median of {} paired rounds {median:.3} [95% {lo:.3}, {hi:.3}]", o.linearity);
+            println!("{label}: median of {} paired rounds {median:.3} [95% {lo:.3}, {hi:.3}]", o.rounds);
         }
     };
     let first = &o.paired[0];
