@@ -756,7 +756,7 @@ fn markdown(
                 let o = &f.outcome;
                 let _ = writeln!(
                     s,
-                    "| {} | {} | {} | {} | {} | {} | {:.3} | {} | {:.0} | {:.0} | {} | {} | {} | {:.0} |",
+                    "| {} | {} | {} | {} | {} | {} | {:.3} | {} | {} | {} | {} | {} | {} | {} |",
                     f.material,
                     f.factory,
                     o.label,
@@ -765,12 +765,12 @@ fn markdown(
                     fmt_opt(f.thesis_mm, |v| format!("{v}")),
                     f.mu,
                     fmt_opt(o.gamma_star_applied, |v| format!("{v:.3e}")),
-                    o.bottom_pressure_pa,
-                    o.particle_density_kg_m3,
-                    format!("{:.3}", o.bulk_density_kg_m3 / o.particle_density_kg_m3),
+                    fmt_finite(o.bottom_pressure_pa, 0),
+                    fmt_finite(o.particle_density_kg_m3, 0),
+                    fmt_finite(o.bulk_density_kg_m3 / o.particle_density_kg_m3, 3),
                     fmt_opt(f.measured_solid_fraction, |v| format!("{v:.3}")),
                     o.runs,
-                    o.cpu_s
+                    fmt_finite(o.cpu_s, 0)
                 );
             }
             let _ = writeln!(s, "\nSide views of each run: `runs/{}/<material>/flodex-factory<N>/`.", fr.family);
@@ -813,4 +813,13 @@ fn markdown(
         }
     }
     s
+}
+
+/// `v` with `digits` decimals, or `-` where it is not a number (a run that stopped early).
+fn fmt_finite(v: f64, digits: usize) -> String {
+    if v.is_finite() {
+        format!("{v:.digits$}")
+    } else {
+        "-".into()
+    }
 }

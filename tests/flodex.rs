@@ -418,6 +418,22 @@ fn stress_apply_sets_the_surface_energy_at_the_probes_bottom_stress() {
     assert!(e.contains("stress.apply") && e.contains("gamma_star"), "{e}");
 }
 
+/// A cohesive powder poured through a narrow factory arches in it before the cylinder is full
+/// (thesis Fig. 6.20): the index search ends with no index and says why, as a result that is
+/// kept, not as a failed run.
+#[test]
+fn an_index_search_whose_factory_clogs_has_no_index_and_says_why() {
+    let reg = registry();
+    let r = rig("mode = \"index\"\n[contact]\ntype = \"hertz_mindlin_jkr\"\nsurface_energy_j_m2 = 0.3\n\
+         [geometry]\ncylinder_diameter_d = 10.0\ncylinder_height_d = 5.0\nfactory_height_d = 5.0\nfactory_diameter_fraction = 0.2\n");
+    let out = r.run(&demcal::core::rig::RigContext { registry: &reg, output_dir: None, threads: 2, progress: None }).unwrap();
+    let reason = out.undefined_reason("flowability_index_mm").expect("the index is undefined, with a reason");
+    assert!(reason.contains("factory is clogged") && reason.contains("wider factory"), "{reason}");
+    assert!(out.response("flowability_index_mm").unwrap().is_nan());
+    assert_eq!(out.details["index"].as_str(), Some("factory clogged"));
+    assert!(out.warnings.iter().any(|w| w.contains("clogged")), "{:?}", out.warnings);
+}
+
 /// Capsules of five glued spheres (A_r = 2, the ring shear rig's HPMC shape) fill the cylinder
 /// as whole clumps and discharge through a wide orifice, leaving with every member sphere.
 #[test]

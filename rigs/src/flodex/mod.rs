@@ -255,6 +255,26 @@ impl Rig for FlodexRig {
     }
 
     fn run(&self, ctx: &RigContext<'_>) -> Result<RigOutput> {
+        match self.run_mode(ctx) {
+            // An index search whose factory clogs has no index: the powder does not pour
+            // through that factory (thesis Fig. 6.20). Kept as a result, with the reason.
+            Err(e) if self.cfg.mode == Mode::Index && procedure::is_clogged(&e) => {
+                let reason = e.to_string();
+                let mut out = RigOutput::default();
+                out.push_undefined("flowability_index_mm", "mm", &reason);
+                out.push_undefined("flowability_index_m", "m", &reason);
+                out.push("index_above_largest", "-", 0.0);
+                out.warnings.push(reason.clone());
+                out.details = serde_json::json!({ "mode": "index", "index": "factory clogged", "clogged": reason });
+                Ok(out)
+            }
+            r => r,
+        }
+    }
+}
+
+impl FlodexRig {
+    fn run_mode(&self, ctx: &RigContext<'_>) -> Result<RigOutput> {
         let mut times = Vec::new();
         let applied = self.applied(ctx, &mut times)?;
         let cfg = applied.as_ref().map(|a| &a.0).unwrap_or(&self.cfg);

@@ -221,7 +221,7 @@ pub fn fill(sim: &mut Simulation, cfg: &FlodexConfig, dims: &Dimensions, seed: u
             // The factory is blocked by particles piled up to it (thesis Fig. 6.20).
             if idle > 20 {
                 return Err(rig_err(format!(
-                    "the factory is clogged: {} of {target} particles inserted; the column reached the factory (use a wider factory or less cohesion)",
+                    "{CLOGGED}: {} of {target} particles inserted; the column reached the factory (use a wider factory or less cohesion)",
                     sim.particles().len()
                 )));
             }
@@ -415,6 +415,15 @@ pub fn side_view_svg(sim: &Simulation, dims: &Dimensions, hole_radius: f64, slab
     plot.x_range(-r - dims.d, r + dims.d);
     plot.y_range(-(2.0 * dims.d), h + dims.d);
     plot.into()
+}
+
+/// How a fill that the factory blocks begins its error (thesis Fig. 6.20).
+pub(crate) const CLOGGED: &str = "the factory is clogged";
+
+/// Whether `e` is a fill blocked by its factory: an outcome of the powder in that factory (it
+/// arches in the funnel, as a cohesive powder does in a narrow one), not a failure of the run.
+pub fn is_clogged(e: &demcal_core::error::CoreError) -> bool {
+    matches!(e, demcal_core::error::CoreError::Rig { rig, message } if rig == "flodex" && message.starts_with(CLOGGED))
 }
 
 /// One complete run through an orifice of diameter `orifice` with fill seed `seed`.
