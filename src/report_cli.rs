@@ -500,7 +500,16 @@ fn markdown(
         a.library.display(),
         a.measured.display(),
         a.out.display(),
-        format!("{}{}", if a.no_verify { " --no-verify" } else { "" }, if a.flodex { " --flodex" } else { "" }),
+        format!(
+            "{}{}{}",
+            if a.no_verify { " --no-verify" } else { "" },
+            if a.flodex { " --flodex" } else { "" },
+            if a.flodex && a.flodex_factories != [1] {
+                format!(" --flodex-factories {}", a.flodex_factories.iter().map(|f| f.to_string()).collect::<Vec<_>>().join(","))
+            } else {
+                String::new()
+            }
+        ),
         p.demcal_version,
         p.commit,
         if a.no_verify { " (skipped in this report: `--no-verify`)".to_string() } else { format!(", {} seeds each", a.verify_seeds) },
