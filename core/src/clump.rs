@@ -392,23 +392,21 @@ impl<T> MemberWrites<T> {
 /// the bits do not depend on the thread count.
 pub(crate) fn half_kick(clumps: &mut Clumps, particles: &mut Particles, dt: f64, members: bool) {
     let h = 0.5 * dt;
+    let kick = |b: &mut ClumpBody| {
+        b.velocity += b.force * (h / b.mass);
+        if !b.rotation_locked {
+            b.angular_momentum += b.torque * h;
+        }
+    };
     if !members {
-        clumps.bodies.par_iter_mut().with_min_len(BODIES_PER_TASK).for_each(|b| {
-            b.velocity += b.force * (h / b.mass);
-            if !b.rotation_locked {
-                b.angular_momentum += b.torque * h;
-            }
-        });
+        clumps.bodies.par_iter_mut().with_min_len(BODIES_PER_TASK).for_each(kick);
         return;
     }
     let clump = &particles.clump;
     let velocity = MemberWrites::new(&mut particles.velocity);
     let angular = MemberWrites::new(&mut particles.angular_velocity);
     clumps.bodies.par_iter_mut().with_min_len(BODIES_PER_TASK).enumerate().for_each(|(k, b)| {
-        b.velocity += b.force * (h / b.mass);
-        if !b.rotation_locked {
-            b.angular_momentum += b.torque * h;
-        }
+        kick(b);
         let w = b.angular_velocity();
         b.refresh_arms();
         for (&m, arm) in b.members.iter().zip(&b.arms.arms) {
