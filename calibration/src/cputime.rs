@@ -31,22 +31,22 @@ pub struct CaseTimes {
 /// Started on the thread that runs the case, before the case starts any thread.
 pub struct CaseClock {
     wall: Instant,
-    counter: Option<TaskClock>,
+    /// The thread's task clock at the start ([`demcal_core::cputime::thread_and_pools_cpu_seconds`],
+    /// which the rig's stage clock reads too).
+    counter_s: Option<f64>,
     thread_cpu_s: f64,
 }
 
 impl CaseClock {
     pub fn start() -> Self {
-        // The stage clock's counter for this thread opens now too, before the case's pools.
-        let _ = demcal_core::cputime::run_cpu_seconds();
-        CaseClock { counter: TaskClock::open(), thread_cpu_s: thread_cpu_s(), wall: Instant::now() }
+        CaseClock { counter_s: demcal_core::cputime::thread_and_pools_cpu_seconds(), thread_cpu_s: thread_cpu_s(), wall: Instant::now() }
     }
 
     /// Stops on the same thread as [`CaseClock::start`].
     pub fn stop(self) -> CaseTimes {
         let wall_s = self.wall.elapsed().as_secs_f64();
-        match self.counter.as_ref().and_then(TaskClock::read_s) {
-            Some(cpu_s) => CaseTimes { wall_s, cpu_s, cpu_measure: CpuMeasure::CaseThreads },
+        match self.counter_s.zip(demcal_core::cputime::thread_and_pools_cpu_seconds()) {
+            Some((a, b)) => CaseTimes { wall_s, cpu_s: b - a, cpu_measure: CpuMeasure::CaseThreads },
             None => CaseTimes { wall_s, cpu_s: thread_cpu_s() - self.thread_cpu_s, cpu_measure: CpuMeasure::WorkerThread },
         }
     }
@@ -56,9 +56,6 @@ impl CaseClock {
 pub fn thread_cpu_s() -> f64 {
     demcal_core::rig::thread_cpu_seconds()
 }
-
-/// The task clock of `demcal_core::cputime`: the calling thread and the threads it starts.
-use demcal_core::cputime::TaskClock;
 
 #[cfg(test)]
 mod tests {

@@ -6,14 +6,14 @@
 //! afterwards, live or exited: opened before a run's pools start, it counts the whole run.
 
 /// A task-clock counter of the calling thread and the threads it starts afterwards.
-pub struct TaskClock {
+struct TaskClock {
     #[cfg(target_os = "linux")]
     fd: libc::c_int,
 }
 
 #[cfg(target_os = "linux")]
 impl TaskClock {
-    pub fn open() -> Option<Self> {
+    fn open() -> Option<Self> {
         // struct perf_event_attr, first version (PERF_ATTR_SIZE_VER0 = 64 bytes): type, size,
         // config, sample period, sample type, read format, then the flag bits.
         const PERF_TYPE_SOFTWARE: u32 = 1;
@@ -60,7 +60,7 @@ impl TaskClock {
         None
     }
 
-    pub fn read_s(&self) -> Option<f64> {
+    fn read_s(&self) -> Option<f64> {
         let mut ns: u64 = 0;
         // SAFETY: a counter without read-format flags reads as one u64.
         let n = unsafe { libc::read(self.fd, &mut ns as *mut u64 as *mut libc::c_void, 8) };
@@ -78,20 +78,23 @@ impl Drop for TaskClock {
 
 #[cfg(not(target_os = "linux"))]
 impl TaskClock {
-    pub fn open() -> Option<Self> {
+    fn open() -> Option<Self> {
         None
     }
-    pub fn read_s(&self) -> Option<f64> {
+    fn read_s(&self) -> Option<f64> {
         None
     }
 }
 
-/// The stage clock's counter for the calling thread, opened at the first call.
-fn with_thread_counter<T>(f: impl FnOnce(Option<&TaskClock>) -> T) -> T {
+/// CPU seconds of the calling thread and of every thread it started since the first call on
+/// this thread (one task-clock counter per thread, opened at that call); `None` where the
+/// counter cannot be opened (no Linux, or `perf_event_paranoid` forbids it). Differences of two
+/// readings on one thread are the CPU time of the work between them, pools included.
+pub fn thread_and_pools_cpu_seconds() -> Option<f64> {
     thread_local! {
         static COUNTER: Option<TaskClock> = TaskClock::open();
     }
-    COUNTER.with(|c| f(c.as_ref()))
+    COUNTER.with(|c| c.as_ref().and_then(TaskClock::read_s))
 }
 
 /// What [`run_cpu_seconds`] counts.
@@ -110,10 +113,10 @@ pub enum RunCpuMeasure {
 /// task clock cannot be opened. Call it once before a run starts its pools: the demcal CLI and
 /// a campaign's case clock do.
 pub fn run_cpu_seconds() -> (f64, RunCpuMeasure) {
-    with_thread_counter(|c| match c.and_then(TaskClock::read_s) {
+    match thread_and_pools_cpu_seconds() {
         Some(s) => (s, RunCpuMeasure::ThreadAndItsPools),
         None => (process_cpu_seconds(), RunCpuMeasure::Process),
-    })
+    }
 }
 
 /// User plus system CPU seconds of the whole process.
