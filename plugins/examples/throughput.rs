@@ -540,6 +540,15 @@ enum Fill {
     Capsules(Vec<(Vec3, f64, demcal_core::math::Quat)>),
 }
 
+/// The box and the initial particles of `variant` at N = `n`.
+fn initial_fill(variant: &str, n: usize, jitter: f64) -> (Vec3, Fill) {
+    if variant == "capsule" {
+        (capsule_box(n), Fill::Capsules(initial_capsules(n)))
+    } else {
+        (box_size(n), Fill::Spheres(initial_particles(n, jitter)))
+    }
+}
+
 /// The reference scene of a geometry over the box `hi` (periodic in x and y unless the Flodex),
 /// filled with these particles at rest.
 fn build(reg: &Registry, spec: &ContactSpec, g: Geometry, hi: Vec3, threads: usize, sort_every: u64, fill: &Fill) -> Simulation {
@@ -649,44 +658,16 @@ fn linearity(o: &Options, small: &mut Simulation, big: &mut Simulation) {
             runs.push((bed, t, sim, steps));
         }
     }
-    let mut rates = vec![Vec::new(); runs.len()];
-    for round in 0..o.rounds {
-        for k in 0..runs.len() {
-            let k = (k + round) % runs.len();
-            let (_, _, sim, steps) = &mut runs[k];
-            let t = Instant::now();
-            sim.run_steps(*steps).unwrap();
-            rates[k].push((sim.particles().len() as u64 * *steps) as f64 / t.elapsed().as_secs_f64());
-        }
-    }
+    let rates = paired_rounds(&mut runs.iter_mut().map(|(_, _, sim, steps)| (sim, *steps)).collect::<Vec<_>>(), o.rounds);
     let rate_of = |bed: usize, t: usize| &rates[runs.iter().position(|r| r.0 == bed && r.1 == t).unwrap()];
-    let median_rate = |r: &[f64]| paired::median_ci(&paired::sorted(r)).0;
-    let simd = demcal_plugins::lanes::simd_path().name();
-    let report = |what: &str, label: String, a: &[f64], b: &[f64], extra: serde_json::Value| {
-        let (median, lo, hi) = paired::median_ci(&paired::sorted_ratios(a, b));
-        if o.json {
-            let mut line = serde_json::json!({
-                "code": "demcal", "variant": o.variant, "paired": what, "rounds": o.rounds, "ratio_median": median, "ratio_ci95": [lo, hi],
-                "particle_steps_per_s_medians": [median_rate(a), median_rate(b)], "simd": simd,
-            });
-            line.as_object_mut().unwrap().extend(extra.as_object().unwrap().clone());
-            println!("{line}");
-        } else {
-            println!(
-                "{label}: median of {} paired rounds {median:.3} [95% {lo:.3}, {hi:.3}] ({:.3} M vs {:.3} M particle-steps/s), lanes {simd}",
-                o.rounds,
-                median_rate(a) / 1e6,
-                median_rate(b) / 1e6
-            );
-        }
-    };
+    let report = |what: &str, label: String, a: &[f64], b: &[f64], extra: serde_json::Value| report_ratio(o, what, &label, a, b, extra);
     for (t, &threads) in o.threads.iter().enumerate() {
         report(
             "linearity",
             format!("linearity, threads = {threads}: N = {n_big} / N = {n_small} ({steps_big} and {} steps a round)", o.steps),
             rate_of(1, t),
             rate_of(0, t),
-            serde_json::json!({ "n": [n_big, n_small], "threads": threads, "steps": [steps_big, o.steps] }),
+            serde_json::json!({ "variant": o.variant, "n": [n_big, n_small], "threads": threads, "steps": [steps_big, o.steps] }),
         );
     }
     let base = o.threads[0];
@@ -697,9 +678,49 @@ fn linearity(o: &Options, small: &mut Simulation, big: &mut Simulation) {
                 format!("speed-up, N = {n}: {threads} threads / {base}"),
                 rate_of(bed, t),
                 rate_of(bed, 0),
-                serde_json::json!({ "n": n, "threads": [threads, base] }),
+                serde_json::json!({ "variant": o.variant, "n": n, "threads": [threads, base] }),
             );
         }
+    }
+}
+
+/// Runs every simulation for its steps in turn, `rounds` times, the order rotated every round
+/// (so that the machine's slow and fast spells fall on all of them): each one's particle-steps
+/// per second, round by round.
+fn paired_rounds(runs: &mut [(&mut Simulation, u64)], rounds: usize) -> Vec<Vec<f64>> {
+    let mut rates = vec![Vec::new(); runs.len()];
+    for round in 0..rounds {
+        for k in 0..runs.len() {
+            let k = (k + round) % runs.len();
+            let (sim, steps) = &mut runs[k];
+            let t = Instant::now();
+            sim.run_steps(*steps).unwrap();
+            rates[k].push((sim.particles().len() as u64 * *steps) as f64 / t.elapsed().as_secs_f64());
+        }
+    }
+    rates
+}
+
+/// The median of the paired ratios of rates `a` to rates `b`, with its distribution-free 95%
+/// interval and both medians: a JSON line (with `extra`) or a line of text labelled `label`.
+fn report_ratio(o: &Options, what: &str, label: &str, a: &[f64], b: &[f64], extra: serde_json::Value) {
+    let median_rate = |r: &[f64]| paired::median_ci(&paired::sorted(r)).0;
+    let simd = demcal_plugins::lanes::simd_path().name();
+    let (median, lo, hi) = paired::median_ci(&paired::sorted_ratios(a, b));
+    if o.json {
+        let mut line = serde_json::json!({
+            "code": "demcal", "paired": what, "rounds": o.rounds, "ratio_median": median, "ratio_ci95": [lo, hi],
+            "particle_steps_per_s_medians": [median_rate(a), median_rate(b)], "simd": simd,
+        });
+        line.as_object_mut().unwrap().extend(extra.as_object().unwrap().clone());
+        println!("{line}");
+    } else {
+        println!(
+            "{label}: median of {} paired rounds {median:.3} [95% {lo:.3}, {hi:.3}] ({:.3} M vs {:.3} M particle-steps/s), lanes {simd}",
+            o.rounds,
+            median_rate(a) / 1e6,
+            median_rate(b) / 1e6
+        );
     }
 }
 
@@ -716,10 +737,8 @@ fn main() {
     let o = parse_args();
     let n = o.n;
     let g = geometry(&o.variant);
-    let capsules = o.variant == "capsule";
-    let hi = if capsules { capsule_box(n) } else { box_size(n) };
-    let fill = if capsules { Fill::Capsules(initial_capsules(n)) } else { Fill::Spheres(initial_particles(n, o.jitter)) };
-    if (g != Geometry::Periodic || capsules) && !o.tiles.is_empty() {
+    let (hi, fill) = initial_fill(&o.variant, n, o.jitter);
+    if (g != Geometry::Periodic || matches!(fill, Fill::Capsules(_))) && !o.tiles.is_empty() {
         usage(&format!("--tile tiles the periodic sphere bed; the {} variant has no tiling", o.variant));
     }
     match &fill {
@@ -768,23 +787,7 @@ fn main() {
     let mut sim = restored.unwrap_or_else(|| build(&reg, &spec, g, hi, settle_threads, o.sort_every, &fill));
 
     let t = Instant::now();
-    let mut settle_steps = 0;
-    let mut ke = sim.kinetic_energy() / n as f64;
-    let settled = from_checkpoint
-        || loop {
-            sim.run_steps(o.settle_check).unwrap();
-            settle_steps += o.settle_check;
-            ke = sim.kinetic_energy() / n as f64;
-            if o.verbose {
-                eprintln!("settle step {settle_steps}: KE per particle {ke:.3e} J, rebuilds {}, {:.1} s", sim.state.rebuilds, t.elapsed().as_secs_f64());
-            }
-            if ke < o.settle_ke {
-                break true;
-            }
-            if settle_steps >= o.settle_max {
-                break false;
-            }
-        };
+    let (settle_steps, ke, settled) = if from_checkpoint { (0, sim.kinetic_energy() / n as f64, true) } else { settle(&mut sim, &o) };
     let settle_wall = t.elapsed().as_secs_f64();
     eprintln!(
         "demcal {}: {} in {settle_steps} steps ({settle_wall:.1} s, {settle_threads} threads), KE per particle {ke:.3e} J (bound {:.1e} J), coordination {:.3}",
@@ -846,6 +849,26 @@ fn main() {
     }
 }
 
+/// Settles `sim` by the protocol (the first check, every `--settle-check` steps, with the
+/// kinetic energy per particle below `--settle-ke`, or `--settle-max` steps): the steps run, the
+/// last kinetic energy per particle, and whether it settled.
+fn settle(sim: &mut Simulation, o: &Options) -> (u64, f64, bool) {
+    let n = sim.particles().len() as f64;
+    let t = Instant::now();
+    let mut steps = 0;
+    loop {
+        sim.run_steps(o.settle_check).unwrap();
+        steps += o.settle_check;
+        let ke = sim.kinetic_energy() / n;
+        if o.verbose {
+            eprintln!("settle step {steps}: KE per particle {ke:.3e} J, rebuilds {}, {:.1} s", sim.state.rebuilds, t.elapsed().as_secs_f64());
+        }
+        if ke < o.settle_ke || steps >= o.settle_max {
+            return (steps, ke, ke < o.settle_ke);
+        }
+    }
+}
+
 /// The timed runs of one bed: `repeats` runs per thread count, one line (or JSON object) each.
 fn time_runs(o: &Options, sim: &mut Simulation, tile: usize, rss_empty: Option<f64>, settle: &serde_json::Value) {
     let n = sim.particles().len();
@@ -899,9 +922,6 @@ fn time_runs(o: &Options, sim: &mut Simulation, tile: usize, rss_empty: Option<f
 /// there, settled (on the largest thread count) and saved there otherwise.
 fn settled_bed(o: &Options, reg: &Registry, variant: &str, dir: &std::path::Path) -> Simulation {
     let n = o.n;
-    let g = geometry(variant);
-    let capsules = variant == "capsule";
-    let hi = if capsules { capsule_box(n) } else { box_size(n) };
     let spec = reg.resolve_contact(&variant_contact(variant).parse().unwrap()).unwrap();
     let threads = *o.threads.iter().max().unwrap();
     let path = dir.join(format!("{variant}-{n}.ck"));
@@ -910,23 +930,15 @@ fn settled_bed(o: &Options, reg: &Registry, variant: &str, dir: &std::path::Path
         sim.state.settings.sort_every = o.sort_every;
         return sim;
     }
-    let fill = if capsules { Fill::Capsules(initial_capsules(n)) } else { Fill::Spheres(initial_particles(n, o.jitter)) };
-    let mut sim = build(reg, &spec, g, hi, threads, o.sort_every, &fill);
+    let (hi, fill) = initial_fill(variant, n, o.jitter);
+    let mut sim = build(reg, &spec, geometry(variant), hi, threads, o.sort_every, &fill);
     let t = Instant::now();
-    let mut steps = 0;
-    loop {
-        sim.run_steps(o.settle_check).unwrap();
-        steps += o.settle_check;
-        let ke = sim.kinetic_energy() / n as f64;
-        if ke < o.settle_ke || steps >= o.settle_max {
-            eprintln!(
-                "demcal {variant}: {} in {steps} steps ({:.1} s), KE per particle {ke:.3e} J",
-                if ke < o.settle_ke { "settled" } else { "NOT settled" },
-                t.elapsed().as_secs_f64()
-            );
-            break;
-        }
-    }
+    let (steps, ke, settled) = settle(&mut sim, o);
+    eprintln!(
+        "demcal {variant}: {} in {steps} steps ({:.1} s), KE per particle {ke:.3e} J",
+        if settled { "settled" } else { "NOT settled" },
+        t.elapsed().as_secs_f64()
+    );
     std::fs::create_dir_all(dir).unwrap_or_else(|e| usage(&format!("cannot create {}: {e}", dir.display())));
     sim.save_checkpoint(&path).unwrap_or_else(|e| usage(&format!("cannot write {}: {e}", path.display())));
     sim
@@ -955,16 +967,7 @@ fn paired_variants(o: &Options) {
             runs.push((v, t, sim));
         }
     }
-    let mut rates = vec![Vec::new(); runs.len()];
-    for round in 0..o.rounds {
-        for k in 0..runs.len() {
-            let k = (k + round) % runs.len();
-            let sim = &mut runs[k].2;
-            let t = Instant::now();
-            sim.run_steps(o.steps).unwrap();
-            rates[k].push((sim.particles().len() as u64 * o.steps) as f64 / t.elapsed().as_secs_f64());
-        }
-    }
+    let rates = paired_rounds(&mut runs.iter_mut().map(|(_, _, sim)| (sim, o.steps)).collect::<Vec<_>>(), o.rounds);
     let rate_of = |v: usize, t: usize| &rates[runs.iter().position(|r| r.0 == v && r.1 == t).unwrap()];
     let median_rate = |r: &[f64]| paired::median_ci(&paired::sorted(r)).0;
     let simd = demcal_plugins::lanes::simd_path().name();
@@ -999,17 +1002,7 @@ fn paired_variants(o: &Options) {
             );
         }
     }
-    let report = |what: &str, label: String, a: &[f64], b: &[f64], extra: serde_json::Value| {
-        let (median, lo, hi) = paired::median_ci(&paired::sorted_ratios(a, b));
-        if o.json {
-            let mut line =
-                serde_json::json!({ "code": "demcal", "paired": what, "rounds": o.rounds, "ratio_median": median, "ratio_ci95": [lo, hi], "simd": simd });
-            line.as_object_mut().unwrap().extend(extra.as_object().unwrap().clone());
-            println!("{line}");
-        } else {
-            println!("{label}: median of {} paired rounds {median:.3} [95% {lo:.3}, {hi:.3}]", o.rounds);
-        }
-    };
+    let report = |what: &str, label: String, a: &[f64], b: &[f64], extra: serde_json::Value| report_ratio(o, what, &label, a, b, extra);
     let first = &o.paired[0];
     for (t, &threads) in o.threads.iter().enumerate() {
         for v in 1..o.paired.len() {
