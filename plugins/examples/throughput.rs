@@ -15,7 +15,7 @@
 //!     [--contact TOML] [--settle-ke 1e-12] [--settle-check 1000] [--settle-max 300000]
 //!     [--write-lammps-data FILE] [--write-liggghts-data FILE] [--write-only]
 //!     [--write-settled FILE] [--json] [--verbose] [--jitter 5e-5]
-//!     [--tile 2,4] [--resettle 2000] [--checkpoint FILE] [--pair-outputs] [--linearity ROUNDS]
+//!     [--tile 2,4] [--resettle 2000] [--checkpoint FILE] [--pair-outputs] [--no-pair-skip] [--linearity ROUNDS]
 //!     [--layered] [--sorted] [--sort-every 1000]
 //!     [--paired base,capsule,cell,flodex --rounds R [--checkpoint-dir DIR]]
 //! ```
@@ -133,6 +133,7 @@ struct Options {
     sorted: bool,
     sort_every: u64,
     pair_outputs: bool,
+    no_pair_skip: bool,
     /// `--paired`: variants timed side by side against the first.
     paired: Vec<String>,
     checkpoint_dir: Option<String>,
@@ -140,7 +141,7 @@ struct Options {
 
 fn usage(msg: &str) -> ! {
     eprintln!("throughput: {msg}");
-    eprintln!("usage: throughput [--n N] [--steps S] [--threads 1,2] [--repeats K] [--variant base|jkr|rolling|capsule|cell|flodex] [--contact TOML] [--settle-ke J] [--settle-check S] [--settle-max S] [--write-lammps-data FILE] [--write-liggghts-data FILE] [--write-only] [--write-settled FILE] [--json] [--verbose] [--jitter M] [--tile K,...] [--resettle S] [--checkpoint FILE] [--pair-outputs] [--linearity ROUNDS] [--layered] [--sorted] [--sort-every S] [--paired A,B,... --rounds R] [--checkpoint-dir DIR]");
+    eprintln!("usage: throughput [--n N] [--steps S] [--threads 1,2] [--repeats K] [--variant base|jkr|rolling|capsule|cell|flodex] [--contact TOML] [--settle-ke J] [--settle-check S] [--settle-max S] [--write-lammps-data FILE] [--write-liggghts-data FILE] [--write-only] [--write-settled FILE] [--json] [--verbose] [--jitter M] [--tile K,...] [--resettle S] [--checkpoint FILE] [--pair-outputs] [--no-pair-skip] [--linearity ROUNDS] [--layered] [--sorted] [--sort-every S] [--paired A,B,... --rounds R] [--checkpoint-dir DIR]");
     std::process::exit(2)
 }
 
@@ -170,6 +171,7 @@ fn parse_args() -> Options {
         sorted: false,
         sort_every: 1000,
         pair_outputs: false,
+        no_pair_skip: false,
         paired: Vec::new(),
         checkpoint_dir: None,
     };
@@ -202,6 +204,7 @@ fn parse_args() -> Options {
             "--json" => o.json = true,
             "--verbose" => o.verbose = true,
             "--pair-outputs" => o.pair_outputs = true,
+            "--no-pair-skip" => o.no_pair_skip = true,
             "--jitter" => o.jitter = num(a, value()),
             "--tile" => o.tiles = value().split(',').map(|t| num(a, t.trim().to_string())).collect(),
             "--resettle" => o.resettle = num(a, value()),
@@ -253,6 +256,20 @@ fn variant_contact(variant: &str) -> String {
         "capsule" | "cell" | "flodex" => "type = \"hertz_mindlin\"".into(),
         other => usage(&format!("unknown variant `{other}` (base, jkr, rolling, capsule, cell, flodex)")),
     }
+}
+
+/// The share of listed pairs the pair loop skips untested, known out of reach (percent).
+fn known_out_of_reach_percent(sim: &Simulation) -> f64 {
+    let (known, listed) = sim.pairs_known_out_of_reach();
+    100.0 * known as f64 / listed.max(1) as f64
+}
+
+/// FNV-1a over the bits of every position, velocity and angular velocity: equal hashes after
+/// the same steps say an engine change left the trajectory as it was, to the bit.
+fn state_bits(sim: &Simulation) -> u64 {
+    let p = sim.particles();
+    let words = p.position.iter().chain(&p.velocity).chain(&p.angular_velocity).flat_map(|v| v.iter().map(|x| x.to_bits()));
+    words.fold(0xcbf29ce484222325u64, |h, x| (h ^ x).wrapping_mul(0x100000001b3))
 }
 
 /// The reference lattice: (side, layers) for N spheres, 20 x 20 x 25 at N = 10,000; the box grows in x and y.
@@ -655,6 +672,7 @@ fn linearity(o: &Options, small: &mut Simulation, big: &mut Simulation) {
             let mut sim = sim.clone();
             sim.set_threads(threads).unwrap();
             sim.set_record_pair_outputs(o.pair_outputs);
+            sim.set_pair_skipping(!o.no_pair_skip);
             runs.push((bed, t, sim, steps));
         }
     }
@@ -875,6 +893,7 @@ fn time_runs(o: &Options, sim: &mut Simulation, tile: usize, rss_empty: Option<f
     for &threads in &o.threads {
         sim.set_threads(threads).unwrap();
         sim.set_record_pair_outputs(o.pair_outputs);
+        sim.set_pair_skipping(!o.no_pair_skip);
         for repeat in 0..o.repeats {
             let rebuilds0 = sim.state.rebuilds;
             sim.reset_timings();
@@ -884,8 +903,15 @@ fn time_runs(o: &Options, sim: &mut Simulation, tile: usize, rss_empty: Option<f
             if o.verbose {
                 let tm = sim.timings;
                 eprintln!(
-                    "  phases (s): integrate {:.3}, neighbor {:.3}, pair {:.3}, wall {:.3}, sum {:.3}, clumps {:.3}",
-                    tm.integrate_s, tm.neighbor_s, tm.pair_s, tm.wall_s, tm.sum_s, tm.clumps_s
+                    "  phases (s): integrate {:.3}, neighbor {:.3}, pair {:.3}, wall {:.3}, sum {:.3}, clumps {:.3}; pairs known out of reach {:.0}%; state bits {:016x}",
+                    tm.integrate_s,
+                    tm.neighbor_s,
+                    tm.pair_s,
+                    tm.wall_s,
+                    tm.sum_s,
+                    tm.clumps_s,
+                    known_out_of_reach_percent(&sim),
+                    state_bits(&sim)
                 );
             }
             let rebuilds = sim.state.rebuilds - rebuilds0;
@@ -963,6 +989,7 @@ fn paired_variants(o: &Options) {
             let mut sim = bed.clone();
             sim.set_threads(threads).unwrap();
             sim.set_record_pair_outputs(o.pair_outputs);
+            sim.set_pair_skipping(!o.no_pair_skip);
             sim.reset_timings();
             runs.push((v, t, sim));
         }
@@ -976,10 +1003,11 @@ fn paired_variants(o: &Options) {
         let total = tm.total_s().max(1e-300);
         let frac = |x: f64| 100.0 * x / total;
         let n = sim.particles().len();
+        let wall_touching = sim.state.wall_outputs.iter().filter(|o| o.is_some()).count();
         let line = serde_json::json!({
             "code": "demcal", "variant": o.paired[*v], "n": n, "threads": o.threads[*t], "rounds": o.rounds, "steps": o.steps,
             "sphere_steps_per_s_median": median_rate(rate_of(*v, *t)), "coordination": sim.coordination_number(),
-            "clumps": sim.state.clumps.len(), "wall_contacts": sim.state.wall_contacts.pairs.len(),
+            "clumps": sim.state.clumps.len(), "wall_contacts": sim.state.wall_contacts.pairs.len(), "wall_contacts_touching": wall_touching, "pairs_known_out_of_reach_percent": known_out_of_reach_percent(&sim),
             "phases_s": { "integrate": tm.integrate_s, "neighbor": tm.neighbor_s, "pair": tm.pair_s, "wall": tm.wall_s, "sum": tm.sum_s, "clumps": tm.clumps_s },
             "simd": simd,
         });
@@ -987,12 +1015,14 @@ fn paired_variants(o: &Options) {
             println!("{line}");
         } else {
             println!(
-                "{:<8} threads {}: {:.3} M sphere-steps/s (median), coordination {:.2}, {} wall contacts in reach; phases: integrate {:.0}%, neighbor {:.0}%, pair {:.0}%, wall {:.0}%, sum {:.0}%, clumps {:.0}%",
+                "{:<8} threads {}: {:.3} M sphere-steps/s (median), coordination {:.2}, {} wall contacts in reach ({} touching), {:.0}% of listed pairs known out of reach; phases: integrate {:.0}%, neighbor {:.0}%, pair {:.0}%, wall {:.0}%, sum {:.0}%, clumps {:.0}%",
                 o.paired[*v],
                 o.threads[*t],
                 median_rate(rate_of(*v, *t)) / 1e6,
                 sim.coordination_number(),
                 sim.state.wall_contacts.pairs.len(),
+                wall_touching,
+                known_out_of_reach_percent(&sim),
                 frac(tm.integrate_s),
                 frac(tm.neighbor_s),
                 frac(tm.pair_s),

@@ -202,10 +202,15 @@ fn a_wall_takes_the_reaction_and_its_torque_about_its_first_primitive() {
 
 /// A frictional bed under gravity with a servo-held lid: rich state (history, servo).
 fn bed(threads: usize) -> Simulation {
+    bed_with(threads, "type = \"hertz_mindlin\"")
+}
+
+/// [`bed`] with the contact law `contact_toml`.
+fn bed_with(threads: usize, contact_toml: &str) -> Simulation {
     let reg = registry();
     let l = 0.01;
     let domain = Domain::new(Vec3::zeros(), Vec3::new(l, l, 0.03), [true, true, false]);
-    let spec = contact(&reg, "type = \"hertz_mindlin\"");
+    let spec = contact(&reg, contact_toml);
     let mut s = settings(4e-6, 2e-4, Vec3::new(0.0, 0.0, -9.81));
     s.threads = threads;
     let mut sim = SceneBuilder::new(domain)
@@ -393,6 +398,33 @@ fn one_and_two_threads_give_identical_trajectories() {
     b.run_steps(15000).unwrap();
     assert!(a.contact_counts().0 > 50);
     assert_eq!(bits(&a), bits(&b));
+}
+
+/// The pair-level skin: a run whose pair loops skip the pairs known out of reach gives the bits
+/// of one that tests every listed pair, on 1 and 2 threads, with and without cohesion (a gap
+/// in the reach), through the fall, the rebuilds and the settling under the servo; and it does
+/// skip.
+#[test]
+fn skipping_pairs_known_out_of_reach_changes_no_bit() {
+    for law in ["type = \"hertz_mindlin\"", "type = \"hertz_mindlin_jkr\"\nnormal = { type = \"jkr\", surface_energy_j_m2 = 0.5 }"] {
+        let mut tested = bed_with(1, law);
+        tested.set_pair_skipping(false);
+        let (mut one, mut two) = (bed_with(1, law), bed_with(2, law));
+        let mut most_known = 0.0f64;
+        for _ in 0..15 {
+            tested.run_steps(1000).unwrap();
+            one.run_steps(1000).unwrap();
+            two.run_steps(1000).unwrap();
+            let (known, listed) = one.pairs_known_out_of_reach();
+            most_known = most_known.max(known as f64 / listed.max(1) as f64);
+            assert_eq!(tested.pairs_known_out_of_reach().0, 0, "{law}: nothing known where skipping is off");
+        }
+        assert!(tested.contact_counts().0 > 50 && tested.state.rebuilds > 10, "{law}: a bed in contact, rebuilt along the way");
+        assert!(most_known > 0.2, "{law}: at most {most_known:.2} of the listed pairs known out of reach");
+        let first_difference = |sim: &Simulation| bits(sim).iter().zip(bits(&tested)).position(|(a, b)| *a != b);
+        assert_eq!(first_difference(&one), None, "{law}: skipping, 1 thread: the first number that differs");
+        assert_eq!(first_difference(&two), None, "{law}: skipping, 2 threads: the first number that differs");
+    }
 }
 
 /// Pair outputs off: the same trajectory on 1 and 2 threads as with them on, and reading them

@@ -141,6 +141,66 @@ pub struct PairBatch<'a> {
     pub dt: f64,
 }
 
+/// A pair-level Verlet skin: what a pair loop knows of listed pairs out of reach without
+/// reading their positions. `values[n]` bounds from below the square of a quarter of pair n's
+/// distance less its reach, at its last distance test since the list was built
+/// ([`PairClearances::bound`]); `moved[k]` bounds from above the square of the largest
+/// displacement of the particle in slot `k` from its place at the build, over the steps since.
+/// Pair `(i, j)` is out of reach now where its value exceeds both `moved[i]` and `moved[j]`:
+/// each of the two has moved at most twice its largest displacement since the test, so the
+/// distance has shrunk by at most four times the larger (the distance is a metric on the
+/// periodic box too). Given only where `PairResults::inactive_history_is_zero` holds, so a pair
+/// it skips is left as its test would leave it: out of contact, its history zero. With
+/// `skipping` false nothing is skipped. A loop may ignore it, and should write the bound of
+/// each pair it tests.
+pub struct PairClearances<'a> {
+    pub values: &'a mut [f32],
+    pub moved: &'a [f32],
+    pub skipping: bool,
+}
+
+impl PairClearances<'_> {
+    /// The margin [`PairClearances::bound`] takes off, relative to the distance plus the
+    /// reach: far above the rounding of the two distance tests it stands between (about 1e-16
+    /// relative).
+    pub const MARGIN: f64 = 1e-9;
+
+    /// The bound to store for a pair tested at `|d|^2 = dist2` against `reach`: `(c / 4)^2`
+    /// for the distance less its reach less [`PairClearances::MARGIN`], `c`, one `f32` step
+    /// below its nearest; negative where `c` is not positive (never skipped). Without
+    /// branches: the pairs a loop tests come in no order a predictor could learn.
+    #[inline(always)]
+    pub fn bound(dist2: f64, reach: f64) -> f32 {
+        let dist = dist2.sqrt();
+        let c = (dist - reach) - Self::MARGIN * (dist + reach);
+        let q = (0.25 * c) * (0.25 * c) * (1.0 - Self::MARGIN);
+        let v = if c > 0.0 { q } else { -1.0 };
+        // One step down: below `v` for a positive `v` (NaN for a zero, which skips nothing), a
+        // negative number for a negative.
+        f32::from_bits((v as f32).to_bits().wrapping_sub(1))
+    }
+
+    /// `moved` for a particle `sqrt(displacement2)` from its place at the build: the square,
+    /// one `f32` step above its nearest.
+    #[inline(always)]
+    pub fn moved(displacement2: f64) -> f32 {
+        f32::from_bits((displacement2 as f32).to_bits().wrapping_add(1))
+    }
+
+    /// Whether pair `n`, of the particles in slots `pair`, is known to be out of reach.
+    #[inline(always)]
+    pub fn skips(&self, n: usize, pair: [u32; 2]) -> bool {
+        self.skipping && self.skips_at(self.values[n], pair)
+    }
+
+    /// [`PairClearances::skips`] for the value `value` of the pair `pair`, `skipping` taken as
+    /// true (false where either number is NaN).
+    #[inline(always)]
+    pub fn skips_at(&self, value: f32, pair: [u32; 2]) -> bool {
+        value > self.moved[pair[0] as usize] && value > self.moved[pair[1] as usize]
+    }
+}
+
 /// Where a batch writes: `stride` history slots, one output and one flag per pair.
 pub struct PairResults<'a> {
     pub history: &'a mut [f64],
@@ -160,6 +220,9 @@ pub struct PairResults<'a> {
     /// each group of its schedule adds to its own particles); `None` leaves the sums to the
     /// caller, who reads the outputs.
     pub sums: Option<ForceSums<'a>>,
+    /// The pairs known to be out of reach (see [`PairClearances`]); `None` where the engine
+    /// keeps no such bounds.
+    pub clearances: Option<PairClearances<'a>>,
 }
 
 impl PairResults<'_> {
@@ -279,9 +342,29 @@ pub fn evaluate_listed_pair<L: ContactLaw + ?Sized>(
 pub fn evaluate_pairs_with<L: ContactLaw + ?Sized>(law: &L, batch: &PairBatch<'_>, results: &mut PairResults<'_>) {
     let stride = results.stride;
     for (n, pair) in batch.pairs.iter().enumerate() {
+        if results.clearances.as_ref().is_some_and(|c| c.skips(n, *pair)) {
+            continue;
+        }
         let h = &mut results.history[n * stride..(n + 1) * stride];
         let may_have_history = !results.inactive_history_is_zero || results.active[n];
-        let output = evaluate_listed_pair(law, batch, *pair, h, may_have_history);
+        // `evaluate_listed_pair`, with the clearance of a pair out of reach kept.
+        let (pi, pj) = (&batch.points[pair[0] as usize], &batch.points[pair[1] as usize]);
+        let d = batch.images.minimum_image(pi.position - pj.position);
+        let dist2 = d.norm_squared();
+        let reach = pi.radius + pj.radius + batch.gap_bound;
+        let out_of_reach = dist2 > reach * reach;
+        if let Some(c) = &mut results.clearances {
+            c.values[n] = if out_of_reach { PairClearances::bound(dist2, reach) } else { -1.0 };
+        }
+        let output = if out_of_reach {
+            if may_have_history && h.iter().any(|x| *x != 0.0) {
+                h.iter_mut().for_each(|x| *x = 0.0);
+            }
+            None
+        } else {
+            let kin = pair_kinematics(&batch.bodies[pair[0] as usize], &batch.bodies[pair[1] as usize], d, dist2, batch.dt);
+            law.evaluate(&kin, batch.properties, h)
+        };
         results.store(n, *pair, output);
     }
 }

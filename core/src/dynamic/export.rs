@@ -173,7 +173,8 @@ pub unsafe fn evaluate_run<L: ContactLaw + ?Sized>(law: &L, run: *const abi::Pai
     let images = PeriodicImages::new(&Domain::new(Vec3::zeros(), v(run.box_length), periodic));
     let properties = properties_from_c(&run.properties);
     let batch = PairBatch { points, bodies, pairs, images: &images, gap_bound: run.gap_bound, properties: &properties, dt: run.dt };
-    let mut results = PairResults { history, stride: run.stride, outputs, active, inactive_history_is_zero: run.inactive_history_is_zero != 0, sums };
+    let mut results =
+        PairResults { history, stride: run.stride, outputs, active, inactive_history_is_zero: run.inactive_history_is_zero != 0, sums, clearances: None };
     law.evaluate_pairs(&batch, &mut results);
     Ok(())
 }

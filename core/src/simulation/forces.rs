@@ -15,6 +15,14 @@ impl Simulation {
     /// primitive does not see the particle (past a cylinder's open end).
     #[inline]
     pub(super) fn wall_kinematics(s: &State, i: usize, k: usize) -> Option<(ContactKinematics, Vec3)> {
+        Self::wall_kinematics_within(s, i, k, f64::INFINITY)
+    }
+
+    /// [`Simulation::wall_kinematics`] where the overlap is at least `-gap`; `None` also where
+    /// the surfaces are further apart, found before the velocities are read (most pairs of a
+    /// wall list are in reach but out of contact).
+    #[inline]
+    pub(super) fn wall_kinematics_within(s: &State, i: usize, k: usize, gap: f64) -> Option<(ContactKinematics, Vec3)> {
         let p = &s.particles;
         let prim = &s.primitives[k];
         let body = &s.bodies[prim.body];
@@ -24,6 +32,9 @@ impl Simulation {
         let n = sp.normal;
         let ri = p.radius[i];
         let overlap = ri - sp.distance;
+        if overlap < -gap {
+            return None;
+        }
         let lever_i = (ri - overlap).max(0.0);
         let wi = p.angular_velocity[i];
         let v_rel = p.velocity[i] - body.velocity;
@@ -61,12 +72,15 @@ impl Simulation {
     /// Evaluates every contact and sums forces and torques on particles and walls.
     pub fn compute_forces(&mut self) {
         let models = self.models.clone();
-        self.evaluate_forces(&models[..], false)
+        self.evaluate_forces(&models[..], false, false)
     }
 
     /// [`Simulation::compute_forces`]; with `keep_pair_history` the pairs' history is left as
     /// it was (each chunk of pairs restores its own, so no copy of the whole history is made).
-    pub(super) fn evaluate_forces<T: LawTable + ?Sized>(&mut self, models: &T, keep_pair_history: bool) {
+    /// `in_step`: the positions are a step's, measured by the rebuild check, so the pair loops
+    /// may skip on and renew the clearances ([`PairClearances`]); elsewhere (a caller may have
+    /// moved particles since) they neither skip nor keep what they measure.
+    pub(super) fn evaluate_forces<T: LawTable + ?Sized>(&mut self, models: &T, keep_pair_history: bool, in_step: bool) {
         let t_pair = std::time::Instant::now();
         let nmat = self.state.materials.len();
         let gap_bound = &self.gap_bound;
@@ -93,6 +107,16 @@ impl Simulation {
         }
         reserve_for(&mut active, npairs);
         active.resize(npairs, false);
+        // The pair-level skin: bounds kept from the tests since the build, where this list's
+        // every bound was measured at a step's positions (else all unknown, and all tested).
+        let mut clearances = std::mem::take(&mut self.pair_clearances);
+        if !self.clearances_measured || clearances.len() != npairs {
+            clearances.clear();
+            clearances.resize(npairs, f32::NEG_INFINITY);
+        }
+        let skipping = self.pair_skipping && in_step && inactive_history_is_zero && self.moved.len() == s.particles.len();
+        let mut moved_slots = std::mem::take(&mut self.moved_slots);
+        moved_slots.resize(if skipping { s.particles.len() } else { 0 }, 0.0);
         let mut bodies = std::mem::take(&mut self.bodies);
         let mut points = std::mem::take(&mut self.points);
         // The particle in each slot of the pair loop (the list's spatial order, or the indices).
@@ -116,6 +140,10 @@ impl Simulation {
             let gravity = s.settings.gravity;
             bodies.resize(p.len(), PairBody::default());
             points.resize(p.len(), PairPoint::default());
+            if skipping {
+                let moved = &self.moved;
+                moved_slots.par_iter_mut().enumerate().with_min_len(4096).for_each(|(k, m)| *m = moved[particle_in(k)]);
+            }
             bodies
                 .par_iter_mut()
                 .zip(points.par_iter_mut())
@@ -132,44 +160,47 @@ impl Simulation {
         }
         {
             let st: &State = s;
-            let (bodies, points) = (&bodies[..], &points[..]);
+            let (bodies, points, moved_slots) = (&bodies[..], &points[..], &moved_slots[..]);
             let images = PeriodicImages::new(&st.domain);
             let dt = st.settings.dt;
             // Within a chunk of pairs, each run of pairs with the same material pair goes to
             // its law in one call (one run for a single material).
-            let run_chunk = |pairs: &[[u32; 2]], h: &mut [f64], mut out: Option<&mut [ContactOutput]>, act: &mut [bool], mut sums: ForceSums<'_>| {
-                let saved_history = keep_pair_history.then(|| h.to_vec());
-                let material = |k: u32| st.particles.material[particle_in(k as usize)] as usize;
-                let model_of = |pair: &[u32; 2]| material(pair[0]) * nmat + material(pair[1]);
-                let mut start = 0;
-                while start < pairs.len() {
-                    let k = model_of(&pairs[start]);
-                    let end = if nmat == 1 { pairs.len() } else { start + pairs[start..].iter().position(|p| model_of(p) != k).unwrap_or(pairs.len() - start) };
-                    let (mi, mj) = (k / nmat, k % nmat);
-                    let batch = PairBatch {
-                        points,
-                        bodies,
-                        pairs: &pairs[start..end],
-                        images: &images,
-                        gap_bound: gap_bound[k],
-                        properties: st.materials.pair(mi, mj),
-                        dt,
-                    };
-                    let mut results = PairResults {
-                        history: &mut h[start * stride..end * stride],
-                        stride,
-                        outputs: out.as_deref_mut().map(|o| &mut o[start..end]),
-                        active: &mut act[start..end],
-                        inactive_history_is_zero,
-                        sums: Some(sums.reborrow()),
-                    };
-                    models.evaluate_pairs(k, &batch, &mut results);
-                    start = end;
-                }
-                if let Some(saved) = saved_history {
-                    h.copy_from_slice(&saved);
-                }
-            };
+            let run_chunk =
+                |pairs: &[[u32; 2]], h: &mut [f64], mut out: Option<&mut [ContactOutput]>, act: &mut [bool], clear: &mut [f32], mut sums: ForceSums<'_>| {
+                    let saved_history = keep_pair_history.then(|| h.to_vec());
+                    let material = |k: u32| st.particles.material[particle_in(k as usize)] as usize;
+                    let model_of = |pair: &[u32; 2]| material(pair[0]) * nmat + material(pair[1]);
+                    let mut start = 0;
+                    while start < pairs.len() {
+                        let k = model_of(&pairs[start]);
+                        let end =
+                            if nmat == 1 { pairs.len() } else { start + pairs[start..].iter().position(|p| model_of(p) != k).unwrap_or(pairs.len() - start) };
+                        let (mi, mj) = (k / nmat, k % nmat);
+                        let batch = PairBatch {
+                            points,
+                            bodies,
+                            pairs: &pairs[start..end],
+                            images: &images,
+                            gap_bound: gap_bound[k],
+                            properties: st.materials.pair(mi, mj),
+                            dt,
+                        };
+                        let mut results = PairResults {
+                            history: &mut h[start * stride..end * stride],
+                            stride,
+                            outputs: out.as_deref_mut().map(|o| &mut o[start..end]),
+                            active: &mut act[start..end],
+                            inactive_history_is_zero,
+                            sums: Some(sums.reborrow()),
+                            clearances: Some(PairClearances { values: &mut clear[start..end], moved: moved_slots, skipping }),
+                        };
+                        models.evaluate_pairs(k, &batch, &mut results);
+                        start = end;
+                    }
+                    if let Some(saved) = saved_history {
+                        h.copy_from_slice(&saved);
+                    }
+                };
             // The groups of the schedule, each with its slices of the per-pair arrays (a list
             // without a schedule that holds is one group).
             let schedule = st.pairs.schedule();
@@ -183,11 +214,12 @@ impl Simulation {
             };
             let mut groups = Vec::with_capacity(ranges.len());
             {
-                let (mut h_rest, mut act_rest) = (&mut history[..], &mut active[..]);
+                let (mut h_rest, mut act_rest, mut clear_rest) = (&mut history[..], &mut active[..], &mut clearances[..]);
                 let mut out_rest = (!outputs.is_empty()).then_some(&mut outputs[..]);
                 for r in &ranges {
                     let (h, hr) = std::mem::take(&mut h_rest).split_at_mut(r.len() * stride);
                     let (a, ar) = std::mem::take(&mut act_rest).split_at_mut(r.len());
+                    let (c, cr) = std::mem::take(&mut clear_rest).split_at_mut(r.len());
                     let (o, or) = match out_rest.take() {
                         Some(o) => {
                             let (o, or) = o.split_at_mut(r.len());
@@ -195,19 +227,21 @@ impl Simulation {
                         }
                         None => (None, None),
                     };
-                    (h_rest, act_rest, out_rest) = (hr, ar, or);
-                    groups.push((&st.pairs.pairs()[r.clone()], h, o, a));
+                    (h_rest, act_rest, clear_rest, out_rest) = (hr, ar, cr, or);
+                    groups.push((&st.pairs.pairs()[r.clone()], h, o, a, c));
                 }
             }
             let sums = SharedSums { force: pair_force.as_mut_ptr(), torque: pair_torque.as_mut_ptr(), len: pair_force.len() };
-            let run_group = |(pairs, h, out, act): &mut GroupSlices<'_>| {
+            let run_group = |(pairs, h, out, act, clear): &mut GroupSlices<'_>| {
                 let mut out_chunks = out.as_deref_mut().map(|o| o.chunks_mut(PAIR_CHUNK));
-                for ((pairs, h), act) in pairs.chunks(PAIR_CHUNK).zip(h.chunks_mut(PAIR_CHUNK * stride)).zip(act.chunks_mut(PAIR_CHUNK)) {
+                for (((pairs, h), act), clear) in
+                    pairs.chunks(PAIR_CHUNK).zip(h.chunks_mut(PAIR_CHUNK * stride)).zip(act.chunks_mut(PAIR_CHUNK)).zip(clear.chunks_mut(PAIR_CHUNK))
+                {
                     // SAFETY: the groups of one phase add to disjoint particles (the schedule
                     // holds for these pairs), one phase runs at a time, and `force` and `torque`
                     // are touched by nothing else until the phases are done.
                     let group_sums = unsafe { sums.get() };
-                    run_chunk(pairs, h, out_chunks.as_mut().and_then(|c| c.next()), act, group_sums);
+                    run_chunk(pairs, h, out_chunks.as_mut().and_then(|c| c.next()), act, clear, group_sums);
                 }
             };
             // On one thread the block phases run as one sweep (the same sums to the bit, and a
@@ -262,6 +296,9 @@ impl Simulation {
         s.pair_active = active;
         // Restored history may be non-zero on a pair this evaluation found out of contact.
         self.inactive_history_is_zero = !keep_pair_history;
+        self.pair_clearances = clearances;
+        self.moved_slots = moved_slots;
+        self.clearances_measured = in_step;
         let t_wall = std::time::Instant::now();
         self.timings.pair_s += (t_wall - t_pair).as_secs_f64();
 
@@ -290,16 +327,13 @@ impl Simulation {
                     let mi = st.particles.material[i] as usize;
                     let mw = prim.material as usize;
                     let k = mi * nmat + mw;
-                    let Some((kin, contact_point)) = Self::wall_kinematics(st, i, kprim) else {
-                        h.iter_mut().for_each(|x| *x = 0.0);
-                        return none;
-                    };
-                    if kin.overlap < -gap_bound[k] {
+                    // Out of sight of the primitive, or out of reach of the law: no contact.
+                    let Some((kin, contact_point)) = Self::wall_kinematics_within(st, i, kprim, gap_bound[k]) else {
                         if h.iter().any(|x| *x != 0.0) {
                             h.iter_mut().for_each(|x| *x = 0.0);
                         }
                         return none;
-                    }
+                    };
                     (models.evaluate(k, &kin, st.materials.pair(mi, mw), h), contact_point)
                 })
                 .unzip_into_vecs(&mut woutputs, &mut wpoints);
@@ -379,7 +413,7 @@ pub(super) const PAIR_CHUNK: usize = 512;
 
 /// A group of the pair list's schedule: its pairs and its slices of the history, the outputs
 /// (where recorded) and the contact flags.
-pub(super) type GroupSlices<'a> = (&'a [[u32; 2]], &'a mut [f64], Option<&'a mut [ContactOutput]>, &'a mut [bool]);
+pub(super) type GroupSlices<'a> = (&'a [[u32; 2]], &'a mut [f64], Option<&'a mut [ContactOutput]>, &'a mut [bool], &'a mut [f32]);
 
 /// The particles' force and torque arrays, for the groups of pairs that add to them from
 /// several threads (each to its own particles, see [`ForceSums::shared`]).

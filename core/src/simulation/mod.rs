@@ -17,7 +17,7 @@ mod walls;
 use step::*;
 use walls::*;
 
-use crate::contact::batch::{pair_kinematics, ForceSums, PairBatch, PairBody, PairPoint, PairResults, PeriodicImages};
+use crate::contact::batch::{pair_kinematics, ForceSums, PairBatch, PairBody, PairClearances, PairPoint, PairResults, PeriodicImages};
 use crate::contact::{ContactKinematics, ContactLaw, ContactOutput, ContactSpec};
 use crate::domain::Domain;
 use crate::error::{CoreError, Result};
@@ -149,6 +149,19 @@ pub struct Simulation {
     inactive_history_is_zero: bool,
     /// Whether a step stores each pair contact's output (see [`Simulation::set_record_pair_outputs`]).
     record_pair_outputs: bool,
+    /// Per listed pair, the pair-level skin's bound ([`PairClearances`]); true in
+    /// `clearances_measured` where every bound was taken at positions that `max_displacement`
+    /// covers (a step's, since the list was built).
+    pair_clearances: Vec<f32>,
+    clearances_measured: bool,
+    /// Per particle, [`PairClearances::moved`] of its largest displacement from its position
+    /// at the list's build, over the steps since (squared); and the same in the pair loop's
+    /// slot order.
+    moved: Vec<f32>,
+    moved_slots: Vec<f32>,
+    /// Whether the pair loops skip the pairs their clearances say are out of reach
+    /// ([`Simulation::set_pair_skipping`]).
+    pair_skipping: bool,
     /// Per material pair (shared, so a step takes them with one reference count).
     models: Arc<[Arc<dyn ContactLaw>]>,
     /// Per material pair: a gap beyond which no model acts (quick reject).
@@ -169,6 +182,11 @@ impl Clone for Simulation {
             wall_contact_points: Vec::new(),
             inactive_history_is_zero: false,
             record_pair_outputs: self.record_pair_outputs,
+            pair_clearances: Vec::new(),
+            clearances_measured: false,
+            moved: Vec::new(),
+            moved_slots: Vec::new(),
+            pair_skipping: self.pair_skipping,
             models: self.models.clone(),
             gap_bound: self.gap_bound.clone(),
             pool: self.pool.clone(),
@@ -214,6 +232,11 @@ impl Simulation {
             wall_contact_points: Vec::new(),
             inactive_history_is_zero: false,
             record_pair_outputs: true,
+            pair_clearances: Vec::new(),
+            clearances_measured: false,
+            moved: Vec::new(),
+            moved_slots: Vec::new(),
+            pair_skipping: true,
             models: models.into(),
             gap_bound: Vec::new(),
             pool,
@@ -230,6 +253,8 @@ impl Simulation {
     }
 
     fn update_gap_bounds(&mut self) {
+        // The clearances were measured against the old reach.
+        self.clearances_measured = false;
         let n = self.state.materials.len();
         let r_max = self.state.particles.max_radius().max(1e-300);
         self.gap_bound = (0..n * n).map(|k| self.models[k].max_gap(self.state.materials.pair(k / n, k % n), r_max)).collect();
@@ -408,17 +433,35 @@ impl Simulation {
         self.after_particles_changed();
     }
 
-    fn needs_rebuild(&self) -> bool {
+    /// Whether the list must be rebuilt; keeps each particle's largest displacement since the
+    /// build (`moved`).
+    fn needs_rebuild(&mut self) -> bool {
         let s = &self.state;
         if s.reference_positions.len() != s.particles.len() || s.reference_wall_displacements.len() != s.bodies.len() {
             return true;
         }
+        let moved = &mut self.moved;
+        moved.resize(s.particles.len(), 0.0);
+        // In chunks, each a plain loop: the compiler keeps it tight where an iterator per
+        // particle through three zipped parallel producers was not.
+        const CHUNK: usize = 2048;
+        let domain = &s.domain;
         let max_p = s
             .particles
             .position
-            .par_iter()
-            .zip(s.reference_positions.par_iter())
-            .map(|(p, r)| s.domain.minimum_image(p - r).norm_squared())
+            .par_chunks(CHUNK)
+            .zip(s.reference_positions.par_chunks(CHUNK))
+            .zip(moved.par_chunks_mut(CHUNK))
+            .map(|((p, r), m)| {
+                let mut max = 0.0f64;
+                for ((p, r), m) in p.iter().zip(r).zip(m.iter_mut()) {
+                    let d2 = domain.minimum_image(p - r).norm_squared();
+                    let now = PairClearances::moved(d2);
+                    *m = if now > *m { now } else { *m };
+                    max = max.max(d2);
+                }
+                max
+            })
             .reduce(|| 0.0, f64::max)
             .sqrt();
         let max_w = s.bodies.iter().zip(&s.reference_wall_displacements).map(|(b, r)| (b.displacement - r).norm()).fold(0.0, f64::max);
@@ -434,6 +477,9 @@ impl Simulation {
         s.pair_outputs = Vec::new();
         s.pair_active = Vec::new();
         self.inactive_history_is_zero = false;
+        self.clearances_measured = false;
+        self.moved.clear();
+        self.moved.resize(s.particles.len(), 0.0);
         s.pairs.rebuild(&s.domain, &s.particles, gap, s.settings.skin, stride);
         rebuild_wall_contacts(s, gap, stride);
         s.reference_positions.clone_from(&s.particles.position);
@@ -585,6 +631,34 @@ impl Simulation {
     /// keep no per-pair forces either unless a compute asks). Not saved in checkpoints.
     pub fn set_record_pair_outputs(&mut self, record: bool) {
         self.record_pair_outputs = record;
+    }
+
+    /// Whether the pair loops skip the listed pairs known to be out of reach without testing
+    /// their distance (the pair-level skin of [`PairClearances`]). On by default; the same
+    /// bits either way (a skipped pair is one its test would reject), so off only to measure
+    /// what it saves.
+    pub fn set_pair_skipping(&mut self, skip: bool) {
+        self.pair_skipping = skip;
+    }
+
+    /// How many listed pairs the next step's pair loop may skip, of how many listed: those its
+    /// clearances know to be out of reach (see [`Simulation::set_pair_skipping`]).
+    pub fn pairs_known_out_of_reach(&self) -> (usize, usize) {
+        let s = &self.state;
+        let n = s.pairs.len();
+        if !self.pair_skipping || !self.clearances_measured || self.pair_clearances.len() != n || self.moved.len() != s.particles.len() {
+            return (0, n);
+        }
+        let known = s
+            .pairs
+            .particle_pairs()
+            .enumerate()
+            .filter(|&(k, [i, j])| {
+                let value = self.pair_clearances[k];
+                value > self.moved[i] && value > self.moved[j]
+            })
+            .count();
+        (known, n)
     }
 
     /// Panics, naming the fix, where the pair flags are newer than the outputs.

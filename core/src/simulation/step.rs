@@ -71,7 +71,7 @@ impl Simulation {
             // is restored so this evaluation does not advance the tangential springs twice.
             self.rebuild_and_sort_if_due();
             let w = self.state.wall_contacts.history.clone();
-            self.evaluate_forces(laws, true);
+            self.evaluate_forces(laws, true, true);
             self.state.wall_contacts.history = w;
         }
         let t0 = std::time::Instant::now();
@@ -88,7 +88,7 @@ impl Simulation {
         }
         self.timings.integrate_s += (t1 - t0).as_secs_f64() - (self.timings.clumps_s - clumps0);
         self.timings.neighbor_s += t1.elapsed().as_secs_f64();
-        self.evaluate_forces(laws, false);
+        self.evaluate_forces(laws, false, true);
         let t2 = std::time::Instant::now();
         let clumps1 = self.timings.clumps_s;
         self.half_kick(dt, true);

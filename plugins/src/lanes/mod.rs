@@ -26,7 +26,7 @@
 mod cbrt;
 
 pub(crate) use cbrt::cube_roots;
-use demcal_core::contact::batch::{evaluate_pairs_with, pair_kinematics, PairBatch, PairBody, PairPoint, PairResults};
+use demcal_core::contact::batch::{evaluate_pairs_with, pair_kinematics, PairBatch, PairBody, PairClearances, PairPoint, PairResults};
 use demcal_core::contact::{Composed, ContactKinematics, ContactLaw, ContactOutput, ContactSpec, DampingModel, NoRolling, NormalModel, TangentialModel};
 use demcal_core::material::PairProperties;
 use demcal_core::math::Vec3;
@@ -285,31 +285,65 @@ fn pair_loop<const AVX2: bool, const AVX512: bool, N: LaneNormal, D: LaneDamping
         #[cfg(target_arch = "x86_64")]
         if AVX512 {
             let axes = batch.images.periodic_axes();
-            while k0 + 8 <= block.len() {
-                let group: &[[u32; 2]; 8] = block[k0..k0 + 8].try_into().expect("eight pairs");
-                let n0 = b * BLOCK + k0;
+            let skipping = results.clearances.as_ref().is_some_and(|c| c.skipping);
+            // The pairs to test, by number and particles: every pair of the block, or (where
+            // clearances are kept) those not known to be out of reach, in pair order.
+            let (mut numbers, mut tested) = ([0u32; BLOCK + 8], [[0u32; 2]; BLOCK + 8]);
+            let n_tested = if skipping {
+                let c = results.clearances.as_ref().expect("clearances where skipping");
+                // SAFETY: AVX512 is true only inside `pair_loop_avx512`; `untested_of_eight`
+                // checks the indices.
+                unsafe { pairs_to_test_avx512(c, block, b * BLOCK, &mut numbers, &mut tested) }
+            } else {
+                0
+            };
+            let (numbers, tested): (&[u32], &[[u32; 2]]) = if skipping {
+                (&numbers[..n_tested], &tested[..n_tested])
+            } else {
+                for (k, n) in numbers[..block.len()].iter_mut().enumerate() {
+                    *n = (b * BLOCK + k) as u32;
+                }
+                (&numbers[..block.len()], block)
+            };
+            let mut t = 0;
+            while t + 8 <= tested.len() {
+                let group: &[[u32; 2]; 8] = tested[t..t + 8].try_into().expect("eight pairs");
+                let ns: &[u32; 8] = numbers[t..t + 8].try_into().expect("eight pair numbers");
                 // SAFETY: AVX512 is true only inside `pair_loop_avx512`; `enqueue_avx512` checks
                 // the indices.
-                let queued = unsafe { enqueue_avx512(batch, &axes, group, n0, &mut queue, &mut rejected, &mut n_rejected, results) };
+                let queued = unsafe { enqueue_avx512(batch, &axes, group, ns, &mut queue, &mut rejected, &mut n_rejected, results) };
                 if !queued {
-                    for (l, pair) in group.iter().enumerate() {
-                        enqueue_scalar(batch, *pair, n0 + l, &mut queue, &mut rejected, &mut n_rejected, results);
+                    for l in 0..8 {
+                        enqueue_scalar(batch, group[l], ns[l] as usize, &mut queue, &mut rejected, &mut n_rejected, results);
                     }
                 }
-                k0 += 8;
+                t += 8;
             }
+            for l in t..tested.len() {
+                enqueue_scalar(batch, tested[l], numbers[l] as usize, &mut queue, &mut rejected, &mut n_rejected, results);
+            }
+            k0 = block.len();
         }
         #[cfg(target_arch = "x86_64")]
         if AVX2 && !AVX512 {
             let axes = batch.images.periodic_axes();
             while k0 + 4 <= block.len() {
                 let group: &[[u32; 2]; 4] = block[k0..k0 + 4].try_into().expect("four pairs");
+                let n0 = b * BLOCK + k0;
+                if results.clearances.as_ref().is_some_and(|c| (0..4).all(|l| c.skips(n0 + l, group[l]))) {
+                    k0 += 4;
+                    continue;
+                }
                 // SAFETY: AVX2 is true only inside `pair_loop_avx2`; `distances_avx2` checks the
                 // indices.
                 let (d, dist2, out_of_reach) = unsafe { distances_avx2(batch, &axes, group) };
                 for l in 0..4 {
-                    let n = b * BLOCK + k0 + l;
+                    let n = n0 + l;
                     let out = (out_of_reach >> l) & 1 != 0;
+                    if let Some(c) = &mut results.clearances {
+                        let (pi, pj) = (&batch.points[group[l][0] as usize], &batch.points[group[l][1] as usize]);
+                        c.values[n] = PairClearances::bound(dist2[l], pi.radius + pj.radius + batch.gap_bound);
+                    }
                     queue.offer(n, group[l], [d[0][l], d[1][l], d[2][l]], dist2[l], out);
                     rejected[n_rejected] = n as u32;
                     n_rejected += needs_clearing(results, n, out) as usize;
@@ -359,6 +393,9 @@ fn enqueue_scalar(
     n_rejected: &mut usize,
     results: &mut PairResults<'_>,
 ) {
+    if results.clearances.as_ref().is_some_and(|c| c.skips(n, pair)) {
+        return;
+    }
     let (pi, pj) = (&batch.points[pair[0] as usize], &batch.points[pair[1] as usize]);
     // Checked here, so the gather may index the bodies unchecked.
     assert!((pair[0].max(pair[1]) as usize) < batch.bodies.len());
@@ -366,16 +403,69 @@ fn enqueue_scalar(
     let dist2 = d.norm_squared();
     let reach = pi.radius + pj.radius + batch.gap_bound;
     let out_of_reach = dist2 > reach * reach;
+    if let Some(c) = &mut results.clearances {
+        c.values[n] = PairClearances::bound(dist2, reach);
+    }
     queue.offer(n, pair, [d.x, d.y, d.z], dist2, out_of_reach);
     rejected[*n_rejected] = n as u32;
     *n_rejected += needs_clearing(results, n, out_of_reach) as usize;
 }
 
-/// The distance test of the eight listed pairs `group` from pair `n0` in 512-bit registers,
-/// each lane as [`enqueue_scalar`] does it: the pairs in reach appended to the queue and those
-/// out of reach with a history to check to `rejected`, in pair order, by compressing stores.
-/// Returns false, having changed nothing, when a separation lies beyond 3 L/2 on a periodic
-/// axis (positions not wrapped): the caller then takes the scalar minimum image.
+/// Writes to `numbers` and `tested` the pairs of `block` (numbered from `n0`) that the
+/// clearances do not know to be out of reach ([`PairClearances::skips`]), in pair order, and
+/// returns how many: eight pairs per step, their particles' displacements gathered and compared
+/// in 256-bit registers, the kept ones compressed in registers and stored whole (each array
+/// has room for eight past the block).
+///
+/// # Safety
+/// The CPU has AVX2, AVX-512F and AVX-512VL.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2,fma,avx512f,avx512vl")]
+#[inline]
+unsafe fn pairs_to_test_avx512(
+    c: &PairClearances<'_>,
+    block: &[[u32; 2]],
+    n0: usize,
+    numbers: &mut [u32; BLOCK + 8],
+    tested: &mut [[u32; 2]; BLOCK + 8],
+) -> usize {
+    use std::arch::x86_64::*;
+    assert!(block.len() <= BLOCK && c.values.len() >= n0 + block.len());
+    let limit = _mm256_set1_epi32(c.moved.len().min(i32::MAX as usize) as i32);
+    let mut kept = 0;
+    let mut k = 0;
+    while k + 8 <= block.len() {
+        let pairs = _mm512_loadu_si512(block.as_ptr().add(k) as *const _);
+        let (i, j) = (_mm512_cvtepi64_epi32(pairs), _mm512_cvtepi64_epi32(_mm512_srli_epi64::<32>(pairs)));
+        let outside = _mm256_cmpge_epu32_mask(i, limit) | _mm256_cmpge_epu32_mask(j, limit);
+        assert!(outside == 0, "a listed pair indexes a particle beyond the {} displacements", c.moved.len());
+        let (mi, mj) = (_mm256_i32gather_ps::<4>(c.moved.as_ptr(), i), _mm256_i32gather_ps::<4>(c.moved.as_ptr(), j));
+        let value = _mm256_loadu_ps(c.values.as_ptr().add(n0 + k));
+        // `skips_at`: above both (false where either is NaN).
+        let skip = _mm256_cmp_ps_mask::<_CMP_GT_OQ>(value, mi) & _mm256_cmp_ps_mask::<_CMP_GT_OQ>(value, mj);
+        let keep = !skip;
+        let n = _mm256_add_epi32(_mm256_set1_epi32((n0 + k) as i32), _mm256_setr_epi32(0, 1, 2, 3, 4, 5, 6, 7));
+        _mm256_storeu_si256(numbers.as_mut_ptr().add(kept) as *mut _, _mm256_maskz_compress_epi32(keep, n));
+        _mm512_storeu_si512(tested.as_mut_ptr().add(kept) as *mut _, _mm512_maskz_compress_epi64(keep, pairs));
+        kept += keep.count_ones() as usize;
+        k += 8;
+    }
+    for (l, pair) in block.iter().enumerate().skip(k) {
+        if !c.skips(n0 + l, *pair) {
+            numbers[kept] = (n0 + l) as u32;
+            tested[kept] = *pair;
+            kept += 1;
+        }
+    }
+    kept
+}
+
+/// The distance test of the eight listed pairs `group`, numbered `ns` in the run, in 512-bit
+/// registers, each lane as [`enqueue_scalar`] does it: the pairs in reach appended to the
+/// queue and those out of reach with a history to check to `rejected`, in pair order, each
+/// compressed in a register and stored whole; their clearances renewed where kept. Returns
+/// false, having changed nothing, when a separation lies beyond 3 L/2 on a periodic axis
+/// (positions not wrapped): the caller then takes the scalar minimum image.
 ///
 /// # Safety
 /// The CPU has AVX2, FMA, AVX-512F and AVX-512VL.
@@ -387,7 +477,7 @@ unsafe fn enqueue_avx512(
     batch: &PairBatch<'_>,
     axes: &[Option<(f64, f64)>; 3],
     group: &[[u32; 2]; 8],
-    n0: usize,
+    ns: &[u32; 8],
     queue: &mut Queue,
     rejected: &mut [u32; BLOCK],
     n_rejected: &mut usize,
@@ -428,24 +518,43 @@ unsafe fn enqueue_avx512(
     let reach = _mm512_add_pd(_mm512_add_pd(xi[3], xj[3]), _mm512_set1_pd(batch.gap_bound));
     let out_of_reach = _mm512_cmp_pd_mask::<_CMP_GT_OQ>(dist2, _mm512_mul_pd(reach, reach));
     let in_reach = !out_of_reach;
-    let n = _mm256_add_epi32(_mm256_set1_epi32(n0 as i32), _mm256_setr_epi32(0, 1, 2, 3, 4, 5, 6, 7));
-    let q = queue.len;
-    _mm256_mask_compressstoreu_epi32(queue.n.as_mut_ptr().add(q) as *mut _, in_reach, n);
-    _mm256_mask_compressstoreu_epi32(queue.i.as_mut_ptr().add(q) as *mut _, in_reach, i);
-    _mm256_mask_compressstoreu_epi32(queue.j.as_mut_ptr().add(q) as *mut _, in_reach, j);
-    for a in 0..3 {
-        _mm512_mask_compressstoreu_pd(queue.d[a].as_mut_ptr().add(q) as *mut _, in_reach, d[a]);
+    if let Some(c) = &mut results.clearances {
+        // PairClearances::bound, eight lanes at once: (c / 4)^2 rounded down where c > 0, -1
+        // elsewhere.
+        let dist = _mm512_sqrt_pd(dist2);
+        let margin = _mm512_mul_pd(_mm512_set1_pd(PairClearances::MARGIN), _mm512_add_pd(dist, reach));
+        let clearance = _mm512_sub_pd(_mm512_sub_pd(dist, reach), margin);
+        let quarter = _mm512_mul_pd(_mm512_set1_pd(0.25), clearance);
+        let q = _mm512_mul_pd(_mm512_mul_pd(quarter, quarter), _mm512_set1_pd(1.0 - PairClearances::MARGIN));
+        let positive = _mm512_cmp_pd_mask::<_CMP_GT_OQ>(clearance, _mm512_setzero_pd());
+        let bound = _mm512_mask_blend_pd(positive, _mm512_set1_pd(-1.0), q);
+        let bound: [f32; 8] = std::mem::transmute(_mm512_cvt_roundpd_ps::<{ _MM_FROUND_TO_NEG_INF | _MM_FROUND_NO_EXC }>(bound));
+        for l in 0..8 {
+            c.values[ns[l] as usize] = bound[l];
+        }
     }
-    _mm512_mask_compressstoreu_pd(queue.dist2.as_mut_ptr().add(q) as *mut _, in_reach, dist2);
+    let n = _mm256_loadu_si256(ns.as_ptr() as *const _);
+    let q = queue.len;
+    // Compressed in registers and stored whole: the queue has room for eight more entries
+    // (`QUEUE`), the lanes past the pairs in reach are overwritten later, and a compressing
+    // store to memory is microcoded on some CPUs (AMD Zen 4) and took most of this function.
+    assert!(q + 8 <= QUEUE, "room for eight queue entries");
+    _mm256_storeu_si256(queue.n.as_mut_ptr().add(q) as *mut _, _mm256_maskz_compress_epi32(in_reach, n));
+    _mm256_storeu_si256(queue.i.as_mut_ptr().add(q) as *mut _, _mm256_maskz_compress_epi32(in_reach, i));
+    _mm256_storeu_si256(queue.j.as_mut_ptr().add(q) as *mut _, _mm256_maskz_compress_epi32(in_reach, j));
+    for a in 0..3 {
+        _mm512_storeu_pd(queue.d[a].as_mut_ptr().add(q), _mm512_maskz_compress_pd(in_reach, d[a]));
+    }
+    _mm512_storeu_pd(queue.dist2.as_mut_ptr().add(q), _mm512_maskz_compress_pd(in_reach, dist2));
     queue.len += in_reach.count_ones() as usize;
     // needs_clearing, eight lanes at once.
-    let active = &mut results.active[n0..n0 + 8];
     let mut was_active: __mmask8 = 0;
-    for (l, a) in active.iter_mut().enumerate() {
-        was_active |= (std::mem::replace(a, false) as u8) << l;
+    for (l, &k) in ns.iter().enumerate() {
+        was_active |= (std::mem::replace(&mut results.active[k as usize], false) as u8) << l;
     }
     let clear = out_of_reach & (was_active | if results.inactive_history_is_zero { 0 } else { 0xff });
-    _mm256_mask_compressstoreu_epi32(rejected.as_mut_ptr().add(*n_rejected) as *mut _, clear, n);
+    assert!(*n_rejected + 8 <= BLOCK, "room for eight rejected pairs");
+    _mm256_storeu_si256(rejected.as_mut_ptr().add(*n_rejected) as *mut _, _mm256_maskz_compress_epi32(clear, n));
     *n_rejected += clear.count_ones() as usize;
     true
 }

@@ -95,10 +95,24 @@ struct Outcome {
 /// flags are set so: every pair with history, and a third of the others).
 /// Without `record`, no outputs are passed (they keep their initial values).
 fn run(c: &Case, gap_bound: f64, (summing, hint, record): (bool, bool, bool), evaluate: impl Fn(&PairBatch<'_>, &mut PairResults<'_>)) -> Outcome {
+    let active: Vec<bool> = (0..c.pairs.len()).map(|k| k % 3 == 0 || c.history[k * STRIDE..(k + 1) * STRIDE].iter().any(|x| *x != 0.0)).collect();
+    run_from(c, gap_bound, (&c.history, &active), (summing, hint, record), None, evaluate)
+}
+
+/// [`run`] from the history and contact flags `state`, with `clearances` (values, moved,
+/// skipping) where given: the values are updated in place.
+fn run_from(
+    c: &Case,
+    gap_bound: f64,
+    state: (&[f64], &[bool]),
+    (summing, hint, record): (bool, bool, bool),
+    clearances: Option<(&mut [f32], &[f32], bool)>,
+    evaluate: impl Fn(&PairBatch<'_>, &mut PairResults<'_>),
+) -> Outcome {
     let n = c.pairs.len();
-    let mut history = c.history.clone();
+    let mut history = state.0.to_vec();
+    let mut active = state.1.to_vec();
     let mut outputs = vec![ContactOutput { normal_force: 7.0, ..Default::default() }; n];
-    let mut active: Vec<bool> = (0..n).map(|k| k % 3 == 0 || history[k * STRIDE..(k + 1) * STRIDE].iter().any(|x| *x != 0.0)).collect();
     let (mut force, mut torque) = (vec![Vec3::new(0.0, 0.0, -1e-5); c.bodies.len()], vec![Vec3::zeros(); c.bodies.len()]);
     let batch = PairBatch { points: &c.points, bodies: &c.bodies, pairs: &c.pairs, images: &c.images, gap_bound, properties: &c.properties, dt: 1e-6 };
     let mut results = PairResults {
@@ -108,6 +122,7 @@ fn run(c: &Case, gap_bound: f64, (summing, hint, record): (bool, bool, bool), ev
         active: &mut active,
         inactive_history_is_zero: hint,
         sums: summing.then(|| ForceSums::new(&mut force, &mut torque)),
+        clearances: clearances.map(|(values, moved, skipping)| PairClearances { values, moved, skipping }),
     };
     evaluate(&batch, &mut results);
     force.extend(torque);
@@ -149,39 +164,114 @@ fn check<N: LaneNormal>(law: &LanesLaw<N, Tsuji, Mindlin>, label: &str) {
             if gap_bound > 0.0 && record {
                 assert!(tensile > 2, "{label}, seed {seed}: {tensile} pairs in contact at a gap");
             }
-            let mut paths: Vec<(&str, Box<dyn Fn(&PairBatch<'_>, &mut PairResults<'_>)>)> =
-                vec![("portable", Box::new(|b: &PairBatch<'_>, r: &mut PairResults<'_>| pair_loop::<false, false, N, Tsuji, Mindlin>(&law.scalar, b, r)))];
-            #[cfg(target_arch = "x86_64")]
-            if widest_simd_path() != SimdPath::Portable {
-                paths.push(("avx2", Box::new(|b: &PairBatch<'_>, r: &mut PairResults<'_>| unsafe { pair_loop_avx2(&law.scalar, b, r) })));
-            }
-            #[cfg(target_arch = "x86_64")]
-            if widest_simd_path() == SimdPath::Avx512 {
-                paths.push(("avx512", Box::new(|b: &PairBatch<'_>, r: &mut PairResults<'_>| unsafe { pair_loop_avx512(&law.scalar, b, r) })));
-            }
-            for (name, path) in paths {
+            for (name, path) in lanes_paths(law) {
                 let got = run(&c, gap_bound, flags, path);
                 let at = format!("{label}, seed {seed}, {name}, summing {summing}, hint {hint}, record {record}");
-                let first = got.history.iter().zip(&reference.history).position(|(a, b)| a != b);
-                assert_eq!(first, None, "{at}: history slot {first:?} differs");
-                assert_eq!(got.active, reference.active, "{at}: contacts");
-                if summing {
-                    let bits = |v: &[Vec3]| v.iter().flat_map(|x| x.iter().map(|y| y.to_bits()).collect::<Vec<_>>()).collect::<Vec<_>>();
-                    let first = bits(&got.sums).iter().zip(&bits(&reference.sums)).position(|(a, b)| a != b);
-                    assert_eq!(first, None, "{at}: force and torque sums differ at component {first:?}");
-                }
-                // Bits, as a pair of two fixed spheres has infinite and NaN components.
-                let bits = |o: &ContactOutput| [o.force_i, o.torque_i, o.torque_j, Vec3::new(o.normal_force, 0.0, 0.0)].map(|v| v.map(f64::to_bits));
-                for k in 0..c.pairs.len() {
-                    if !record {
-                        assert_eq!(got.outputs[k].normal_force, 7.0, "{at}: output of pair {k} written");
-                    } else if reference.active[k] {
-                        assert_eq!(bits(&got.outputs[k]), bits(&reference.outputs[k]), "{at}: output of pair {k}");
-                    }
-                }
+                assert_same_outcome(&got, &reference, flags, &at);
             }
         }
     }
+}
+
+type PairLoop<'a> = Box<dyn Fn(&PairBatch<'_>, &mut PairResults<'_>) + 'a>;
+
+/// The lanes kernel's pair loops this CPU runs: portable, and AVX2 and AVX-512 where it has them.
+fn lanes_paths<N: LaneNormal>(law: &LanesLaw<N, Tsuji, Mindlin>) -> Vec<(&'static str, PairLoop<'_>)> {
+    let mut paths: Vec<(&str, PairLoop<'_>)> =
+        vec![("portable", Box::new(|b: &PairBatch<'_>, r: &mut PairResults<'_>| pair_loop::<false, false, N, Tsuji, Mindlin>(&law.scalar, b, r)))];
+    #[cfg(target_arch = "x86_64")]
+    if widest_simd_path() != SimdPath::Portable {
+        paths.push(("avx2", Box::new(|b: &PairBatch<'_>, r: &mut PairResults<'_>| unsafe { pair_loop_avx2(&law.scalar, b, r) })));
+    }
+    #[cfg(target_arch = "x86_64")]
+    if widest_simd_path() == SimdPath::Avx512 {
+        paths.push(("avx512", Box::new(|b: &PairBatch<'_>, r: &mut PairResults<'_>| unsafe { pair_loop_avx512(&law.scalar, b, r) })));
+    }
+    paths
+}
+
+/// The same history, contact flags, sums and outputs, to the bit.
+fn assert_same_outcome(got: &Outcome, reference: &Outcome, (summing, _, record): (bool, bool, bool), at: &str) {
+    let first = got.history.iter().zip(&reference.history).position(|(a, b)| a != b);
+    assert_eq!(first, None, "{at}: history slot {first:?} differs");
+    assert_eq!(got.active, reference.active, "{at}: contacts");
+    if summing {
+        let bits = |v: &[Vec3]| v.iter().flat_map(|x| x.iter().map(|y| y.to_bits()).collect::<Vec<_>>()).collect::<Vec<_>>();
+        let first = bits(&got.sums).iter().zip(&bits(&reference.sums)).position(|(a, b)| a != b);
+        assert_eq!(first, None, "{at}: force and torque sums differ at component {first:?}");
+    }
+    // Bits, as a pair of two fixed spheres has infinite and NaN components.
+    let bits = |o: &ContactOutput| [o.force_i, o.torque_i, o.torque_j, Vec3::new(o.normal_force, 0.0, 0.0)].map(|v| v.map(f64::to_bits));
+    for k in 0..got.outputs.len() {
+        if !record {
+            assert_eq!(got.outputs[k].normal_force, 7.0, "{at}: output of pair {k} written");
+        } else if reference.active[k] {
+            assert_eq!(bits(&got.outputs[k]), bits(&reference.outputs[k]), "{at}: output of pair {k}");
+        }
+    }
+}
+
+/// Every pair with a positive clearance is out of reach by at least four times the square root
+/// of it (`PairClearances::bound` errs low).
+fn assert_clearances_hold(c: &Case, gap_bound: f64, values: &[f32], at: &str) {
+    for (k, pair) in c.pairs.iter().enumerate().filter(|(k, _)| values[*k] > 0.0) {
+        let (pi, pj) = (&c.points[pair[0] as usize], &c.points[pair[1] as usize]);
+        let dist = c.images.minimum_image(pi.position - pj.position).norm();
+        let clearance = dist - (pi.radius + pj.radius + gap_bound);
+        assert!(
+            clearance > 0.0 && (0.25 * clearance).powi(2) >= values[k] as f64,
+            "{at}: pair {k} at clearance {clearance:e} m holds the bound {:e}",
+            values[k]
+        );
+    }
+}
+
+/// The pair-level skin: every path writes clearances that hold, and, given clearances and
+/// displacements that hold, skips some pairs untested and gives the bits of the scalar loop
+/// that tests them all.
+fn check_clearances<N: LaneNormal>(law: &LanesLaw<N, Tsuji, Mindlin>, label: &str) {
+    let r_max = 7e-4;
+    let gap_bound = law.max_gap(&case(0, 0.0).properties, 0.5 * r_max);
+    for seed in 0..4 {
+        let c = case(seed, if gap_bound > 0.0 { gap_bound } else { 2e-6 });
+        let (n, n_points) = (c.pairs.len(), c.points.len());
+        // A first evaluation from stale history, as after a rebuild: every pair tested.
+        let active: Vec<bool> = (0..n).map(|k| k % 3 == 0).collect();
+        let no_moves = vec![0.0f32; n_points];
+        let mut values = vec![f32::NEG_INFINITY; n];
+        let first = run_from(&c, gap_bound, (&c.history, &active), (true, false, true), Some((&mut values, &no_moves, false)), |b, r| {
+            evaluate_pairs_with(&law.scalar, b, r)
+        });
+        assert_clearances_hold(&c, gap_bound, &values, &format!("{label}, seed {seed}, scalar"));
+        let history: Vec<f64> = first.history.iter().map(|x| f64::from_bits(*x)).collect();
+        // Displacements since the build that the particles (which stay put) are within, from
+        // none to more than most clearances.
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(100 + seed);
+        let moved: Vec<f32> = (0..n_points).map(|_| (rng.gen::<f32>() * 1e-4).powi(2)).collect();
+        let skippable = c.pairs.iter().enumerate().filter(|(k, p)| values[*k] > moved[p[0] as usize] && values[*k] > moved[p[1] as usize]).count();
+        assert!(skippable > 20 && skippable < n - 20, "{label}, seed {seed}: {skippable} of {n} pairs known out of reach");
+        for flags in [(true, true, true), (true, true, false), (false, true, true)] {
+            let reference = run_from(&c, gap_bound, (&history, &first.active), flags, None, |b, r| evaluate_pairs_with(&law.scalar, b, r));
+            let mut paths = lanes_paths(law);
+            paths.push(("scalar", Box::new(|b: &PairBatch<'_>, r: &mut PairResults<'_>| evaluate_pairs_with(&law.scalar, b, r))));
+            for (name, path) in paths {
+                let mut renewed = values.clone();
+                let got = run_from(&c, gap_bound, (&history, &first.active), flags, Some((&mut renewed, &moved, true)), path);
+                let at = format!("{label}, seed {seed}, {name}, flags {flags:?}, skipping");
+                assert_same_outcome(&got, &reference, flags, &at);
+                assert_clearances_hold(&c, gap_bound, &renewed, &at);
+                // The pairs skipped keep their values; the others' are renewed as the test finds them.
+                let kept = (0..n).filter(|&k| renewed[k].to_bits() == values[k].to_bits()).count();
+                assert!(kept >= skippable, "{at}: {kept} values kept, {skippable} skippable");
+            }
+        }
+    }
+}
+
+#[test]
+fn lanes_skip_pairs_their_clearances_place_out_of_reach_and_give_the_same_bits() {
+    check_clearances(&LanesLaw::new(&spec("hertz"), Hertz, Tsuji, Mindlin).unwrap(), "hertz");
+    check_clearances(&LanesLaw::new(&spec("jkr"), Jkr { gamma: 0.05, hysteretic: true }, Tsuji, Mindlin).unwrap(), "jkr");
 }
 
 #[test]
