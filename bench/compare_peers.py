@@ -42,8 +42,11 @@ EPSD_DAMPING = 0.3  # demcal's epsd default eta_r
 VARIANTS = ("base", "jkr", "rolling", "capsule", "cell", "flodex")
 # The geometry variants: capsules of five spheres (A_r = 2, rotation-locked in demcal) over the
 # floor, and the sphere bed in the ring shear cell's finned plates or the Flodex's cylinder and
-# orifice plate. Only the capsule bed has a peer deck; the wall variants are demcal's own rows.
-PEER_VARIANTS = ("base", "jkr", "rolling", "capsule")
+# orifice plate. LAMMPS has decks for the capsules and the Flodex; the cell's servo-held finned
+# lid has no LAMMPS wall, so the cell is demcal's own row.
+PEER_VARIANTS = ("base", "jkr", "rolling", "capsule", "flodex")
+# The Flodex cylinder's radius in the throughput example.
+FLODEX_RADIUS = 0.036
 CODES = ("demcal", "lammps", "liggghts")
 SIZES = (10_000, 40_000, 160_000)
 
@@ -61,6 +64,7 @@ LAW = {
     ("lammps", "capsule"): "granular hertz/material, tsuji, mindlin; fix rigid/small molecule (rotating)",
     ("demcal", "cell"): "hertz_mindlin; finned floor and servo lid (ring shear cell)",
     ("demcal", "flodex"): "hertz_mindlin; cylinder, orifice plate, stopper (Flodex)",
+    ("lammps", "flodex"): "granular hertz/material, tsuji, mindlin; zcylinder wall on a closed floor (zplane)",
 }
 
 
@@ -155,12 +159,21 @@ def lammps_physics(variant):
         exclude, integrate = " exclude molecule/intra all", LAMMPS_RIGID[lammps_rigid]
     else:
         exclude, integrate = "", "fix integr all nve/sphere"
+    if variant == "flodex":
+        # The cylinder on a closed floor: demcal's orifice (16 mm, 5% of the floor) is closed by
+        # the stopper 1 mm below. A region floor with the hole (wall/gran/region over the union
+        # of the space above the plate and the hole's cylinder) lost spheres at the rim on
+        # impact in LAMMPS 29 Sep 2021; the closed floor gives LAMMPS one primitive fewer.
+        walls = f"""fix wall all wall/gran granular {wall} zplane 0.0 NULL
+fix cylinder all wall/gran granular {wall} zcylinder {FLODEX_RADIUS}
+"""
+    else:
+        walls = f"fix wall all wall/gran granular {wall} zplane 0.0 NULL\n"
     return f"""pair_style granular
 pair_coeff * * {pair}
 neighbor {SKIN} bin
 neigh_modify delay 0 every 1 check yes{exclude}
-fix wall all wall/gran granular {wall} zplane 0.0 NULL
-fix grav all gravity {G} vector 0 0 -1
+{walls}fix grav all gravity {G} vector 0 0 -1
 {integrate}
 timestep {DT}
 compute tke all ke
@@ -204,7 +217,8 @@ def header(code, variant="base"):
     if code == "lammps":
         # Capsules: a molecule id per atom (one molecule per capsule), read from the data file.
         mol = "fix mol all property/atom mol ghost yes\n" if variant == "capsule" else ""
-        return "units si\natom_style sphere\natom_modify map array\nboundary p p f\nnewton off\ncomm_modify vel yes\nprocessors * * 1\n" + mol
+        boundary = "f f f" if variant == "flodex" else "p p f"
+        return f"units si\natom_style sphere\natom_modify map array\nboundary {boundary}\nnewton off\ncomm_modify vel yes\nprocessors * * 1\n" + mol
     return "units si\natom_style granular\natom_modify map array\nboundary p p f\nnewton off\ncommunicate single vel yes\nprocessors * * 1\n"
 
 
@@ -594,6 +608,9 @@ def main(argv):
         if "capsule" in a.variants and "lammps" in a.codes:
             data_capsule = os.path.join(work, "initial-capsule.data")
             subprocess.run([exe, "--n", str(n), "--variant", "capsule", "--write-only", "--write-lammps-data", data_capsule], check=True)
+        if "flodex" in a.variants and "lammps" in a.codes:
+            data_flodex = os.path.join(work, "initial-flodex.data")
+            subprocess.run([exe, "--n", str(n), "--variant", "flodex", "--write-only", "--write-lammps-data", data_flodex], check=True)
         for variant in a.variants:
             # Every code settles first; the timed runs then go round the codes, one run of each
             # code and process count per round, so that a slow or fast spell of this shared
@@ -608,7 +625,12 @@ def main(argv):
                     if code == "demcal":
                         settle, dump, state = settle_demcal(variant, n, a, work, exe)
                     else:
-                        peer_data = data_capsule if variant == "capsule" else (data if code == "lammps" else data_lig)
+                        if code == "lammps" and variant == "capsule":
+                            peer_data = data_capsule
+                        elif code == "lammps" and variant == "flodex":
+                            peer_data = data_flodex
+                        else:
+                            peer_data = data if code == "lammps" else data_lig
                         settle, dump, state = settle_peer(code, variant, n, a, work, peer_data)
                 except Exception as e:  # report and carry on with the other codes
                     log(f"  FAILED: {e}")

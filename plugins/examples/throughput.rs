@@ -35,7 +35,9 @@
 //!
 //! The timed runs keep no per-pair outputs (`Simulation::set_record_pair_outputs(false)`; the
 //! peers keep no per-pair forces either unless a compute asks); `--pair-outputs` keeps them, as
-//! a simulation does by default.
+//! a simulation does by default. `--no-pair-skip` makes the pair loops test every listed pair
+//! (`Simulation::set_pair_skipping(PairSkipping::Off)`), to measure what the pair-level skin saves; the bits
+//! are the same either way, and `--verbose` prints a hash of them with the phases.
 //!
 //! `--checkpoint FILE` restores the settled bed from FILE when it exists (and holds this N and
 //! contact model) instead of settling it, and writes it there after settling otherwise: for
@@ -46,7 +48,8 @@
 //! Positional arguments `N steps threads contact` (the old form) are still accepted.
 //! `--write-lammps-data` / `--write-liggghts-data` write the initial particle list (ids, types,
 //! diameters, densities, positions) so that every code starts from the same lattice and the same
-//! diameters; `--write-only` exits after writing them. `--write-settled` writes the settled bed as
+//! diameters, in the variant's box and place (the Flodex's lattice centred on the cylinder's
+//! axis); `--write-only` exits after writing them. `--write-settled` writes the settled bed as
 //! a LAMMPS-style text dump (`ITEM: ATOMS id x y z radius`). `--json` prints one JSON object per
 //! line, one per timed run, on stdout.
 //!
@@ -86,7 +89,7 @@ use demcal_core::math::Vec3;
 use demcal_core::particles::SphereSpec;
 use demcal_core::registry::Registry;
 use demcal_core::scene::SceneBuilder;
-use demcal_core::simulation::{Settings, Simulation};
+use demcal_core::simulation::{PairSkipping, Settings, Simulation};
 use demcal_core::walls::{WallBody, WallMotion, WallShape};
 use rand::Rng as _;
 use std::fmt::Write as _;
@@ -258,10 +261,10 @@ fn variant_contact(variant: &str) -> String {
     }
 }
 
-/// The share of listed pairs the pair loop skips untested, known out of reach (percent).
-fn known_out_of_reach_percent(sim: &Simulation) -> f64 {
-    let (known, listed) = sim.pairs_known_out_of_reach();
-    100.0 * known as f64 / listed.max(1) as f64
+/// The share of the listed pairs the pair loops skipped untested, known out of reach, over the
+/// steps since the timings were reset (percent).
+fn skipped_percent(sim: &Simulation) -> f64 {
+    100.0 * sim.timings.pairs_skipped as f64 / sim.timings.pairs_listed.max(1) as f64
 }
 
 /// FNV-1a over the bits of every position, velocity and angular velocity: equal hashes after
@@ -313,16 +316,20 @@ fn box_size(n: usize) -> Vec3 {
 }
 
 /// A LAMMPS data file for `atom_style sphere` (LAMMPS) / `granular` (LIGGGHTS): `id type diameter density x y z`.
-fn write_data(path: &str, particles: &[(Vec3, f64)], hi: Vec3, style_comment: bool) {
+/// The sphere lattice for the peers, in the geometry's box (`domain`) and place (`shift`): the
+/// periodic box, or the Flodex's, the lattice centred on the cylinder's axis.
+fn write_data(path: &str, particles: &[(Vec3, f64)], domain: &Domain, shift: Vec3, style_comment: bool) {
     let mut s = String::new();
     let _ = writeln!(s, "demcal throughput reference problem: {} spheres, lattice spacing {SPACING} m, seed 1\n", particles.len());
     let _ = writeln!(s, "{} atoms", particles.len());
     let _ = writeln!(s, "1 atom types\n");
-    let _ = writeln!(s, "0 {:.17e} xlo xhi", hi.x);
-    let _ = writeln!(s, "0 {:.17e} ylo yhi", hi.y);
-    let _ = writeln!(s, "0 {:.17e} zlo zhi\n", hi.z);
+    let (lo, hi) = (domain.lo, domain.hi);
+    let _ = writeln!(s, "{:.17e} {:.17e} xlo xhi", lo.x, hi.x);
+    let _ = writeln!(s, "{:.17e} {:.17e} ylo yhi", lo.y, hi.y);
+    let _ = writeln!(s, "{:.17e} {:.17e} zlo zhi\n", lo.z, hi.z);
     let _ = writeln!(s, "{}\n", if style_comment { "Atoms # sphere" } else { "Atoms" });
     for (k, (p, r)) in particles.iter().enumerate() {
+        let p = p + shift;
         let _ = writeln!(s, "{} 1 {:.17e} {DENSITY} {:.17e} {:.17e} {:.17e}", k + 1, 2.0 * r, p.x, p.y, p.z);
     }
     write_atomic(path, &s);
@@ -672,7 +679,7 @@ fn linearity(o: &Options, small: &mut Simulation, big: &mut Simulation) {
             let mut sim = sim.clone();
             sim.set_threads(threads).unwrap();
             sim.set_record_pair_outputs(o.pair_outputs);
-            sim.set_pair_skipping(!o.no_pair_skip);
+            sim.set_pair_skipping(if o.no_pair_skip { PairSkipping::Off } else { PairSkipping::WherePays });
             runs.push((bed, t, sim, steps));
         }
     }
@@ -761,11 +768,12 @@ fn main() {
     }
     match &fill {
         Fill::Spheres(particles) => {
+            let (domain, shift) = (domain_of(g, hi), lattice_shift(g, hi));
             if let Some(path) = &o.lammps_data {
-                write_data(path, particles, hi, true);
+                write_data(path, particles, &domain, shift, true);
             }
             if let Some(path) = &o.liggghts_data {
-                write_data(path, particles, hi, false);
+                write_data(path, particles, &domain, shift, false);
             }
         }
         Fill::Capsules(list) => {
@@ -893,7 +901,7 @@ fn time_runs(o: &Options, sim: &mut Simulation, tile: usize, rss_empty: Option<f
     for &threads in &o.threads {
         sim.set_threads(threads).unwrap();
         sim.set_record_pair_outputs(o.pair_outputs);
-        sim.set_pair_skipping(!o.no_pair_skip);
+        sim.set_pair_skipping(if o.no_pair_skip { PairSkipping::Off } else { PairSkipping::WherePays });
         for repeat in 0..o.repeats {
             let rebuilds0 = sim.state.rebuilds;
             sim.reset_timings();
@@ -903,14 +911,14 @@ fn time_runs(o: &Options, sim: &mut Simulation, tile: usize, rss_empty: Option<f
             if o.verbose {
                 let tm = sim.timings;
                 eprintln!(
-                    "  phases (s): integrate {:.3}, neighbor {:.3}, pair {:.3}, wall {:.3}, sum {:.3}, clumps {:.3}; pairs known out of reach {:.0}%; state bits {:016x}",
+                    "  phases (s): integrate {:.3}, neighbor {:.3}, pair {:.3}, wall {:.3}, sum {:.3}, clumps {:.3}; pairs skipped {:.0}%; state bits {:016x}",
                     tm.integrate_s,
                     tm.neighbor_s,
                     tm.pair_s,
                     tm.wall_s,
                     tm.sum_s,
                     tm.clumps_s,
-                    known_out_of_reach_percent(&sim),
+                    skipped_percent(&sim),
                     state_bits(&sim)
                 );
             }
@@ -989,7 +997,7 @@ fn paired_variants(o: &Options) {
             let mut sim = bed.clone();
             sim.set_threads(threads).unwrap();
             sim.set_record_pair_outputs(o.pair_outputs);
-            sim.set_pair_skipping(!o.no_pair_skip);
+            sim.set_pair_skipping(if o.no_pair_skip { PairSkipping::Off } else { PairSkipping::WherePays });
             sim.reset_timings();
             runs.push((v, t, sim));
         }
@@ -1007,7 +1015,7 @@ fn paired_variants(o: &Options) {
         let line = serde_json::json!({
             "code": "demcal", "variant": o.paired[*v], "n": n, "threads": o.threads[*t], "rounds": o.rounds, "steps": o.steps,
             "sphere_steps_per_s_median": median_rate(rate_of(*v, *t)), "coordination": sim.coordination_number(),
-            "clumps": sim.state.clumps.len(), "wall_contacts": sim.state.wall_contacts.pairs.len(), "wall_contacts_touching": wall_touching, "pairs_known_out_of_reach_percent": known_out_of_reach_percent(&sim),
+            "clumps": sim.state.clumps.len(), "wall_contacts": sim.state.wall_contacts.pairs.len(), "wall_contacts_touching": wall_touching, "pairs_skipped_percent": skipped_percent(&sim),
             "phases_s": { "integrate": tm.integrate_s, "neighbor": tm.neighbor_s, "pair": tm.pair_s, "wall": tm.wall_s, "sum": tm.sum_s, "clumps": tm.clumps_s },
             "simd": simd,
         });
@@ -1015,14 +1023,14 @@ fn paired_variants(o: &Options) {
             println!("{line}");
         } else {
             println!(
-                "{:<8} threads {}: {:.3} M sphere-steps/s (median), coordination {:.2}, {} wall contacts in reach ({} touching), {:.0}% of listed pairs known out of reach; phases: integrate {:.0}%, neighbor {:.0}%, pair {:.0}%, wall {:.0}%, sum {:.0}%, clumps {:.0}%",
+                "{:<8} threads {}: {:.3} M sphere-steps/s (median), coordination {:.2}, {} wall contacts in reach ({} touching), {:.0}% of listed pairs skipped; phases: integrate {:.0}%, neighbor {:.0}%, pair {:.0}%, wall {:.0}%, sum {:.0}%, clumps {:.0}%",
                 o.paired[*v],
                 o.threads[*t],
                 median_rate(rate_of(*v, *t)) / 1e6,
                 sim.coordination_number(),
                 sim.state.wall_contacts.pairs.len(),
                 wall_touching,
-                known_out_of_reach_percent(&sim),
+                skipped_percent(&sim),
                 frac(tm.integrate_s),
                 frac(tm.neighbor_s),
                 frac(tm.pair_s),

@@ -7,7 +7,7 @@ use demcal_core::domain::Domain;
 use demcal_core::insertion::{insert_random, seeded_rng, InsertSpec, Region, SizeDistribution};
 use demcal_core::math::Vec3;
 use demcal_core::scene::SceneBuilder;
-use demcal_core::simulation::Simulation;
+use demcal_core::simulation::{PairSkipping, Simulation};
 use demcal_core::timestep::hertz_contact_time;
 use demcal_core::walls::{Servo, WallBody, WallMotion, WallShape};
 use rand::Rng;
@@ -400,30 +400,33 @@ fn one_and_two_threads_give_identical_trajectories() {
     assert_eq!(bits(&a), bits(&b));
 }
 
-/// The pair-level skin: a run whose pair loops skip the pairs known out of reach gives the bits
-/// of one that tests every listed pair, on 1 and 2 threads, with and without cohesion (a gap
-/// in the reach), through the fall, the rebuilds and the settling under the servo; and it does
-/// skip.
+/// The pair-level skin: a run whose pair loops skip the pairs known out of reach, always or where
+/// it pays, gives the bits of one that tests every listed pair, on 1 and 2 threads, with and
+/// without cohesion (a gap in the reach), through the fall, the rebuilds and the settling under
+/// the servo; and it does skip.
 #[test]
 fn skipping_pairs_known_out_of_reach_changes_no_bit() {
     for law in ["type = \"hertz_mindlin\"", "type = \"hertz_mindlin_jkr\"\nnormal = { type = \"jkr\", surface_energy_j_m2 = 0.5 }"] {
         let mut tested = bed_with(1, law);
-        tested.set_pair_skipping(false);
-        let (mut one, mut two) = (bed_with(1, law), bed_with(2, law));
-        let mut most_known = 0.0f64;
+        tested.set_pair_skipping(PairSkipping::Off);
+        let (mut one, mut two, mut paying) = (bed_with(1, law), bed_with(2, law), bed_with(1, law));
+        one.set_pair_skipping(PairSkipping::Always);
+        two.set_pair_skipping(PairSkipping::Always);
         for _ in 0..15 {
             tested.run_steps(1000).unwrap();
             one.run_steps(1000).unwrap();
             two.run_steps(1000).unwrap();
-            let (known, listed) = one.pairs_known_out_of_reach();
-            most_known = most_known.max(known as f64 / listed.max(1) as f64);
-            assert_eq!(tested.pairs_known_out_of_reach().0, 0, "{law}: nothing known where skipping is off");
+            paying.run_steps(1000).unwrap();
         }
         assert!(tested.contact_counts().0 > 50 && tested.state.rebuilds > 10, "{law}: a bed in contact, rebuilt along the way");
-        assert!(most_known > 0.2, "{law}: at most {most_known:.2} of the listed pairs known out of reach");
+        assert_eq!(tested.timings.pairs_skipped, 0, "{law}: nothing skipped where skipping is off");
+        let share = |sim: &Simulation| sim.timings.pairs_skipped as f64 / sim.timings.pairs_listed as f64;
+        println!("{law}: {:.2} of the listed pairs skipped on 1 thread, {:.2} on 2; {:.2} where it pays", share(&one), share(&two), share(&paying));
+        assert!(share(&one) > 0.15 && share(&two) > 0.15, "{law}: {:.3} and {:.3} of the listed pairs skipped", share(&one), share(&two));
         let first_difference = |sim: &Simulation| bits(sim).iter().zip(bits(&tested)).position(|(a, b)| *a != b);
         assert_eq!(first_difference(&one), None, "{law}: skipping, 1 thread: the first number that differs");
         assert_eq!(first_difference(&two), None, "{law}: skipping, 2 threads: the first number that differs");
+        assert_eq!(first_difference(&paying), None, "{law}: skipping where it pays: the first number that differs");
     }
 }
 

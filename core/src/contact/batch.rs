@@ -157,6 +157,8 @@ pub struct PairClearances<'a> {
     pub values: &'a mut [f32],
     pub moved: &'a [f32],
     pub skipping: bool,
+    /// How many pairs the loop skipped (it adds to it).
+    pub skipped: usize,
 }
 
 impl PairClearances<'_> {
@@ -342,7 +344,8 @@ pub fn evaluate_listed_pair<L: ContactLaw + ?Sized>(
 pub fn evaluate_pairs_with<L: ContactLaw + ?Sized>(law: &L, batch: &PairBatch<'_>, results: &mut PairResults<'_>) {
     let stride = results.stride;
     for (n, pair) in batch.pairs.iter().enumerate() {
-        if results.clearances.as_ref().is_some_and(|c| c.skips(n, *pair)) {
+        if let Some(c) = results.clearances.as_mut().filter(|c| c.skips(n, *pair)) {
+            c.skipped += 1;
             continue;
         }
         let h = &mut results.history[n * stride..(n + 1) * stride];

@@ -114,7 +114,11 @@ impl Simulation {
             clearances.clear();
             clearances.resize(npairs, f32::NEG_INFINITY);
         }
-        let skipping = self.pair_skipping && in_step && inactive_history_is_zero && self.moved.len() == s.particles.len();
+        // Off, the loops neither skip nor keep bounds (what a loop without the skin does); also
+        // off for the rest of a list's life once it skips too few to pay for itself.
+        let keep_clearances = self.pair_skipping != PairSkipping::Off && self.skin_pays;
+        let skipped = std::sync::atomic::AtomicUsize::new(0);
+        let skipping = keep_clearances && in_step && inactive_history_is_zero && self.moved.len() == s.particles.len();
         let mut moved_slots = std::mem::take(&mut self.moved_slots);
         moved_slots.resize(if skipping { s.particles.len() } else { 0 }, 0.0);
         let mut bodies = std::mem::take(&mut self.bodies);
@@ -192,9 +196,12 @@ impl Simulation {
                             active: &mut act[start..end],
                             inactive_history_is_zero,
                             sums: Some(sums.reborrow()),
-                            clearances: Some(PairClearances { values: &mut clear[start..end], moved: moved_slots, skipping }),
+                            clearances: keep_clearances.then(|| PairClearances { values: &mut clear[start..end], moved: moved_slots, skipping, skipped: 0 }),
                         };
                         models.evaluate_pairs(k, &batch, &mut results);
+                        if let Some(c) = &results.clearances {
+                            skipped.fetch_add(c.skipped, std::sync::atomic::Ordering::Relaxed);
+                        }
                         start = end;
                     }
                     if let Some(saved) = saved_history {
@@ -298,7 +305,18 @@ impl Simulation {
         self.inactive_history_is_zero = !keep_pair_history;
         self.pair_clearances = clearances;
         self.moved_slots = moved_slots;
-        self.clearances_measured = in_step;
+        self.clearances_measured = in_step && keep_clearances;
+        let skipped = skipped.into_inner();
+        self.timings.pairs_listed += npairs as u64;
+        self.timings.pairs_skipped += skipped as u64;
+        if skipping {
+            let pays = skipped as f64 >= SKIN_BREAK_EVEN * npairs as f64;
+            // The first skipping evaluation of a list decides how soon the next list probes.
+            if !std::mem::replace(&mut self.skin_probed, true) {
+                self.skin_failures = if pays { 0 } else { self.skin_failures + 1 };
+            }
+            self.skin_pays &= pays || self.pair_skipping == PairSkipping::Always;
+        }
         let t_wall = std::time::Instant::now();
         self.timings.pair_s += (t_wall - t_pair).as_secs_f64();
 
@@ -413,6 +431,13 @@ pub(super) const PAIR_CHUNK: usize = 512;
 
 /// A group of the pair list's schedule: its pairs and its slices of the history, the outputs
 /// (where recorded) and the contact flags.
+/// The share of listed pairs below which skipping costs more than it saves (see
+/// [`PairClearances`]), the break-even of the settled throughput beds: skipping 45% of the
+/// sphere bed's pairs saved 1% of a step, 89% of the capsule bed's 21%. Below it, the skin is off
+/// until the list is rebuilt; after lists in a row where it did not pay from the start (a flowing
+/// bed), it tries again every 2nd, 4th, ... up to every 64th list.
+const SKIN_BREAK_EVEN: f64 = 0.5;
+
 pub(super) type GroupSlices<'a> = (&'a [[u32; 2]], &'a mut [f64], Option<&'a mut [ContactOutput]>, &'a mut [bool], &'a mut [f32]);
 
 /// The particles' force and torque arrays, for the groups of pairs that add to them from

@@ -123,6 +123,10 @@ pub struct StepTimings {
     /// forces gathered on each body.
     pub clumps_s: f64,
     pub steps: u64,
+    /// Listed pairs over the force evaluations, and those of them the pair loops skipped
+    /// untested, known out of reach (the pair-level skin, [`PairClearances`]).
+    pub pairs_listed: u64,
+    pub pairs_skipped: u64,
 }
 
 impl StepTimings {
@@ -160,8 +164,15 @@ pub struct Simulation {
     moved: Vec<f32>,
     moved_slots: Vec<f32>,
     /// Whether the pair loops skip the pairs their clearances say are out of reach
-    /// ([`Simulation::set_pair_skipping`]).
-    pair_skipping: bool,
+    /// ([`Simulation::set_pair_skipping`]); and whether, for this list, skipping still pays
+    /// (it skipped at least the break-even share of the pairs each time).
+    pair_skipping: PairSkipping,
+    skin_pays: bool,
+    /// Whether this list's skin has had its first skipping evaluation; the lists in a row whose
+    /// first one did not pay, and the lists built since the skin last tried.
+    skin_probed: bool,
+    skin_failures: u32,
+    lists_since_probe: u32,
     /// Per material pair (shared, so a step takes them with one reference count).
     models: Arc<[Arc<dyn ContactLaw>]>,
     /// Per material pair: a gap beyond which no model acts (quick reject).
@@ -187,12 +198,29 @@ impl Clone for Simulation {
             moved: Vec::new(),
             moved_slots: Vec::new(),
             pair_skipping: self.pair_skipping,
+            skin_pays: true,
+            skin_probed: false,
+            skin_failures: 0,
+            lists_since_probe: 0,
             models: self.models.clone(),
             gap_bound: self.gap_bound.clone(),
             pool: self.pool.clone(),
             last_checkpoint: None,
         }
     }
+}
+
+/// How the pair loops use the pair-level skin ([`PairClearances`]).
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub enum PairSkipping {
+    /// Every listed pair tested at every step.
+    Off,
+    /// Skipped where the skin pays: off for the rest of a list's life once it skips less than
+    /// the break-even share, and tried less often while it keeps not paying (a flowing bed).
+    #[default]
+    WherePays,
+    /// Skipped wherever the bounds allow.
+    Always,
 }
 
 fn make_pool(threads: usize) -> Result<Arc<rayon::ThreadPool>> {
@@ -236,7 +264,11 @@ impl Simulation {
             clearances_measured: false,
             moved: Vec::new(),
             moved_slots: Vec::new(),
-            pair_skipping: true,
+            pair_skipping: PairSkipping::WherePays,
+            skin_pays: true,
+            skin_probed: false,
+            skin_failures: 0,
+            lists_since_probe: 0,
             models: models.into(),
             gap_bound: Vec::new(),
             pool,
@@ -478,6 +510,17 @@ impl Simulation {
         s.pair_active = Vec::new();
         self.inactive_history_is_zero = false;
         self.clearances_measured = false;
+        // The skin tries every list while it pays, and backs off while it does not.
+        self.lists_since_probe = self.lists_since_probe.saturating_add(1);
+        self.skin_pays = match self.pair_skipping {
+            PairSkipping::Off => false,
+            PairSkipping::WherePays => self.lists_since_probe >= 1 << self.skin_failures.min(6),
+            PairSkipping::Always => true,
+        };
+        if self.skin_pays {
+            self.lists_since_probe = 0;
+            self.skin_probed = false;
+        }
         self.moved.clear();
         self.moved.resize(s.particles.len(), 0.0);
         s.pairs.rebuild(&s.domain, &s.particles, gap, s.settings.skin, stride);
@@ -634,31 +677,13 @@ impl Simulation {
     }
 
     /// Whether the pair loops skip the listed pairs known to be out of reach without testing
-    /// their distance (the pair-level skin of [`PairClearances`]). On by default; the same
-    /// bits either way (a skipped pair is one its test would reject), so off only to measure
-    /// what it saves.
-    pub fn set_pair_skipping(&mut self, skip: bool) {
-        self.pair_skipping = skip;
-    }
-
-    /// How many listed pairs the next step's pair loop may skip, of how many listed: those its
-    /// clearances know to be out of reach (see [`Simulation::set_pair_skipping`]).
-    pub fn pairs_known_out_of_reach(&self) -> (usize, usize) {
-        let s = &self.state;
-        let n = s.pairs.len();
-        if !self.pair_skipping || !self.clearances_measured || self.pair_clearances.len() != n || self.moved.len() != s.particles.len() {
-            return (0, n);
-        }
-        let known = s
-            .pairs
-            .particle_pairs()
-            .enumerate()
-            .filter(|&(k, [i, j])| {
-                let value = self.pair_clearances[k];
-                value > self.moved[i] && value > self.moved[j]
-            })
-            .count();
-        (known, n)
+    /// their distance (the pair-level skin of [`PairClearances`]); [`PairSkipping::WherePays`]
+    /// by default. The same bits whichever (a skipped pair is one its test would reject), so
+    /// the others serve to measure and to test it. Not saved in checkpoints.
+    pub fn set_pair_skipping(&mut self, skipping: PairSkipping) {
+        self.pair_skipping = skipping;
+        self.skin_pays = skipping != PairSkipping::Off;
+        self.clearances_measured = false;
     }
 
     /// Panics, naming the fix, where the pair flags are newer than the outputs.

@@ -279,6 +279,9 @@ fn pair_loop<const AVX2: bool, const AVX512: bool, N: LaneNormal, D: LaneDamping
     assert!(results.outputs.as_ref().is_none_or(|o| o.len() >= batch.pairs.len()) && results.active.len() >= batch.pairs.len());
     let mut queue = Queue { n: [0; QUEUE], i: [0; QUEUE], j: [0; QUEUE], d: [[0.0; QUEUE]; 3], dist2: [0.0; QUEUE], len: 0 };
     let mut rejected = [0u32; BLOCK];
+    // The pairs of a block to test where clearances skip some (`pairs_to_test_avx512`).
+    #[cfg(target_arch = "x86_64")]
+    let (mut numbers, mut tested) = ([0u32; BLOCK + 8], [[0u32; 2]; BLOCK + 8]);
     for (b, block) in batch.pairs.chunks(BLOCK).enumerate() {
         let mut n_rejected = 0;
         let mut k0 = 0;
@@ -286,43 +289,44 @@ fn pair_loop<const AVX2: bool, const AVX512: bool, N: LaneNormal, D: LaneDamping
         if AVX512 {
             let axes = batch.images.periodic_axes();
             let skipping = results.clearances.as_ref().is_some_and(|c| c.skipping);
-            // The pairs to test, by number and particles: every pair of the block, or (where
-            // clearances are kept) those not known to be out of reach, in pair order.
-            let (mut numbers, mut tested) = ([0u32; BLOCK + 8], [[0u32; 2]; BLOCK + 8]);
-            let n_tested = if skipping {
-                let c = results.clearances.as_ref().expect("clearances where skipping");
-                // SAFETY: AVX512 is true only inside `pair_loop_avx512`; `untested_of_eight`
+            if skipping {
+                // The pairs not known to be out of reach, by number and particles, in pair order.
+                let c = results.clearances.as_mut().expect("clearances where skipping");
+                // SAFETY: AVX512 is true only inside `pair_loop_avx512`; `pairs_to_test_avx512`
                 // checks the indices.
-                unsafe { pairs_to_test_avx512(c, block, b * BLOCK, &mut numbers, &mut tested) }
-            } else {
-                0
-            };
-            let (numbers, tested): (&[u32], &[[u32; 2]]) = if skipping {
-                (&numbers[..n_tested], &tested[..n_tested])
-            } else {
-                for (k, n) in numbers[..block.len()].iter_mut().enumerate() {
-                    *n = (b * BLOCK + k) as u32;
+                let kept = unsafe { pairs_to_test_avx512(c, block, b * BLOCK, &mut numbers, &mut tested) };
+                c.skipped += block.len() - kept;
+                let mut t = 0;
+                while t + 8 <= kept {
+                    let group: &[[u32; 2]; 8] = tested[t..t + 8].try_into().expect("eight pairs");
+                    let ns: &[u32; 8] = numbers[t..t + 8].try_into().expect("eight pair numbers");
+                    // SAFETY: as above; `enqueue_avx512` checks the indices.
+                    let queued = unsafe { enqueue_avx512::<true>(batch, &axes, group, 0, ns, &mut queue, &mut rejected, &mut n_rejected, results) };
+                    if !queued {
+                        for l in 0..8 {
+                            enqueue_scalar(batch, group[l], ns[l] as usize, &mut queue, &mut rejected, &mut n_rejected, results);
+                        }
+                    }
+                    t += 8;
                 }
-                (&numbers[..block.len()], block)
-            };
-            let mut t = 0;
-            while t + 8 <= tested.len() {
-                let group: &[[u32; 2]; 8] = tested[t..t + 8].try_into().expect("eight pairs");
-                let ns: &[u32; 8] = numbers[t..t + 8].try_into().expect("eight pair numbers");
+                for l in t..kept {
+                    enqueue_scalar(batch, tested[l], numbers[l] as usize, &mut queue, &mut rejected, &mut n_rejected, results);
+                }
+                k0 = block.len();
+            }
+            while k0 + 8 <= block.len() {
+                let group: &[[u32; 2]; 8] = block[k0..k0 + 8].try_into().expect("eight pairs");
+                let n0 = b * BLOCK + k0;
                 // SAFETY: AVX512 is true only inside `pair_loop_avx512`; `enqueue_avx512` checks
                 // the indices.
-                let queued = unsafe { enqueue_avx512(batch, &axes, group, ns, &mut queue, &mut rejected, &mut n_rejected, results) };
+                let queued = unsafe { enqueue_avx512::<false>(batch, &axes, group, n0, &[0; 8], &mut queue, &mut rejected, &mut n_rejected, results) };
                 if !queued {
-                    for l in 0..8 {
-                        enqueue_scalar(batch, group[l], ns[l] as usize, &mut queue, &mut rejected, &mut n_rejected, results);
+                    for (l, pair) in group.iter().enumerate() {
+                        enqueue_scalar(batch, *pair, n0 + l, &mut queue, &mut rejected, &mut n_rejected, results);
                     }
                 }
-                t += 8;
+                k0 += 8;
             }
-            for l in t..tested.len() {
-                enqueue_scalar(batch, tested[l], numbers[l] as usize, &mut queue, &mut rejected, &mut n_rejected, results);
-            }
-            k0 = block.len();
         }
         #[cfg(target_arch = "x86_64")]
         if AVX2 && !AVX512 {
@@ -330,7 +334,8 @@ fn pair_loop<const AVX2: bool, const AVX512: bool, N: LaneNormal, D: LaneDamping
             while k0 + 4 <= block.len() {
                 let group: &[[u32; 2]; 4] = block[k0..k0 + 4].try_into().expect("four pairs");
                 let n0 = b * BLOCK + k0;
-                if results.clearances.as_ref().is_some_and(|c| (0..4).all(|l| c.skips(n0 + l, group[l]))) {
+                if let Some(c) = results.clearances.as_mut().filter(|c| (0..4).all(|l| c.skips(n0 + l, group[l]))) {
+                    c.skipped += 4;
                     k0 += 4;
                     continue;
                 }
@@ -393,7 +398,8 @@ fn enqueue_scalar(
     n_rejected: &mut usize,
     results: &mut PairResults<'_>,
 ) {
-    if results.clearances.as_ref().is_some_and(|c| c.skips(n, pair)) {
+    if let Some(c) = results.clearances.as_mut().filter(|c| c.skips(n, pair)) {
+        c.skipped += 1;
         return;
     }
     let (pi, pj) = (&batch.points[pair[0] as usize], &batch.points[pair[1] as usize]);
@@ -460,8 +466,8 @@ unsafe fn pairs_to_test_avx512(
     kept
 }
 
-/// The distance test of the eight listed pairs `group`, numbered `ns` in the run, in 512-bit
-/// registers, each lane as [`enqueue_scalar`] does it: the pairs in reach appended to the
+/// The distance test of the eight listed pairs `group`, numbered `ns` in the run where
+/// `NUMBERED` (else `n0` to `n0 + 7`), in 512-bit registers, each lane as [`enqueue_scalar`] does it: the pairs in reach appended to the
 /// queue and those out of reach with a history to check to `rejected`, in pair order, each
 /// compressed in a register and stored whole; their clearances renewed where kept. Returns
 /// false, having changed nothing, when a separation lies beyond 3 L/2 on a periodic axis
@@ -473,10 +479,11 @@ unsafe fn pairs_to_test_avx512(
 #[target_feature(enable = "avx2,fma,avx512f,avx512vl")]
 #[inline]
 #[allow(clippy::too_many_arguments)]
-unsafe fn enqueue_avx512(
+unsafe fn enqueue_avx512<const NUMBERED: bool>(
     batch: &PairBatch<'_>,
     axes: &[Option<(f64, f64)>; 3],
     group: &[[u32; 2]; 8],
+    n0: usize,
     ns: &[u32; 8],
     queue: &mut Queue,
     rejected: &mut [u32; BLOCK],
@@ -528,33 +535,43 @@ unsafe fn enqueue_avx512(
         let q = _mm512_mul_pd(_mm512_mul_pd(quarter, quarter), _mm512_set1_pd(1.0 - PairClearances::MARGIN));
         let positive = _mm512_cmp_pd_mask::<_CMP_GT_OQ>(clearance, _mm512_setzero_pd());
         let bound = _mm512_mask_blend_pd(positive, _mm512_set1_pd(-1.0), q);
-        let bound: [f32; 8] = std::mem::transmute(_mm512_cvt_roundpd_ps::<{ _MM_FROUND_TO_NEG_INF | _MM_FROUND_NO_EXC }>(bound));
-        for l in 0..8 {
-            c.values[ns[l] as usize] = bound[l];
+        let bound = _mm512_cvt_roundpd_ps::<{ _MM_FROUND_TO_NEG_INF | _MM_FROUND_NO_EXC }>(bound);
+        if NUMBERED {
+            let bound: [f32; 8] = std::mem::transmute(bound);
+            for l in 0..8 {
+                c.values[ns[l] as usize] = bound[l];
+            }
+        } else {
+            _mm256_storeu_ps(c.values[n0..n0 + 8].as_mut_ptr(), bound);
         }
     }
-    let n = _mm256_loadu_si256(ns.as_ptr() as *const _);
+    let n = if NUMBERED {
+        _mm256_loadu_si256(ns.as_ptr() as *const _)
+    } else {
+        _mm256_add_epi32(_mm256_set1_epi32(n0 as i32), _mm256_setr_epi32(0, 1, 2, 3, 4, 5, 6, 7))
+    };
     let q = queue.len;
-    // Compressed in registers and stored whole: the queue has room for eight more entries
-    // (`QUEUE`), the lanes past the pairs in reach are overwritten later, and a compressing
-    // store to memory is microcoded on some CPUs (AMD Zen 4) and took most of this function.
-    assert!(q + 8 <= QUEUE, "room for eight queue entries");
-    _mm256_storeu_si256(queue.n.as_mut_ptr().add(q) as *mut _, _mm256_maskz_compress_epi32(in_reach, n));
-    _mm256_storeu_si256(queue.i.as_mut_ptr().add(q) as *mut _, _mm256_maskz_compress_epi32(in_reach, i));
-    _mm256_storeu_si256(queue.j.as_mut_ptr().add(q) as *mut _, _mm256_maskz_compress_epi32(in_reach, j));
+    _mm256_mask_compressstoreu_epi32(queue.n.as_mut_ptr().add(q) as *mut _, in_reach, n);
+    _mm256_mask_compressstoreu_epi32(queue.i.as_mut_ptr().add(q) as *mut _, in_reach, i);
+    _mm256_mask_compressstoreu_epi32(queue.j.as_mut_ptr().add(q) as *mut _, in_reach, j);
     for a in 0..3 {
-        _mm512_storeu_pd(queue.d[a].as_mut_ptr().add(q), _mm512_maskz_compress_pd(in_reach, d[a]));
+        _mm512_mask_compressstoreu_pd(queue.d[a].as_mut_ptr().add(q) as *mut _, in_reach, d[a]);
     }
-    _mm512_storeu_pd(queue.dist2.as_mut_ptr().add(q), _mm512_maskz_compress_pd(in_reach, dist2));
+    _mm512_mask_compressstoreu_pd(queue.dist2.as_mut_ptr().add(q) as *mut _, in_reach, dist2);
     queue.len += in_reach.count_ones() as usize;
     // needs_clearing, eight lanes at once.
     let mut was_active: __mmask8 = 0;
-    for (l, &k) in ns.iter().enumerate() {
-        was_active |= (std::mem::replace(&mut results.active[k as usize], false) as u8) << l;
+    if NUMBERED {
+        for (l, &k) in ns.iter().enumerate() {
+            was_active |= (std::mem::replace(&mut results.active[k as usize], false) as u8) << l;
+        }
+    } else {
+        for (l, a) in results.active[n0..n0 + 8].iter_mut().enumerate() {
+            was_active |= (std::mem::replace(a, false) as u8) << l;
+        }
     }
     let clear = out_of_reach & (was_active | if results.inactive_history_is_zero { 0 } else { 0xff });
-    assert!(*n_rejected + 8 <= BLOCK, "room for eight rejected pairs");
-    _mm256_storeu_si256(rejected.as_mut_ptr().add(*n_rejected) as *mut _, _mm256_maskz_compress_epi32(clear, n));
+    _mm256_mask_compressstoreu_epi32(rejected.as_mut_ptr().add(*n_rejected) as *mut _, clear, n);
     *n_rejected += clear.count_ones() as usize;
     true
 }

@@ -122,7 +122,7 @@ fn run_from(
         active: &mut active,
         inactive_history_is_zero: hint,
         sums: summing.then(|| ForceSums::new(&mut force, &mut torque)),
-        clearances: clearances.map(|(values, moved, skipping)| PairClearances { values, moved, skipping }),
+        clearances: clearances.map(|(values, moved, skipping)| PairClearances { values, moved, skipping, skipped: 0 }),
     };
     evaluate(&batch, &mut results);
     force.extend(torque);
