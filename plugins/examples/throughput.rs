@@ -15,7 +15,7 @@
 //!     [--contact TOML] [--settle-ke 1e-12] [--settle-check 1000] [--settle-max 300000]
 //!     [--write-lammps-data FILE] [--write-liggghts-data FILE] [--write-only]
 //!     [--write-settled FILE] [--json] [--verbose] [--jitter 5e-5]
-//!     [--tile 2,4] [--resettle 2000] [--checkpoint FILE] [--pair-outputs] [--no-pair-skip] [--linearity ROUNDS]
+//!     [--tile 2,4] [--resettle 2000] [--checkpoint FILE] [--pair-outputs] [--no-pair-skip | --pair-skip off|where-pays|always] [--linearity ROUNDS]
 //!     [--layered] [--sorted] [--sort-every 1000]
 //!     [--paired base,capsule,cell,flodex --rounds R [--checkpoint-dir DIR]]
 //! ```
@@ -35,8 +35,9 @@
 //!
 //! The timed runs keep no per-pair outputs (`Simulation::set_record_pair_outputs(false)`; the
 //! peers keep no per-pair forces either unless a compute asks); `--pair-outputs` keeps them, as
-//! a simulation does by default. `--no-pair-skip` makes the pair loops test every listed pair
-//! (`Simulation::set_pair_skipping(PairSkipping::Off)`), to measure what the pair-level skin saves; the bits
+//! a simulation does by default. `--no-pair-skip` (`--pair-skip off`) makes the pair loops test
+//! every listed pair (`Simulation::set_pair_skipping(PairSkipping::Off)`), `--pair-skip always`
+//! keeps the pair-level skin on where it would back off; the default is `where-pays`. The bits
 //! are the same either way, and `--verbose` prints a hash of them with the phases.
 //!
 //! `--checkpoint FILE` restores the settled bed from FILE when it exists (and holds this N and
@@ -136,7 +137,7 @@ struct Options {
     sorted: bool,
     sort_every: u64,
     pair_outputs: bool,
-    no_pair_skip: bool,
+    pair_skip: PairSkipping,
     /// `--paired`: variants timed side by side against the first.
     paired: Vec<String>,
     checkpoint_dir: Option<String>,
@@ -144,7 +145,7 @@ struct Options {
 
 fn usage(msg: &str) -> ! {
     eprintln!("throughput: {msg}");
-    eprintln!("usage: throughput [--n N] [--steps S] [--threads 1,2] [--repeats K] [--variant base|jkr|rolling|capsule|cell|flodex] [--contact TOML] [--settle-ke J] [--settle-check S] [--settle-max S] [--write-lammps-data FILE] [--write-liggghts-data FILE] [--write-only] [--write-settled FILE] [--json] [--verbose] [--jitter M] [--tile K,...] [--resettle S] [--checkpoint FILE] [--pair-outputs] [--no-pair-skip] [--linearity ROUNDS] [--layered] [--sorted] [--sort-every S] [--paired A,B,... --rounds R] [--checkpoint-dir DIR]");
+    eprintln!("usage: throughput [--n N] [--steps S] [--threads 1,2] [--repeats K] [--variant base|jkr|rolling|capsule|cell|flodex] [--contact TOML] [--settle-ke J] [--settle-check S] [--settle-max S] [--write-lammps-data FILE] [--write-liggghts-data FILE] [--write-only] [--write-settled FILE] [--json] [--verbose] [--jitter M] [--tile K,...] [--resettle S] [--checkpoint FILE] [--pair-outputs] [--no-pair-skip | --pair-skip off|where-pays|always] [--linearity ROUNDS] [--layered] [--sorted] [--sort-every S] [--paired A,B,... --rounds R] [--checkpoint-dir DIR]");
     std::process::exit(2)
 }
 
@@ -174,7 +175,7 @@ fn parse_args() -> Options {
         sorted: false,
         sort_every: 1000,
         pair_outputs: false,
-        no_pair_skip: false,
+        pair_skip: PairSkipping::WherePays,
         paired: Vec::new(),
         checkpoint_dir: None,
     };
@@ -207,7 +208,15 @@ fn parse_args() -> Options {
             "--json" => o.json = true,
             "--verbose" => o.verbose = true,
             "--pair-outputs" => o.pair_outputs = true,
-            "--no-pair-skip" => o.no_pair_skip = true,
+            "--no-pair-skip" => o.pair_skip = PairSkipping::Off,
+            "--pair-skip" => {
+                o.pair_skip = match value().as_str() {
+                    "off" => PairSkipping::Off,
+                    "where-pays" => PairSkipping::WherePays,
+                    "always" => PairSkipping::Always,
+                    other => usage(&format!("--pair-skip {other}: expected off, where-pays or always")),
+                }
+            }
             "--jitter" => o.jitter = num(a, value()),
             "--tile" => o.tiles = value().split(',').map(|t| num(a, t.trim().to_string())).collect(),
             "--resettle" => o.resettle = num(a, value()),
@@ -679,7 +688,7 @@ fn linearity(o: &Options, small: &mut Simulation, big: &mut Simulation) {
             let mut sim = sim.clone();
             sim.set_threads(threads).unwrap();
             sim.set_record_pair_outputs(o.pair_outputs);
-            sim.set_pair_skipping(if o.no_pair_skip { PairSkipping::Off } else { PairSkipping::WherePays });
+            sim.set_pair_skipping(o.pair_skip);
             runs.push((bed, t, sim, steps));
         }
     }
@@ -901,7 +910,7 @@ fn time_runs(o: &Options, sim: &mut Simulation, tile: usize, rss_empty: Option<f
     for &threads in &o.threads {
         sim.set_threads(threads).unwrap();
         sim.set_record_pair_outputs(o.pair_outputs);
-        sim.set_pair_skipping(if o.no_pair_skip { PairSkipping::Off } else { PairSkipping::WherePays });
+        sim.set_pair_skipping(o.pair_skip);
         for repeat in 0..o.repeats {
             let rebuilds0 = sim.state.rebuilds;
             sim.reset_timings();
@@ -997,7 +1006,7 @@ fn paired_variants(o: &Options) {
             let mut sim = bed.clone();
             sim.set_threads(threads).unwrap();
             sim.set_record_pair_outputs(o.pair_outputs);
-            sim.set_pair_skipping(if o.no_pair_skip { PairSkipping::Off } else { PairSkipping::WherePays });
+            sim.set_pair_skipping(o.pair_skip);
             sim.reset_timings();
             runs.push((v, t, sim));
         }
