@@ -107,16 +107,17 @@ impl Simulation {
         }
         reserve_for(&mut active, npairs);
         active.resize(npairs, false);
-        // The pair-level skin: bounds kept from the tests since the build, where this list's
-        // every bound was measured at a step's positions (else all unknown, and all tested).
-        let mut clearances = std::mem::take(&mut self.pair_clearances);
-        if !self.clearances_measured || clearances.len() != npairs {
-            clearances.clear();
-            clearances.resize(npairs, f32::NEG_INFINITY);
-        }
         // Off, the loops neither skip nor keep bounds (what a loop without the skin does); also
         // off for the rest of a list's life once it skips too few to pay for itself.
         let keep_clearances = self.pair_skipping != PairSkipping::Off && self.skin_pays;
+        // The pair-level skin: bounds kept from the tests since the build, where this list's
+        // every bound was measured at a step's positions (else all unknown, and all tested).
+        // Where the skin is off the array is only sliced with the list, never read or filled.
+        let mut clearances = std::mem::take(&mut self.pair_clearances);
+        if keep_clearances && (!self.clearances_measured || clearances.len() != npairs) {
+            clearances.clear();
+        }
+        clearances.resize(npairs, f32::NEG_INFINITY);
         let skipped = std::sync::atomic::AtomicUsize::new(0);
         let skipping = keep_clearances && in_step && inactive_history_is_zero && self.moved.len() == s.particles.len();
         let mut moved_slots = std::mem::take(&mut self.moved_slots);
