@@ -109,9 +109,10 @@ pub struct State {
 /// breakdown (Pair, Neigh, Modify, ...), for the throughput benchmark and for users.
 #[derive(Clone, Copy, Debug, Default, PartialEq, Serialize)]
 pub struct StepTimings {
-    /// Velocity-Verlet kicks and drift, wall motion, servos.
+    /// Velocity-Verlet kicks and drift, the particles' displacements since the list was built
+    /// (in the drift's sweep), wall motion, servos.
     pub integrate_s: f64,
-    /// Rebuild checks and neighbor-list rebuilds (pairs and walls).
+    /// Rebuild decisions and neighbor-list rebuilds (pairs and walls).
     pub neighbor_s: f64,
     /// Pair contact evaluation.
     pub pair_s: f64,
@@ -465,37 +466,14 @@ impl Simulation {
         self.after_particles_changed();
     }
 
-    /// Whether the list must be rebuilt; keeps each particle's largest displacement since the
-    /// build (`moved`).
-    fn needs_rebuild(&mut self) -> bool {
+    /// Whether the list must be rebuilt, given the particles' largest displacement since the
+    /// build (`None`: the list belongs to other particles).
+    fn needs_rebuild(&self, max_particle_move: Option<f64>) -> bool {
         let s = &self.state;
-        if s.reference_positions.len() != s.particles.len() || s.reference_wall_displacements.len() != s.bodies.len() {
+        let Some(max_p) = max_particle_move else { return true };
+        if s.reference_wall_displacements.len() != s.bodies.len() {
             return true;
         }
-        let moved = &mut self.moved;
-        moved.resize(s.particles.len(), 0.0);
-        // In chunks, each a plain loop: the compiler keeps it tight where an iterator per
-        // particle through three zipped parallel producers was not.
-        const CHUNK: usize = 2048;
-        let domain = &s.domain;
-        let max_p = s
-            .particles
-            .position
-            .par_chunks(CHUNK)
-            .zip(s.reference_positions.par_chunks(CHUNK))
-            .zip(moved.par_chunks_mut(CHUNK))
-            .map(|((p, r), m)| {
-                let mut max = 0.0f64;
-                for ((p, r), m) in p.iter().zip(r).zip(m.iter_mut()) {
-                    let d2 = domain.minimum_image(p - r).norm_squared();
-                    let now = PairClearances::moved(d2);
-                    *m = if now > *m { now } else { *m };
-                    max = max.max(d2);
-                }
-                max
-            })
-            .reduce(|| 0.0, f64::max)
-            .sqrt();
         let max_w = s.bodies.iter().zip(&s.reference_wall_displacements).map(|(b, r)| (b.displacement - r).norm()).fold(0.0, f64::max);
         2.0 * max_p > s.settings.skin || max_p + max_w > s.settings.skin
     }

@@ -76,14 +76,12 @@ impl Simulation {
         }
         let t0 = std::time::Instant::now();
         let clumps0 = self.timings.clumps_s;
-        // The drift right after sets every clump member's velocity from its body again.
-        self.half_kick(dt, false);
-        self.drift(dt);
+        let max_particle_move = self.kick_drift_and_track(dt);
         for b in &mut self.state.bodies {
             b.displacement += b.velocity * dt;
         }
         let t1 = std::time::Instant::now();
-        if self.needs_rebuild() {
+        if self.needs_rebuild(max_particle_move) {
             self.rebuild_and_sort_if_due();
         }
         self.timings.integrate_s += (t1 - t0).as_secs_f64() - (self.timings.clumps_s - clumps0);
@@ -134,21 +132,71 @@ impl Simulation {
             });
     }
 
-    pub(super) fn drift(&mut self, dt: f64) {
+    /// The first half kick and the drift in one pass over the particles (clumps move as rigid
+    /// bodies first), keeping each particle's largest displacement since the list was built
+    /// (`moved`). Returns the largest displacement, or `None` where the list was built for other
+    /// particles. The same arithmetic as [`Self::half_kick`] then a drift, particle by
+    /// particle: one sweep of the particle arrays instead of three.
+    fn kick_drift_and_track(&mut self, dt: f64) -> Option<f64> {
         if !self.state.clumps.is_empty() {
             let t = std::time::Instant::now();
             let domain = self.state.domain;
+            // The drift right after sets every clump member's velocity from its body again.
+            crate::clump::half_kick(&mut self.state.clumps, &mut self.state.particles, dt, false);
             crate::clump::drift(&mut self.state.clumps, &mut self.state.particles, &domain, dt);
             self.timings.clumps_s += t.elapsed().as_secs_f64();
         }
-        let domain = self.state.domain;
-        let p = &mut self.state.particles;
-        p.position.par_iter_mut().zip(p.velocity.par_iter()).zip(p.fixed.par_iter()).zip(p.clump.par_iter()).for_each(|(((x, v), fixed), clump)| {
-            if *clump != crate::particles::NO_CLUMP || *fixed {
-                return;
-            }
-            *x = domain.wrap(*x + v * dt);
-        });
+        let s = &mut self.state;
+        let n = s.particles.len();
+        let tracked = s.reference_positions.len() == n;
+        self.moved.resize(n, 0.0);
+        let domain = s.domain;
+        let h = 0.5 * dt;
+        let p = &mut s.particles;
+        let (force, torque, mass, inertia) = (&p.force, &p.torque, &p.mass, &p.inertia);
+        let (locked, fixed, clump) = (&p.rotation_locked, &p.fixed, &p.clump);
+        let reference = &s.reference_positions;
+        // In chunks, each a plain loop over slices: tight where a zip of a dozen parallel
+        // producers per particle is not.
+        const CHUNK: usize = 2048;
+        let max2 = p
+            .position
+            .par_chunks_mut(CHUNK)
+            .zip(p.velocity.par_chunks_mut(CHUNK))
+            .zip(p.angular_velocity.par_chunks_mut(CHUNK))
+            .zip(self.moved.par_chunks_mut(CHUNK))
+            .enumerate()
+            .map(|(c, (((x, v), w), m))| {
+                let r = c * CHUNK..c * CHUNK + x.len();
+                let (f, t, mass, inertia) = (&force[r.clone()], &torque[r.clone()], &mass[r.clone()], &inertia[r.clone()]);
+                let (locked, fixed, clump) = (&locked[r.clone()], &fixed[r.clone()], &clump[r.clone()]);
+                for k in 0..x.len() {
+                    if clump[k] != crate::particles::NO_CLUMP {
+                        continue;
+                    }
+                    if !fixed[k] {
+                        v[k] += f[k] * (h / mass[k]);
+                    }
+                    if !locked[k] {
+                        w[k] += t[k] * (h / inertia[k]);
+                    }
+                    if !fixed[k] {
+                        x[k] = domain.wrap(x[k] + v[k] * dt);
+                    }
+                }
+                let mut max = 0.0f64;
+                if tracked {
+                    for ((x, r), m) in x.iter().zip(&reference[r]).zip(m.iter_mut()) {
+                        let d2 = domain.minimum_image(x - r).norm_squared();
+                        let now = PairClearances::moved(d2);
+                        *m = if now > *m { now } else { *m };
+                        max = max.max(d2);
+                    }
+                }
+                max
+            })
+            .reduce(|| 0.0, f64::max);
+        tracked.then(|| max2.sqrt())
     }
 
     pub(super) fn update_servos(&mut self, dt: f64) {
