@@ -57,6 +57,9 @@ pub fn disk_unit_m(geometry: &toml::Table, d: f64) -> f64 {
 /// D_c / d ~ 1 / Bo, so a geometry whose "mm" is `unit` (the reduced profile's d / 4) asks for the
 /// Bond number d / unit times the thesis's to give the same index: rho = rho_poured / 0.6 x
 /// d_cal / unit (the device with 1 mm particles: 2 rho_poured / 0.6, the thesis's doubling).
+/// What it does not carry is the index's constant: cohesionless spheres clog below about 5 d
+/// whatever the disk scale, which is 20 mm at d / 4 per mm and 5 mm at the thesis's d per mm
+/// (`examples/flodex_bond_scan.rs`), so a coarser disk scale raises every cohesive index.
 pub fn particle_density(rho_poured: f64, d_cal: f64, unit: f64) -> f64 {
     rho_poured / POURED_SOLID_FRACTION * d_cal / unit
 }

@@ -418,6 +418,51 @@ fn stress_apply_sets_the_surface_energy_at_the_probes_bottom_stress() {
     assert!(e.contains("stress.apply") && e.contains("gamma_star"), "{e}");
 }
 
+/// Hanson's index search on the reduced geometry with rotation-locked spheres (mu = 0.25, the
+/// thesis's lactose particles): without cohesion the index is the clogging threshold of
+/// cohesionless spheres, which in 3D lies near 5 d (Zuriguel et al., Phys. Rev. E 71, 051303
+/// (2005): 4.94 d for glass beads), so between 4 and 6 d (16 to 24 on the reduced disk scale of
+/// d / 4 per mm); with a JKR surface energy of 0.26 particle weights per d^2 (gamma / (rho g d^2))
+/// it is at least two disks higher. This floor, 20 mm on the reduced scale against about 5 mm for
+/// the thesis's 1 mm spheres, is why the reduced geometry's cohesive indices sit above the
+/// thesis's (`cargo run --release --example flodex_bond_scan`).
+#[test]
+#[ignore = "validation tier: two index searches, 90 s on 2 cores"]
+fn the_cohesionless_index_is_the_clogging_threshold_and_cohesion_raises_it() {
+    let reg = registry();
+    let rho = 2826.67;
+    let gammas = [0.0, 0.26 * rho * 9.81 * D * D];
+    let outs: Vec<_> = pool().install(|| {
+        gammas
+            .par_iter()
+            .map(|&gamma| {
+                let r = rig(&format!(
+                    "mode = \"index\"\n[particles]\nsliding_friction = 0.25\nrotation_locked = true\nrestitution = 0.9\npsd_relative_std = 0.1\n\
+                     effective_modulus_pa = 5.76e6\ndensity_kg_m3 = {rho}\n\
+                     [contact]\ntype = \"hertz_mindlin_jkr\"\nsurface_energy_j_m2 = {gamma}\n\
+                     [protocol]\nsettle_time_s = 0.2\nflow_time_limit_s = 1.5\nstall_time_s = 0.1\nstress_window_s = 0.02\n"
+                ));
+                r.run(&demcal::core::rig::RigContext { registry: &reg, output_dir: None, threads: 1, progress: None }).unwrap()
+            })
+            .collect()
+    });
+    let index_d: Vec<f64> = outs
+        .iter()
+        .map(|o| {
+            let runs: Vec<String> = o.details["runs"].as_array().unwrap().iter().map(|r| format!("{}:{}", r["disk_mm"], r["pass"])).collect();
+            eprintln!("index {:?} mm after {}", o.response("flowability_index_mm"), runs.join(" "));
+            // Above the largest disk counts as higher than any.
+            if o.response("index_above_largest") == Some(1.0) {
+                f64::INFINITY
+            } else {
+                o.response("flowability_index_mm").unwrap() * 0.25
+            }
+        })
+        .collect();
+    assert!(index_d[0] >= 4.0 && index_d[0] <= 6.0, "cohesionless index {} d, outside 4 to 6 d", index_d[0]);
+    assert!(index_d[1] >= index_d[0] + 2.0 * 0.5, "cohesive index {} d, not two disks above the cohesionless {} d", index_d[1], index_d[0]);
+}
+
 /// A cohesive powder poured through a narrow factory arches in it before the cylinder is full
 /// (thesis Fig. 6.20): the index search ends with no index and says why, as a result that is
 /// kept, not as a failed run.
