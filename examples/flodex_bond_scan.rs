@@ -10,13 +10,12 @@
 //! cohesive arch adds to it. A line D / d = a + b gamma / (rho g d^2) is fitted to the searches
 //! that found an index, and evaluated at each `--at` value.
 //!
-//! Each search's rig output is written atomically to
-//! `target/flodex_bond_scan/gamma_<J/m^2>.json` with its config; a rerun reuses a file whose
-//! config matches.
+//! Each search is kept in `target/flodex_bond_scan/gamma_<J/m^2>/` (`config.toml`,
+//! `results.json`, written atomically); a rerun reuses a folder whose config matches.
 //!
 //! `cargo run --release --example flodex_bond_scan [-- --config FILE] [--gammas 0,0.0144,0.0288,0.0576] [--at 1.36,1.93]`
 
-use demcal_core::rig::{RigContext, RigOutput};
+use demcal_core::rig::RigOutput;
 use rayon::prelude::*;
 use std::path::PathBuf;
 
@@ -62,17 +61,9 @@ fn main() {
             contact.insert("type".into(), "hertz_mindlin_jkr".into());
             contact.insert("surface_energy_j_m2".into(), toml::Value::Float(gamma));
             cfg.insert("contact".into(), toml::Value::Table(contact));
-            let cfg_text = toml::to_string(&cfg).unwrap();
-            let path = dir.join(format!("gamma_{gamma}.json"));
-            let saved = std::fs::read(&path).ok().and_then(|b| serde_json::from_slice::<serde_json::Value>(&b).ok());
-            if let Some(saved) = saved.filter(|v| v["config"].as_str() == Some(cfg_text.as_str())) {
-                return (gamma, serde_json::from_value(saved["output"].clone()).expect("saved rig output"));
-            }
-            let rig = registry.build_rig(&cfg).unwrap_or_else(|e| panic!("{}: {e}", config_path.display()));
-            let out = rig.run(&RigContext::new(&registry)).unwrap_or_else(|e| panic!("gamma {gamma}: {e}"));
-            let record = serde_json::json!({ "config": cfg_text, "output": out });
-            demcal_core::io::write_atomic(&path, &serde_json::to_vec_pretty(&record).unwrap()).expect("write the search's result");
-            (gamma, out)
+            let kept = demcal::calibration::library::run_kept(&registry, &cfg, &dir.join(format!("gamma_{gamma}")))
+                .unwrap_or_else(|e| panic!("{}, gamma {gamma}: {e}", config_path.display()));
+            (gamma, kept.output)
         })
         .collect();
     let unit =
