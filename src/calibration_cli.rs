@@ -322,7 +322,7 @@ fn campaign(cmd: CampaignCommand, plugins: &[PathBuf]) -> Result<(), String> {
                 for e in an.pareto.iter().take(8) {
                     println!("  {:<34} |t| = {:>8.3}{}", e.name, e.t.abs(), if e.t.abs() > an.t_critical { " *" } else { "" });
                 }
-                println!("model: {}   (R^2 {:.4}, adjusted {:.4})", r.model.equation(), r.model.r2, r.model.adj_r2);
+                println!("model: {}   (R^2 {:.4}, adjusted {:.4}{})", r.model.equation(), r.model.r2, r.model.adj_r2, replication_summary(&r.model));
                 for w in &r.model.warnings {
                     println!("warning: {w}");
                 }
@@ -430,7 +430,7 @@ fn calibrate(a: CalibrateArgs, plugins: &[PathBuf]) -> Result<(), String> {
             if r.at_design_level { ", a design level: fixed-stress fit" } else { "" }
         );
         for m in &r.models {
-            println!("  model {}   R^2 {:.4}", m.equation(), m.r2);
+            println!("  model {}   R^2 {:.4}{}", m.equation(), m.r2, replication_summary(m));
             for n in &m.notes {
                 println!("    note: {n}");
             }
@@ -500,4 +500,20 @@ pub fn verify_seeds(c: &cal::campaign::Campaign, n: usize) -> Vec<i64> {
     };
     let base = cal::space::get_path(&c.plan.rig, key).and_then(|v| v.as_integer()).unwrap_or(1);
     (0..n.max(1) as i64).map(|k| base + k).collect()
+}
+
+/// `, point means R^2 ..., lack of fit p ...` where the model's design points are replicated.
+fn replication_summary(m: &cal::response::ResponseModel) -> String {
+    m.replication
+        .as_ref()
+        .map(|r| {
+            format!(
+                ", point means {:.4} over {} points of {:.0} runs{}",
+                r.r2_means,
+                r.points,
+                r.runs_per_point,
+                r.lack_of_fit_p.map(|p| format!(", lack of fit p {p:.2}")).unwrap_or_default()
+            )
+        })
+        .unwrap_or_default()
 }

@@ -110,6 +110,11 @@ struct ModelRow {
     n: usize,
     residual_std_error: f64,
     seed_scatter: Option<f64>,
+    /// Where design points are replicated: the R^2 of the point means (section 6.3's check),
+    /// runs per point and the lack-of-fit p-value.
+    r2_means: Option<f64>,
+    runs_per_point: Option<f64>,
+    lack_of_fit_p: Option<f64>,
 }
 
 #[derive(Serialize)]
@@ -277,6 +282,9 @@ pub fn run(a: ReportArgs, plugins: &[PathBuf]) -> Result<(), String> {
                             n: model.n,
                             residual_std_error: rse,
                             seed_scatter: scatter,
+                            r2_means: model.replication.as_ref().map(|r| r.r2_means),
+                            runs_per_point: model.replication.as_ref().map(|r| r.runs_per_point),
+                            lack_of_fit_p: model.replication.as_ref().and_then(|r| r.lack_of_fit_p),
                         });
                     }
                 }
@@ -601,22 +609,32 @@ fn markdown(
             s,
             "Fitted per sigma_end (thesis section 6.3), each with a constant. RSE: the residual standard error; seed scatter: \
              the pooled standard deviation of runs that differ only in their seed. A model whose RSE is near the seed scatter \
-             explains all the library can resolve.\n"
+             explains all the library can resolve. Where every design point has several seeds, section 6.3's R^2 >= 0.95 is \
+             checked on the point means (one run of the thesis's larger cell averages its own scatter; seeds of the quick cell \
+             average theirs), and the lack-of-fit F test says whether the residual exceeds the seed scatter (p < 0.01: a trend \
+             the terms miss).\n"
         );
-        let _ = writeln!(s, "| response | sigma_end (kPa) | model | R^2 | runs | RSE | seed scatter |");
-        let _ = writeln!(s, "|---|---|---|---|---|---|---|");
+        let _ = writeln!(
+            s,
+            "| response | sigma_end (kPa) | model | R^2 of the runs | R^2 of the point means | runs (per point) | RSE | seed scatter | lack of fit p |"
+        );
+        let _ = writeln!(s, "|---|---|---|---|---|---|---|---|---|");
         for m in &fr.models {
+            let checked = m.r2_means.unwrap_or(m.r2);
             let _ = writeln!(
                 s,
-                "| {} | {} | `{}` | {:.3}{} | {} | {:.3e} | {} |",
+                "| {} | {} | `{}` | {:.3} | {}{} | {} ({}) | {:.3e} | {} | {} |",
                 m.response,
                 m.sigma_end_kpa,
                 m.equation,
                 m.r2,
-                if m.r2 < 0.95 { " (< 0.95)" } else { "" },
+                fmt_opt(m.r2_means, |v| format!("{v:.3}")),
+                if checked < 0.95 { " (< 0.95)" } else { "" },
                 m.n,
+                fmt_opt(m.runs_per_point, |v| format!("{v:.0}")),
                 m.residual_std_error,
-                fmt_opt(m.seed_scatter, |v| format!("{v:.3e}"))
+                fmt_opt(m.seed_scatter, |v| format!("{v:.3e}")),
+                fmt_opt(m.lack_of_fit_p, |v| format!("{v:.2}"))
             );
         }
         let responses: Vec<&str> = {
@@ -780,6 +798,17 @@ fn markdown(
                     fmt_opt(f.measured_solid_fraction, |v| format!("{v:.3}")),
                     o.runs,
                     fmt_finite(o.cpu_s, 0)
+                );
+            }
+            if fr.flodex.iter().any(|f| !f.within_one_disk) {
+                let _ = writeln!(
+                    s,
+                    "\nWhy the reduced geometry lands above the measurement: its index in mean diameters is the clogging \
+                     threshold of cohesionless spheres (5 d measured here, 4.94 d in Zuriguel et al. 2005) plus a cohesive term. \
+                     The density rule carries the cohesive term between disk scales but not the constant, which is 20 mm on the \
+                     reduced scale (d / 4 per mm) and 5 mm on the thesis's (1 mm spheres), so every cohesive index here sits about \
+                     seven disks above the thesis's. `cargo run --release --example flodex_bond_scan` measures the line; \
+                     docs/diagnosis.md gives it with the candidates ruled out."
                 );
             }
             let _ = writeln!(s, "\nSide views of each run: `runs/{}/<material>/flodex-factory<N>/`.", fr.family);

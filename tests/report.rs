@@ -85,6 +85,14 @@ fn the_report_writes_every_section_and_figure_and_verifies_each_row() {
     }
     assert_eq!(fam["gamma_trends"].as_array().unwrap().len(), 3);
     assert_eq!(fam["regions"].as_array().unwrap().len(), 9);
+    // Two seeds of every design point: each model is judged on its point means too, and the
+    // synthetic rig's Eq. 6.1-6.3 form leaves no lack of fit beyond its noise.
+    assert!(md.contains("R^2 of the point means") && md.contains("lack of fit p"), "{md}");
+    for m in fam["models"].as_array().unwrap() {
+        let (r2, r2_means) = (m["r2"].as_f64().unwrap(), m["r2_means"].as_f64().unwrap());
+        assert!(r2_means >= r2 && m["runs_per_point"] == 2.0, "{m}");
+        assert!(m["lack_of_fit_p"].as_f64().unwrap() > 1e-3, "{m}");
+    }
     let _ = std::fs::remove_dir_all(&root);
 }
 

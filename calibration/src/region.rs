@@ -155,6 +155,7 @@ mod tests {
             adj_r2: 1.0,
             n: 0,
             residuals: vec![],
+            replication: None,
             notes: vec![],
             warnings: vec![],
         }

@@ -16,6 +16,7 @@ fn model(response: &str, terms: &[&str], coefficients: &[f64]) -> ResponseModel 
         adj_r2: 1.0,
         n: 18,
         residuals: vec![],
+        replication: None,
         notes: vec![],
         warnings: vec![],
     }
