@@ -232,13 +232,18 @@ pub struct KeptRun {
 /// Runs `cfg` on one thread with its files in `dir`, and keeps `config.toml` (the config run) and
 /// `results.json` (the output without its time series, and the CPU seconds), each written
 /// atomically. A folder that holds the result of the same config is read instead of run again,
-/// so a stopped diagnosis or report resumes where it stopped.
+/// so a stopped diagnosis or report resumes where it stopped. A folder that holds another
+/// config's run is emptied first, so none of its files (a longer search's side views) outlive it.
 pub fn run_kept(registry: &Registry, cfg: &toml::Table, dir: &Path) -> Result<KeptRun> {
     let text = toml::to_string(cfg).map_err(|e| CalibError::invalid(format!("the rig config cannot be written as TOML: {e}")))?;
-    if std::fs::read_to_string(dir.join("config.toml")).ok().as_deref() == Some(text.as_str()) {
-        if let Some(k) = read_kept(&dir.join("results.json")) {
-            return Ok(k);
+    match std::fs::read_to_string(dir.join("config.toml")) {
+        Ok(old) if old == text => {
+            if let Some(k) = read_kept(&dir.join("results.json")) {
+                return Ok(k);
+            }
         }
+        Ok(_) => std::fs::remove_dir_all(dir).map_err(|e| CalibError::io(format!("emptying {} of another config's run", dir.display()), e))?,
+        Err(_) => {}
     }
     std::fs::create_dir_all(dir).map_err(|e| CalibError::io(format!("creating {}", dir.display()), e))?;
     let clock = crate::cputime::CaseClock::start();

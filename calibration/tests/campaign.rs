@@ -268,3 +268,23 @@ fn a_replan_keeps_the_cases_whose_config_is_unchanged_and_replicates_get_their_s
     assert_eq!(c2.run(&reg, &RunOptions::default()).unwrap().ran, 4);
     let _ = std::fs::remove_dir_all(&d);
 }
+
+/// A kept run is read back for the same config and redone for another, whose folder starts
+/// empty: no file of the old run outlives it.
+#[test]
+fn a_kept_run_is_reused_for_its_config_and_replaced_whole_for_another() {
+    let reg = registry();
+    let dir = std::env::temp_dir().join(format!("demcal-kept-run-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    let cfg = |x: f64| -> toml::Table { toml::from_str(&format!("type = \"line\"\n[model]\nx = {x}\nz = 0.0\n")).unwrap() };
+    let first = demcal_calibration::library::run_kept(&reg, &cfg(0.2), &dir).unwrap();
+    assert!(first.fresh && (first.output.response("y").unwrap() - 0.4).abs() < 1e-12);
+    std::fs::write(dir.join("index_run09_side_view.svg"), "<svg/>").unwrap();
+    let again = demcal_calibration::library::run_kept(&reg, &cfg(0.2), &dir).unwrap();
+    assert!(!again.fresh && dir.join("index_run09_side_view.svg").exists());
+    let other = demcal_calibration::library::run_kept(&reg, &cfg(0.3), &dir).unwrap();
+    assert!(other.fresh && (other.output.response("y").unwrap() - 0.6).abs() < 1e-12);
+    assert!(!dir.join("index_run09_side_view.svg").exists(), "a file of the replaced run is left");
+    assert!(dir.join("config.toml").exists() && dir.join("results.json").exists());
+    let _ = std::fs::remove_dir_all(&dir);
+}
