@@ -205,8 +205,7 @@ pub fn fit_model(data: &Dataset, response: &str, terms: &[String], log10: &[Stri
     let mut names = vec!["const".to_string()];
     names.extend(reduced.iter().map(|(_, n)| n.clone()));
     let fit = ols(&names, &x, &y, true)?;
-    let fitted: Vec<f64> = y.iter().zip(&fit.residuals).map(|(v, e)| v - e).collect();
-    let replication = replication(&sub.rows, &y, &fitted, reduced.len() + 1);
+    let replication = replication(&sub.rows, &y, &fit.fitted, reduced.len() + 1);
     let mut warnings = Vec::new();
     match &replication {
         Some(r) if r.r2_means < 0.95 => warnings.push(format!(
