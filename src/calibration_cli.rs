@@ -512,7 +512,7 @@ fn replication_summary(m: &cal::response::ResponseModel) -> String {
                 r.r2_means,
                 r.points,
                 r.runs_per_point,
-                r.lack_of_fit_p.map(|p| format!(", lack of fit p {p:.2}")).unwrap_or_default()
+                r.lack_of_fit_p.map(|p| format!(", lack of fit p {p:.3}")).unwrap_or_default()
             )
         })
         .unwrap_or_default()

@@ -634,7 +634,7 @@ fn markdown(
                 fmt_opt(m.runs_per_point, |v| format!("{v:.0}")),
                 m.residual_std_error,
                 fmt_opt(m.seed_scatter, |v| format!("{v:.3e}")),
-                fmt_opt(m.lack_of_fit_p, |v| format!("{v:.2}"))
+                fmt_opt(m.lack_of_fit_p, |v| format!("{v:.3}"))
             );
         }
         let responses: Vec<&str> = {

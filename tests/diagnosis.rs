@@ -5,8 +5,8 @@
 //! must name the planted cause (and `none` for the control) and, where it names one, lower the
 //! DEM-verified residual.
 //!
-//! At `quick` the library's fill-to-fill scatter (4.6 degrees on phi_inc at 0.4 kPa, 0.13 to
-//! 0.15 kPa on c at 2 to 4 kPa) is as large as the planted effects, and the diagnosis misses them
+//! At `quick` the library's fill-to-fill scatter (4.3 degrees on phi_inc at 0.4 kPa, 0.10 to
+//! 0.19 kPa on c at 2 to 4 kPa) is as large as the planted effects, and the diagnosis misses them
 //! (docs/diagnosis.md, "Power and size"): the test runs only with `DEMCAL_DEM_PLANTED=1`, six
 //! planted runs and up to twelve verification runs, about 6 minutes on 2 cores.
 //! `DEMCAL_PLANT_SEED=N` draws another truth; the seed is printed on failure.
