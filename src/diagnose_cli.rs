@@ -114,6 +114,17 @@ pub fn run(a: DiagnoseArgs, plugins: &[PathBuf]) -> Result<(), String> {
         independent: check.as_ref(),
     };
     let d = cal::diagnose::diagnose(&a.library, &file, &candidates, material, &opts).map_err(e2s)?;
+    // Runs of a candidate this diagnosis does not name are no part of it (a rerun on other data
+    // may name another): their folders go, so the output holds only what diagnosis.md links.
+    for c in &file.candidates {
+        if c.name != d.named_cause {
+            for dir in [runs.join(&c.name), runs.join(format!("flodex-{}", c.name))] {
+                if dir.is_dir() {
+                    std::fs::remove_dir_all(&dir).map_err(|e| format!("removing {}, the runs of a candidate not named: {e}", dir.display()))?;
+                }
+            }
+        }
+    }
     let fig = a.out.join("figures");
     std::fs::create_dir_all(&fig).map_err(|e| format!("creating {}: {e}", fig.display()))?;
     residual_figure(&d).write(&fig.join("residuals")).map_err(e2s)?;

@@ -116,8 +116,16 @@ fn the_diagnosis_names_a_planted_stress_dependent_cohesion_and_none_for_a_contro
         let json = std::fs::read_to_string(out.join("diagnosis.json")).unwrap();
         let run_file = std::fs::read_dir(out.join("runs").join("baseline")).unwrap().next().unwrap().unwrap().path().join("results.json");
         let stamp = std::fs::metadata(&run_file).unwrap().modified().unwrap();
+        // Runs of a candidate the diagnosis does not name (left by data that named it) go; the
+        // named candidate's stay.
+        let candidate_runs = out.join("runs").join("stress_cohesion");
+        if cause == "none" {
+            std::fs::create_dir_all(candidate_runs.join("0.4kPa-seed1")).unwrap();
+            std::fs::write(candidate_runs.join("0.4kPa-seed1/results.json"), "{}").unwrap();
+        }
         let (ok, _, err) = diagnose(&root, &measured, &out, &["--verify-seeds", "2"]);
         assert!(ok, "{err}");
+        assert_eq!(candidate_runs.exists(), cause != "none", "runs/stress_cohesion after naming `{named}`");
         assert_eq!(std::fs::metadata(&run_file).unwrap().modified().unwrap(), stamp, "a verification run was repeated");
         assert_eq!(std::fs::read_to_string(out.join("diagnosis.json")).unwrap(), json);
         let md = std::fs::read_to_string(out.join("diagnosis.md")).unwrap();
