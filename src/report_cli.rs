@@ -250,7 +250,6 @@ pub fn run(a: ReportArgs, plugins: &[PathBuf]) -> Result<(), String> {
             flodex: vec![],
             warnings: vec![],
         };
-        let sk = data.factor_index(&settings.stress_factor).map_err(e2s)?;
         let mut drawn_regions = std::collections::BTreeSet::new();
         for m in materials.iter().filter(|m| settings.materials.is_empty() || settings.materials.contains(&m.name)) {
             eprintln!("  calibrating {} ...", m.name);
@@ -270,10 +269,8 @@ pub fn run(a: ReportArgs, plugins: &[PathBuf]) -> Result<(), String> {
             if fr.models.is_empty() {
                 for row in &r.rows {
                     for model in &row.models {
-                        let level = model.fixed.get(&settings.stress_factor).map(|l| data.subset(sk, *l));
                         let p = model.coefficients.len();
                         let rse = (model.residuals.iter().map(|e| e * e).sum::<f64>() / (model.n.saturating_sub(p)).max(1) as f64).sqrt();
-                        let scatter = level.and_then(|l| cal::library::seed_scatter(&l, &model.response).ok().flatten()).map(|s| s.0);
                         fr.models.push(ModelRow {
                             response: model.response.clone(),
                             sigma_end_kpa: row.sigma_end_kpa,
@@ -281,7 +278,7 @@ pub fn run(a: ReportArgs, plugins: &[PathBuf]) -> Result<(), String> {
                             r2: model.r2,
                             n: model.n,
                             residual_std_error: rse,
-                            seed_scatter: scatter,
+                            seed_scatter: model.replication.as_ref().map(|r| r.pure_error_sd),
                             r2_means: model.replication.as_ref().map(|r| r.r2_means),
                             runs_per_point: model.replication.as_ref().map(|r| r.runs_per_point),
                             lack_of_fit_p: model.replication.as_ref().and_then(|r| r.lack_of_fit_p),

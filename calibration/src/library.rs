@@ -295,14 +295,10 @@ pub fn factor_values(names: &[String], data: &Dataset, values: &BTreeMap<String,
 /// `None` where no design point was replicated.
 pub fn seed_scatter(data: &Dataset, response: &str) -> Result<Option<(f64, usize)>> {
     let y = data.response(response)?;
-    let mut groups: BTreeMap<Vec<u64>, Vec<f64>> = BTreeMap::new();
-    for (row, v) in data.rows.iter().zip(y) {
-        groups.entry(row.iter().map(|x| x.to_bits()).collect()).or_default().push(*v);
-    }
     let (mut ss, mut dof) = (0.0, 0usize);
-    for g in groups.values().filter(|g| g.len() > 1) {
-        let m = g.iter().sum::<f64>() / g.len() as f64;
-        ss += g.iter().map(|v| (v - m).powi(2)).sum::<f64>();
+    for g in crate::response::replicate_groups(&data.rows).values().filter(|g| g.len() > 1) {
+        let m = g.iter().map(|&i| y[i]).sum::<f64>() / g.len() as f64;
+        ss += g.iter().map(|&i| (y[i] - m).powi(2)).sum::<f64>();
         dof += g.len() - 1;
     }
     Ok((dof > 0).then(|| ((ss / dof as f64).sqrt(), dof)))

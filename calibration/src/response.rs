@@ -62,13 +62,19 @@ pub struct Replication {
     pub lack_of_fit_p: Option<f64>,
 }
 
-/// Groups the runs by their factor values and splits the residual sum of squares into pure
-/// error and lack of fit (Montgomery section 11.2); `None` where no point is replicated.
-fn replication(rows: &[Vec<f64>], y: &[f64], fitted: &[f64], coefficients: usize) -> Option<Replication> {
+/// The runs (row indices) of each design point: rows that share every factor value, bit for bit.
+pub fn replicate_groups(rows: &[Vec<f64>]) -> BTreeMap<Vec<u64>, Vec<usize>> {
     let mut groups: BTreeMap<Vec<u64>, Vec<usize>> = BTreeMap::new();
     for (i, row) in rows.iter().enumerate() {
         groups.entry(row.iter().map(|x| x.to_bits()).collect()).or_default().push(i);
     }
+    groups
+}
+
+/// Groups the runs by their factor values and splits the residual sum of squares into pure
+/// error and lack of fit (Montgomery section 11.2); `None` where no point is replicated.
+fn replication(rows: &[Vec<f64>], y: &[f64], fitted: &[f64], coefficients: usize) -> Option<Replication> {
+    let groups = replicate_groups(rows);
     let (n, points) = (y.len(), groups.len());
     if points == n {
         return None;
