@@ -6,7 +6,9 @@
 //!
 //! `cargo run --release --example diagnosis_power -- --draws 20 --out out/diagnosis-power`
 //! (about 3 CPU-hours for 20 draws of four causes; `--causes none,eepa_plasticity` for fewer,
-//! `--candidates a,b` to diagnose against some candidates only).
+//! `--candidates a,b` to diagnose against some candidates only). `--rediagnose` scores the kept
+//! draws' measured data again on the library as it is now (seconds per draw, no DEM), after a
+//! family has gained cases.
 
 use demcal::calibration as cal;
 use std::collections::BTreeMap;
@@ -22,6 +24,7 @@ fn main() {
     let out = PathBuf::from(arg(&args, "--out").unwrap_or_else(|| "out/diagnosis-power".into()));
     // `--repeats N`: the virtual tester averages N fills per stress (a tester's repeated tests).
     let repeats: usize = arg(&args, "--repeats").and_then(|s| s.parse().ok()).unwrap_or(1);
+    let rediagnose = args.iter().any(|a| a == "--rediagnose");
     let jobs: usize = arg(&args, "--jobs").and_then(|s| s.parse().ok()).unwrap_or(2);
     let library = PathBuf::from(arg(&args, "--library").unwrap_or_else(|| "library".into()));
     let reg = demcal::builtin_registry().expect("the registry");
@@ -48,7 +51,7 @@ fn main() {
         .expect("known candidates");
     std::fs::create_dir_all(&out).expect("the output folder");
     let empty = BTreeMap::new();
-    let mut table: BTreeMap<String, (usize, usize, BTreeMap<String, usize>)> = BTreeMap::new();
+    let mut table: BTreeMap<String, (usize, usize, BTreeMap<String, usize>, Vec<f64>)> = BTreeMap::new();
     // Draw by draw across the causes, so that a study stopped early holds as many draws of
     // each cause (the seeds do not depend on the order).
     // A cause's seeds follow its place among all causes (`none`, then the candidates file's),
@@ -59,29 +62,98 @@ fn main() {
             let ci = all.iter().position(|c| c == cause).unwrap_or(all.len());
             let seed = 10_000 + 100 * ci as u64 + i;
             let path = out.join(format!("{cause}-{i:03}.json"));
-            let named = match std::fs::read_to_string(&path).ok().and_then(|t| serde_json::from_str::<serde_json::Value>(&t).ok()) {
-                Some(v) => v["named_cause"].as_str().unwrap_or("?").to_string(),
-                None => match run_draw(&file, &candidates, &library, &reg, cause, seed, jobs, &path, if cause == "none" { &empty } else { &within }, repeats) {
-                    Ok(n) => n,
-                    Err(e) => {
-                        eprintln!("{cause} draw {i} (seed {seed}): {e}");
-                        continue;
-                    }
-                },
+            let kept = std::fs::read_to_string(&path).ok().and_then(|t| serde_json::from_str::<serde_json::Value>(&t).ok());
+            let record = match kept {
+                Some(v) if rediagnose => rescore(v, &file, &candidates, &library, &reg, jobs, &path),
+                Some(v) => Ok(v),
+                None => run_draw(&file, &candidates, &library, &reg, cause, seed, jobs, &path, if cause == "none" { &empty } else { &within }, repeats),
             };
+            let record = match record {
+                Ok(r) => r,
+                Err(e) => {
+                    eprintln!("{cause} draw {i} (seed {seed}): {e}");
+                    continue;
+                }
+            };
+            let named = record["named_cause"].as_str().unwrap_or("?").to_string();
             let e = table.entry(cause.clone()).or_default();
             e.0 += 1;
             if &named == cause {
                 e.1 += 1;
             }
             *e.2.entry(named).or_default() += 1;
+            // The evidence (ln B against the baseline) of the planted cause, its effect size.
+            if let Some(ln_b) =
+                record["candidates"].as_array().and_then(|cs| cs.iter().find(|c| c["name"] == cause.as_str())).and_then(|c| c["evidence"].as_f64())
+            {
+                e.3.push(ln_b);
+            }
         }
     }
-    println!("| planted cause | draws | named correctly | rate | named as |\n| --- | --- | --- | --- | --- |");
-    for (cause, (n, ok, by)) in &table {
+    println!(
+        "| planted cause | draws | named correctly | rate | named as | ln B of the planted cause: median (range) |\n| --- | --- | --- | --- | --- | --- |"
+    );
+    for (cause, (n, ok, by, ln_b)) in &table {
         let named: Vec<String> = by.iter().map(|(k, v)| format!("{k} {v}")).collect();
-        println!("| {cause} | {n} | {ok} | {:.2} | {} |", *ok as f64 / (*n).max(1) as f64, named.join(", "));
+        let evidence = match median_and_range(ln_b) {
+            Some((m, lo, hi)) => format!("{m:.2} ({lo:.2} to {hi:.2})"),
+            None => "-".to_string(),
+        };
+        println!("| {cause} | {n} | {ok} | {:.2} | {} | {evidence} |", *ok as f64 / (*n).max(1) as f64, named.join(", "));
     }
+}
+
+fn median_and_range(values: &[f64]) -> Option<(f64, f64, f64)> {
+    if values.is_empty() {
+        return None;
+    }
+    let mut v = values.to_vec();
+    v.sort_by(f64::total_cmp);
+    let n = v.len();
+    let median = if n % 2 == 1 { v[n / 2] } else { 0.5 * (v[n / 2 - 1] + v[n / 2]) };
+    Some((median, v[0], v[n - 1]))
+}
+
+/// The diagnosis of one draw's measured data on the library, merged into its record.
+fn diagnose_record(
+    mut record: serde_json::Value,
+    file: &cal::diagnose::CandidatesFile,
+    candidates: &[cal::diagnose::ModelSpec],
+    library: &Path,
+    reg: &demcal::core::registry::Registry,
+    jobs: usize,
+) -> Result<(serde_json::Value, String), String> {
+    let text = record["measured"].as_str().ok_or("the draw's record holds no measured data")?.to_string();
+    let measured = cal::measured::MeasuredFile::parse(&text, Path::new("planted.toml")).map_err(|e| e.to_string())?;
+    let material = measured.material("planted").map_err(|e| e.to_string())?;
+    let quiet = |_: &str| {};
+    let opts = cal::diagnose::DiagnoseOptions { registry: reg, verify_seeds: None, jobs, runs_dir: None, log: &quiet, independent: None };
+    let d = cal::diagnose::diagnose(library, file, candidates, material, &opts).map_err(|e| e.to_string())?;
+    record["named_cause"] = serde_json::json!(d.named_cause);
+    record["candidates"] = serde_json::json!(d
+        .candidates
+        .iter()
+        .map(|c| serde_json::json!({"name": c.name, "evidence": c.evidence, "heldout_error": c.heldout_error}))
+        .collect::<Vec<_>>());
+    record["baseline_chi2"] = serde_json::json!(d.baseline_score.chi2);
+    Ok((record, d.named_cause))
+}
+
+/// `--rediagnose`: a kept draw scored again on the library as it is now.
+fn rescore(
+    record: serde_json::Value,
+    file: &cal::diagnose::CandidatesFile,
+    candidates: &[cal::diagnose::ModelSpec],
+    library: &Path,
+    reg: &demcal::core::registry::Registry,
+    jobs: usize,
+    path: &Path,
+) -> Result<serde_json::Value, String> {
+    let before = record["named_cause"].as_str().unwrap_or("?").to_string();
+    let (record, named) = diagnose_record(record, file, candidates, library, reg, jobs)?;
+    cal::campaign::write_atomic(path, serde_json::to_string_pretty(&record).unwrap().as_bytes()).map_err(|e| e.to_string())?;
+    eprintln!("{}: named {named} (was {before})", path.display());
+    Ok(record)
 }
 
 #[allow(clippy::too_many_arguments)]
@@ -96,24 +168,14 @@ fn run_draw(
     path: &Path,
     within: &BTreeMap<String, (f64, f64)>,
     repeats: usize,
-) -> Result<String, String> {
+) -> Result<serde_json::Value, String> {
     let t0 = std::time::Instant::now();
     let truth = cal::planted::draw(file, library, reg, seed, Some(cause), 0.8, within).map_err(|e| e.to_string())?;
     let text = cal::planted::measure(&truth, file, library, reg, "planted", repeats, jobs).map_err(|e| e.to_string())?;
-    let measured = cal::measured::MeasuredFile::parse(&text, Path::new("planted.toml")).map_err(|e| e.to_string())?;
-    let material = measured.material("planted").map_err(|e| e.to_string())?;
-    let quiet = |_: &str| {};
-    let opts = cal::diagnose::DiagnoseOptions { registry: reg, verify_seeds: None, jobs, runs_dir: None, log: &quiet, independent: None };
-    let d = cal::diagnose::diagnose(library, file, candidates, material, &opts).map_err(|e| e.to_string())?;
-    let record = serde_json::json!({
-        "truth": truth,
-        "measured": text,
-        "named_cause": d.named_cause,
-        "candidates": d.candidates.iter().map(|c| serde_json::json!({"name": c.name, "evidence": c.evidence, "heldout_error": c.heldout_error})).collect::<Vec<_>>(),
-        "baseline_chi2": d.baseline_score.chi2,
-        "wall_s": t0.elapsed().as_secs_f64(),
-    });
+    let record = serde_json::json!({ "truth": truth, "measured": text });
+    let (mut record, named) = diagnose_record(record, file, candidates, library, reg, jobs)?;
+    record["wall_s"] = serde_json::json!(t0.elapsed().as_secs_f64());
     cal::campaign::write_atomic(path, serde_json::to_string_pretty(&record).unwrap().as_bytes()).map_err(|e| e.to_string())?;
-    eprintln!("{cause} seed {seed}: named {} ({:.0} s)", d.named_cause, t0.elapsed().as_secs_f64());
-    Ok(d.named_cause)
+    eprintln!("{cause} seed {seed}: named {named} ({:.0} s)", t0.elapsed().as_secs_f64());
+    Ok(record)
 }

@@ -158,6 +158,9 @@ fn calibration_settings_are_checked_at_plan_time_and_kept_out_of_the_fingerprint
     assert!(common::demcal(&["campaign", "plan", p.to_str().unwrap(), "--dir", c]).0);
     let (ok, out, err) = common::demcal(&["campaign", "run", c, "--quiet"]);
     assert!(ok && out.contains("ran 36 cases"), "{out}{err}");
+    // `campaign run` leaves results.csv whole: a header and one row per case.
+    assert!(out.contains("results.csv (36 of 36 cases)"), "{out}");
+    assert_eq!(std::fs::read_to_string(camp.join("results.csv")).unwrap().lines().count(), 37);
     let before = std::fs::read_to_string(camp.join("cases/case-00007.json")).unwrap();
     let p = write("good.toml", "tolerance = 0.1\n");
     let (ok, out, err) = common::demcal(&["campaign", "plan", p.to_str().unwrap(), "--dir", c]);

@@ -571,3 +571,24 @@ fn phi_sf_is_the_pre_shear_point_through_the_origin() {
     assert_rel("Eq. 2.1", critical_state_angle_deg(pre.tau_pa, pre.sigma_pa), e.phi_sf_deg, 1e-15);
     assert!(e.phi_sf_deg - e.phi_lin_deg > 4.0 && e.phi_e_deg - e.phi_sf_deg > 4.0, "{} {} {}", e.phi_lin_deg, e.phi_sf_deg, e.phi_e_deg);
 }
+
+#[test]
+fn a_locus_without_a_mohr_circle_is_still_plotted_as_its_points_and_line() {
+    // A cohesionless bed whose pre-shear point lies above the extended locus (phi_crit above
+    // phi_inc): no consolidation circle exists, the figure shows the line and the points.
+    let pts = locus_points(30.0, 0.0, 2000.0);
+    let pre = StressPoint::new(2000.0, 2000.0 * 35f64.to_radians().tan());
+    assert!(matches!(evaluate_locus(pre, &pts, LocusFit::ShearPointsOnly, None), Err(LocusError::PreShearAboveLocus { .. })));
+    let line = fit_locus(pre, &pts, LocusFit::ShearPointsOnly).unwrap();
+    let dir = std::env::temp_dir().join(format!("demcal-locus-line-svg-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let path = dir.join("yield_locus.svg");
+    locus_line_svg(pre, &pts, &line).write(&path).unwrap();
+    let svg = std::fs::read_to_string(&path).unwrap();
+    assert!(svg.contains("phi_lin = 30.0 deg") && svg.contains("no Mohr circle"), "{svg}");
+    assert!(!svg.contains("sigma_1 = ") && !svg.contains("unconfined"), "no circle is drawn");
+    // The locus (two segments) and four markers (3 shear points, 1 pre-shear).
+    assert!(svg.matches("<polyline").count() >= 2 && svg.matches("<circle").count() >= 4);
+    assert!(dir.join("yield_locus.png").exists(), "a PNG beside the SVG");
+    std::fs::remove_dir_all(&dir).ok();
+}

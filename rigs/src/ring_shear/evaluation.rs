@@ -943,6 +943,31 @@ pub fn locus_svg(pre_shear: StressPoint, shear_points: &[StressPoint], eval: &Lo
     p.into()
 }
 
+/// The yield locus without Mohr circles, where none through the pre-shear point is tangent to
+/// the locus (the pre-shear point lies above the extended line, as in a bed of little cohesion
+/// whose phi_crit exceeds phi_inc): the shear points, the fitted line (Eq. 2.4's linearized
+/// locus) and the pre-shear point, so that such a run is still seen.
+pub fn locus_line_svg(pre_shear: StressPoint, shear_points: &[StressPoint], line: &LineFit) -> demcal_plot::Figure {
+    use demcal_plot::{Plot, Style};
+    let title =
+        format!("Yield locus: phi_lin = {:.1} deg, c = {:.3} kPa (no Mohr circle: pre-shear point above the locus)", line.phi_deg, line.intercept_pa / 1000.0);
+    let mut p = Plot::new(&title, "normal stress sigma (kPa)", "shear stress tau (kPa)");
+    let x_hi_pa = std::iter::once(pre_shear.sigma_pa).chain(shear_points.iter().map(|q| q.sigma_pa)).fold(0.0, f64::max) * 1.08;
+    let tau_at = |s_pa: f64| (line.intercept_pa + line.slope * s_pa) / 1000.0;
+    let solid_end = shear_points.iter().map(|q| q.sigma_pa).fold(0.0, f64::max);
+    let y_hi = [tau_at(x_hi_pa), pre_shear.tau_pa / 1000.0].into_iter().chain(shear_points.iter().map(|q| q.tau_pa / 1000.0)).fold(0.0, f64::max) * 1.08;
+    p.x_range(0.0, x_hi_pa / 1000.0).y_range(0.0, y_hi);
+    p.line(&[0.0, solid_end / 1000.0], &[tau_at(0.0).max(0.0), tau_at(solid_end)], Style::color(0), Some("linearized yield locus"));
+    p.line(&[solid_end / 1000.0, x_hi_pa / 1000.0], &[tau_at(solid_end), tau_at(x_hi_pa)], Style::color(0).dashed(), None);
+    let sx: Vec<f64> = shear_points.iter().map(|q| q.sigma_pa / 1000.0).collect();
+    let sy: Vec<f64> = shear_points.iter().map(|q| q.tau_pa / 1000.0).collect();
+    p.scatter(&sx, &sy, Style::color(7), Some("shear points"));
+    let mut pre_style = Style::color(1);
+    pre_style.radius = 4.5;
+    p.scatter(&[pre_shear.sigma_pa / 1000.0], &[pre_shear.tau_pa / 1000.0], pre_style, Some("pre-shear point"));
+    p.into()
+}
+
 /// Writes [`locus_svg`] as `path` (`.svg`) and beside it as `.png`, each atomically (a temporary
 /// file in the same folder, then a rename).
 pub fn write_locus_svg(path: &Path, pre_shear: StressPoint, shear_points: &[StressPoint], eval: &LocusEvaluation) -> demcal_core::Result<()> {

@@ -413,9 +413,10 @@ impl Rig for RingShearRig {
             Err(e) => return Err(rig_error(e)),
         };
         let line = evaluation::fit_locus(pre_point, &points, fit).map_err(rig_error)?;
-        if let Some(dir) = &ctx.output_dir {
-            if let (true, Ok(p)) = (cfg.output.plot, &mohr) {
-                evaluation::write_locus_svg(&dir.join("yield_locus.svg"), pre_point, &points, &p.evaluation)?;
+        if let (Some(dir), true) = (&ctx.output_dir, cfg.output.plot) {
+            match &mohr {
+                Ok(p) => evaluation::write_locus_svg(&dir.join("yield_locus.svg"), pre_point, &points, &p.evaluation)?,
+                Err(_) => evaluation::locus_line_svg(pre_point, &points, &line).write(&dir.join("yield_locus.svg"))?,
             }
         }
         let eval = mohr.as_ref().ok().map(|p| &p.evaluation);
