@@ -934,13 +934,19 @@ pub fn locus_svg(pre_shear: StressPoint, shear_points: &[StressPoint], eval: &Lo
     let (x, y) = half_circle_kpa(big);
     p.line(&x, &y, Style::color(1), Some("consolidation (sigma_1)"));
     p.text((big.centre_pa + 0.1 * big.radius_pa) / 1000.0, 0.03 * y_hi, &format!("sigma_1 = {:.3}", eval.sigma_1_pa / 1000.0));
+    scatter_stress_points(&mut p, pre_shear, shear_points);
+    p.into()
+}
+
+/// The measured points of a locus figure: the shear points and the pre-shear point, in kPa.
+fn scatter_stress_points(p: &mut demcal_plot::Plot, pre_shear: StressPoint, shear_points: &[StressPoint]) {
+    use demcal_plot::Style;
     let sx: Vec<f64> = shear_points.iter().map(|q| q.sigma_pa / 1000.0).collect();
     let sy: Vec<f64> = shear_points.iter().map(|q| q.tau_pa / 1000.0).collect();
     p.scatter(&sx, &sy, Style::color(7), Some("shear points"));
     let mut pre_style = Style::color(1);
     pre_style.radius = 4.5;
     p.scatter(&[pre_shear.sigma_pa / 1000.0], &[pre_shear.tau_pa / 1000.0], pre_style, Some("pre-shear point"));
-    p.into()
 }
 
 /// The yield locus without Mohr circles, where none through the pre-shear point is tangent to
@@ -959,12 +965,7 @@ pub fn locus_line_svg(pre_shear: StressPoint, shear_points: &[StressPoint], line
     p.x_range(0.0, x_hi_pa / 1000.0).y_range(0.0, y_hi);
     p.line(&[0.0, solid_end / 1000.0], &[tau_at(0.0).max(0.0), tau_at(solid_end)], Style::color(0), Some("linearized yield locus"));
     p.line(&[solid_end / 1000.0, x_hi_pa / 1000.0], &[tau_at(solid_end), tau_at(x_hi_pa)], Style::color(0).dashed(), None);
-    let sx: Vec<f64> = shear_points.iter().map(|q| q.sigma_pa / 1000.0).collect();
-    let sy: Vec<f64> = shear_points.iter().map(|q| q.tau_pa / 1000.0).collect();
-    p.scatter(&sx, &sy, Style::color(7), Some("shear points"));
-    let mut pre_style = Style::color(1);
-    pre_style.radius = 4.5;
-    p.scatter(&[pre_shear.sigma_pa / 1000.0], &[pre_shear.tau_pa / 1000.0], pre_style, Some("pre-shear point"));
+    scatter_stress_points(&mut p, pre_shear, shear_points);
     p.into()
 }
 
