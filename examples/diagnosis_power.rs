@@ -109,9 +109,7 @@ fn median_and_range(values: &[f64]) -> Option<(f64, f64, f64)> {
     }
     let mut v = values.to_vec();
     v.sort_by(f64::total_cmp);
-    let n = v.len();
-    let median = if n % 2 == 1 { v[n / 2] } else { 0.5 * (v[n / 2 - 1] + v[n / 2]) };
-    Some((median, v[0], v[n - 1]))
+    Some((cal::stats::quantile_sorted(&v, 0.5), v[0], v[v.len() - 1]))
 }
 
 /// The diagnosis of one draw's measured data on the library, merged into its record.
