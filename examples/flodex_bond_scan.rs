@@ -10,10 +10,14 @@
 //! cohesive arch adds to it. A line D / d = a + b gamma / (rho g d^2) is fitted to the searches
 //! that found an index, and evaluated at each `--at` value.
 //!
-//! Each search is kept in `target/flodex_bond_scan/gamma_<J/m^2>/` (`config.toml`,
-//! `results.json`, written atomically); a rerun reuses a folder whose config matches.
+//! `--seeds 1,2,3` repeats each search with other fills (the config's `seed` replaced) and
+//! prints the index's seed scatter per surface energy.
 //!
-//! `cargo run --release --example flodex_bond_scan [-- --config FILE] [--gammas 0,0.0144,0.0288,0.0576] [--at 1.36,1.93]`
+//! Each search is kept in `target/flodex_bond_scan/gamma_<J/m^2>/` (`gamma_<J/m^2>_seed<N>/`
+//! for a seed other than the config's; `config.toml`, `results.json`, written atomically); a
+//! rerun reuses a folder whose config matches.
+//!
+//! `cargo run --release --example flodex_bond_scan [-- --config FILE] [--gammas 0,0.0144,0.0288,0.0576] [--seeds 1] [--at 1.36,1.93]`
 
 use demcal_core::rig::RigOutput;
 use rayon::prelude::*;
@@ -47,27 +51,34 @@ fn main() {
     let d = particles.get("mean_diameter_m").and_then(|v| v.as_float()).expect("particles.mean_diameter_m");
     let rho = particles.get("density_kg_m3").and_then(|v| v.as_float()).expect("particles.density_kg_m3");
     let g = 9.81;
+    let config_seed = base.get("seed").and_then(|v| v.as_integer()).unwrap_or(1);
+    let seeds: Vec<i64> = arg_list(&args, "--seeds", &[config_seed as f64]).iter().map(|s| *s as i64).collect();
+    let searches: Vec<(f64, i64)> = gammas.iter().flat_map(|&g| seeds.iter().map(move |&s| (g, s))).collect();
 
     demcal_plugins::link();
     let registry = demcal::builtin_registry().expect("registry");
     let dir = PathBuf::from("target/flodex_bond_scan");
     std::fs::create_dir_all(&dir).expect("output directory");
     let clock = std::time::Instant::now();
-    let runs: Vec<(f64, RigOutput)> = gammas
+    let runs: Vec<(f64, i64, RigOutput)> = searches
         .par_iter()
-        .map(|&gamma| {
+        .map(|&(gamma, seed)| {
             let mut cfg = base.clone();
             let mut contact = toml::Table::new();
             contact.insert("type".into(), "hertz_mindlin_jkr".into());
             contact.insert("surface_energy_j_m2".into(), toml::Value::Float(gamma));
             cfg.insert("contact".into(), toml::Value::Table(contact));
-            let kept = demcal::calibration::library::run_kept(&registry, &cfg, &dir.join(format!("gamma_{gamma}")))
-                .unwrap_or_else(|e| panic!("{}, gamma {gamma}: {e}", config_path.display()));
-            (gamma, kept.output)
+            cfg.insert("seed".into(), toml::Value::Integer(seed));
+            let folder = if seed == config_seed { format!("gamma_{gamma}") } else { format!("gamma_{gamma}_seed{seed}") };
+            let kept = demcal::calibration::library::run_kept(&registry, &cfg, &dir.join(folder))
+                .unwrap_or_else(|e| panic!("{}, gamma {gamma}, seed {seed}: {e}", config_path.display()));
+            (gamma, seed, kept.output)
         })
         .collect();
-    let unit =
-        runs.first().and_then(|(_, o)| o.details.get("dimensions_m").and_then(|v| v.get("disk_unit")).and_then(|v| v.as_f64())).expect("the rig's disk unit");
+    let unit = runs
+        .first()
+        .and_then(|(_, _, o)| o.details.get("dimensions_m").and_then(|v| v.get("disk_unit")).and_then(|v| v.as_f64()))
+        .expect("the rig's disk unit");
     println!(
         "Flodex index against cohesion: {} (d = {:.1} mm, rho = {:.0} kg/m^3, disk unit {:.3} mm; {:.0} s wall, results in {})",
         config_path.display(),
@@ -77,9 +88,9 @@ fn main() {
         clock.elapsed().as_secs_f64(),
         dir.display()
     );
-    println!("{:>14} {:>18} {:>10} {:>8} {:>6}  runs (disk mm: pass or fail)", "gamma (J/m^2)", "gamma/(rho g d^2)", "index mm", "D/d", "runs");
+    println!("{:>14} {:>18} {:>5} {:>10} {:>8} {:>6}  runs (disk mm: pass or fail)", "gamma (J/m^2)", "gamma/(rho g d^2)", "seed", "index mm", "D/d", "runs");
     let mut fit_points = Vec::new();
-    for (gamma, out) in &runs {
+    for (gamma, seed, out) in &runs {
         let cohesion = gamma / (rho * g * d * d);
         let index = out.response("flowability_index_mm").unwrap_or(f64::NAN);
         let label = out.details.get("index").and_then(|v| v.as_str()).unwrap_or("undecided");
@@ -94,7 +105,23 @@ fn main() {
         } else {
             (label.to_string(), "-".into())
         };
-        println!("{gamma:>14.4} {cohesion:>18.3} {index_text:>10} {dd_text:>8} {:>6}  {}", trail.len(), trail.join(" "));
+        println!("{gamma:>14.4} {cohesion:>18.3} {seed:>5} {index_text:>10} {dd_text:>8} {:>6}  {}", trail.len(), trail.join(" "));
+    }
+    if seeds.len() > 1 {
+        println!("seed scatter of the index (Hanson's disks: 1 mm steps to 10 mm, 2 mm above):");
+        for &gamma in &gammas {
+            let found: Vec<f64> = runs.iter().filter(|r| r.0 == gamma).filter_map(|r| r.2.response("flowability_index_mm")).filter(|v| v.is_finite()).collect();
+            let disks = |mm: f64| if mm <= 10.0 { mm } else { 10.0 + (mm - 10.0) / 2.0 };
+            let (lo, hi) = found.iter().fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), v| (a.min(*v), b.max(*v)));
+            let sd = demcal::calibration::stats::sample_variance(&found).map_or(f64::NAN, f64::sqrt);
+            println!(
+                "  gamma {gamma:.4}: {} of {} seeds found an index; {} mm, range {} disks, sd {sd:.1} mm",
+                found.len(),
+                seeds.len(),
+                found.iter().map(|v| format!("{v:.0}")).collect::<Vec<_>>().join(", "),
+                if found.is_empty() { f64::NAN } else { disks(hi) - disks(lo) }
+            );
+        }
     }
     if fit_points.len() >= 2 {
         let n = fit_points.len() as f64;

@@ -102,6 +102,33 @@ impl Design {
         Ok(self.renumber())
     }
     /// Repeats every case `r` times in all (replicate 0 .. r-1, blocks in order).
+    /// Appends replicates of the cases at one factor level until each has `extra.replicates`.
+    pub fn replicated_at(mut self, extra: &LevelReplicates) -> Result<Self> {
+        let k =
+            self.factors.iter().position(|f| f.name == extra.factor).ok_or_else(|| {
+                CalibError::unknown("factor of `replicates_at`", &extra.factor, self.factors.iter().map(|f| f.name.clone()).collect::<Vec<_>>())
+            })?;
+        let close = |v: f64| (v - extra.level).abs() <= 1e-9 * extra.level.abs().max(f64::MIN_POSITIVE);
+        let base: Vec<Case> = self.cases.iter().filter(|c| c.replicate == 0 && close(c.values[k])).cloned().collect();
+        if base.is_empty() {
+            let mut levels: Vec<f64> = self.cases.iter().map(|c| c.values[k]).collect();
+            levels.sort_by(f64::total_cmp);
+            levels.dedup();
+            return Err(CalibError::invalid(format!(
+                "`replicates_at`: no case of the design has {} = {}; its levels are {levels:?}",
+                extra.factor, extra.level
+            )));
+        }
+        for rep in 1..extra.replicates {
+            for c in &base {
+                let have = self.cases.iter().any(|d| d.replicate == rep && d.values == c.values && d.kind == c.kind);
+                if !have {
+                    self.cases.push(Case { replicate: rep, ..c.clone() });
+                }
+            }
+        }
+        Ok(self.renumber())
+    }
     pub fn replicated(mut self, r: usize) -> Self {
         let base = std::mem::take(&mut self.cases);
         for rep in 0..r.max(1) {
@@ -283,6 +310,21 @@ pub struct DesignSpec {
     pub center_points: usize,
     #[serde(default)]
     pub replicates: Option<usize>,
+    /// More replicates at one level of a factor, where a response's seed scatter is too large
+    /// there for its model: `[[replicates_at]] factor = "sigma_star", level = 3.472e-4,
+    /// replicates = 10`.
+    #[serde(default)]
+    pub replicates_at: Vec<LevelReplicates>,
+}
+
+/// The cases at `level` of `factor` run `replicates` times in all; the extra replicates are
+/// appended after the design's own, so the cases before them keep their indices and results.
+#[derive(Clone, Debug, Deserialize, Serialize)]
+#[serde(deny_unknown_fields)]
+pub struct LevelReplicates {
+    pub factor: String,
+    pub level: f64,
+    pub replicates: usize,
 }
 
 pub const DESIGN_SCHEMA: &str = "demcal-design/1";
@@ -315,7 +357,11 @@ impl DesignSpec {
                 return Err(CalibError::unknown("design kind", other, ["full_factorial", "two_level", "fractional_factorial", "latin_hypercube"]));
             }
         };
-        Ok(d.with_center_points(self.center_points)?.replicated(self.replicates.unwrap_or(1)))
+        let mut d = d.with_center_points(self.center_points)?.replicated(self.replicates.unwrap_or(1));
+        for extra in &self.replicates_at {
+            d = d.replicated_at(extra)?;
+        }
+        Ok(d)
     }
 }
 
@@ -331,6 +377,44 @@ mod tests {
             Factor::with_levels("gamma_star", &[8.68e-7, 4.34e-6, 4.34e-5]),
             Factor::with_levels("mu", &[0.3, 0.5]),
         ]
+    }
+
+    #[test]
+    fn replicates_at_one_level_append_after_the_design_and_keep_its_indices() {
+        let text = r#"
+kind = "full_factorial"
+replicates = 2
+[[factor]]
+name = "sigma_star"
+levels = [1e-4, 2e-4]
+[[factor]]
+name = "mu"
+levels = [0.2, 0.4, 0.6]
+[[replicates_at]]
+factor = "sigma_star"
+level = 2e-4
+replicates = 5
+"#;
+        let spec = DesignSpec::parse(text, "design.toml").unwrap();
+        let plain = DesignSpec { replicates_at: vec![], ..spec.clone() }.build().unwrap();
+        let d = spec.build().unwrap();
+        assert_eq!(plain.cases.len(), 12);
+        assert_eq!(d.cases.len(), 12 + 3 * 3, "3 cases at 2e-4 gain replicates 2, 3 and 4");
+        for (a, b) in plain.cases.iter().zip(&d.cases) {
+            assert_eq!((a.index, a.replicate, &a.values), (b.index, b.replicate, &b.values));
+        }
+        for c in &d.cases[12..] {
+            assert_eq!(c.values[0], 2e-4);
+            assert!((2..5).contains(&c.replicate));
+        }
+        let bad = DesignSpec::parse(&text.replace("level = 2e-4", "level = 3e-4"), "design.toml").unwrap().build().unwrap_err().to_string();
+        assert!(bad.contains("no case of the design has sigma_star = 0.0003"), "{bad}");
+        let bad = DesignSpec::parse(&text.replace("factor = \"sigma_star\"\nlevel", "factor = \"sigma\"\nlevel"), "design.toml")
+            .unwrap()
+            .build()
+            .unwrap_err()
+            .to_string();
+        assert!(bad.contains("sigma") && bad.contains("mu"), "{bad}");
     }
 
     #[test]

@@ -690,8 +690,8 @@ fn residuals(model: &FittedModel, theta: &BTreeMap<String, f64>, obs: &[Observat
             } else {
                 let m = crate::stats::mean(&vals);
                 // The runs' scatter: their own with two or more, else the model's residual variance.
-                let s2 = if vals.len() > 1 {
-                    vals.iter().map(|v| (v - m).powi(2)).sum::<f64>() / (vals.len() - 1) as f64
+                let s2 = if let Some(v) = crate::stats::sample_variance(&vals) {
+                    v
                 } else {
                     model
                         .level(o.sigma_end_kpa)

@@ -146,6 +146,14 @@ pub fn mean(x: &[f64]) -> f64 {
     x.iter().sum::<f64>() / x.len() as f64
 }
 
+/// The sample variance, `sum (x - mean)^2 / (n - 1)`; `None` below two values.
+pub fn sample_variance(x: &[f64]) -> Option<f64> {
+    (x.len() > 1).then(|| {
+        let m = mean(x);
+        x.iter().map(|v| (v - m).powi(2)).sum::<f64>() / (x.len() - 1) as f64
+    })
+}
+
 /// Holm's step-down adjusted p-values (same order as the input).
 pub fn holm(p: &[f64]) -> Vec<f64> {
     let m = p.len();
@@ -253,6 +261,12 @@ pub fn normal_two_sided_p(z: f64) -> f64 {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn sample_variance_divides_by_n_minus_one() {
+        assert_eq!(sample_variance(&[2.0, 4.0, 4.0, 4.0, 5.0, 5.0, 7.0, 9.0]), Some(32.0 / 7.0));
+        assert_eq!(sample_variance(&[3.0]), None);
+    }
 
     #[test]
     fn reference_values() {

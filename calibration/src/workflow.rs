@@ -555,7 +555,7 @@ fn verify_rows(
                 continue;
             }
             let mean = crate::stats::mean(&defined);
-            let std = (defined.len() > 1).then(|| (defined.iter().map(|v| (v - mean).powi(2)).sum::<f64>() / (defined.len() - 1) as f64).sqrt());
+            let std = crate::stats::sample_variance(&defined).map(f64::sqrt);
             row.verify.push(Verified {
                 response: t.response.clone(),
                 measured,

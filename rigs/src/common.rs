@@ -38,8 +38,9 @@ const fn per_rig(rig: RigDefaults, ring_shear: f64, flodex: f64) -> f64 {
 /// The `[particles]` keys both rigs read. Ring shear: Table 5.3's particle (d = 2 mm, 10%
 /// spread, e 0.9, mu 0.4, E' = 5.76 MPa, which reproduces Tables 5.4 and 6.5, rotation locked as
 /// in section 4.1); Flodex: the reduced Flodex particle of section 6.5 (d = 1 mm, monodisperse),
-/// E' 5 MPa, e 0.5 and mu 0.5 assumed, free rotation.
-pub const fn particle_specs(rig: RigDefaults) -> [ParamSpec; 9] {
+/// E' 5 MPa, e 0.5 and mu 0.5 assumed, free rotation. Either rig takes spheres or capsules of
+/// glued spheres in a row (section 6.4, Fig. 6.13).
+pub const fn particle_specs(rig: RigDefaults) -> [ParamSpec; 12] {
     [
         ParamSpec::number("particles.mean_diameter_m", "m", "mean particle diameter d").above(0.0).default(per_rig(rig, 2e-3, 1e-3)),
         ParamSpec::number("particles.psd_relative_std", "-", "sigma_d / d of the diameter distribution (a Pi group of Table 5.2)")
@@ -61,6 +62,15 @@ pub const fn particle_specs(rig: RigDefaults) -> [ParamSpec; 9] {
         .at_least(0.0)
         .default(0.0),
         ParamSpec::flag("particles.rotation_locked", "rotation frozen to stand in for shape (thesis section 4.1)", matches!(rig, RigDefaults::RingShear)),
+        ParamSpec::choice(
+            "particles.shape",
+            "-",
+            "glued spheres in a row for capsules (section 6.4); the size distribution is the volume-equivalent diameter's",
+            &["sphere", "capsule"],
+        )
+        .default_word("sphere"),
+        ParamSpec::number("particles.aspect_ratio", "-", "capsule aspect ratio A_r (length over width)").at_least(1.0).at_most(3.0).default(2.0),
+        ParamSpec::integer("particles.spheres_per_capsule", "-", "spheres per capsule (5 for A_r = 2, Fig. 6.13)").at_least(2.0).at_most(8.0).default_int(5),
     ]
 }
 
@@ -150,9 +160,16 @@ pub struct Particles {
     pub sliding_friction: f64,
     pub rolling_friction: f64,
     pub rotation_locked: bool,
+    /// `sphere` or `capsule`.
+    pub shape: String,
+    pub aspect_ratio: f64,
+    pub spheres_per_capsule: usize,
 }
 
 impl Particles {
+    pub fn is_capsule(&self) -> bool {
+        self.shape == "capsule"
+    }
     /// The particles' material, `powder`, with Young's modulus from the pair modulus.
     pub fn material(&self) -> Material {
         Material::from_pair_modulus(
@@ -220,13 +237,14 @@ mod tests {
 
     #[test]
     fn concat_keeps_every_spec_in_order() {
-        static ALL: [ParamSpec; 16] =
+        static ALL: [ParamSpec; 19] =
             concat(simulation_specs(), particle_specs(RigDefaults::Flodex), wall_specs(RigDefaults::Flodex), [ParamSpec::flag("x", "x", true)]);
         let names: Vec<&str> = ALL.iter().map(|s| s.name.as_ref()).collect();
         assert_eq!(names[0], "seed");
         assert_eq!(names[2], "particles.mean_diameter_m");
-        assert_eq!(names[11], "wall.youngs_modulus_pa");
-        assert_eq!(names[15], "x");
-        assert!(ALL[11].derived.is_some() && ALL[11].default.is_none());
+        assert_eq!(names[13], "particles.spheres_per_capsule");
+        assert_eq!(names[14], "wall.youngs_modulus_pa");
+        assert_eq!(names[18], "x");
+        assert!(ALL[14].derived.is_some() && ALL[14].default.is_none());
     }
 }

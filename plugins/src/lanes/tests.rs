@@ -89,6 +89,8 @@ struct Outcome {
     outputs: Vec<ContactOutput>,
     active: Vec<bool>,
     sums: Vec<Vec3>,
+    /// Pairs the clearances let the path skip untested.
+    skipped: usize,
 }
 
 /// With `hint`, the engine vouches that the pairs flagged inactive have zero history (the
@@ -125,8 +127,9 @@ fn run_from(
         clearances: clearances.map(|(values, moved, skipping)| PairClearances { values, moved, skipping, skipped: 0 }),
     };
     evaluate(&batch, &mut results);
+    let skipped = results.clearances.as_ref().map_or(0, |c| c.skipped);
     force.extend(torque);
-    Outcome { history: history.iter().map(|x| x.to_bits()).collect(), outputs, active, sums: force }
+    Outcome { history: history.iter().map(|x| x.to_bits()).collect(), outputs, active, sums: force, skipped }
 }
 
 fn spec(normal: &str) -> ContactSpec {
@@ -246,23 +249,59 @@ fn check_clearances<N: LaneNormal>(law: &LanesLaw<N, Tsuji, Mindlin>, label: &st
         let history: Vec<f64> = first.history.iter().map(|x| f64::from_bits(*x)).collect();
         // Displacements since the build that the particles (which stay put) are within, from
         // none to more than most clearances.
+        // none to more than most clearances; and none at all, where whole groups of four skip.
         let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(100 + seed);
-        let moved: Vec<f32> = (0..n_points).map(|_| (rng.gen::<f32>() * 1e-4).powi(2)).collect();
-        let skippable = c.pairs.iter().enumerate().filter(|(k, p)| values[*k] > moved[p[0] as usize] && values[*k] > moved[p[1] as usize]).count();
-        assert!(skippable > 20 && skippable < n - 20, "{label}, seed {seed}: {skippable} of {n} pairs known out of reach");
-        for flags in [(true, true, true), (true, true, false), (false, true, true)] {
-            let reference = run_from(&c, gap_bound, (&history, &first.active), flags, None, |b, r| evaluate_pairs_with(&law.scalar, b, r));
-            let mut paths = lanes_paths(law);
-            paths.push(("scalar", Box::new(|b: &PairBatch<'_>, r: &mut PairResults<'_>| evaluate_pairs_with(&law.scalar, b, r))));
-            for (name, path) in paths {
-                let mut renewed = values.clone();
-                let got = run_from(&c, gap_bound, (&history, &first.active), flags, Some((&mut renewed, &moved, true)), path);
-                let at = format!("{label}, seed {seed}, {name}, flags {flags:?}, skipping");
-                assert_same_outcome(&got, &reference, flags, &at);
-                assert_clearances_hold(&c, gap_bound, &renewed, &at);
-                // The pairs skipped keep their values; the others' are renewed as the test finds them.
-                let kept = (0..n).filter(|&k| renewed[k].to_bits() == values[k].to_bits()).count();
-                assert!(kept >= skippable, "{at}: {kept} values kept, {skippable} skippable");
+        let random_moves: Vec<f32> = (0..n_points).map(|_| (rng.gen::<f32>() * 1e-4).powi(2)).collect();
+        for (moves, moved) in [("random moves", &random_moves), ("no moves", &no_moves)] {
+            let skips: Vec<bool> = c.pairs.iter().zip(&values).map(|(p, v)| *v > moved[p[0] as usize] && *v > moved[p[1] as usize]).collect();
+            let skippable = skips.iter().filter(|s| **s).count();
+            if moves == "random moves" {
+                assert!(skippable > 20 && skippable < n - 20, "{label}, seed {seed}: {skippable} of {n} pairs known out of reach");
+            }
+            // AVX2 skips a group of four from a block's start only where all four may be skipped;
+            // the block's tail pair by pair.
+            let skippable_in_fours: usize = skips
+                .chunks(BLOCK)
+                .map(|b| {
+                    let whole = b.len() / 4 * 4;
+                    4 * b[..whole].chunks(4).filter(|g| g.iter().all(|s| *s)).count() + b[whole..].iter().filter(|s| **s).count()
+                })
+                .sum();
+            assert!(moves == "random moves" || skippable_in_fours > 20, "{label}, seed {seed}: {skippable_in_fours} pairs to skip in fours");
+            for flags in [(true, true, true), (true, true, false), (false, true, true)] {
+                let reference = run_from(&c, gap_bound, (&history, &first.active), flags, None, |b, r| evaluate_pairs_with(&law.scalar, b, r));
+                let mut paths = lanes_paths(law);
+                paths.push(("scalar", Box::new(|b: &PairBatch<'_>, r: &mut PairResults<'_>| evaluate_pairs_with(&law.scalar, b, r))));
+                for (name, path) in paths {
+                    // The pairs not known to be out of reach start unknown: each must be tested and
+                    // its value written again (the particles stay put, so to the same bits).
+                    let mut renewed: Vec<f32> = skips.iter().zip(&values).map(|(s, v)| if *s { *v } else { f32::NAN }).collect();
+                    let got = run_from(&c, gap_bound, (&history, &first.active), flags, Some((&mut renewed, moved, true)), path);
+                    let at = format!("{label}, seed {seed}, {name}, flags {flags:?}, skipping, {moves}");
+                    assert_same_outcome(&got, &reference, flags, &at);
+                    assert_clearances_hold(&c, gap_bound, &renewed, &at);
+                    // A positive value to the bit, or one f32 step above it where the path rounds
+                    // down directly (AVX-512; `PairClearances::bound` rounds to nearest, then
+                    // steps down); a pair in reach to a negative one.
+                    let same = |a: f32, b: f32| {
+                        if b > 0.0 {
+                            a.to_bits() == b.to_bits() || (name == "avx512" && a.to_bits() == b.to_bits() + 1)
+                        } else {
+                            a < 0.0 && b < 0.0
+                        }
+                    };
+                    let first_differs = (0..n).find(|&k| !same(renewed[k], values[k]));
+                    assert_eq!(
+                        first_differs,
+                        None,
+                        "{at}: value of pair {first_differs:?} not renewed to its test's ({:?} against {:?})",
+                        first_differs.map(|k| renewed[k]),
+                        first_differs.map(|k| values[k])
+                    );
+                    // The skipping itself: all the clearances allow, in fours for AVX2.
+                    let expected = if name == "avx2" { skippable_in_fours } else { skippable };
+                    assert_eq!(got.skipped, expected, "{at}: pairs skipped of {skippable} skippable");
+                }
             }
         }
     }

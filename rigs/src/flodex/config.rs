@@ -43,16 +43,7 @@ pub enum Mode {
 }
 
 /// The Flodex rig's own keys (besides the shared particles, wall and simulation settings).
-const OWN_PARAMS: [ParamSpec; 48] = [
-    ParamSpec::choice(
-        "particles.shape",
-        "-",
-        "glued spheres in a row for capsules (section 6.4, as in the ring shear rig); the size distribution is the volume-equivalent diameter's",
-        &["sphere", "capsule"],
-    )
-    .default_word("sphere"),
-    ParamSpec::number("particles.aspect_ratio", "-", "capsule aspect ratio A_r (length over width)").at_least(1.0).at_most(3.0).default(2.0),
-    ParamSpec::integer("particles.spheres_per_capsule", "-", "spheres per capsule (5 for A_r = 2, Fig. 6.13)").at_least(2.0).at_most(8.0).default_int(5),
+const OWN_PARAMS: [ParamSpec; 45] = [
     ParamSpec::choice("mode", "-", "single: one run; index: the Hanson index search; curve: the percent-success curve", &["single", "index", "curve"])
         .default_word("single"),
     ParamSpec::choice("geometry.profile", "-", "geometry profile: device (57 x 70 mm, assumed) or reduced (12 d x 15 d)", &["device", "reduced"]).default_word("reduced"),
@@ -201,30 +192,6 @@ pub struct OutputConfig {
     pub slab_half_d: f64,
 }
 
-/// `[particles]`: the shared keys and the shape.
-#[derive(Clone, Debug, Serialize, Deserialize)]
-pub struct FlodexParticles {
-    #[serde(flatten)]
-    pub base: Particles,
-    /// `sphere` or `capsule`.
-    pub shape: String,
-    pub aspect_ratio: f64,
-    pub spheres_per_capsule: usize,
-}
-
-impl std::ops::Deref for FlodexParticles {
-    type Target = Particles;
-    fn deref(&self) -> &Particles {
-        &self.base
-    }
-}
-
-impl FlodexParticles {
-    pub fn is_capsule(&self) -> bool {
-        self.shape == "capsule"
-    }
-}
-
 /// A Flodex config, every key in [`PARAMS`] (see there for meanings and defaults).
 #[derive(Clone, Debug, Serialize, Deserialize)]
 pub struct FlodexConfig {
@@ -232,7 +199,7 @@ pub struct FlodexConfig {
     pub rig_type: String,
     pub mode: Mode,
     pub seed: u64,
-    pub particles: FlodexParticles,
+    pub particles: Particles,
     /// The contact model by name (default `hertz_mindlin`), e.g.
     /// `{ type = "hertz_mindlin_jkr", surface_energy_j_m2 = 0.01 }`.
     pub contact: Option<toml::Table>,

@@ -104,7 +104,7 @@ impl Cell {
         // or for capsules their member spheres' (0.63 d at A_r = 3: a step from the
         // volume-equivalent diameter is too long for the spheres in contact), set before any
         // particle exists from the material directly.
-        let contact_diameter = if cfg.particles.shape == "capsule" {
+        let contact_diameter = if cfg.particles.is_capsule() {
             demcal_core::clump_insertion::capsule_sphere_diameter(cfg.particles.spheres_per_capsule, cfg.particles.aspect_ratio, d)?
         } else {
             d
@@ -134,7 +134,7 @@ impl Cell {
             settle_time.wall_s += t.wall_s;
             r
         };
-        if cfg.particles.shape == "capsule" {
+        if cfg.particles.is_capsule() {
             fill_capsules(&mut sim, cfg, &spec, sep, &mut rng, &mut settle)?;
         } else {
             fill_to_height(&mut sim, &spec, sep, &mut rng, 8, &mut settle)?;

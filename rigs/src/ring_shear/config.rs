@@ -31,18 +31,9 @@ pub enum Profile {
 }
 
 /// The ring shear rig's own keys (besides the shared particles, wall and simulation settings).
-const OWN_PARAMS: [ParamSpec; 33] = [
+const OWN_PARAMS: [ParamSpec; 30] = [
     ParamSpec::choice("profile", "-", "fidelity profile (cell size, travels, windows, time step)", &["quick", "standard", "thesis"]).default_word("quick"),
     ParamSpec::choice("particles.distribution", "-", "diameter distribution (normal truncated at 2 sigma)", &["normal", "log_normal"]).default_word("normal"),
-    ParamSpec::choice(
-        "particles.shape",
-        "-",
-        "glued spheres in a row for capsules (section 6.4); the size distribution is the volume-equivalent diameter's",
-        &["sphere", "capsule"],
-    )
-    .default_word("sphere"),
-    ParamSpec::number("particles.aspect_ratio", "-", "capsule aspect ratio A_r (length over width)").at_least(1.0).at_most(3.0).default(2.0),
-    ParamSpec::integer("particles.spheres_per_capsule", "-", "spheres per capsule (5 for A_r = 2, Fig. 6.13)").at_least(2.0).at_most(8.0).default_int(5),
     ParamSpec::number("cell.length_d", "d", "cell length in mean diameters").above(0.0).derived("profile: quick 12, standard 20, thesis 24"),
     ParamSpec::number("cell.width_d", "d", "cell width in mean diameters").above(0.0).derived("profile: quick 12, standard 20, thesis 20"),
     ParamSpec::number("cell.separation_d", "d", "plate separation the fill reaches before consolidation")
@@ -139,17 +130,13 @@ const OWN_PARAMS: [ParamSpec; 33] = [
 pub const PARAMS: [ParamSpec; 48] =
     common::concat(common::simulation_specs(), common::particle_specs(RigDefaults::RingShear), common::wall_specs(RigDefaults::RingShear), OWN_PARAMS);
 
-/// `[particles]`: the shared keys and the ring shear's shapes and distributions.
+/// `[particles]`: the shared keys and the ring shear's distributions.
 #[derive(Clone, Debug, Serialize, Deserialize)]
 pub struct ParticlesConfig {
     #[serde(flatten)]
     pub base: Particles,
     /// `normal` (truncated at 2 sigma) or `log_normal`.
     pub distribution: String,
-    /// `sphere` or `capsule`.
-    pub shape: String,
-    pub aspect_ratio: f64,
-    pub spheres_per_capsule: usize,
 }
 
 impl std::ops::Deref for ParticlesConfig {
