@@ -17,8 +17,10 @@ fn main() {
         .filter(|o| o.status.success())
         .is_some_and(|o| !o.stdout.is_empty());
     println!("cargo:rustc-env=DEMCAL_COMMIT={commit}{}", if dirty { "-dirty" } else { "" });
-    for p in [".git/HEAD", ".git/index"] {
-        if std::path::Path::new(p).exists() {
+    // A commit moves the branch HEAD names, not HEAD itself.
+    let branch = std::fs::read_to_string(".git/HEAD").ok().and_then(|h| h.strip_prefix("ref: ").map(|r| format!(".git/{}", r.trim())));
+    for p in [Some(".git/HEAD".to_string()), Some(".git/index".to_string()), Some(".git/packed-refs".to_string()), branch].into_iter().flatten() {
+        if std::path::Path::new(&p).exists() {
             println!("cargo:rerun-if-changed={p}");
         }
     }

@@ -768,8 +768,10 @@ fn markdown(
                  the calibrated particles and contact law, mu of the lowest sigma_end, gamma* over sigma_end evaluated at the bed's \
                  bottom stress on a probe fill (below 0.4 kPa: the 0.4 kPa value) and applied to the law, particle density = poured \
                  bulk density / 0.6 times d / (the disk scale's mm), the thesis's Bond-number scaling carried to the reduced \
-                 geometry (4 at d / 4 per mm). One seed per search. Within one disk of the measurement counts as a match (the thesis's \
-                 lactose and HPMC were one disk off).\n"
+                 geometry (4 at d / 4 per mm). One seed per search: on the reduced geometry the index moves by up to 1 disk from \
+                 fill to fill without cohesion and by up to 3 with it (4 seeds each, sd 1.2 and 2.8 mm; `cargo run --release \
+                 --example flodex_bond_scan -- --gammas 0,0.0144 --seeds 1,2,3,4`). Within one disk of the measurement counts as a \
+                 match (the thesis's lactose and HPMC were one disk off).\n"
             );
             let _ = writeln!(
                 s,
