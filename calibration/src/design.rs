@@ -101,7 +101,6 @@ impl Design {
         }
         Ok(self.renumber())
     }
-    /// Repeats every case `r` times in all (replicate 0 .. r-1, blocks in order).
     /// Appends replicates of the cases at one factor level until each has `extra.replicates`.
     pub fn replicated_at(mut self, extra: &LevelReplicates) -> Result<Self> {
         let k =
@@ -129,6 +128,7 @@ impl Design {
         }
         Ok(self.renumber())
     }
+    /// Repeats every case `r` times in all (replicate 0 .. r-1, blocks in order).
     pub fn replicated(mut self, r: usize) -> Self {
         let base = std::mem::take(&mut self.cases);
         for rep in 0..r.max(1) {

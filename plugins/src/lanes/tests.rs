@@ -248,7 +248,6 @@ fn check_clearances<N: LaneNormal>(law: &LanesLaw<N, Tsuji, Mindlin>, label: &st
         assert_clearances_hold(&c, gap_bound, &values, &format!("{label}, seed {seed}, scalar"));
         let history: Vec<f64> = first.history.iter().map(|x| f64::from_bits(*x)).collect();
         // Displacements since the build that the particles (which stay put) are within, from
-        // none to more than most clearances.
         // none to more than most clearances; and none at all, where whole groups of four skip.
         let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(100 + seed);
         let random_moves: Vec<f32> = (0..n_points).map(|_| (rng.gen::<f32>() * 1e-4).powi(2)).collect();
