@@ -108,18 +108,23 @@ fn main() {
         println!("{gamma:>14.4} {cohesion:>18.3} {seed:>5} {index_text:>10} {dd_text:>8} {:>6}  {}", trail.len(), trail.join(" "));
     }
     if seeds.len() > 1 {
-        println!("seed scatter of the index (Hanson's disks: 1 mm steps to 10 mm, 2 mm above):");
+        // The range in steps of the config's disk list (Hanson's scale where it gives none).
+        let disks = demcal_rigs::flodex::hanson::index_disks_mm(&base);
+        let step = |mm: f64| disks.iter().position(|d| (d - mm).abs() < 1e-9);
+        println!("seed scatter of the index, in disks of {disks:?} mm:");
         for &gamma in &gammas {
             let found: Vec<f64> = runs.iter().filter(|r| r.0 == gamma).filter_map(|r| r.2.response("flowability_index_mm")).filter(|v| v.is_finite()).collect();
-            let disks = |mm: f64| if mm <= 10.0 { mm } else { 10.0 + (mm - 10.0) / 2.0 };
             let (lo, hi) = found.iter().fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), v| (a.min(*v), b.max(*v)));
+            let range = match (step(lo), step(hi)) {
+                (Some(a), Some(b)) => format!("{}", b - a),
+                _ => "-".into(),
+            };
             let sd = demcal::calibration::stats::sample_variance(&found).map_or(f64::NAN, f64::sqrt);
             println!(
-                "  gamma {gamma:.4}: {} of {} seeds found an index; {} mm, range {} disks, sd {sd:.1} mm",
+                "  gamma {gamma:.4}: {} of {} seeds found an index; {} mm, range {range} disks, sd {sd:.1} mm",
                 found.len(),
                 seeds.len(),
                 found.iter().map(|v| format!("{v:.0}")).collect::<Vec<_>>().join(", "),
-                if found.is_empty() { f64::NAN } else { disks(hi) - disks(lo) }
             );
         }
     }

@@ -88,7 +88,7 @@ pub fn run(a: DiagnoseArgs, plugins: &[PathBuf]) -> Result<(), String> {
         let inputs = crate::flodex_validation::FlodexInputs { poured_bulk_density_kg_m3: poured, gamma_star_over_sigma_end: None, factory: 1, seed: 1 };
         let cfg = crate::flodex_validation::config(template, ring, &inputs).map_err(cal::CalibError::invalid)?;
         let o = crate::flodex_validation::run(reg_ref, &cfg, &runs.join(format!("flodex-{label}"))).map_err(cal::CalibError::invalid)?;
-        let disks = crate::flodex_validation::disks(template);
+        let disks = demcal_rigs::flodex::hanson::index_disks_mm(template);
         Ok(cal::diagnose::IndependentValue {
             value: o.index_mm.unwrap_or(f64::NAN),
             matches: crate::flodex_validation::within_one_disk(&disks, flodex.as_ref().map(|f| f.1).unwrap_or(f64::NAN), o.index_mm),

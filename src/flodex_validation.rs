@@ -176,16 +176,6 @@ pub fn within_one_disk(disks_mm: &[f64], measured: f64, simulated: Option<f64>) 
     }
 }
 
-/// The template's disks on Hanson's scale.
-pub fn disks(template: &toml::Table) -> Vec<f64> {
-    template
-        .get("index")
-        .and_then(|i| i.get("disks_mm"))
-        .and_then(|v| v.as_array())
-        .map(|a| a.iter().filter_map(|x| x.as_float().or_else(|| x.as_integer().map(|i| i as f64))).collect())
-        .unwrap_or_else(|| vec![4.0, 5.0, 6.0, 7.0, 8.0, 9.0, 10.0, 12.0, 14.0, 16.0, 18.0, 20.0, 22.0, 24.0, 26.0, 28.0, 30.0, 32.0, 34.0])
-}
-
 #[cfg(test)]
 mod tests {
     use super::*;

@@ -364,7 +364,7 @@ pub fn run(a: ReportArgs, plugins: &[PathBuf]) -> Result<(), String> {
                     let cfg = crate::flodex_validation::config(&template, &lowest.rig_config, &inputs)?;
                     let dir = a.out.join("runs").join(family).join(&m.name).join(format!("flodex-factory{factory}"));
                     let outcome = crate::flodex_validation::run(&reg, &cfg, &dir)?;
-                    let disks = crate::flodex_validation::disks(&template);
+                    let disks = demcal_rigs::flodex::hanson::index_disks_mm(&template);
                     fr.flodex.push(FlodexRow {
                         material: m.name.clone(),
                         factory,

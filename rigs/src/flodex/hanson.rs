@@ -22,6 +22,17 @@ pub const HANSON_DISKS_MM: [f64; 19] = [4.0, 5.0, 6.0, 7.0, 8.0, 9.0, 10.0, 12.0
 /// The start disk of the procedure (mm).
 pub const HANSON_START_MM: f64 = 16.0;
 
+/// The index search's disks (mm) of a Flodex config table: its `index.disks_mm`, else
+/// [`HANSON_DISKS_MM`].
+pub fn index_disks_mm(config: &toml::Table) -> Vec<f64> {
+    config
+        .get("index")
+        .and_then(|i| i.get("disks_mm"))
+        .and_then(|v| v.as_array())
+        .map(|a| a.iter().filter_map(|x| x.as_float().or_else(|| x.as_integer().map(|i| i as f64))).collect())
+        .unwrap_or_else(|| HANSON_DISKS_MM.to_vec())
+}
+
 /// One attempt of the search.
 #[derive(Clone, Debug, PartialEq, Serialize)]
 pub struct Attempt {
