@@ -367,6 +367,7 @@ fn calibrate(a: CalibrateArgs, plugins: &[PathBuf]) -> Result<(), String> {
         verify_seeds: verify_seeds(&c, a.verify_seeds),
         jobs: a.jobs.unwrap_or_else(rayon::current_num_threads),
         verify_out: a.verify.then(|| out.join("verify")),
+        verify_set: Vec::new(),
         interpolate_kpa: a.interpolate_kpa.clone(),
         skip_failed: a.skip_failed,
         allow_unconverged: a.allow_unconverged,
@@ -520,4 +521,16 @@ fn replication_summary(m: &cal::response::ResponseModel) -> String {
             )
         })
         .unwrap_or_default()
+}
+
+/// A `KEY=VALUE` rig config setting (`--verify-set`): the value read as TOML (`0.3`, `true`,
+/// `"standard"`), or as a bare name where it is not TOML (`profile=standard`).
+pub fn parse_config_setting(text: &str) -> Result<(String, toml::Value), String> {
+    let (key, value) = text.split_once('=').ok_or_else(|| format!("`{text}` is not KEY=VALUE; write it like `profile=standard`"))?;
+    let (key, value) = (key.trim(), value.trim());
+    if key.is_empty() || value.is_empty() {
+        return Err(format!("`{text}` needs a key and a value, like `profile=standard`"));
+    }
+    let parsed = toml::from_str::<toml::Table>(&format!("v = {value}")).ok().and_then(|mut t| t.remove("v"));
+    Ok((key.to_string(), parsed.unwrap_or_else(|| toml::Value::String(value.to_string()))))
 }

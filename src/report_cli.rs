@@ -36,6 +36,10 @@ pub struct ReportArgs {
     /// Skip the DEM verification (the report then says the calibration is unverified).
     #[arg(long)]
     pub no_verify: bool,
+    /// Set a rig config key in the verification runs only, KEY=VALUE (repeatable), e.g.
+    /// `profile=standard` to check on a larger cell what the library's cell calibrated.
+    #[arg(long, value_name = "KEY=VALUE", value_parser = crate::calibration_cli::parse_config_setting)]
+    pub verify_set: Vec<(String, toml::Value)>,
     /// Runs at once (default: the number of cores).
     #[arg(long)]
     pub jobs: Option<usize>,
@@ -258,6 +262,7 @@ pub fn run(a: ReportArgs, plugins: &[PathBuf]) -> Result<(), String> {
                 verify_seeds: crate::calibration_cli::verify_seeds(&c, a.verify_seeds),
                 jobs,
                 verify_out: Some(a.out.join("runs").join(family).join(&m.name)),
+                verify_set: a.verify_set.clone(),
                 interpolate_kpa: vec![],
                 skip_failed: false,
                 allow_unconverged: true,
@@ -506,8 +511,9 @@ fn markdown(
         a.measured.display(),
         a.out.display(),
         format!(
-            "{}{}{}",
+            "{}{}{}{}",
             if a.no_verify { " --no-verify" } else { "" },
+            a.verify_set.iter().map(|(k, v)| format!(" --verify-set {k}={v}")).collect::<String>(),
             if a.flodex { " --flodex" } else { "" },
             if a.flodex && a.flodex_factories != [1] {
                 format!(" --flodex-factories {}", a.flodex_factories.iter().map(|f| f.to_string()).collect::<Vec<_>>().join(","))
@@ -517,7 +523,17 @@ fn markdown(
         ),
         p.demcal_version,
         p.commit,
-        if a.no_verify { " (skipped in this report: `--no-verify`)".to_string() } else { format!(", {} seeds each", a.verify_seeds) },
+        if a.no_verify {
+            " (skipped in this report: `--no-verify`)".to_string()
+        } else if a.verify_set.is_empty() {
+            format!(", {} seeds each", a.verify_seeds)
+        } else {
+            format!(
+                ", {} seeds each, with {} (the response models stay the library's)",
+                a.verify_seeds,
+                a.verify_set.iter().map(|(k, v)| format!("`{k} = {v}`")).collect::<Vec<_>>().join(", ")
+            )
+        },
         a.measured.display(),
         thesis_path.map(|t| format!("; the thesis's own DEM figures: `{}`", t.display())).unwrap_or_default()
     );

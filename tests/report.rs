@@ -119,3 +119,36 @@ fn a_missing_family_a_stale_one_and_an_unknown_material_are_named() {
     assert!(!out.join("report.md").exists(), "no partial report is left behind");
     let _ = std::fs::remove_dir_all(&root);
 }
+
+#[test]
+fn verify_set_changes_only_the_verification_runs_and_refuses_a_value_of_another_kind() {
+    let root = library("verifyset");
+    let out = root.join("report");
+    let (r, m, o) = (root.to_str().unwrap(), measured(), out.to_str().unwrap());
+    // The synthetic rig without its angle noise: both seeds give the same friction angles, while
+    // the response models (and so the calibrated values) stay those of the noisy library.
+    let (ok, _, err) =
+        demcal(&["report", "--library", r, "--measured", &m, "--out", o, "--material", "lactose", "--verify-set", "noise_std_deg=0", "--jobs", "2"]);
+    assert!(ok, "{err}");
+    let md = std::fs::read_to_string(out.join("report.md")).unwrap();
+    assert!(md.contains("`noise_std_deg = 0`") && md.contains("--verify-set noise_std_deg=0"), "{md}");
+    let cfg = std::fs::read_to_string(out.join("runs/synthetic/lactose/2kPa-seed2/config.toml")).unwrap();
+    assert!(cfg.contains("noise_std_deg = 0") && cfg.contains("seed = 2"), "{cfg}");
+    let json: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(out.join("report.json")).unwrap()).unwrap();
+    let lactose = &json[0]["materials"][0];
+    for row in lactose["rows"].as_array().unwrap() {
+        for x in row["verify"].as_array().unwrap() {
+            let std = x["std"].as_f64().unwrap();
+            if x["response"] == "cohesion_star" {
+                assert!(std > 0.0, "cohesion keeps its noise: {x}");
+            } else {
+                assert_eq!(std, 0.0, "no angle noise left: {x}");
+            }
+        }
+    }
+    let (ok, _, err) = demcal(&["report", "--library", r, "--measured", &m, "--out", o, "--material", "lactose", "--verify-set", "noise_std_deg=none"]);
+    assert!(!ok && err.contains("noise_std_deg") && err.contains("is a string") && err.contains("holds a float"), "{err}");
+    let (ok, _, err) = demcal(&["report", "--library", r, "--measured", &m, "--out", o, "--verify-set", "profile"]);
+    assert!(!ok && err.contains("KEY=VALUE") && err.contains("profile=standard"), "{err}");
+    let _ = std::fs::remove_dir_all(&root);
+}

@@ -58,6 +58,18 @@ pub fn set_path(table: &mut toml::Table, path: &str, value: f64) -> Result<()> {
 
 /// Sets a number (float or integer) at a dotted path, as [`set_path`].
 pub fn set_path_value(table: &mut toml::Table, path: &str, value: toml::Value) -> Result<()> {
+    set_path_checked(table, path, value, |old, _| {
+        if old.is_float() || old.is_integer() {
+            Ok(())
+        } else {
+            Err(CalibError::invalid(format!("path `{path}` holds {old} in the rig config, not a number")))
+        }
+    })
+}
+
+/// Sets any value at a dotted path, creating missing tables; `check(old, new)` decides whether a
+/// value already there may be replaced. A non-table on the way is an error.
+pub fn set_path_checked(table: &mut toml::Table, path: &str, value: toml::Value, check: impl FnOnce(&toml::Value, &toml::Value) -> Result<()>) -> Result<()> {
     let parts: Vec<&str> = path.split('.').collect();
     if parts.iter().any(|p| p.is_empty()) {
         return Err(CalibError::invalid(format!("path `{path}` has an empty part; write it like `material.powder.sliding_friction`")));
@@ -70,9 +82,7 @@ pub fn set_path_value(table: &mut toml::Table, path: &str, value: toml::Value) -
     }
     let last = parts[parts.len() - 1];
     if let Some(old) = cur.get(last) {
-        if !(old.is_float() || old.is_integer()) {
-            return Err(CalibError::invalid(format!("path `{path}` holds {old} in the rig config, not a number")));
-        }
+        check(old, &value)?;
     }
     cur.insert(last.to_string(), value);
     Ok(())

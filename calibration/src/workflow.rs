@@ -325,6 +325,9 @@ pub struct CalibrateOptions<'a> {
     pub jobs: usize,
     /// Where each verification run writes its files (`<dir>/<sigma_end>kPa-seed<N>/`).
     pub verify_out: Option<std::path::PathBuf>,
+    /// Rig config keys set in the verification runs only (dotted path, value), e.g.
+    /// `("profile", "standard")` to check on a larger cell what was calibrated on the library's.
+    pub verify_set: Vec<(String, toml::Value)>,
     /// sigma_end (kPa) to interpolate the calibrated values at.
     pub interpolate_kpa: Vec<f64>,
     /// Leave failed cases out instead of stopping.
@@ -482,6 +485,24 @@ pub fn calibrate_material(
     Ok(MaterialReport { material: material.name.clone(), rows, interpolations })
 }
 
+/// Sets one `verify_set` key of a verification run's rig config: a key the config holds keeps
+/// its kind (a number stays a number, a name a name), so a misspelt value is refused here rather
+/// than by the rig after the calibration.
+fn set_verify_key(cfg: &mut toml::Table, path: &str, value: &toml::Value) -> Result<()> {
+    crate::space::set_path_checked(cfg, path, value.clone(), |old, new| {
+        let number = |v: &toml::Value| v.is_float() || v.is_integer();
+        if old.type_str() == new.type_str() || (number(old) && number(new)) {
+            Ok(())
+        } else {
+            Err(CalibError::invalid(format!(
+                "verification key `{path}` = {new} is a {}, but the rig config holds a {} there ({old})",
+                new.type_str(),
+                old.type_str()
+            )))
+        }
+    })
+}
+
 /// Runs the rig at each row's calibrated values once per seed (on `options.jobs` threads)
 /// and fills the rows' `verify`: every target and the validation, simulated against measured.
 fn verify_rows(
@@ -506,6 +527,9 @@ fn verify_rows(
     for (ri, row) in rows.iter().enumerate() {
         for &seed in &seeds {
             let mut cfg = row.rig_config.clone();
+            for (path, value) in &options.verify_set {
+                set_verify_key(&mut cfg, path, value)?;
+            }
             if let Some(k) = &plan.seed_key {
                 crate::space::set_path_value(&mut cfg, k, toml::Value::Integer(seed))?;
             }
