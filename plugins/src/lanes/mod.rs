@@ -279,7 +279,8 @@ fn pair_loop<const AVX2: bool, const AVX512: bool, N: LaneNormal, D: LaneDamping
     assert!(results.outputs.as_ref().is_none_or(|o| o.len() >= batch.pairs.len()) && results.active.len() >= batch.pairs.len());
     let mut queue = Queue { n: [0; QUEUE], i: [0; QUEUE], j: [0; QUEUE], d: [[0.0; QUEUE]; 3], dist2: [0.0; QUEUE], len: 0 };
     let mut rejected = [0u32; BLOCK];
-    // The pairs of a block to test where clearances skip some (`pairs_to_test_avx512`).
+    // The pairs of a block to test where clearances skip some (`pairs_to_test_avx512`, or
+    // filtered one by one on the AVX2 path).
     #[cfg(target_arch = "x86_64")]
     let (mut numbers, mut tested) = ([0u32; BLOCK + 8], [[0u32; 2]; BLOCK + 8]);
     for (b, block) in batch.pairs.chunks(BLOCK).enumerate() {
@@ -331,28 +332,36 @@ fn pair_loop<const AVX2: bool, const AVX512: bool, N: LaneNormal, D: LaneDamping
         #[cfg(target_arch = "x86_64")]
         if AVX2 && !AVX512 {
             let axes = batch.images.periodic_axes();
+            if results.clearances.as_ref().is_some_and(|c| c.skipping) {
+                // The pairs not known to be out of reach, by number and particles, in pair
+                // order, then tested four at a time.
+                let c = results.clearances.as_mut().expect("clearances where skipping");
+                let mut kept = 0;
+                for (l, pair) in block.iter().enumerate() {
+                    let n = b * BLOCK + l;
+                    numbers[kept] = n as u32;
+                    tested[kept] = *pair;
+                    kept += !c.skips(n, *pair) as usize;
+                }
+                c.skipped += block.len() - kept;
+                let mut t = 0;
+                while t + 4 <= kept {
+                    let group: &[[u32; 2]; 4] = tested[t..t + 4].try_into().expect("four pairs");
+                    let ns = std::array::from_fn(|l| numbers[t + l] as usize);
+                    // SAFETY: AVX2 is true only inside `pair_loop_avx2`.
+                    unsafe { enqueue_four_avx2(batch, &axes, group, ns, &mut queue, &mut rejected, &mut n_rejected, results) };
+                    t += 4;
+                }
+                for l in t..kept {
+                    enqueue_scalar(batch, tested[l], numbers[l] as usize, &mut queue, &mut rejected, &mut n_rejected, results);
+                }
+                k0 = block.len();
+            }
             while k0 + 4 <= block.len() {
                 let group: &[[u32; 2]; 4] = block[k0..k0 + 4].try_into().expect("four pairs");
                 let n0 = b * BLOCK + k0;
-                if let Some(c) = results.clearances.as_mut().filter(|c| (0..4).all(|l| c.skips(n0 + l, group[l]))) {
-                    c.skipped += 4;
-                    k0 += 4;
-                    continue;
-                }
-                // SAFETY: AVX2 is true only inside `pair_loop_avx2`; `distances_avx2` checks the
-                // indices.
-                let (d, dist2, out_of_reach) = unsafe { distances_avx2(batch, &axes, group) };
-                for l in 0..4 {
-                    let n = n0 + l;
-                    let out = (out_of_reach >> l) & 1 != 0;
-                    if let Some(c) = &mut results.clearances {
-                        let (pi, pj) = (&batch.points[group[l][0] as usize], &batch.points[group[l][1] as usize]);
-                        c.values[n] = PairClearances::bound(dist2[l], pi.radius + pj.radius + batch.gap_bound);
-                    }
-                    queue.offer(n, group[l], [d[0][l], d[1][l], d[2][l]], dist2[l], out);
-                    rejected[n_rejected] = n as u32;
-                    n_rejected += needs_clearing(results, n, out) as usize;
-                }
+                // SAFETY: AVX2 is true only inside `pair_loop_avx2`.
+                unsafe { enqueue_four_avx2(batch, &axes, group, std::array::from_fn(|l| n0 + l), &mut queue, &mut rejected, &mut n_rejected, results) };
                 k0 += 4;
             }
         }
@@ -415,6 +424,39 @@ fn enqueue_scalar(
     queue.offer(n, pair, [d.x, d.y, d.z], dist2, out_of_reach);
     rejected[*n_rejected] = n as u32;
     *n_rejected += needs_clearing(results, n, out_of_reach) as usize;
+}
+
+/// The distance test of the four listed pairs `group`, numbered `ns`, in 256-bit registers,
+/// each lane as [`enqueue_scalar`] does it, their clearances renewed.
+///
+/// # Safety
+/// The CPU has AVX2 and FMA.
+#[cfg(target_arch = "x86_64")]
+#[inline(always)]
+#[allow(clippy::too_many_arguments)]
+unsafe fn enqueue_four_avx2(
+    batch: &PairBatch<'_>,
+    axes: &[Option<(f64, f64)>; 3],
+    group: &[[u32; 2]; 4],
+    ns: [usize; 4],
+    queue: &mut Queue,
+    rejected: &mut [u32; BLOCK],
+    n_rejected: &mut usize,
+    results: &mut PairResults<'_>,
+) {
+    // SAFETY: the caller's; `distances_avx2` checks the indices.
+    let (d, dist2, out_of_reach) = unsafe { distances_avx2(batch, axes, group) };
+    for l in 0..4 {
+        let n = ns[l];
+        let out = (out_of_reach >> l) & 1 != 0;
+        if let Some(c) = &mut results.clearances {
+            let (pi, pj) = (&batch.points[group[l][0] as usize], &batch.points[group[l][1] as usize]);
+            c.values[n] = PairClearances::bound(dist2[l], pi.radius + pj.radius + batch.gap_bound);
+        }
+        queue.offer(n, group[l], [d[0][l], d[1][l], d[2][l]], dist2[l], out);
+        rejected[*n_rejected] = n as u32;
+        *n_rejected += needs_clearing(results, n, out) as usize;
+    }
 }
 
 /// Writes to `numbers` and `tested` the pairs of `block` (numbered from `n0`) that the

@@ -248,7 +248,7 @@ fn check_clearances<N: LaneNormal>(law: &LanesLaw<N, Tsuji, Mindlin>, label: &st
         assert_clearances_hold(&c, gap_bound, &values, &format!("{label}, seed {seed}, scalar"));
         let history: Vec<f64> = first.history.iter().map(|x| f64::from_bits(*x)).collect();
         // Displacements since the build that the particles (which stay put) are within, from
-        // none to more than most clearances; and none at all, where whole groups of four skip.
+        // none to more than most clearances; and none at all, where every positive clearance skips.
         let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(100 + seed);
         let random_moves: Vec<f32> = (0..n_points).map(|_| (rng.gen::<f32>() * 1e-4).powi(2)).collect();
         for (moves, moved) in [("random moves", &random_moves), ("no moves", &no_moves)] {
@@ -257,16 +257,7 @@ fn check_clearances<N: LaneNormal>(law: &LanesLaw<N, Tsuji, Mindlin>, label: &st
             if moves == "random moves" {
                 assert!(skippable > 20 && skippable < n - 20, "{label}, seed {seed}: {skippable} of {n} pairs known out of reach");
             }
-            // AVX2 skips a group of four from a block's start only where all four may be skipped;
-            // the block's tail pair by pair.
-            let skippable_in_fours: usize = skips
-                .chunks(BLOCK)
-                .map(|b| {
-                    let whole = b.len() / 4 * 4;
-                    4 * b[..whole].chunks(4).filter(|g| g.iter().all(|s| *s)).count() + b[whole..].iter().filter(|s| **s).count()
-                })
-                .sum();
-            assert!(moves == "random moves" || skippable_in_fours > 20, "{label}, seed {seed}: {skippable_in_fours} pairs to skip in fours");
+            assert!(moves == "random moves" || skippable > 20, "{label}, seed {seed}: {skippable} pairs to skip without moves");
             for flags in [(true, true, true), (true, true, false), (false, true, true)] {
                 let reference = run_from(&c, gap_bound, (&history, &first.active), flags, None, |b, r| evaluate_pairs_with(&law.scalar, b, r));
                 let mut paths = lanes_paths(law);
@@ -297,9 +288,8 @@ fn check_clearances<N: LaneNormal>(law: &LanesLaw<N, Tsuji, Mindlin>, label: &st
                         first_differs.map(|k| renewed[k]),
                         first_differs.map(|k| values[k])
                     );
-                    // The skipping itself: all the clearances allow, in fours for AVX2.
-                    let expected = if name == "avx2" { skippable_in_fours } else { skippable };
-                    assert_eq!(got.skipped, expected, "{at}: pairs skipped of {skippable} skippable");
+                    // The skipping itself: all the clearances allow, on every path.
+                    assert_eq!(got.skipped, skippable, "{at}: pairs skipped of {skippable} skippable");
                 }
             }
         }
