@@ -37,7 +37,7 @@
 pub mod batch;
 mod model;
 
-pub use model::{AsDamping, AsNormal, Composed, ContactLaw, ContactModel, ContactOutput, ContactSpec, FusedKernel, NoRolling, PartSpec};
+pub use model::{evaluate_each, AsDamping, AsNormal, Composed, ContactLaw, ContactModel, ContactOutput, ContactSpec, FusedKernel, NoRolling, PartSpec};
 
 use crate::error::Result;
 use crate::material::PairProperties;

@@ -77,6 +77,28 @@ pub trait ContactLaw: Send + Sync + std::any::Any {
     fn evaluate_pairs(&self, batch: &PairBatch<'_>, results: &mut PairResults<'_>) {
         evaluate_pairs_with(self, batch, results)
     }
+    /// Evaluates contacts given by their kinematics (the engine's wall contacts), each as
+    /// [`ContactLaw::evaluate`] does: contact `c` reads and writes the history
+    /// `history[c * stride..(c + 1) * stride]` and gives `out[c]`. A law with a vectorized kernel
+    /// overrides it with the same numbers.
+    fn evaluate_many(&self, kins: &[ContactKinematics], pair: &PairProperties, history: &mut [f64], stride: usize, out: &mut [Option<ContactOutput>]) {
+        evaluate_each(self, kins, pair, history, stride, out)
+    }
+}
+
+/// [`ContactLaw::evaluate_many`] one contact at a time.
+#[inline]
+pub fn evaluate_each<L: ContactLaw + ?Sized>(
+    law: &L,
+    kins: &[ContactKinematics],
+    pair: &PairProperties,
+    history: &mut [f64],
+    stride: usize,
+    out: &mut [Option<ContactOutput>],
+) {
+    for ((kin, h), o) in kins.iter().zip(history.chunks_mut(stride.max(1))).zip(out.iter_mut()) {
+        *o = law.evaluate(kin, pair, h);
+    }
 }
 
 /// A rolling part that never runs: the rolling type of a [`Composed`] without rolling.

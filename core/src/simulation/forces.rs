@@ -331,31 +331,62 @@ impl Simulation {
         let mut wpoints = std::mem::take(&mut self.wall_contact_points);
         {
             let st: &State = s;
-            let none = (None, Vec3::zeros());
+            let n_wall = st.wall_contacts.pairs.len();
+            woutputs.clear();
+            woutputs.resize(n_wall, None);
+            wpoints.clear();
+            wpoints.resize(n_wall, Vec3::zeros());
+            // Chunk by chunk: the kinematics of each contact in reach, then each run of contacts
+            // of one law in one call (`ContactLaw::evaluate_many`, vectorized where the law has
+            // lanes), each contact computed as on its own.
             st.wall_contacts
                 .pairs
-                .par_iter()
-                .zip(whistory.par_chunks_mut(wstride))
-                .map(|(pair, h)| {
-                    let (i, kprim) = (pair[0] as usize, pair[1] as usize);
-                    let prim = &st.primitives[kprim];
-                    if !st.bodies[prim.body].enabled {
-                        h.iter_mut().for_each(|x| *x = 0.0);
-                        return none;
-                    }
-                    let mi = st.particles.material[i] as usize;
-                    let mw = prim.material as usize;
-                    let k = mi * nmat + mw;
-                    // Out of sight of the primitive, or out of reach of the law: no contact.
-                    let Some((kin, contact_point)) = Self::wall_kinematics_within(st, i, kprim, gap_bound[k]) else {
-                        if h.iter().any(|x| *x != 0.0) {
+                .par_chunks(WALL_CHUNK)
+                .zip(whistory.par_chunks_mut(WALL_CHUNK * wstride))
+                .zip(woutputs.par_chunks_mut(WALL_CHUNK).zip(wpoints.par_chunks_mut(WALL_CHUNK)))
+                .for_each(|((pairs, h), (out, points))| {
+                    let mut kins = Vec::with_capacity(pairs.len());
+                    let mut at: Vec<(usize, usize)> = Vec::with_capacity(pairs.len());
+                    for (c, pair) in pairs.iter().enumerate() {
+                        let h = &mut h[c * wstride..(c + 1) * wstride];
+                        let (i, kprim) = (pair[0] as usize, pair[1] as usize);
+                        let prim = &st.primitives[kprim];
+                        if !st.bodies[prim.body].enabled {
                             h.iter_mut().for_each(|x| *x = 0.0);
+                            continue;
                         }
-                        return none;
-                    };
-                    (models.evaluate(k, &kin, st.materials.pair(mi, mw), h), contact_point)
-                })
-                .unzip_into_vecs(&mut woutputs, &mut wpoints);
+                        let k = st.particles.material[i] as usize * nmat + prim.material as usize;
+                        // Out of sight of the primitive, or out of reach of the law: no contact.
+                        let Some((kin, contact_point)) = Self::wall_kinematics_within(st, i, kprim, gap_bound[k]) else {
+                            if h.iter().any(|x| *x != 0.0) {
+                                h.iter_mut().for_each(|x| *x = 0.0);
+                            }
+                            continue;
+                        };
+                        kins.push(kin);
+                        points[c] = contact_point;
+                        at.push((c, k));
+                    }
+                    let mut histories = Vec::new();
+                    let mut outcome = Vec::new();
+                    let mut start = 0;
+                    while start < at.len() {
+                        let k = at[start].1;
+                        let end = start + at[start..].iter().position(|e| e.1 != k).unwrap_or(at.len() - start);
+                        histories.clear();
+                        for &(c, _) in &at[start..end] {
+                            histories.extend_from_slice(&h[c * wstride..(c + 1) * wstride]);
+                        }
+                        outcome.clear();
+                        outcome.resize(end - start, None);
+                        models.evaluate_many(k, &kins[start..end], st.materials.pair(k / nmat, k % nmat), &mut histories, wstride, &mut outcome);
+                        for (e, &(c, _)) in at[start..end].iter().enumerate() {
+                            h[c * wstride..(c + 1) * wstride].copy_from_slice(&histories[e * wstride..(e + 1) * wstride]);
+                            out[c] = outcome[e];
+                        }
+                        start = end;
+                    }
+                });
         }
         s.wall_contacts.history = whistory;
         s.wall_outputs = woutputs;
@@ -429,6 +460,9 @@ pub(super) fn weight(gravity: Vec3, mass: f64) -> Vec3 {
 
 /// Pairs per parallel work item of the pair loop.
 pub(super) const PAIR_CHUNK: usize = 512;
+
+/// Wall contacts per task of the wall loop.
+const WALL_CHUNK: usize = 256;
 
 /// A group of the pair list's schedule: its pairs and its slices of the history, the outputs
 /// (where recorded) and the contact flags.

@@ -212,7 +212,7 @@ impl Simulation {
 /// objects, or as one concrete type ([`Simulation::run_steps_static`]).
 pub(super) trait LawTable: Sync {
     fn evaluate_pairs(&self, k: usize, batch: &PairBatch<'_>, results: &mut PairResults<'_>);
-    fn evaluate(&self, k: usize, kin: &ContactKinematics, pair: &PairProperties, history: &mut [f64]) -> Option<ContactOutput>;
+    fn evaluate_many(&self, k: usize, kins: &[ContactKinematics], pair: &PairProperties, history: &mut [f64], stride: usize, out: &mut [Option<ContactOutput>]);
 }
 
 impl LawTable for [Arc<dyn ContactLaw>] {
@@ -221,8 +221,16 @@ impl LawTable for [Arc<dyn ContactLaw>] {
         self[k].evaluate_pairs(batch, results)
     }
     #[inline]
-    fn evaluate(&self, k: usize, kin: &ContactKinematics, pair: &PairProperties, history: &mut [f64]) -> Option<ContactOutput> {
-        self[k].evaluate(kin, pair, history)
+    fn evaluate_many(
+        &self,
+        k: usize,
+        kins: &[ContactKinematics],
+        pair: &PairProperties,
+        history: &mut [f64],
+        stride: usize,
+        out: &mut [Option<ContactOutput>],
+    ) {
+        self[k].evaluate_many(kins, pair, history, stride, out)
     }
 }
 
@@ -235,7 +243,15 @@ impl<L: ContactLaw> LawTable for StaticLaws<'_, L> {
         self.0[k].evaluate_pairs(batch, results)
     }
     #[inline]
-    fn evaluate(&self, k: usize, kin: &ContactKinematics, pair: &PairProperties, history: &mut [f64]) -> Option<ContactOutput> {
-        self.0[k].evaluate(kin, pair, history)
+    fn evaluate_many(
+        &self,
+        k: usize,
+        kins: &[ContactKinematics],
+        pair: &PairProperties,
+        history: &mut [f64],
+        stride: usize,
+        out: &mut [Option<ContactOutput>],
+    ) {
+        self.0[k].evaluate_many(kins, pair, history, stride, out)
     }
 }

@@ -27,7 +27,9 @@ mod cbrt;
 
 pub(crate) use cbrt::cube_roots;
 use demcal_core::contact::batch::{evaluate_pairs_with, pair_kinematics, PairBatch, PairBody, PairClearances, PairPoint, PairResults};
-use demcal_core::contact::{Composed, ContactKinematics, ContactLaw, ContactOutput, ContactSpec, DampingModel, NoRolling, NormalModel, TangentialModel};
+use demcal_core::contact::{
+    evaluate_each, Composed, ContactKinematics, ContactLaw, ContactOutput, ContactSpec, DampingModel, NoRolling, NormalModel, TangentialModel,
+};
 use demcal_core::material::PairProperties;
 use demcal_core::math::Vec3;
 use demcal_core::Result;
@@ -150,6 +152,19 @@ impl<N: LaneNormal, D: LaneDamping, T: LaneTangential> ContactLaw for LanesLaw<N
             SimdPath::Portable => {}
         }
         pair_loop::<false, false, N, D, T>(&self.scalar, batch, results)
+    }
+    fn evaluate_many(&self, kins: &[ContactKinematics], pair: &PairProperties, history: &mut [f64], stride: usize, out: &mut [Option<ContactOutput>]) {
+        if !self.scalar.normal().in_lanes() {
+            return evaluate_each(&self.scalar, kins, pair, history, stride, out);
+        }
+        #[cfg(target_arch = "x86_64")]
+        match simd_path() {
+            // SAFETY: the CPU has the features each function is compiled for.
+            SimdPath::Avx512 => return unsafe { kinematics_loop_avx512(&self.scalar, kins, pair, history, stride, out) },
+            SimdPath::Avx2 => return unsafe { kinematics_loop_avx2(&self.scalar, kins, pair, history, stride, out) },
+            SimdPath::Portable => {}
+        }
+        kinematics_loop(&self.scalar, kins, pair, history, stride, out)
     }
 }
 
@@ -840,75 +855,35 @@ fn evaluate_queue<const AVX2: bool, N: LaneNormal, D: LaneDamping, T: LaneTangen
     }
     // Kinematics (pair_kinematics) and the spring turned into the tangent plane
     // (Composed::rotate_history).
-    let (mut normal, mut v_t, mut rotated): (Lanes3, Lanes3, Lanes3) = ([Lanes::ZERO; 3], [Lanes::ZERO; 3], [Lanes::ZERO; 3]);
-    let (mut overlap, mut r_star, mut m_star, mut lever_i, mut lever_j, mut v_n): (Lanes, Lanes, Lanes, Lanes, Lanes, Lanes) =
-        (Lanes::ZERO, Lanes::ZERO, Lanes::ZERO, Lanes::ZERO, Lanes::ZERO, Lanes::ZERO);
+    let mut k = LaneKinematics { h_normal, ..LaneKinematics::default() };
     for l in 0..LANES {
         let (ri, rj, mi, mj) = (side_i.r[l], side_j.r[l], side_i.m[l], side_j.m[l]);
         let (vi, vj) = ([side_i.v[0][l], side_i.v[1][l], side_i.v[2][l]], [side_j.v[0][l], side_j.v[1][l], side_j.v[2][l]]);
         let (wi, wj) = ([side_i.w[0][l], side_i.w[1][l], side_i.w[2][l]], [side_j.w[0][l], side_j.w[1][l], side_j.w[2][l]]);
-        let v = [h[0][l], h[1][l], h[2][l]];
         let d = [dd[0][l], dd[1][l], dd[2][l]];
         let dist = dist2[l].sqrt();
         let positive = dist > 0.0;
         let n = [select(positive, d[0] / dist, 0.0), select(positive, d[1] / dist, 0.0), select(positive, d[2] / dist, 1.0)];
         let delta = ri + rj - dist;
-        m_star[l] = select(mj.is_infinite(), mi, select(mi.is_infinite(), mj, mi * mj / (mi + mj)));
+        k.m_star[l] = select(mj.is_infinite(), mi, select(mi.is_infinite(), mj, mi * mj / (mi + mj)));
         let (li, lj) = (ri - 0.5 * delta, rj - 0.5 * delta);
         let v_rel = [vi[0] - vj[0], vi[1] - vj[1], vi[2] - vj[2]];
         let vn = v_rel[0] * n[0] + v_rel[1] * n[1] + v_rel[2] * n[2];
         let spin = [wi[0] * li + wj[0] * lj, wi[1] * li + wj[1] * lj, wi[2] * li + wj[2] * lj];
         let spin_x_n = cross(spin, n);
-        r_star[l] = ri * rj / (ri + rj);
-        let mag2 = v[0] * v[0] + v[1] * v[1] + v[2] * v[2];
-        let n_dot_v = n[0] * v[0] + n[1] * v[1] + n[2] * v[2];
-        let proj = [v[0] - n[0] * n_dot_v, v[1] - n[1] * n_dot_v, v[2] - n[2] * n_dot_v];
-        let pm2 = proj[0] * proj[0] + proj[1] * proj[1] + proj[2] * proj[2];
-        let scale = (mag2 / pm2).sqrt();
+        k.r_star[l] = ri * rj / (ri + rj);
+        let rotated = rotate_spring(n, [h[0][l], h[1][l], h[2][l]]);
         for a in 0..3 {
-            normal[a][l] = n[a];
-            v_t[a][l] = v_rel[a] - n[a] * vn - spin_x_n[a];
-            rotated[a][l] = select(mag2 == 0.0, v[a], select(pm2 > 0.0, proj[a] * scale, 0.0));
+            k.normal[a][l] = n[a];
+            k.v_t[a][l] = v_rel[a] - n[a] * vn - spin_x_n[a];
+            k.rotated[a][l] = rotated[a];
         }
-        overlap[l] = delta;
-        lever_i[l] = li;
-        lever_j[l] = lj;
-        v_n[l] = vn;
+        k.overlap[l] = delta;
+        k.lever_i[l] = li;
+        k.lever_j[l] = lj;
+        k.v_n[l] = vn;
     }
-    // The normal part.
-    let mut ns = NormalOut::default();
-    law.normal().normal_lanes(p, &NormalIn { overlap, r_star, history: h_normal }, &mut ns);
-    // The dashpot, the tangential spring and the output (Composed::evaluate).
-    let (damping, tangential) = (law.damping(), law.tangential());
-    let (mut force, mut torque_i, mut torque_j): (Lanes3, Lanes3, Lanes3) = ([Lanes::ZERO; 3], [Lanes::ZERO; 3], [Lanes::ZERO; 3]);
-    let mut normal_force = Lanes::ZERO;
-    for l in 0..LANES {
-        let in_contact = ns.contact[l];
-        let n = [normal[0][l], normal[1][l], normal[2][l]];
-        let nf = ns.force[l] + damping.normal_force_lane(p, ns.stiffness[l], m_star[l], v_n[l]);
-        let limit_normal_force = (nf + 2.0 * ns.pull_off[l]).abs();
-        let input = TangentialLane {
-            spring: [rotated[0][l], rotated[1][l], rotated[2][l]],
-            v_t: [v_t[0][l], v_t[1][l], v_t[2][l]],
-            dt,
-            m_star: m_star[l],
-            contact_radius: ns.contact_radius[l],
-            normal_stiffness: ns.stiffness[l],
-            coulomb_limit: p.sliding_friction * limit_normal_force,
-        };
-        let (f_t, spring) = tangential.tangential_lane(p, damping, &input);
-        for a in 0..3 {
-            h[a][l] = select(in_contact, spring[a], 0.0);
-        }
-        h_normal[l] = select(in_contact, ns.history[l], 0.0);
-        let n_cross_ft = cross(n, f_t);
-        for a in 0..3 {
-            force[a][l] = n[a] * nf + f_t[a];
-            torque_i[a][l] = -lever_i[l] * n_cross_ft[a];
-            torque_j[a][l] = -lever_j[l] * n_cross_ft[a];
-        }
-        normal_force[l] = nf;
-    }
+    let r = law_lanes(law, p, dt, &k);
     // Scatter, in pair order.
     for l in 0..LANES {
         let n = queue.n[start + l] as usize;
@@ -916,20 +891,196 @@ fn evaluate_queue<const AVX2: bool, N: LaneNormal, D: LaneDamping, T: LaneTangen
         // SAFETY: as for the gather above.
         unsafe {
             if slots > 0 {
-                *results.history.get_unchecked_mut(n * stride) = h_normal[l];
+                *results.history.get_unchecked_mut(n * stride) = r.h_normal[l];
             }
             for a in 0..3 {
-                *results.history.get_unchecked_mut(n * stride + slots + a) = h[a][l];
+                *results.history.get_unchecked_mut(n * stride + slots + a) = r.h[a][l];
             }
         }
-        let output = ns.contact[l].then(|| ContactOutput {
-            force_i: Vec3::new(force[0][l], force[1][l], force[2][l]),
-            torque_i: Vec3::new(torque_i[0][l], torque_i[1][l], torque_i[2][l]),
-            torque_j: Vec3::new(torque_j[0][l], torque_j[1][l], torque_j[2][l]),
-            normal_force: normal_force[l],
-        });
-        results.store(n, pair, output);
+        results.store(n, pair, r.output(l));
     }
+}
+
+/// What a lane law reads of each contact's kinematics ([`ContactKinematics`]' fields the
+/// normal part, the dashpot and the spring use), the stored spring already turned into the
+/// tangent plane, and the normal part's history slot.
+#[derive(Default)]
+struct LaneKinematics {
+    normal: Lanes3,
+    v_t: Lanes3,
+    rotated: Lanes3,
+    overlap: Lanes,
+    r_star: Lanes,
+    m_star: Lanes,
+    lever_i: Lanes,
+    lever_j: Lanes,
+    v_n: Lanes,
+    h_normal: Lanes,
+}
+
+/// What a lane law gives each contact: its output (where in contact) and the history to store.
+struct LaneResult {
+    force: Lanes3,
+    torque_i: Lanes3,
+    torque_j: Lanes3,
+    normal_force: Lanes,
+    contact: [bool; LANES],
+    h: Lanes3,
+    h_normal: Lanes,
+}
+
+impl LaneResult {
+    #[inline(always)]
+    fn output(&self, l: usize) -> Option<ContactOutput> {
+        self.contact[l].then(|| ContactOutput {
+            force_i: Vec3::new(self.force[0][l], self.force[1][l], self.force[2][l]),
+            torque_i: Vec3::new(self.torque_i[0][l], self.torque_i[1][l], self.torque_i[2][l]),
+            torque_j: Vec3::new(self.torque_j[0][l], self.torque_j[1][l], self.torque_j[2][l]),
+            normal_force: self.normal_force[l],
+        })
+    }
+}
+
+/// `Composed::rotate_history` of one stored spring `v` for the normal `n`, without a branch.
+#[inline(always)]
+fn rotate_spring(n: [f64; 3], v: [f64; 3]) -> [f64; 3] {
+    let mag2 = v[0] * v[0] + v[1] * v[1] + v[2] * v[2];
+    let n_dot_v = n[0] * v[0] + n[1] * v[1] + n[2] * v[2];
+    let proj = [v[0] - n[0] * n_dot_v, v[1] - n[1] * n_dot_v, v[2] - n[2] * n_dot_v];
+    let pm2 = proj[0] * proj[0] + proj[1] * proj[1] + proj[2] * proj[2];
+    let scale = (mag2 / pm2).sqrt();
+    std::array::from_fn(|a| select(mag2 == 0.0, v[a], select(pm2 > 0.0, proj[a] * scale, 0.0)))
+}
+
+/// The law on [`LANES`] contacts from their kinematics, each lane as [`Composed::evaluate`]
+/// computes it after turning the spring: the normal part, the dashpot, the tangential spring
+/// and the output.
+#[inline(always)]
+fn law_lanes<N: LaneNormal, D: LaneDamping, T: LaneTangential>(law: &Scalar<N, D, T>, p: &PairProperties, dt: f64, k: &LaneKinematics) -> LaneResult {
+    let mut ns = NormalOut::default();
+    law.normal().normal_lanes(p, &NormalIn { overlap: k.overlap, r_star: k.r_star, history: k.h_normal }, &mut ns);
+    let (damping, tangential) = (law.damping(), law.tangential());
+    let mut r = LaneResult {
+        force: [Lanes::ZERO; 3],
+        torque_i: [Lanes::ZERO; 3],
+        torque_j: [Lanes::ZERO; 3],
+        normal_force: Lanes::ZERO,
+        contact: ns.contact,
+        h: [Lanes::ZERO; 3],
+        h_normal: Lanes::ZERO,
+    };
+    for l in 0..LANES {
+        let in_contact = ns.contact[l];
+        let n = [k.normal[0][l], k.normal[1][l], k.normal[2][l]];
+        let nf = ns.force[l] + damping.normal_force_lane(p, ns.stiffness[l], k.m_star[l], k.v_n[l]);
+        let limit_normal_force = (nf + 2.0 * ns.pull_off[l]).abs();
+        let input = TangentialLane {
+            spring: [k.rotated[0][l], k.rotated[1][l], k.rotated[2][l]],
+            v_t: [k.v_t[0][l], k.v_t[1][l], k.v_t[2][l]],
+            dt,
+            m_star: k.m_star[l],
+            contact_radius: ns.contact_radius[l],
+            normal_stiffness: ns.stiffness[l],
+            coulomb_limit: p.sliding_friction * limit_normal_force,
+        };
+        let (f_t, spring) = tangential.tangential_lane(p, damping, &input);
+        for a in 0..3 {
+            r.h[a][l] = select(in_contact, spring[a], 0.0);
+        }
+        r.h_normal[l] = select(in_contact, ns.history[l], 0.0);
+        let n_cross_ft = cross(n, f_t);
+        for a in 0..3 {
+            r.force[a][l] = n[a] * nf + f_t[a];
+            r.torque_i[a][l] = -k.lever_i[l] * n_cross_ft[a];
+            r.torque_j[a][l] = -k.lever_j[l] * n_cross_ft[a];
+        }
+        r.normal_force[l] = nf;
+    }
+    r
+}
+
+/// Contacts given by their kinematics (the wall contacts), [`LANES`] at a time through
+/// [`law_lanes`], the rest through the scalar kernel: each as [`Composed::evaluate`] computes
+/// it, contact `c` with the history `history[c * stride..]`.
+#[inline(always)]
+fn kinematics_loop<N: LaneNormal, D: LaneDamping, T: LaneTangential>(
+    law: &Scalar<N, D, T>,
+    kins: &[ContactKinematics],
+    p: &PairProperties,
+    history: &mut [f64],
+    stride: usize,
+    out: &mut [Option<ContactOutput>],
+) {
+    let slots = law.normal().history_slots();
+    assert!(stride >= law.history_len() && law.history_len() == slots + 3, "the law's history slots for every contact");
+    assert!(history.len() >= kins.len() * stride && out.len() >= kins.len());
+    let mut c = 0;
+    while c + LANES <= kins.len() {
+        let group = &kins[c..c + LANES];
+        let dt = group[0].dt;
+        if group.iter().any(|kin| kin.dt.to_bits() != dt.to_bits()) {
+            break;
+        }
+        let mut k = LaneKinematics::default();
+        for l in 0..LANES {
+            let (kin, h0) = (&group[l], (c + l) * stride);
+            let n = [kin.normal.x, kin.normal.y, kin.normal.z];
+            let rotated = rotate_spring(n, [history[h0 + slots], history[h0 + slots + 1], history[h0 + slots + 2]]);
+            for a in 0..3 {
+                k.normal[a][l] = n[a];
+                k.v_t[a][l] = kin.v_t[a];
+                k.rotated[a][l] = rotated[a];
+            }
+            k.overlap[l] = kin.overlap;
+            k.r_star[l] = kin.r_star;
+            k.m_star[l] = kin.m_star;
+            k.lever_i[l] = kin.lever_i;
+            k.lever_j[l] = kin.lever_j;
+            k.v_n[l] = kin.v_n;
+            k.h_normal[l] = if slots > 0 { history[h0] } else { 0.0 };
+        }
+        let r = law_lanes(law, p, dt, &k);
+        for l in 0..LANES {
+            let h0 = (c + l) * stride;
+            if slots > 0 {
+                history[h0] = r.h_normal[l];
+            }
+            for a in 0..3 {
+                history[h0 + slots + a] = r.h[a][l];
+            }
+            out[c + l] = r.output(l);
+        }
+        c += LANES;
+    }
+    for (e, kin) in kins.iter().enumerate().skip(c) {
+        out[e] = law.evaluate(kin, p, &mut history[e * stride..(e + 1) * stride]);
+    }
+}
+
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2,fma,avx512f,avx512vl")]
+unsafe fn kinematics_loop_avx512<N: LaneNormal, D: LaneDamping, T: LaneTangential>(
+    law: &Scalar<N, D, T>,
+    kins: &[ContactKinematics],
+    p: &PairProperties,
+    history: &mut [f64],
+    stride: usize,
+    out: &mut [Option<ContactOutput>],
+) {
+    kinematics_loop(law, kins, p, history, stride, out)
+}
+
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2,fma")]
+unsafe fn kinematics_loop_avx2<N: LaneNormal, D: LaneDamping, T: LaneTangential>(
+    law: &Scalar<N, D, T>,
+    kins: &[ContactKinematics],
+    p: &PairProperties,
+    history: &mut [f64],
+    stride: usize,
+    out: &mut [Option<ContactOutput>],
+) {
+    kinematics_loop(law, kins, p, history, stride, out)
 }
 
 /// nalgebra's cross product, component by component.

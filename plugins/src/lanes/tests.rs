@@ -352,3 +352,94 @@ fn lane_cube_roots_are_those_of_f64_cbrt() {
     // The fast path decides nearly every lane (the test would hold trivially otherwise).
     assert!(fast as f64 > 0.99 * (400_000 * LANES) as f64, "{fast} lanes on the fast path");
 }
+
+/// Contacts given by their kinematics, as the engine's wall contacts are: every path of
+/// `evaluate_many` against the scalar law contact by contact, bit for bit, over overlaps from
+/// beyond JKR's cut-off to compression, bonded and unbonded, with zero, tangent and tilted
+/// springs, a fixed particle (infinite mass), a run not a multiple of the lanes, and a contact
+/// of another time step (the rest of the run through the scalar law).
+fn check_kinematics<N: LaneNormal>(law: &LanesLaw<N, Tsuji, Mindlin>, label: &str) {
+    let p = case(0, 0.0).properties;
+    let reach = law.max_gap(&p, 6e-4).max(2e-6);
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(7);
+    let unit = |rng: &mut rand_chacha::ChaCha8Rng| Vec3::new(rng.gen::<f64>() - 0.5, rng.gen::<f64>() - 0.5, rng.gen::<f64>() - 0.5).normalize();
+    for (run, count) in [(0, 203), (1, 64), (2, 5)] {
+        let kins: Vec<ContactKinematics> = (0..count)
+            .map(|c| {
+                let r = 5e-4 + 2e-4 * rng.gen::<f64>();
+                let overlap = reach * (3.0 * rng.gen::<f64>() - 2.0) + if c % 4 == 0 { 2e-5 * rng.gen::<f64>() } else { 0.0 };
+                let m = if c % 13 == 5 { f64::INFINITY } else { 1000.0 * 4.0 / 3.0 * PI * r.powi(3) };
+                let normal = unit(&mut rng);
+                let v = Vec3::new(rng.gen::<f64>() - 0.5, rng.gen::<f64>() - 0.5, rng.gen::<f64>() - 0.5);
+                let omega = unit(&mut rng) * 100.0 * rng.gen::<f64>();
+                let lever_i = (r - overlap).max(0.0);
+                ContactKinematics {
+                    normal,
+                    overlap,
+                    r_star: r,
+                    m_star: m,
+                    radius_i: r,
+                    radius_j: f64::INFINITY,
+                    lever_i,
+                    lever_j: f64::INFINITY,
+                    v_n: v.dot(&normal),
+                    v_t: v - normal * v.dot(&normal) - (omega * lever_i).cross(&normal),
+                    omega_i: omega,
+                    omega_j: Vec3::zeros(),
+                    mass_i: m,
+                    mass_j: f64::INFINITY,
+                    dt: if run == 0 && c == 150 { 2e-6 } else { 1e-6 },
+                }
+            })
+            .collect();
+        let history: Vec<f64> = (0..count * STRIDE)
+            .map(|k| match (k % STRIDE, rng.gen::<f64>()) {
+                (0, u) => (u < 0.6) as u8 as f64,
+                (_, u) if u < 0.3 => 0.0,
+                _ => (rng.gen::<f64>() - 0.5) * 2e-5,
+            })
+            .collect();
+        let (mut want_h, mut want) = (history.clone(), vec![None; count]);
+        for c in 0..count {
+            want[c] = law.scalar.evaluate(&kins[c], &p, &mut want_h[c * STRIDE..(c + 1) * STRIDE]);
+        }
+        type ManyLoop<'a> = Box<dyn Fn(&mut [f64], &mut [Option<ContactOutput>]) + 'a>;
+        let mut paths: Vec<(&str, ManyLoop<'_>)> = vec![
+            ("portable", Box::new(|h: &mut [f64], o: &mut [Option<ContactOutput>]| kinematics_loop(&law.scalar, &kins, &p, h, STRIDE, o))),
+            ("default", Box::new(|h: &mut [f64], o: &mut [Option<ContactOutput>]| law.evaluate_many(&kins, &p, h, STRIDE, o))),
+        ];
+        #[cfg(target_arch = "x86_64")]
+        if widest_simd_path() != SimdPath::Portable {
+            paths.push((
+                "avx2",
+                Box::new(|h: &mut [f64], o: &mut [Option<ContactOutput>]| unsafe { kinematics_loop_avx2(&law.scalar, &kins, &p, h, STRIDE, o) }),
+            ));
+        }
+        #[cfg(target_arch = "x86_64")]
+        if widest_simd_path() == SimdPath::Avx512 {
+            paths.push((
+                "avx512",
+                Box::new(|h: &mut [f64], o: &mut [Option<ContactOutput>]| unsafe { kinematics_loop_avx512(&law.scalar, &kins, &p, h, STRIDE, o) }),
+            ));
+        }
+        let bits = |o: &Option<ContactOutput>| o.map(|o| [o.force_i, o.torque_i, o.torque_j, Vec3::new(o.normal_force, 0.0, 0.0)].map(|v| v.map(f64::to_bits)));
+        assert!(want.iter().filter(|o| o.is_some()).count() > count / 4 && want.iter().any(|o| o.is_none()), "{label}: contacts in and out of contact");
+        for (name, path) in paths {
+            let (mut h, mut out) = (history.clone(), vec![Some(ContactOutput::default()); count]);
+            path(&mut h, &mut out);
+            let at = format!("{label}, run {run}, {name}");
+            let first = h.iter().zip(&want_h).position(|(a, b)| a.to_bits() != b.to_bits());
+            assert_eq!(first, None, "{at}: history slot {first:?} differs");
+            let first = (0..count).find(|&c| bits(&out[c]) != bits(&want[c]));
+            assert_eq!(first, None, "{at}: output of contact {first:?} differs");
+        }
+    }
+}
+
+#[test]
+fn lanes_give_the_scalar_law_bit_for_bit_on_contacts_given_by_their_kinematics() {
+    check_kinematics(&LanesLaw::new(&spec("hertz"), Hertz, Tsuji, Mindlin).unwrap(), "hertz");
+    for hysteretic in [true, false] {
+        check_kinematics(&LanesLaw::new(&spec("jkr"), Jkr { gamma: 0.05, hysteretic }, Tsuji, Mindlin).unwrap(), &format!("jkr, hysteretic {hysteretic}"));
+    }
+}
