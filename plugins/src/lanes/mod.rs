@@ -16,7 +16,9 @@
 //! arithmetic, the square root included, is correctly rounded whatever the vector width, and
 //! Rust never fuses a multiply and an add, so the numbers are those of the scalar kernel bit
 //! for bit (`tests/fused.rs` compares whole trajectories). The contacts left in the queue at
-//! the end of a run of pairs go through the scalar kernel.
+//! the end of a run of pairs go through the scalar kernel. Contacts the engine gives by their
+//! kinematics (the wall contacts, `ContactLaw::evaluate_many`) take the same law stage,
+//! [`LANES`] at a time.
 
 // Lane loops index several arrays by the lane (the form the vectorizer turns into one vector
 // instruction per line), and the comparisons are written as the scalar kernel writes them, NaN
