@@ -57,8 +57,15 @@ pub fn critical_gap(gamma: f64, e_star: f64, r_star: f64) -> f64 {
 /// `f >= 0`) decreases monotonically to the root, also at `delta = 0`. Returns `u`.
 #[inline]
 pub fn solve_u(c: f64, r_star: f64, delta: f64) -> f64 {
+    solve_u_from(c, r_star, delta, (2.0 * (c * r_star)).cbrt())
+}
+
+/// [`solve_u`] given `cbrt(2 c R*)`, which is `2 u_critical` exactly (the cube root is correctly
+/// rounded and the factors are powers of two), so the cut-off and the start share one root.
+#[inline]
+fn solve_u_from(c: f64, r_star: f64, delta: f64, cbrt_2cr: f64) -> f64 {
     let cr = c * r_star;
-    let mut u = (2.0 * cr).cbrt().max((2.0 * r_star * delta.abs()).sqrt().sqrt());
+    let mut u = cbrt_2cr.max((2.0 * r_star * delta.abs()).sqrt().sqrt());
     for _ in 0..200 {
         let u2 = u * u;
         let f = u2 * u2 - cr * u - r_star * delta;
@@ -80,10 +87,13 @@ pub fn contact_radius(gamma: f64, e_star: f64, r_star: f64, delta: f64) -> Optio
     if gamma == 0.0 {
         return (delta > 0.0).then(|| (r_star * delta).sqrt());
     }
-    if delta < -critical_gap(gamma, e_star, r_star) {
+    let c = coefficient(gamma, e_star);
+    let u_c = u_critical(c, r_star);
+    // -delta_c, as `critical_gap` computes it.
+    if delta < -(0.75 * c * u_c) {
         return None;
     }
-    let u = solve_u(coefficient(gamma, e_star), r_star, delta);
+    let u = solve_u_from(c, r_star, delta, 2.0 * u_c);
     Some(u * u)
 }
 
