@@ -199,7 +199,7 @@ impl Simulation {
                             sums: Some(sums.reborrow()),
                             clearances: keep_clearances.then(|| PairClearances { values: &mut clear[start..end], moved: moved_slots, skipping, skipped: 0 }),
                         };
-                        models.evaluate_pairs(k, &batch, &mut results);
+                        models.law(k).evaluate_pairs(&batch, &mut results);
                         if let Some(c) = &results.clearances {
                             skipped.fetch_add(c.skipped, std::sync::atomic::Ordering::Relaxed);
                         }
@@ -379,7 +379,7 @@ impl Simulation {
                         }
                         outcome.clear();
                         outcome.resize(end - start, None);
-                        models.evaluate_many(k, &kins[start..end], st.materials.pair(k / nmat, k % nmat), &mut histories, wstride, &mut outcome);
+                        models.law(k).evaluate_many(&kins[start..end], st.materials.pair(k / nmat, k % nmat), &mut histories, wstride, &mut outcome);
                         for (e, &(c, _)) in at[start..end].iter().enumerate() {
                             h[c * wstride..(c + 1) * wstride].copy_from_slice(&histories[e * wstride..(e + 1) * wstride]);
                             out[c] = outcome[e];

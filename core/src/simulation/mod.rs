@@ -21,7 +21,7 @@ use crate::contact::batch::{pair_kinematics, ForceSums, PairBatch, PairBody, Pai
 use crate::contact::{ContactKinematics, ContactLaw, ContactOutput, ContactSpec};
 use crate::domain::Domain;
 use crate::error::{CoreError, Result};
-use crate::material::{MaterialTable, PairProperties};
+use crate::material::MaterialTable;
 use crate::math::Vec3;
 use crate::neighbor::{PairList, BLOCK_PHASES};
 use crate::particles::Particles;

@@ -211,26 +211,16 @@ impl Simulation {
 /// How the force loop reaches the law of material pair `k`: through the engine's trait
 /// objects, or as one concrete type ([`Simulation::run_steps_static`]).
 pub(super) trait LawTable: Sync {
-    fn evaluate_pairs(&self, k: usize, batch: &PairBatch<'_>, results: &mut PairResults<'_>);
-    fn evaluate_many(&self, k: usize, kins: &[ContactKinematics], pair: &PairProperties, history: &mut [f64], stride: usize, out: &mut [Option<ContactOutput>]);
+    type Law: ContactLaw + ?Sized;
+    /// The law of material pair `k`.
+    fn law(&self, k: usize) -> &Self::Law;
 }
 
 impl LawTable for [Arc<dyn ContactLaw>] {
+    type Law = dyn ContactLaw;
     #[inline]
-    fn evaluate_pairs(&self, k: usize, batch: &PairBatch<'_>, results: &mut PairResults<'_>) {
-        self[k].evaluate_pairs(batch, results)
-    }
-    #[inline]
-    fn evaluate_many(
-        &self,
-        k: usize,
-        kins: &[ContactKinematics],
-        pair: &PairProperties,
-        history: &mut [f64],
-        stride: usize,
-        out: &mut [Option<ContactOutput>],
-    ) {
-        self[k].evaluate_many(kins, pair, history, stride, out)
+    fn law(&self, k: usize) -> &dyn ContactLaw {
+        &*self[k]
     }
 }
 
@@ -238,20 +228,9 @@ impl LawTable for [Arc<dyn ContactLaw>] {
 pub(super) struct StaticLaws<'a, L>(Vec<&'a L>);
 
 impl<L: ContactLaw> LawTable for StaticLaws<'_, L> {
+    type Law = L;
     #[inline]
-    fn evaluate_pairs(&self, k: usize, batch: &PairBatch<'_>, results: &mut PairResults<'_>) {
-        self.0[k].evaluate_pairs(batch, results)
-    }
-    #[inline]
-    fn evaluate_many(
-        &self,
-        k: usize,
-        kins: &[ContactKinematics],
-        pair: &PairProperties,
-        history: &mut [f64],
-        stride: usize,
-        out: &mut [Option<ContactOutput>],
-    ) {
-        self.0[k].evaluate_many(kins, pair, history, stride, out)
+    fn law(&self, k: usize) -> &L {
+        self.0[k]
     }
 }
