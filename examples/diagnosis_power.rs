@@ -8,7 +8,9 @@
 //! (about 3 CPU-hours for 20 draws of four causes; `--causes none,eepa_plasticity` for fewer,
 //! `--candidates a,b` to diagnose against some candidates only). `--rediagnose` scores the kept
 //! draws' measured data again on the library as it is now (seconds per draw, no DEM), after a
-//! family has gained cases.
+//! family has gained cases. `--asimov` plans a study: each draw's measurement is then the truth
+//! family's response models at the truth, without noise (the median draw), in seconds;
+//! `--check-models` holds each kept DEM draw against its truth family's models at the truth.
 
 use demcal::calibration as cal;
 use std::collections::BTreeMap;
@@ -25,6 +27,15 @@ fn main() {
     // `--repeats N`: the virtual tester averages N fills per stress (a tester's repeated tests).
     let repeats: usize = arg(&args, "--repeats").and_then(|s| s.parse().ok()).unwrap_or(1);
     let rediagnose = args.iter().any(|a| a == "--rediagnose");
+    // `--asimov`: each draw's measurement is the truth family's response models at the truth,
+    // without noise (`planted::expected`): the median draw's evidence at `--repeats`, in seconds
+    // and without DEM, to plan a study. Its rates are not the power.
+    let asimov = args.iter().any(|a| a == "--asimov");
+    // `--check-models`: the truth family's response models at each kept DEM draw's truth against
+    // the draw's DEM values (mean and RMS of (DEM - model) / u per stress and response): a test
+    // of the models between the design's levels on runs they were not fitted to.
+    let check_models = args.iter().any(|a| a == "--check-models");
+    let mut checks: BTreeMap<(String, String, String), Vec<f64>> = BTreeMap::new();
     let jobs: usize = arg(&args, "--jobs").and_then(|s| s.parse().ok()).unwrap_or(2);
     let library = PathBuf::from(arg(&args, "--library").unwrap_or_else(|| "library".into()));
     let reg = demcal::builtin_registry().expect("the registry");
@@ -66,7 +77,7 @@ fn main() {
             let record = match kept {
                 Some(v) if rediagnose => rescore(v, &file, &candidates, &library, &reg, jobs, &path),
                 Some(v) => Ok(v),
-                None => run_draw(&file, &candidates, &library, &reg, cause, seed, jobs, &path, if cause == "none" { &empty } else { &within }, repeats),
+                None => run_draw(&file, &candidates, &library, &reg, cause, seed, jobs, &path, if cause == "none" { &empty } else { &within }, repeats, asimov),
             };
             let record = match record {
                 Ok(r) => r,
@@ -75,6 +86,11 @@ fn main() {
                     continue;
                 }
             };
+            if check_models && !record["asimov"].as_bool().unwrap_or(false) {
+                if let Err(e) = check_draw(&record, &file, &library, &reg, &mut checks) {
+                    eprintln!("{cause} draw {i}: the models' check failed: {e}");
+                }
+            }
             let named = record["named_cause"].as_str().unwrap_or("?").to_string();
             let e = table.entry(cause.clone()).or_default();
             e.0 += 1;
@@ -101,6 +117,48 @@ fn main() {
         };
         println!("| {cause} | {n} | {ok} | {:.2} | {} | {evidence} |", *ok as f64 / (*n).max(1) as f64, named.join(", "));
     }
+    if check_models {
+        println!("\n| planted cause | sigma_end (kPa) | response | draws | mean (DEM - model) / u | RMS |\n| --- | --- | --- | --- | --- | --- |");
+        for ((cause, kpa, response), z) in &checks {
+            let n = z.len() as f64;
+            let mean = z.iter().sum::<f64>() / n;
+            let rms = (z.iter().map(|x| x * x).sum::<f64>() / n).sqrt();
+            println!("| {cause} | {kpa} | {response} | {} | {mean:.2} | {rms:.2} |", z.len());
+        }
+    }
+}
+
+/// `--check-models`: one DEM draw's values against its truth family's models at the truth
+/// (`planted::expected` at the draw's repeats), each difference over the draw's uncertainty.
+fn check_draw(
+    record: &serde_json::Value,
+    file: &cal::diagnose::CandidatesFile,
+    library: &Path,
+    reg: &demcal::core::registry::Registry,
+    checks: &mut BTreeMap<(String, String, String), Vec<f64>>,
+) -> Result<(), String> {
+    let truth: cal::planted::Truth = serde_json::from_value(record["truth"].clone()).map_err(|e| e.to_string())?;
+    let repeats = record["repeats"].as_u64().unwrap_or(1) as usize;
+    let rows = |text: &str| -> Result<cal::measured::Material, String> {
+        let f = cal::measured::MeasuredFile::parse(text, Path::new("planted.toml")).map_err(|e| e.to_string())?;
+        f.material("planted").cloned().map_err(|e| e.to_string())
+    };
+    let dem = rows(record["measured"].as_str().ok_or("the draw's record holds no measured data")?)?;
+    let model = rows(&cal::planted::expected(&truth, file, library, reg, "planted", repeats).map_err(|e| e.to_string())?)?;
+    for (d, m) in dem.shear_cell.iter().zip(&model.shear_cell) {
+        let kpa = format!("{}", d.sigma_end_kpa);
+        let mut push = |name: &str, dem: f64, model: f64, u: Option<f64>| {
+            if let Some(u) = u.filter(|u| *u > 0.0) {
+                checks.entry((truth.cause.clone(), kpa.clone(), name.to_string())).or_default().push((dem - model) / u);
+            }
+        };
+        push("phi_inc_deg", d.phi_inc_deg, m.phi_inc_deg, d.phi_inc_uncertainty_deg);
+        push("cohesion_kpa", d.cohesion_kpa, m.cohesion_kpa, d.cohesion_uncertainty_kpa);
+        if let (Some(a), Some(b)) = (d.phi_crit_deg, m.phi_crit_deg) {
+            push("phi_crit_deg", a, b, d.phi_crit_uncertainty_deg);
+        }
+    }
+    Ok(())
 }
 
 fn median_and_range(values: &[f64]) -> Option<(f64, f64, f64)> {
@@ -166,11 +224,17 @@ fn run_draw(
     path: &Path,
     within: &BTreeMap<String, (f64, f64)>,
     repeats: usize,
+    asimov: bool,
 ) -> Result<serde_json::Value, String> {
     let t0 = std::time::Instant::now();
     let truth = cal::planted::draw(file, library, reg, seed, Some(cause), 0.8, within).map_err(|e| e.to_string())?;
-    let text = cal::planted::measure(&truth, file, library, reg, "planted", repeats, jobs).map_err(|e| e.to_string())?;
-    let record = serde_json::json!({ "truth": truth, "measured": text });
+    let text = if asimov {
+        cal::planted::expected(&truth, file, library, reg, "planted", repeats)
+    } else {
+        cal::planted::measure(&truth, file, library, reg, "planted", repeats, jobs)
+    }
+    .map_err(|e| e.to_string())?;
+    let record = serde_json::json!({ "truth": truth, "measured": text, "repeats": repeats, "asimov": asimov });
     let (mut record, named) = diagnose_record(record, file, candidates, library, reg, jobs)?;
     record["wall_s"] = serde_json::json!(t0.elapsed().as_secs_f64());
     cal::campaign::write_atomic(path, serde_json::to_string_pretty(&record).unwrap().as_bytes()).map_err(|e| e.to_string())?;

@@ -204,3 +204,36 @@ fn bad_input_is_refused_naming_the_problem_and_leaves_no_diagnosis() {
     assert!(std::fs::read_to_string(out.join("diagnosis.md")).unwrap().contains("## Independent check: flodex_index_mm"));
     let _ = std::fs::remove_dir_all(&root);
 }
+
+/// The Asimov measurement that plans a power study (`planted::expected`): the truth family's
+/// response models at the truth, without noise. The baseline fits a control's exactly (chi^2
+/// below the rounding of the file's digits), a planted gain is named, and the reported
+/// uncertainty falls toward the measurement's own (Schulze's 1 degree) as the tester averages
+/// more fills, the values staying.
+#[test]
+fn an_asimov_measurement_is_the_truths_models_without_noise_at_the_testers_repeats() {
+    let root = library("asimov");
+    let reg = demcal::builtin_registry().unwrap();
+    let file = cal::diagnose::CandidatesFile::load(&root.join("candidates.toml")).unwrap();
+    let rows = |text: &str| cal::measured::MeasuredFile::parse(text, Path::new("asimov.toml")).unwrap().material("planted").unwrap().clone();
+    let quiet = |_: &str| {};
+    let opts = cal::diagnose::DiagnoseOptions { registry: &reg, verify_seeds: None, jobs: 2, runs_dir: None, log: &quiet, independent: None };
+    for (cause, seed) in [("none", 4), ("stress_cohesion", 3)] {
+        let truth = cal::planted::draw(&file, &root, &reg, seed, Some(cause), 0.8, &within(cause)).unwrap();
+        let one = rows(&cal::planted::expected(&truth, &file, &root, &reg, "planted", 1).unwrap());
+        let many = rows(&cal::planted::expected(&truth, &file, &root, &reg, "planted", 10_000).unwrap());
+        assert_eq!(one.shear_cell.len(), 3);
+        for (a, b) in one.shear_cell.iter().zip(&many.shear_cell) {
+            assert_eq!((a.phi_inc_deg, a.cohesion_kpa, a.phi_crit_deg), (b.phi_inc_deg, b.cohesion_kpa, b.phi_crit_deg));
+            let (ua, ub) = (a.phi_inc_uncertainty_deg.unwrap(), b.phi_inc_uncertainty_deg.unwrap());
+            assert!(ub <= ua && (ub - 1.0).abs() < 0.02, "phi_inc uncertainty {ua} at 1 fill, {ub} at 10,000");
+            assert!(b.cohesion_uncertainty_kpa.unwrap() <= a.cohesion_uncertainty_kpa.unwrap());
+        }
+        let d = cal::diagnose::diagnose(&root, &file, &file.candidates, &one, &opts).unwrap();
+        assert_eq!(d.named_cause, cause, "seed {seed}: {:?}", truth.parameters);
+        if cause == "none" {
+            assert!(d.baseline_score.chi2 < 0.01, "the baseline fits its own models' values to chi^2 {}", d.baseline_score.chi2);
+        }
+    }
+    let _ = std::fs::remove_dir_all(&root);
+}

@@ -22,7 +22,7 @@ use std::fmt::Write as _;
 use std::path::Path;
 
 /// The hidden truth of a planted measurement.
-#[derive(Clone, Debug, PartialEq, serde::Serialize)]
+#[derive(Clone, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct Truth {
     /// `none` (the baseline model) or a candidate's name.
     pub cause: String,
@@ -137,11 +137,45 @@ pub fn measure(truth: &Truth, file: &CandidatesFile, library: &Path, registry: &
             Ok(crate::stats::mean(&v))
         };
         let (phi_inc, phi_crit, c_star) = (mean("phi_inc_deg")?, mean("phi_crit_deg")?, mean("cohesion_star")?);
+        let level = bdata.subset(sk, s);
+        let row = Reported::at(s, e, phi_inc, c_star, phi_crit, &level, repeats);
+        let noisy = Reported {
+            phi_inc_deg: row.phi_inc_deg + DEFAULT_PHI_UNCERTAINTY_DEG * normal(&mut rng),
+            cohesion_kpa: (row.cohesion_kpa + row.measurement_cohesion_kpa * normal(&mut rng)).max(1e-3),
+            phi_crit_deg: row.phi_crit_deg + DEFAULT_PHI_UNCERTAINTY_DEG * normal(&mut rng),
+            ..row
+        };
+        noisy.write(&mut text);
+    }
+    text.push_str("]\n");
+    Ok(text)
+}
+
+/// One stress level as a tester reports it: the values and their standard uncertainties.
+#[derive(Clone, Copy, Debug)]
+struct Reported {
+    sigma_end_kpa: f64,
+    phi_inc_deg: f64,
+    cohesion_kpa: f64,
+    phi_crit_deg: f64,
+    /// The measurement's own cohesion uncertainty (the documented default), without the rig's.
+    measurement_cohesion_kpa: f64,
+    u_phi_inc_deg: f64,
+    u_cohesion_kpa: f64,
+    u_phi_crit_deg: f64,
+}
+
+impl Reported {
+    /// The values at stress level `s` (sigma*, `e` = E') with the tester's uncertainty: the
+    /// measurement's (the documented defaults) and the rig's fill-to-fill scatter `s_fill`
+    /// (the baseline family's replicated cases at that level) over `repeats` averaged fills,
+    /// `sqrt(u^2 + s_fill^2 / repeats)`.
+    fn at(s: f64, e: f64, phi_inc_deg: f64, c_star: f64, phi_crit_deg: f64, level: &crate::factorial::Dataset, repeats: usize) -> Self {
         // As a tester writes it: 0.4, 2, 4 kPa.
         let sigma_end_kpa = (s * e / 1e3 * 100.0).round() / 100.0;
         let row = ShearCellRow {
             sigma_end_kpa,
-            phi_inc_deg: 0.0,
+            phi_inc_deg,
             cohesion_kpa: (c_star * e / 1e3).max(0.0),
             phi_crit_deg: None,
             phi_inc_uncertainty_deg: None,
@@ -149,19 +183,80 @@ pub fn measure(truth: &Truth, file: &CandidatesFile, library: &Path, registry: &
             phi_crit_uncertainty_deg: None,
         };
         let u_c = default_cohesion_uncertainty_kpa(&row);
-        let level = bdata.subset(sk, s);
-        let n = repeats as f64;
-        let scatter = |resp: &str| crate::library::seed_scatter(&level, resp).ok().flatten().map(|x| x.0).unwrap_or(0.0);
-        let phi_inc_m = phi_inc + DEFAULT_PHI_UNCERTAINTY_DEG * normal(&mut rng);
-        let c_m = (row.cohesion_kpa + u_c * normal(&mut rng)).max(1e-3);
-        let phi_crit_m = phi_crit + DEFAULT_PHI_UNCERTAINTY_DEG * normal(&mut rng);
-        let u_inc = (DEFAULT_PHI_UNCERTAINTY_DEG.powi(2) + scatter("phi_inc_deg").powi(2) / n).sqrt();
-        let u_crit = (DEFAULT_PHI_UNCERTAINTY_DEG.powi(2) + scatter("phi_crit_deg").powi(2) / n).sqrt();
-        let u_cm = (u_c.powi(2) + (scatter("cohesion_star") * e / 1e3).powi(2) / n).sqrt();
+        let n = repeats.max(1) as f64;
+        let scatter = |resp: &str| crate::library::seed_scatter(level, resp).ok().flatten().map(|x| x.0).unwrap_or(0.0);
+        Reported {
+            sigma_end_kpa,
+            phi_inc_deg,
+            cohesion_kpa: row.cohesion_kpa,
+            phi_crit_deg,
+            measurement_cohesion_kpa: u_c,
+            u_phi_inc_deg: (DEFAULT_PHI_UNCERTAINTY_DEG.powi(2) + scatter("phi_inc_deg").powi(2) / n).sqrt(),
+            u_cohesion_kpa: (u_c.powi(2) + (scatter("cohesion_star") * e / 1e3).powi(2) / n).sqrt(),
+            u_phi_crit_deg: (DEFAULT_PHI_UNCERTAINTY_DEG.powi(2) + scatter("phi_crit_deg").powi(2) / n).sqrt(),
+        }
+    }
+
+    fn write(&self, text: &mut String) {
         let _ = writeln!(
             text,
-            "  {{ sigma_end_kpa = {sigma_end_kpa}, phi_inc_deg = {phi_inc_m:.2}, cohesion_kpa = {c_m:.4}, phi_crit_deg = {phi_crit_m:.2}, phi_inc_uncertainty_deg = {u_inc:.2}, cohesion_uncertainty_kpa = {u_cm:.4}, phi_crit_uncertainty_deg = {u_crit:.2} }},"
+            "  {{ sigma_end_kpa = {}, phi_inc_deg = {:.2}, cohesion_kpa = {:.4}, phi_crit_deg = {:.2}, phi_inc_uncertainty_deg = {:.2}, cohesion_uncertainty_kpa = {:.4}, phi_crit_uncertainty_deg = {:.2} }},",
+            self.sigma_end_kpa, self.phi_inc_deg, self.cohesion_kpa, self.phi_crit_deg, self.u_phi_inc_deg, self.u_cohesion_kpa, self.u_phi_crit_deg
         );
+    }
+}
+
+/// The Asimov measurement of `truth` (Cowan, Cranmer, Gross and Vitells, Eur. Phys. J. C 71
+/// (2011) 1554): the truth family's response models at the truth, without noise, reported with
+/// the uncertainty of a tester averaging `repeats` fills. Its diagnosis gives the evidence a
+/// study at that many repeats sees in its median draw, without a DEM run: a tool to plan a power
+/// study (how many fills, which effect sizes), never a measurement, since it takes the truth's
+/// own family's models for the rig.
+pub fn expected(truth: &Truth, file: &CandidatesFile, library: &Path, registry: &Registry, name: &str, repeats: usize) -> Result<String> {
+    let baseline = crate::library::open_family(library, &file.baseline.family, registry)?;
+    let bset = CalibrationSettings::from_plan(&baseline.plan)?;
+    let bdata = baseline.dataset(&bset.responses(), false)?;
+    let sk = bdata.factor_index(&bset.stress_factor)?;
+    let levels = bdata.levels(sk);
+    let e = bset.pair_modulus_pa;
+    let spec = if truth.cause == "none" {
+        file.baseline.clone()
+    } else {
+        file.candidates
+            .iter()
+            .find(|c| c.name == truth.cause)
+            .cloned()
+            .ok_or_else(|| CalibError::unknown("cause", &truth.cause, file.candidates.iter().map(|c| c.name.clone())))?
+    };
+    // The models are fitted at the levels a tester reports; the values of this placeholder only
+    // steer the per-sigma_end calibration that the fit also runs, which is not used here.
+    let placeholder = |kpa: f64| ShearCellRow {
+        sigma_end_kpa: kpa,
+        phi_inc_deg: 35.0,
+        cohesion_kpa: 0.1 * kpa,
+        phi_crit_deg: Some(40.0),
+        phi_inc_uncertainty_deg: None,
+        cohesion_uncertainty_kpa: None,
+        phi_crit_uncertainty_deg: None,
+    };
+    let kpa: Vec<f64> = levels.iter().map(|s| (s * e / 1e3 * 100.0).round() / 100.0).collect();
+    let material = crate::measured::Material {
+        name: name.to_string(),
+        mean_diameter_um: None,
+        apparent_density_g_cm3: None,
+        poured_bulk_density_g_cm3: None,
+        tapped_bulk_density_g_cm3: None,
+        flodex_index_mm: None,
+        aspect_ratio: None,
+        shear_cell: kpa.iter().map(|&k| placeholder(k)).collect(),
+        yield_locus: Vec::new(),
+    };
+    let model = crate::diagnose::FittedModel::fit(library, &spec, registry, &material)?;
+    let mut text = format!("schema = \"{}\"\n\n[[material]]\nname = \"{name}\"\nshear_cell = [\n", crate::measured::MEASURED_SCHEMA);
+    for (&s, &k) in levels.iter().zip(&kpa) {
+        let p = |resp: &str| model.predict(k, resp, &truth.parameters);
+        let row = Reported::at(s, e, p("phi_inc_deg")?, p("cohesion_star")?, p("phi_crit_deg")?, &bdata.subset(sk, s), repeats);
+        row.write(&mut text);
     }
     text.push_str("]\n");
     Ok(text)
