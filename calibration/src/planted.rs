@@ -151,6 +151,12 @@ pub fn measure(truth: &Truth, file: &CandidatesFile, library: &Path, registry: &
     Ok(text)
 }
 
+/// The consolidation stress of level `s` (sigma*, `e` = E') as a tester writes it, in kPa to
+/// two decimals: 0.4, 2, 4.
+fn tester_kpa(s: f64, e: f64) -> f64 {
+    (s * e / 1e3 * 100.0).round() / 100.0
+}
+
 /// One stress level as a tester reports it: the values and their standard uncertainties.
 #[derive(Clone, Copy, Debug)]
 struct Reported {
@@ -171,8 +177,7 @@ impl Reported {
     /// (the baseline family's replicated cases at that level) over `repeats` averaged fills,
     /// `sqrt(u^2 + s_fill^2 / repeats)`.
     fn at(s: f64, e: f64, phi_inc_deg: f64, c_star: f64, phi_crit_deg: f64, level: &crate::factorial::Dataset, repeats: usize) -> Self {
-        // As a tester writes it: 0.4, 2, 4 kPa.
-        let sigma_end_kpa = (s * e / 1e3 * 100.0).round() / 100.0;
+        let sigma_end_kpa = tester_kpa(s, e);
         let row = ShearCellRow {
             sigma_end_kpa,
             phi_inc_deg,
@@ -239,7 +244,7 @@ pub fn expected(truth: &Truth, file: &CandidatesFile, library: &Path, registry: 
         cohesion_uncertainty_kpa: None,
         phi_crit_uncertainty_deg: None,
     };
-    let kpa: Vec<f64> = levels.iter().map(|s| (s * e / 1e3 * 100.0).round() / 100.0).collect();
+    let kpa: Vec<f64> = levels.iter().map(|&s| tester_kpa(s, e)).collect();
     let material = crate::measured::Material {
         name: name.to_string(),
         mean_diameter_um: None,
