@@ -139,12 +139,8 @@ fn check_draw(
 ) -> Result<(), String> {
     let truth: cal::planted::Truth = serde_json::from_value(record["truth"].clone()).map_err(|e| e.to_string())?;
     let repeats = record["repeats"].as_u64().unwrap_or(1) as usize;
-    let rows = |text: &str| -> Result<cal::measured::Material, String> {
-        let f = cal::measured::MeasuredFile::parse(text, Path::new("planted.toml")).map_err(|e| e.to_string())?;
-        f.material("planted").cloned().map_err(|e| e.to_string())
-    };
-    let dem = rows(record["measured"].as_str().ok_or("the draw's record holds no measured data")?)?;
-    let model = rows(&cal::planted::expected(&truth, file, library, reg, "planted", repeats).map_err(|e| e.to_string())?)?;
+    let dem = planted_material(record["measured"].as_str().ok_or("the draw's record holds no measured data")?)?;
+    let model = planted_material(&cal::planted::expected(&truth, file, library, reg, "planted", repeats).map_err(|e| e.to_string())?)?;
     for (d, m) in dem.shear_cell.iter().zip(&model.shear_cell) {
         let kpa = format!("{}", d.sigma_end_kpa);
         let mut push = |name: &str, dem: f64, model: f64, u: Option<f64>| {
@@ -159,6 +155,12 @@ fn check_draw(
         }
     }
     Ok(())
+}
+
+/// The material `planted` of a draw's measured-data text.
+fn planted_material(text: &str) -> Result<cal::measured::Material, String> {
+    let f = cal::measured::MeasuredFile::parse(text, Path::new("planted.toml")).map_err(|e| e.to_string())?;
+    f.material("planted").cloned().map_err(|e| e.to_string())
 }
 
 fn median_and_range(values: &[f64]) -> Option<(f64, f64, f64)> {
@@ -179,12 +181,10 @@ fn diagnose_record(
     reg: &demcal::core::registry::Registry,
     jobs: usize,
 ) -> Result<(serde_json::Value, String), String> {
-    let text = record["measured"].as_str().ok_or("the draw's record holds no measured data")?.to_string();
-    let measured = cal::measured::MeasuredFile::parse(&text, Path::new("planted.toml")).map_err(|e| e.to_string())?;
-    let material = measured.material("planted").map_err(|e| e.to_string())?;
+    let material = planted_material(record["measured"].as_str().ok_or("the draw's record holds no measured data")?)?;
     let quiet = |_: &str| {};
     let opts = cal::diagnose::DiagnoseOptions { registry: reg, verify_seeds: None, jobs, runs_dir: None, log: &quiet, independent: None };
-    let d = cal::diagnose::diagnose(library, file, candidates, material, &opts).map_err(|e| e.to_string())?;
+    let d = cal::diagnose::diagnose(library, file, candidates, &material, &opts).map_err(|e| e.to_string())?;
     record["named_cause"] = serde_json::json!(d.named_cause);
     record["candidates"] = serde_json::json!(d
         .candidates

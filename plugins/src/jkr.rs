@@ -48,7 +48,13 @@ fn u_critical(c: f64, r_star: f64) -> f64 {
 #[inline]
 pub fn critical_gap(gamma: f64, e_star: f64, r_star: f64) -> f64 {
     let c = coefficient(gamma, e_star);
-    0.75 * c * u_critical(c, r_star)
+    gap_from(c, u_critical(c, r_star))
+}
+
+/// `delta_c` from `c` and `u_c = sqrt(a_c)`.
+#[inline]
+fn gap_from(c: f64, u_c: f64) -> f64 {
+    0.75 * c * u_c
 }
 
 /// The contact radius on the stable branch for an overlap `delta >= -delta_c` (Eq. 4.2 solved for
@@ -89,8 +95,7 @@ pub fn contact_radius(gamma: f64, e_star: f64, r_star: f64, delta: f64) -> Optio
     }
     let c = coefficient(gamma, e_star);
     let u_c = u_critical(c, r_star);
-    // -delta_c, as `critical_gap` computes it.
-    if delta < -(0.75 * c * u_c) {
+    if delta < -gap_from(c, u_c) {
         return None;
     }
     let u = solve_u_from(c, r_star, delta, 2.0 * u_c);
