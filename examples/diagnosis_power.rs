@@ -26,6 +26,8 @@ fn main() {
     let out = PathBuf::from(arg(&args, "--out").unwrap_or_else(|| "out/diagnosis-power".into()));
     // `--repeats N`: the virtual tester averages N fills per stress (a tester's repeated tests).
     let repeats: usize = arg(&args, "--repeats").and_then(|s| s.parse().ok()).unwrap_or(1);
+    // `--bulk-density`: the tester also reports the consolidated bulk density at each stress.
+    let tester = cal::planted::Tester { repeats: repeats.max(1), bulk_density: args.iter().any(|a| a == "--bulk-density") };
     let rediagnose = args.iter().any(|a| a == "--rediagnose");
     // `--asimov`: each draw's measurement is the truth family's response models at the truth,
     // without noise (`planted::expected`): the median draw's evidence at `--repeats`, in seconds
@@ -77,7 +79,7 @@ fn main() {
             let record = match kept {
                 Some(v) if rediagnose => rescore(v, &file, &candidates, &library, &reg, jobs, &path),
                 Some(v) => Ok(v),
-                None => run_draw(&file, &candidates, &library, &reg, cause, seed, jobs, &path, if cause == "none" { &empty } else { &within }, repeats, asimov),
+                None => run_draw(&file, &candidates, &library, &reg, cause, seed, jobs, &path, if cause == "none" { &empty } else { &within }, &tester, asimov),
             };
             let record = match record {
                 Ok(r) => r,
@@ -138,9 +140,8 @@ fn check_draw(
     checks: &mut BTreeMap<(String, String, String), Vec<f64>>,
 ) -> Result<(), String> {
     let truth: cal::planted::Truth = serde_json::from_value(record["truth"].clone()).map_err(|e| e.to_string())?;
-    let repeats = record["repeats"].as_u64().unwrap_or(1) as usize;
     let dem = planted_material(record["measured"].as_str().ok_or("the draw's record holds no measured data")?)?;
-    let model = planted_material(&cal::planted::expected(&truth, file, library, reg, "planted", repeats).map_err(|e| e.to_string())?)?;
+    let model = planted_material(&cal::planted::expected(&truth, file, library, reg, "planted", &tester_of(record)).map_err(|e| e.to_string())?)?;
     for (d, m) in dem.shear_cell.iter().zip(&model.shear_cell) {
         let kpa = format!("{}", d.sigma_end_kpa);
         let mut push = |name: &str, dem: f64, model: f64, u: Option<f64>| {
@@ -153,8 +154,16 @@ fn check_draw(
         if let (Some(a), Some(b)) = (d.phi_crit_deg, m.phi_crit_deg) {
             push("phi_crit_deg", a, b, d.phi_crit_uncertainty_deg);
         }
+        if let (Some(a), Some(b)) = (d.bulk_density_g_cm3, m.bulk_density_g_cm3) {
+            push("bulk_density_g_cm3", a, b, d.bulk_density_uncertainty_g_cm3);
+        }
     }
     Ok(())
+}
+
+/// The tester a kept draw's record was measured with.
+fn tester_of(record: &serde_json::Value) -> cal::planted::Tester {
+    cal::planted::Tester { repeats: record["repeats"].as_u64().unwrap_or(1).max(1) as usize, bulk_density: record["bulk_density"].as_bool().unwrap_or(false) }
 }
 
 /// The material `planted` of a draw's measured-data text.
@@ -223,18 +232,18 @@ fn run_draw(
     jobs: usize,
     path: &Path,
     within: &BTreeMap<String, (f64, f64)>,
-    repeats: usize,
+    tester: &cal::planted::Tester,
     asimov: bool,
 ) -> Result<serde_json::Value, String> {
     let t0 = std::time::Instant::now();
     let truth = cal::planted::draw(file, library, reg, seed, Some(cause), 0.8, within).map_err(|e| e.to_string())?;
     let text = if asimov {
-        cal::planted::expected(&truth, file, library, reg, "planted", repeats)
+        cal::planted::expected(&truth, file, library, reg, "planted", tester)
     } else {
-        cal::planted::measure(&truth, file, library, reg, "planted", repeats, jobs)
+        cal::planted::measure(&truth, file, library, reg, "planted", tester, jobs)
     }
     .map_err(|e| e.to_string())?;
-    let record = serde_json::json!({ "truth": truth, "measured": text, "repeats": repeats, "asimov": asimov });
+    let record = serde_json::json!({ "truth": truth, "measured": text, "repeats": tester.repeats, "bulk_density": tester.bulk_density, "asimov": asimov });
     let (mut record, named) = diagnose_record(record, file, candidates, library, reg, jobs)?;
     record["wall_s"] = serde_json::json!(t0.elapsed().as_secs_f64());
     cal::campaign::write_atomic(path, serde_json::to_string_pretty(&record).unwrap().as_bytes()).map_err(|e| e.to_string())?;

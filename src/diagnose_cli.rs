@@ -150,6 +150,7 @@ fn short(response: &str) -> &str {
         "phi_inc_deg" => "phi_inc",
         "phi_crit_deg" => "phi_crit",
         "cohesion_star" => "c",
+        "solid_fraction" => "rho_b",
         other => other,
     }
 }
@@ -194,6 +195,8 @@ fn num(v: f64) -> String {
 fn display(response: &str, v: f64, pair_modulus_pa: f64) -> String {
     if response == "cohesion_star" {
         format!("{:.0} Pa", v * pair_modulus_pa)
+    } else if response == "solid_fraction" {
+        format!("{v:.3}")
     } else {
         format!("{v:.2}")
     }

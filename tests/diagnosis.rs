@@ -27,7 +27,7 @@ fn seed() -> u64 {
 /// binary, which is given nothing but the file); returns diagnosis.json.
 fn diagnose_planted(truth: &cal::planted::Truth, dir: &Path, reg: &demcal::core::registry::Registry) -> serde_json::Value {
     let file = cal::diagnose::CandidatesFile::load(&library().join(cal::diagnose::CANDIDATES_FILE)).unwrap();
-    let text = cal::planted::measure(truth, &file, &library(), reg, "planted", 1, 2).unwrap();
+    let text = cal::planted::measure(truth, &file, &library(), reg, "planted", &cal::planted::Tester::fills(1), 2).unwrap();
     std::fs::create_dir_all(dir).unwrap();
     let measured = dir.join("measured.toml");
     std::fs::write(&measured, &text).unwrap();
@@ -91,4 +91,47 @@ fn the_diagnosis_names_a_planted_cause_and_none_for_the_control() {
         }
     }
     let _ = std::fs::remove_dir_all(&tmp);
+}
+
+/// A tester that also reports the consolidated bulk density (as ring shear testers do beside
+/// the locus) gives the diagnosis a fourth response at each stress. On the library's Asimov
+/// measurement (the truth family's response models at the truth, without noise or DEM): the
+/// locus rows are the locus-only tester's, the bulk density is the family's solid fraction times
+/// its particles' density, the control is named `none` with the baseline fitting its own models,
+/// and an EEPA truth that the locus alone leaves below the naming threshold is named.
+#[test]
+fn a_tester_reporting_bulk_density_names_an_eepa_truth_that_the_locus_alone_misses() {
+    let reg = demcal::builtin_registry().unwrap();
+    let file = cal::diagnose::CandidatesFile::load(&library().join(cal::diagnose::CANDIDATES_FILE)).unwrap();
+    let quiet = |_: &str| {};
+    let opts = cal::diagnose::DiagnoseOptions { registry: &reg, verify_seeds: None, jobs: 2, runs_dir: None, log: &quiet, independent: None };
+    let material = |text: &str| cal::measured::MeasuredFile::parse(text, Path::new("asimov.toml")).unwrap().material("planted").unwrap().clone();
+    let locus_only = cal::planted::Tester::fills(1);
+    let with_density = cal::planted::Tester { repeats: 1, bulk_density: true };
+    let evidence = |d: &cal::diagnose::Diagnosis, name: &str| d.candidates.iter().find(|c| c.name == name).unwrap().evidence;
+    // Seeds of the power study's draws (docs/diagnosis/power): a control and an EEPA truth.
+    for (cause, seed) in [("none", 10_000), ("eepa_plasticity", 10_103)] {
+        let truth = cal::planted::draw(&file, &library(), &reg, seed, Some(cause), 0.8, &Default::default()).unwrap();
+        let a = material(&cal::planted::expected(&truth, &file, &library(), &reg, "planted", &locus_only).unwrap());
+        let b = material(&cal::planted::expected(&truth, &file, &library(), &reg, "planted", &with_density).unwrap());
+        assert_eq!(b.apparent_density_g_cm3, Some(1.0), "the library's particles are 1000 kg/m^3");
+        for (ra, rb) in a.shear_cell.iter().zip(&b.shear_cell) {
+            assert_eq!(ra.bulk_density_g_cm3, None);
+            assert_eq!(cal::measured::ShearCellRow { bulk_density_g_cm3: None, bulk_density_uncertainty_g_cm3: None, ..rb.clone() }, *ra);
+            let (rho, u) = (rb.bulk_density_g_cm3.unwrap(), rb.bulk_density_uncertainty_g_cm3.unwrap());
+            assert!(rho > 0.25 && rho < 0.65 && u >= 0.02 * rho - 1e-4, "a solid fraction of a sphere bed: {rho} +- {u}");
+        }
+        let da = cal::diagnose::diagnose(&library(), &file, &file.candidates, &a, &opts).unwrap();
+        let db = cal::diagnose::diagnose(&library(), &file, &file.candidates, &b, &opts).unwrap();
+        assert_eq!(db.observations.iter().filter(|o| o.quantity == "bulk_density_g_cm3").count(), 3);
+        assert_eq!(db.residuals_before.len(), da.residuals_before.len() + 3);
+        assert_eq!(db.named_cause, cause, "seed {seed} with the bulk density: {:?}", truth.parameters);
+        if cause == "none" {
+            assert_eq!(da.named_cause, "none");
+            assert!(db.baseline_score.chi2 < 0.01, "the baseline fits its own models' values to chi^2 {}", db.baseline_score.chi2);
+        } else {
+            let (ea, eb) = (evidence(&da, cause), evidence(&db, cause));
+            assert!(ea < file.decision.min_ln_bayes_factor && eb > ea, "seed {seed}: ln B {ea:.2} from the locus, {eb:.2} with the bulk density");
+        }
+    }
 }

@@ -50,7 +50,7 @@ fn plant(root: &Path, cause: &str, seed: u64) -> (cal::planted::Truth, PathBuf) 
     let reg = demcal::builtin_registry().unwrap();
     let file = cal::diagnose::CandidatesFile::load(&root.join("candidates.toml")).unwrap();
     let truth = cal::planted::draw(&file, root, &reg, seed, Some(cause), 0.8, &within(cause)).unwrap();
-    let text = cal::planted::measure(&truth, &file, root, &reg, "planted", 1, 2).unwrap();
+    let text = cal::planted::measure(&truth, &file, root, &reg, "planted", &cal::planted::Tester::fills(1), 2).unwrap();
     let path = root.join(format!("measured-{cause}-{seed}.toml"));
     std::fs::write(&path, text).unwrap();
     (truth, path)
@@ -167,6 +167,13 @@ fn bad_input_is_refused_naming_the_problem_and_leaves_no_diagnosis() {
     ]);
     assert!(!ok && err.contains("planted"), "{err}");
     assert!(!out.join("diagnosis.json").exists());
+    // A consolidated bulk density that the families have no model of names the key to add.
+    let text = std::fs::read_to_string(&measured).unwrap().replace("name = \"planted\"\n", "name = \"planted\"\napparent_density_g_cm3 = 1.5\n");
+    let dense = root.join("dense.toml");
+    std::fs::write(&dense, text.replacen(" },", ", bulk_density_g_cm3 = 0.6 },", 1)).unwrap();
+    let (ok, _, err) = diagnose(&root, &dense, &out, &["--no-verify"]);
+    assert!(!ok && err.contains("density_response") && err.contains("synthetic") && err.contains("campaign plan"), "{err}");
+    assert!(!out.join("diagnosis.json").exists());
     // One sigma_end and no phi_crit: diagnosed as far as it goes, with the limitations stated.
     let text = std::fs::read_to_string(&measured).unwrap();
     let row = text.lines().find(|l| l.contains("sigma_end_kpa = 2")).unwrap();
@@ -220,8 +227,8 @@ fn an_asimov_measurement_is_the_truths_models_without_noise_at_the_testers_repea
     let opts = cal::diagnose::DiagnoseOptions { registry: &reg, verify_seeds: None, jobs: 2, runs_dir: None, log: &quiet, independent: None };
     for (cause, seed) in [("none", 4), ("stress_cohesion", 3)] {
         let truth = cal::planted::draw(&file, &root, &reg, seed, Some(cause), 0.8, &within(cause)).unwrap();
-        let one = rows(&cal::planted::expected(&truth, &file, &root, &reg, "planted", 1).unwrap());
-        let many = rows(&cal::planted::expected(&truth, &file, &root, &reg, "planted", 10_000).unwrap());
+        let one = rows(&cal::planted::expected(&truth, &file, &root, &reg, "planted", &cal::planted::Tester::fills(1)).unwrap());
+        let many = rows(&cal::planted::expected(&truth, &file, &root, &reg, "planted", &cal::planted::Tester::fills(10_000)).unwrap());
         assert_eq!(one.shear_cell.len(), 3);
         for (a, b) in one.shear_cell.iter().zip(&many.shear_cell) {
             assert_eq!((a.phi_inc_deg, a.cohesion_kpa, a.phi_crit_deg), (b.phi_inc_deg, b.cohesion_kpa, b.phi_crit_deg));

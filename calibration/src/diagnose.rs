@@ -242,7 +242,31 @@ impl FittedModel {
                     .collect();
                 LevelFit { sigma_end_kpa: row.sigma_end_kpa, held, models, model_variance }
             })
-            .collect();
+            .collect::<Vec<LevelFit>>();
+        let mut levels = levels;
+        // The consolidated bulk density's model (a solid fraction), where the material reports one.
+        if let Some(r) = settings.density_response.as_ref().filter(|_| material.shear_cell.iter().any(|row| row.bulk_density_g_cm3.is_some())) {
+            let density_data = campaign.dataset(std::slice::from_ref(r), false)?;
+            let terms = match settings.models.get(r) {
+                Some(t) => t.clone(),
+                None => crate::factorial::anova(
+                    &density_data.varying().0,
+                    r,
+                    &crate::factorial::AnovaOptions { alpha: settings.alpha, holm: settings.holm, interactions: true },
+                )?
+                .selected(),
+            };
+            for (level, row) in levels.iter_mut().zip(&per_sigma.rows) {
+                let fit_fixed: BTreeMap<String, f64> =
+                    if row.at_design_level { [(settings.stress_factor.clone(), row.point[&settings.stress_factor])].into() } else { BTreeMap::new() };
+                let m = crate::response::fit_model(&density_data, r, &terms, &settings.log10, &fit_fixed)?;
+                let p = m.coefficients.len();
+                let sse: f64 = m.residuals.iter().map(|e| e * e).sum();
+                let rse2 = sse / (m.n.saturating_sub(p)).max(1) as f64;
+                level.model_variance.insert(r.clone(), rse2 * p as f64 / m.n.max(1) as f64);
+                level.models.insert(r.clone(), m);
+            }
+        }
         Ok(FittedModel { spec: spec.clone(), campaign, settings, variables, fixed_parameters, levels, per_sigma })
     }
 
@@ -313,8 +337,46 @@ pub fn observations(material: &Material, settings: &CalibrationSettings) -> Vec<
                 target,
             });
         }
+        // The consolidated bulk density as a solid fraction (bulk over apparent density), a
+        // target of the global calibration; the measured file's parser checks that the apparent
+        // density is there.
+        if let (Some(rho), Some(u), Some(apparent)) = (row.bulk_density_g_cm3, row.bulk_density_uncertainty(), material.apparent_density_g_cm3) {
+            obs.push(Observation {
+                sigma_end_kpa: row.sigma_end_kpa,
+                response: settings.density_response.clone().unwrap_or_else(|| DENSITY_RESPONSE.to_string()),
+                quantity: "bulk_density_g_cm3".into(),
+                measured: rho / apparent,
+                uncertainty: u / apparent,
+                target: true,
+            });
+        }
     }
     obs
+}
+
+/// The rig response a measured bulk density is compared with where a family names none.
+pub const DENSITY_RESPONSE: &str = "solid_fraction";
+
+/// Each model holds a model of every observed response, or the error names the family and the
+/// key that gives it one (a bulk density needs the family's `density_response`).
+fn check_models_cover(model: &FittedModel, obs: &[Observation]) -> Result<()> {
+    for o in obs {
+        if model.level(o.sigma_end_kpa).is_some_and(|l| !l.models.contains_key(&o.response)) {
+            let fix = if o.quantity == "bulk_density_g_cm3" {
+                format!(
+                    "add `density_response = \"{}\"` (and its `models` terms) to the [calibration] of library/{}/campaign.toml, then `demcal campaign plan library/{}/campaign.toml --dir library/{} --force` (no case reruns)",
+                    o.response, model.spec.family, model.spec.family, model.spec.family
+                )
+            } else {
+                format!("add `{}` to the family's responses and rerun its campaign", o.response)
+            };
+            return Err(CalibError::invalid(format!(
+                "model `{}` (family `{}`) has no model of `{}`, which the measured `{}` at {} kPa needs: {fix}",
+                model.spec.name, model.spec.family, o.response, o.quantity, o.sigma_end_kpa
+            )));
+        }
+    }
+    Ok(())
 }
 
 /// The weighted least squares of a model against observations, in internal coordinates
@@ -881,6 +943,7 @@ pub fn diagnose(library: &Path, file: &CandidatesFile, candidates: &[ModelSpec],
             limitations.push(format!("`{}` is not measured at {}: left out there", t.measured, missing.join(", ")));
         }
     }
+    check_models_cover(&base, &obs)?;
     if material.poured_bulk_density_g_cm3.is_some() {
         limitations
             .push("the poured bulk density is measured without consolidation, the rig's solid fraction at sigma_end: no residual is formed from it".into());
@@ -899,6 +962,7 @@ pub fn diagnose(library: &Path, file: &CandidatesFile, candidates: &[ModelSpec],
     for c in candidates {
         (opts.log)(&format!("candidate {} (family {})", c.name, c.family));
         let m = FittedModel::fit(library, c, opts.registry, material)?;
+        check_models_cover(&m, &obs)?;
         scored.push(score(&m, &obs, &decision, Some(base_score.ln_evidence))?);
         fitted.push(m);
     }

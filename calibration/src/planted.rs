@@ -12,7 +12,7 @@
 
 use crate::diagnose::CandidatesFile;
 use crate::error::{CalibError, Result};
-use crate::measured::{default_cohesion_uncertainty_kpa, ShearCellRow, DEFAULT_PHI_UNCERTAINTY_DEG};
+use crate::measured::{default_cohesion_uncertainty_kpa, ShearCellRow, DEFAULT_BULK_DENSITY_RELATIVE_UNCERTAINTY, DEFAULT_PHI_UNCERTAINTY_DEG};
 use crate::workflow::CalibrationSettings;
 use demcal_core::registry::Registry;
 use demcal_core::rig::{RigContext, RigOutput};
@@ -30,6 +30,41 @@ pub struct Truth {
     /// The family's calibrated variables at the truth.
     pub parameters: BTreeMap<String, f64>,
     pub seed: u64,
+}
+
+/// What the virtual tester does: how many fills it averages per stress, and whether it reports
+/// the consolidated bulk density beside the locus (as ring shear testers do).
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct Tester {
+    pub repeats: usize,
+    pub bulk_density: bool,
+}
+
+impl Tester {
+    /// A tester of `repeats` fills reporting the locus only.
+    pub fn fills(repeats: usize) -> Self {
+        Tester { repeats: repeats.max(1), bulk_density: false }
+    }
+}
+
+/// The particles' density (g/cm^3) of a family's rig config, the apparent density a planted
+/// material reports with a bulk density.
+fn particle_density_g_cm3(campaign: &crate::campaign::Campaign) -> Result<f64> {
+    crate::space::get_path(&campaign.plan.rig, "particles.density_kg_m3")
+        .and_then(|v| v.as_float().or_else(|| v.as_integer().map(|i| i as f64)))
+        .map(|rho| rho / 1e3)
+        .ok_or_else(|| {
+            CalibError::invalid(format!("family `{}`: its rig config sets no `particles.density_kg_m3`, which a bulk density needs", campaign.plan.name))
+        })
+}
+
+/// The baseline family's responses a tester's uncertainty needs (the seed scatter of each).
+fn scatter_responses(settings: &CalibrationSettings, tester: &Tester) -> Vec<String> {
+    let mut r = settings.responses();
+    if tester.bulk_density {
+        r.push(settings.density_response.clone().unwrap_or_else(|| crate::diagnose::DENSITY_RESPONSE.to_string()));
+    }
+    r
 }
 
 /// A standard normal draw (Box-Muller).
@@ -78,18 +113,19 @@ pub fn draw(
     Ok(Truth { cause, family, parameters, seed })
 }
 
-/// Runs the rig at `truth` at each of the baseline family's stress levels, `repeats` fills per
-/// stress (seeds `1000 + 10 truth.seed + r`, apart from the library's seeds) averaged as a tester
-/// averages repeated tests, adds the tester's noise and returns the measured-data file's text
-/// (one material, `name`); the reported uncertainty is `sqrt(u^2 + s^2 / repeats)`, s the
-/// baseline family's seed scatter at that stress.
-pub fn measure(truth: &Truth, file: &CandidatesFile, library: &Path, registry: &Registry, name: &str, repeats: usize, jobs: usize) -> Result<String> {
-    let repeats = repeats.max(1);
+/// Runs the rig at `truth` at each of the baseline family's stress levels, `tester.repeats`
+/// fills per stress (seeds `1000 + 10 truth.seed + r`, apart from the library's seeds) averaged as
+/// a tester averages repeated tests, adds the tester's noise and returns the measured-data file's
+/// text (one material, `name`); the reported uncertainty is `sqrt(u^2 + s^2 / repeats)`, s the
+/// baseline family's seed scatter at that stress. The bulk density's noise comes from a stream of
+/// its own, so a tester that also reports it reports the same locus.
+pub fn measure(truth: &Truth, file: &CandidatesFile, library: &Path, registry: &Registry, name: &str, tester: &Tester, jobs: usize) -> Result<String> {
+    let repeats = tester.repeats.max(1);
     let campaign = crate::library::open_family(library, &truth.family, registry)?;
     let settings = CalibrationSettings::from_plan(&campaign.plan)?;
     let baseline = crate::library::open_family(library, &file.baseline.family, registry)?;
     let bset = CalibrationSettings::from_plan(&baseline.plan)?;
-    let bdata = baseline.dataset(&bset.responses(), false)?;
+    let bdata = baseline.dataset(&scatter_responses(&bset, tester), false)?;
     let sk = bdata.factor_index(&bset.stress_factor)?;
     let levels = bdata.levels(sk);
     let responses = settings.responses();
@@ -121,8 +157,10 @@ pub fn measure(truth: &Truth, file: &CandidatesFile, library: &Path, registry: &
     let mut results = results.into_inner().unwrap_or_else(|p| p.into_inner());
     results.sort_by_key(|r| r.0);
     let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(truth.seed ^ 0x7e57_e5);
+    let mut density_rng = rand_chacha::ChaCha8Rng::seed_from_u64(truth.seed ^ 0xde_5e);
     let e = settings.pair_modulus_pa;
-    let mut text = format!("schema = \"{}\"\n\n[[material]]\nname = \"{name}\"\nshear_cell = [\n", crate::measured::MEASURED_SCHEMA);
+    let apparent = if tester.bulk_density { Some(particle_density_g_cm3(&campaign)?) } else { None };
+    let mut text = header(name, apparent);
     let mut outputs: Vec<RigOutput> = Vec::new();
     for (k, r) in results {
         outputs.push(r.map_err(|err| CalibError::invalid(format!("the planted measurement at level {} failed: {err}", jobs_list[k].0)))?);
@@ -138,11 +176,16 @@ pub fn measure(truth: &Truth, file: &CandidatesFile, library: &Path, registry: &
         };
         let (phi_inc, phi_crit, c_star) = (mean("phi_inc_deg")?, mean("phi_crit_deg")?, mean("cohesion_star")?);
         let level = bdata.subset(sk, s);
-        let row = Reported::at(s, e, phi_inc, c_star, phi_crit, &level, repeats);
+        let mut row = Reported::at(s, e, phi_inc, c_star, phi_crit, &level, repeats);
+        if let Some(rho_p) = apparent {
+            let r = settings.density_response.clone().unwrap_or_else(|| crate::diagnose::DENSITY_RESPONSE.to_string());
+            row = row.with_bulk_density(mean(&r)?, rho_p, &level, &scatter_responses(&bset, tester)[bset.responses().len()], repeats);
+        }
         let noisy = Reported {
             phi_inc_deg: row.phi_inc_deg + DEFAULT_PHI_UNCERTAINTY_DEG * normal(&mut rng),
             cohesion_kpa: (row.cohesion_kpa + row.measurement_cohesion_kpa * normal(&mut rng)).max(1e-3),
             phi_crit_deg: row.phi_crit_deg + DEFAULT_PHI_UNCERTAINTY_DEG * normal(&mut rng),
+            bulk_density_g_cm3: row.bulk_density_g_cm3.map(|rho| rho * (1.0 + DEFAULT_BULK_DENSITY_RELATIVE_UNCERTAINTY * normal(&mut density_rng))),
             ..row
         };
         noisy.write(&mut text);
@@ -169,6 +212,16 @@ struct Reported {
     u_phi_inc_deg: f64,
     u_cohesion_kpa: f64,
     u_phi_crit_deg: f64,
+    /// The consolidated bulk density (g/cm^3) and its uncertainty, where the tester reports it.
+    bulk_density_g_cm3: Option<f64>,
+    u_bulk_density_g_cm3: f64,
+}
+
+/// The measured file's text up to its shear-cell rows: one material, with its apparent density
+/// where the tester reports bulk densities.
+fn header(name: &str, apparent_g_cm3: Option<f64>) -> String {
+    let apparent = apparent_g_cm3.map(|rho| format!("apparent_density_g_cm3 = {rho}\n")).unwrap_or_default();
+    format!("schema = \"{}\"\n\n[[material]]\nname = \"{name}\"\n{apparent}shear_cell = [\n", crate::measured::MEASURED_SCHEMA)
 }
 
 impl Reported {
@@ -178,15 +231,7 @@ impl Reported {
     /// `sqrt(u^2 + s_fill^2 / repeats)`.
     fn at(s: f64, e: f64, phi_inc_deg: f64, c_star: f64, phi_crit_deg: f64, level: &crate::factorial::Dataset, repeats: usize) -> Self {
         let sigma_end_kpa = tester_kpa(s, e);
-        let row = ShearCellRow {
-            sigma_end_kpa,
-            phi_inc_deg,
-            cohesion_kpa: (c_star * e / 1e3).max(0.0),
-            phi_crit_deg: None,
-            phi_inc_uncertainty_deg: None,
-            cohesion_uncertainty_kpa: None,
-            phi_crit_uncertainty_deg: None,
-        };
+        let row = ShearCellRow::new(sigma_end_kpa, phi_inc_deg, (c_star * e / 1e3).max(0.0), None);
         let u_c = default_cohesion_uncertainty_kpa(&row);
         let n = repeats.max(1) as f64;
         let scatter = |resp: &str| crate::library::seed_scatter(level, resp).ok().flatten().map(|x| x.0).unwrap_or(0.0);
@@ -199,13 +244,29 @@ impl Reported {
             u_phi_inc_deg: (DEFAULT_PHI_UNCERTAINTY_DEG.powi(2) + scatter("phi_inc_deg").powi(2) / n).sqrt(),
             u_cohesion_kpa: (u_c.powi(2) + (scatter("cohesion_star") * e / 1e3).powi(2) / n).sqrt(),
             u_phi_crit_deg: (DEFAULT_PHI_UNCERTAINTY_DEG.powi(2) + scatter("phi_crit_deg").powi(2) / n).sqrt(),
+            bulk_density_g_cm3: None,
+            u_bulk_density_g_cm3: 0.0,
         }
     }
 
+    /// The row with the consolidated bulk density of solid fraction `solid_fraction` of
+    /// particles of density `rho_p` (g/cm^3): 2% of the value (the documented default) with the
+    /// baseline family's fill-to-fill scatter of the solid fraction over `repeats` fills.
+    fn with_bulk_density(self, solid_fraction: f64, rho_p: f64, level: &crate::factorial::Dataset, scatter_response: &str, repeats: usize) -> Self {
+        let rho = solid_fraction * rho_p;
+        let s_fill = crate::library::seed_scatter(level, scatter_response).ok().flatten().map(|x| x.0).unwrap_or(0.0) * rho_p;
+        let u = ((DEFAULT_BULK_DENSITY_RELATIVE_UNCERTAINTY * rho).powi(2) + s_fill.powi(2) / repeats.max(1) as f64).sqrt();
+        Reported { bulk_density_g_cm3: Some(rho), u_bulk_density_g_cm3: u, ..self }
+    }
+
     fn write(&self, text: &mut String) {
+        let density = match self.bulk_density_g_cm3 {
+            Some(rho) => format!(", bulk_density_g_cm3 = {rho:.4}, bulk_density_uncertainty_g_cm3 = {:.4}", self.u_bulk_density_g_cm3),
+            None => String::new(),
+        };
         let _ = writeln!(
             text,
-            "  {{ sigma_end_kpa = {}, phi_inc_deg = {:.2}, cohesion_kpa = {:.4}, phi_crit_deg = {:.2}, phi_inc_uncertainty_deg = {:.2}, cohesion_uncertainty_kpa = {:.4}, phi_crit_uncertainty_deg = {:.2} }},",
+            "  {{ sigma_end_kpa = {}, phi_inc_deg = {:.2}, cohesion_kpa = {:.4}, phi_crit_deg = {:.2}, phi_inc_uncertainty_deg = {:.2}, cohesion_uncertainty_kpa = {:.4}, phi_crit_uncertainty_deg = {:.2}{density} }},",
             self.sigma_end_kpa, self.phi_inc_deg, self.cohesion_kpa, self.phi_crit_deg, self.u_phi_inc_deg, self.u_cohesion_kpa, self.u_phi_crit_deg
         );
     }
@@ -217,10 +278,11 @@ impl Reported {
 /// study at that many repeats sees in its median draw, without a DEM run: a tool to plan a power
 /// study (how many fills, which effect sizes), never a measurement, since it takes the truth's
 /// own family's models for the rig.
-pub fn expected(truth: &Truth, file: &CandidatesFile, library: &Path, registry: &Registry, name: &str, repeats: usize) -> Result<String> {
+pub fn expected(truth: &Truth, file: &CandidatesFile, library: &Path, registry: &Registry, name: &str, tester: &Tester) -> Result<String> {
+    let repeats = tester.repeats.max(1);
     let baseline = crate::library::open_family(library, &file.baseline.family, registry)?;
     let bset = CalibrationSettings::from_plan(&baseline.plan)?;
-    let bdata = baseline.dataset(&bset.responses(), false)?;
+    let bdata = baseline.dataset(&scatter_responses(&bset, tester), false)?;
     let sk = bdata.factor_index(&bset.stress_factor)?;
     let levels = bdata.levels(sk);
     let e = bset.pair_modulus_pa;
@@ -235,20 +297,15 @@ pub fn expected(truth: &Truth, file: &CandidatesFile, library: &Path, registry: 
     };
     // The models are fitted at the levels a tester reports; the values of this placeholder only
     // steer the per-sigma_end calibration that the fit also runs, which is not used here.
-    let placeholder = |kpa: f64| ShearCellRow {
-        sigma_end_kpa: kpa,
-        phi_inc_deg: 35.0,
-        cohesion_kpa: 0.1 * kpa,
-        phi_crit_deg: Some(40.0),
-        phi_inc_uncertainty_deg: None,
-        cohesion_uncertainty_kpa: None,
-        phi_crit_uncertainty_deg: None,
-    };
+    // A placeholder bulk density makes the fit include the density's model.
+    let placeholder = |kpa: f64| ShearCellRow { bulk_density_g_cm3: tester.bulk_density.then_some(0.5), ..ShearCellRow::new(kpa, 35.0, 0.1 * kpa, Some(40.0)) };
     let kpa: Vec<f64> = levels.iter().map(|&s| tester_kpa(s, e)).collect();
+    let truth_family = crate::library::open_family(library, &spec.family, registry)?;
+    let apparent = if tester.bulk_density { Some(particle_density_g_cm3(&truth_family)?) } else { None };
     let material = crate::measured::Material {
         name: name.to_string(),
         mean_diameter_um: None,
-        apparent_density_g_cm3: None,
+        apparent_density_g_cm3: apparent,
         poured_bulk_density_g_cm3: None,
         tapped_bulk_density_g_cm3: None,
         flodex_index_mm: None,
@@ -257,10 +314,15 @@ pub fn expected(truth: &Truth, file: &CandidatesFile, library: &Path, registry: 
         yield_locus: Vec::new(),
     };
     let model = crate::diagnose::FittedModel::fit(library, &spec, registry, &material)?;
-    let mut text = format!("schema = \"{}\"\n\n[[material]]\nname = \"{name}\"\nshear_cell = [\n", crate::measured::MEASURED_SCHEMA);
+    let mut text = header(name, apparent);
     for (&s, &k) in levels.iter().zip(&kpa) {
         let p = |resp: &str| model.predict(k, resp, &truth.parameters);
-        let row = Reported::at(s, e, p("phi_inc_deg")?, p("cohesion_star")?, p("phi_crit_deg")?, &bdata.subset(sk, s), repeats);
+        let level = bdata.subset(sk, s);
+        let mut row = Reported::at(s, e, p("phi_inc_deg")?, p("cohesion_star")?, p("phi_crit_deg")?, &level, repeats);
+        if let Some(rho_p) = apparent {
+            let r = model.settings.density_response.clone().unwrap_or_else(|| crate::diagnose::DENSITY_RESPONSE.to_string());
+            row = row.with_bulk_density(p(&r)?, rho_p, &level, &scatter_responses(&bset, tester)[bset.responses().len()], repeats);
+        }
         row.write(&mut text);
     }
     text.push_str("]\n");

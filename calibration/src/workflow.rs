@@ -79,6 +79,10 @@ pub struct CalibrationSettings {
     pub fixed: BTreeMap<String, f64>,
     pub targets: Vec<TargetSpec>,
     pub validation: Option<TargetSpec>,
+    /// The rig response that a measured consolidated bulk density is held against, as a solid
+    /// fraction (bulk over apparent density): `solid_fraction`. Used by the diagnosis where a
+    /// material reports `bulk_density_g_cm3`; not a target of the per-sigma_end calibration.
+    pub density_response: Option<String>,
     /// Model terms per response; a response without terms uses the significant ones.
     pub models: BTreeMap<String, Vec<String>>,
     /// Factors entering the models as log10.
@@ -109,6 +113,7 @@ impl Default for CalibrationSettings {
                 TargetSpec { response: "cohesion_star".into(), measured: "cohesion_star".into() },
             ],
             validation: Some(TargetSpec { response: "phi_crit_deg".into(), measured: "phi_crit_deg".into() }),
+            density_response: None,
             models: BTreeMap::new(),
             log10: vec![],
             tolerance: 0.05,
@@ -213,6 +218,9 @@ impl CalibrationSettings {
             if !MEASURED_QUANTITIES.contains(&t.measured.as_str()) {
                 return Err(bad(key, format!("unknown measured quantity `{}`; known: {}", t.measured, MEASURED_QUANTITIES.join(", "))));
             }
+        }
+        if let Some(r) = &settings.density_response {
+            response("density_response", r)?;
         }
         for (r, terms) in &settings.models {
             response("models", r)?;
