@@ -10,7 +10,10 @@
 //! draws' measured data again on the library as it is now (seconds per draw, no DEM), after a
 //! family has gained cases. `--asimov` plans a study: each draw's measurement is then the truth
 //! family's response models at the truth, without noise (the median draw), in seconds;
-//! `--check-models` holds each kept DEM draw against its truth family's models at the truth.
+//! `--check-models` holds each kept DEM draw against its truth family's models at the truth;
+//! `--bulk-density` has the tester report the consolidated bulk density at each stress too;
+//! `--models` prints every family's response models (R^2, residual against seed scatter);
+//! `--locus-only` scores kept draws without the bulk density they report (nothing written).
 
 use demcal::calibration as cal;
 use std::collections::BTreeMap;
@@ -29,6 +32,9 @@ fn main() {
     // `--bulk-density`: the tester also reports the consolidated bulk density at each stress.
     let tester = cal::planted::Tester { repeats: repeats.max(1), bulk_density: args.iter().any(|a| a == "--bulk-density") };
     let rediagnose = args.iter().any(|a| a == "--rediagnose");
+    // `--locus-only`: the kept draws scored without the bulk density their tester reported (the
+    // same DEM runs, the locus alone; nothing is written), to measure what the density adds.
+    let locus_only = args.iter().any(|a| a == "--locus-only");
     // `--asimov`: each draw's measurement is the truth family's response models at the truth,
     // without noise (`planted::expected`): the median draw's evidence at `--repeats`, in seconds
     // and without DEM, to plan a study. Its rates are not the power.
@@ -62,6 +68,12 @@ fn main() {
     let candidates = file
         .select(&arg(&args, "--candidates").map(|s| s.split(',').map(|x| x.to_string()).collect::<Vec<String>>()).unwrap_or_default())
         .expect("known candidates");
+    // `--models`: each family's response models at the tester's stresses, the bulk density's
+    // among them: R^2, residual standard error against the seed scatter, lack-of-fit p.
+    if args.iter().any(|a| a == "--models") {
+        print_models(&file, &library, &reg);
+        return;
+    }
     std::fs::create_dir_all(&out).expect("the output folder");
     let empty = BTreeMap::new();
     let mut table: BTreeMap<String, (usize, usize, BTreeMap<String, usize>, Vec<f64>)> = BTreeMap::new();
@@ -77,6 +89,7 @@ fn main() {
             let path = out.join(format!("{cause}-{i:03}.json"));
             let kept = std::fs::read_to_string(&path).ok().and_then(|t| serde_json::from_str::<serde_json::Value>(&t).ok());
             let record = match kept {
+                Some(v) if locus_only => without_bulk_density(v).and_then(|v| diagnose_record(v, &file, &candidates, &library, &reg, jobs)).map(|r| r.0),
                 Some(v) if rediagnose => rescore(v, &file, &candidates, &library, &reg, jobs, &path),
                 Some(v) => Ok(v),
                 None => run_draw(&file, &candidates, &library, &reg, cause, seed, jobs, &path, if cause == "none" { &empty } else { &within }, &tester, asimov),
@@ -161,6 +174,61 @@ fn check_draw(
     Ok(())
 }
 
+/// `--models`: the response models of every family of the candidates file, fitted as the
+/// diagnosis fits them for a material measured at 0.4, 2 and 4 kPa with a bulk density.
+fn print_models(file: &cal::diagnose::CandidatesFile, library: &Path, reg: &demcal::core::registry::Registry) {
+    let row = |kpa: f64| cal::measured::ShearCellRow { bulk_density_g_cm3: Some(0.5), ..cal::measured::ShearCellRow::new(kpa, 35.0, 0.1 * kpa, Some(40.0)) };
+    let material = cal::measured::Material {
+        name: "planted".into(),
+        mean_diameter_um: None,
+        apparent_density_g_cm3: Some(1.0),
+        poured_bulk_density_g_cm3: None,
+        tapped_bulk_density_g_cm3: None,
+        flodex_index_mm: None,
+        aspect_ratio: None,
+        shear_cell: vec![row(0.4), row(2.0), row(4.0)],
+        yield_locus: Vec::new(),
+    };
+    println!(
+        "| family | sigma_end (kPa) | response | terms | R^2 | residual SE | seed scatter | lack-of-fit p |\n| --- | --- | --- | --- | --- | --- | --- | --- |"
+    );
+    for spec in std::iter::once(file.baseline.clone()).chain(file.candidates.iter().cloned()) {
+        let m = match cal::diagnose::FittedModel::fit(library, &spec, reg, &material) {
+            Ok(m) => m,
+            Err(e) => {
+                eprintln!("{}: {e}", spec.family);
+                continue;
+            }
+        };
+        for l in &m.levels {
+            for (r, md) in &l.models {
+                let p = md.coefficients.len();
+                let rse = (md.residuals.iter().map(|e| e * e).sum::<f64>() / md.n.saturating_sub(p).max(1) as f64).sqrt();
+                let rep = md.replication.as_ref();
+                let fmt = |v: f64| {
+                    if v.abs() < 1e-3 {
+                        format!("{v:.2e}")
+                    } else if v.abs() < 0.1 {
+                        format!("{v:.4}")
+                    } else {
+                        format!("{v:.2}")
+                    }
+                };
+                println!(
+                    "| {} | {} | {r} | {} | {:.3} | {} | {} | {} |",
+                    spec.family,
+                    l.sigma_end_kpa,
+                    md.terms.len(),
+                    md.r2,
+                    fmt(rse),
+                    rep.map(|x| fmt(x.pure_error_sd)).unwrap_or_else(|| "-".into()),
+                    rep.and_then(|x| x.lack_of_fit_p).map(|p| format!("{p:.3}")).unwrap_or_else(|| "-".into())
+                );
+            }
+        }
+    }
+}
+
 /// The tester a kept draw's record was measured with.
 fn tester_of(record: &serde_json::Value) -> cal::planted::Tester {
     cal::planted::Tester { repeats: record["repeats"].as_u64().unwrap_or(1).max(1) as usize, bulk_density: record["bulk_density"].as_bool().unwrap_or(false) }
@@ -202,6 +270,20 @@ fn diagnose_record(
         .collect::<Vec<_>>());
     record["baseline_chi2"] = serde_json::json!(d.baseline_score.chi2);
     Ok((record, d.named_cause))
+}
+
+/// A kept draw's record with the bulk density taken out of its measured file.
+fn without_bulk_density(mut record: serde_json::Value) -> Result<serde_json::Value, String> {
+    let text = record["measured"].as_str().ok_or("the draw's record holds no measured data")?;
+    let mut f = cal::measured::MeasuredFile::parse(text, Path::new("planted.toml")).map_err(|e| e.to_string())?;
+    for m in &mut f.materials {
+        m.apparent_density_g_cm3 = None;
+        for r in &mut m.shear_cell {
+            (r.bulk_density_g_cm3, r.bulk_density_uncertainty_g_cm3) = (None, None);
+        }
+    }
+    record["measured"] = serde_json::json!(toml::to_string(&f).map_err(|e| e.to_string())?);
+    Ok(record)
 }
 
 /// `--rediagnose`: a kept draw scored again on the library as it is now.

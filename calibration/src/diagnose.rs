@@ -256,7 +256,21 @@ impl FittedModel {
                 )?
                 .selected(),
             };
+            // A factor the density's model uses that is neither calibrated nor held by the
+            // other models is held as they hold theirs: fixed by the settings, else the centre
+            // of its levels.
+            let mut extra_held = BTreeMap::new();
+            for (k, f) in density_data.factors.iter().enumerate() {
+                if settings.variables.contains(f) || *f == settings.stress_factor || !terms.iter().any(|t| t.split('*').any(|x| x == f)) {
+                    continue;
+                }
+                let l = density_data.levels(k);
+                extra_held.insert(f.clone(), settings.fixed.get(f).copied().unwrap_or(0.5 * (l[0] + l[l.len() - 1])));
+            }
             for (level, row) in levels.iter_mut().zip(&per_sigma.rows) {
+                for (f, v) in &extra_held {
+                    level.held.entry(f.clone()).or_insert(*v);
+                }
                 let fit_fixed: BTreeMap<String, f64> =
                     if row.at_design_level { [(settings.stress_factor.clone(), row.point[&settings.stress_factor])].into() } else { BTreeMap::new() };
                 let m = crate::response::fit_model(&density_data, r, &terms, &settings.log10, &fit_fixed)?;
