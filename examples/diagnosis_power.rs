@@ -26,6 +26,8 @@ fn arg(args: &[String], key: &str) -> Option<String> {
 fn main() {
     let args: Vec<String> = std::env::args().collect();
     let draws: u64 = arg(&args, "--draws").and_then(|s| s.parse().ok()).unwrap_or(20);
+    // `--from K`: start at draw K (two processes share a study: `--draws 10` and `--from 10 --draws 20`).
+    let from: u64 = arg(&args, "--from").and_then(|s| s.parse().ok()).unwrap_or(0);
     let out = PathBuf::from(arg(&args, "--out").unwrap_or_else(|| "out/diagnosis-power".into()));
     // `--repeats N`: the virtual tester averages N fills per stress (a tester's repeated tests).
     let repeats: usize = arg(&args, "--repeats").and_then(|s| s.parse().ok()).unwrap_or(1);
@@ -82,7 +84,7 @@ fn main() {
     // A cause's seeds follow its place among all causes (`none`, then the candidates file's),
     // so that studies of some causes (`--causes`) draw the same truths as the whole study.
     let all: Vec<String> = std::iter::once("none".to_string()).chain(file.candidates.iter().map(|c| c.name.clone())).collect();
-    for i in 0..draws {
+    for i in from..draws {
         for cause in &causes {
             let ci = all.iter().position(|c| c == cause).unwrap_or(all.len());
             let seed = 10_000 + 100 * ci as u64 + i;

@@ -8,7 +8,9 @@
 //! (the documented defaults of [`crate::measured`]) combined with the scatter of the rig itself
 //! from one fill to the next, which a tester would see in repeated tests. The latter is the
 //! baseline family's seed scatter at that stress (its replicated cases), so it is known without
-//! the truth.
+//! the truth. A [`Tester`] with `bulk_density` also reports the consolidated bulk density at
+//! each stress (the runs' solid fraction times the particles' density, 2% noise), as ring shear
+//! testers do beside the locus.
 
 use crate::diagnose::CandidatesFile;
 use crate::error::{CalibError, Result};
