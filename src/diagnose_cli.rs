@@ -150,7 +150,7 @@ fn short(response: &str) -> &str {
         "phi_inc_deg" => "phi_inc",
         "phi_crit_deg" => "phi_crit",
         "cohesion_star" => "c",
-        "solid_fraction" => "rho_b",
+        "solid_fraction" => "rho_b/rho_p",
         other => other,
     }
 }
