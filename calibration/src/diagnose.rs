@@ -357,7 +357,7 @@ pub fn observations(material: &Material, settings: &CalibrationSettings) -> Vec<
         if let (Some(rho), Some(u), Some(apparent)) = (row.bulk_density_g_cm3, row.bulk_density_uncertainty(), material.apparent_density_g_cm3) {
             obs.push(Observation {
                 sigma_end_kpa: row.sigma_end_kpa,
-                response: settings.density_response.clone().unwrap_or_else(|| DENSITY_RESPONSE.to_string()),
+                response: settings.density_response_name(),
                 quantity: "bulk_density_g_cm3".into(),
                 measured: rho / apparent,
                 uncertainty: u / apparent,

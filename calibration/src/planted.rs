@@ -64,7 +64,7 @@ fn particle_density_g_cm3(campaign: &crate::campaign::Campaign) -> Result<f64> {
 fn scatter_responses(settings: &CalibrationSettings, tester: &Tester) -> Vec<String> {
     let mut r = settings.responses();
     if tester.bulk_density {
-        r.push(settings.density_response.clone().unwrap_or_else(|| crate::diagnose::DENSITY_RESPONSE.to_string()));
+        r.push(settings.density_response_name());
     }
     r
 }
@@ -180,8 +180,7 @@ pub fn measure(truth: &Truth, file: &CandidatesFile, library: &Path, registry: &
         let level = bdata.subset(sk, s);
         let mut row = Reported::at(s, e, phi_inc, c_star, phi_crit, &level, repeats);
         if let Some(rho_p) = apparent {
-            let r = settings.density_response.clone().unwrap_or_else(|| crate::diagnose::DENSITY_RESPONSE.to_string());
-            row = row.with_bulk_density(mean(&r)?, rho_p, &level, &scatter_responses(&bset, tester)[bset.responses().len()], repeats);
+            row = row.with_bulk_density(mean(&settings.density_response_name())?, rho_p, &level, &bset.density_response_name(), repeats);
         }
         let noisy = Reported {
             phi_inc_deg: row.phi_inc_deg + DEFAULT_PHI_UNCERTAINTY_DEG * normal(&mut rng),
@@ -322,8 +321,7 @@ pub fn expected(truth: &Truth, file: &CandidatesFile, library: &Path, registry: 
         let level = bdata.subset(sk, s);
         let mut row = Reported::at(s, e, p("phi_inc_deg")?, p("cohesion_star")?, p("phi_crit_deg")?, &level, repeats);
         if let Some(rho_p) = apparent {
-            let r = model.settings.density_response.clone().unwrap_or_else(|| crate::diagnose::DENSITY_RESPONSE.to_string());
-            row = row.with_bulk_density(p(&r)?, rho_p, &level, &scatter_responses(&bset, tester)[bset.responses().len()], repeats);
+            row = row.with_bulk_density(p(&model.settings.density_response_name())?, rho_p, &level, &bset.density_response_name(), repeats);
         }
         row.write(&mut text);
     }

@@ -247,6 +247,12 @@ impl CalibrationSettings {
     }
 
     /// The responses the calibration uses: the targets' and the validation's.
+    /// The rig response a measured bulk density is held against: `density_response`, else
+    /// `solid_fraction`.
+    pub fn density_response_name(&self) -> String {
+        self.density_response.clone().unwrap_or_else(|| crate::diagnose::DENSITY_RESPONSE.to_string())
+    }
+
     pub fn responses(&self) -> Vec<String> {
         let mut r: Vec<String> = self.targets.iter().map(|t| t.response.clone()).collect();
         if let Some(v) = &self.validation {
