@@ -224,26 +224,16 @@ impl FittedModel {
         }
         let options = CalibrateOptions { allow_unconverged: true, ..Default::default() };
         let per_sigma = calibrate_material(&campaign, material, &settings, &options, &mut NoObserver)?;
-        let levels = per_sigma
+        let mut levels = per_sigma
             .rows
             .iter()
             .map(|row| {
                 let held: BTreeMap<String, f64> = row.point.iter().filter(|(k, _)| !settings.variables.contains(k)).map(|(k, v)| (k.clone(), *v)).collect();
                 let models: BTreeMap<String, ResponseModel> = row.models.iter().map(|m| (m.response.clone(), m.clone())).collect();
-                let model_variance = row
-                    .models
-                    .iter()
-                    .map(|m| {
-                        let p = m.coefficients.len();
-                        let sse: f64 = m.residuals.iter().map(|e| e * e).sum();
-                        let rse2 = sse / (m.n.saturating_sub(p)).max(1) as f64;
-                        (m.response.clone(), rse2 * p as f64 / m.n.max(1) as f64)
-                    })
-                    .collect();
+                let model_variance = row.models.iter().map(|m| (m.response.clone(), prediction_variance(m))).collect();
                 LevelFit { sigma_end_kpa: row.sigma_end_kpa, held, models, model_variance }
             })
             .collect::<Vec<LevelFit>>();
-        let mut levels = levels;
         // The consolidated bulk density's model (a solid fraction), where the material reports one.
         if let Some(r) = settings.density_response.as_ref().filter(|_| material.shear_cell.iter().any(|row| row.bulk_density_g_cm3.is_some())) {
             let density_data = campaign.dataset(std::slice::from_ref(r), false)?;
@@ -274,10 +264,7 @@ impl FittedModel {
                 let fit_fixed: BTreeMap<String, f64> =
                     if row.at_design_level { [(settings.stress_factor.clone(), row.point[&settings.stress_factor])].into() } else { BTreeMap::new() };
                 let m = crate::response::fit_model(&density_data, r, &terms, &settings.log10, &fit_fixed)?;
-                let p = m.coefficients.len();
-                let sse: f64 = m.residuals.iter().map(|e| e * e).sum();
-                let rse2 = sse / (m.n.saturating_sub(p)).max(1) as f64;
-                level.model_variance.insert(r.clone(), rse2 * p as f64 / m.n.max(1) as f64);
+                level.model_variance.insert(r.clone(), prediction_variance(&m));
                 level.models.insert(r.clone(), m);
             }
         }
@@ -366,6 +353,13 @@ pub fn observations(material: &Material, settings: &CalibrationSettings) -> Vec<
         }
     }
     obs
+}
+
+/// A response model's mean prediction variance, RSE^2 p / n.
+fn prediction_variance(m: &ResponseModel) -> f64 {
+    let p = m.coefficients.len();
+    let sse: f64 = m.residuals.iter().map(|e| e * e).sum();
+    sse / (m.n.saturating_sub(p)).max(1) as f64 * p as f64 / m.n.max(1) as f64
 }
 
 /// The rig response a measured bulk density is compared with where a family names none.
