@@ -77,6 +77,15 @@ fn main() {
         return;
     }
     std::fs::create_dir_all(&out).expect("the output folder");
+    // A study's draws are of one tester: a draw added by another (fewer fills, no bulk density,
+    // the Asimov plan) would mix two studies in one rate. `--locus-only` reads the kept draws
+    // without their bulk density on purpose and writes nothing.
+    if !locus_only {
+        if let Err(e) = same_tester(&out, &tester, asimov) {
+            eprintln!("error: {e}");
+            std::process::exit(2);
+        }
+    }
     let empty = BTreeMap::new();
     let mut table: BTreeMap<String, (usize, usize, BTreeMap<String, usize>, Vec<f64>)> = BTreeMap::new();
     // Draw by draw across the causes, so that a study stopped early holds as many draws of
@@ -129,7 +138,7 @@ fn main() {
     for (cause, (n, ok, by, ln_b)) in &table {
         let named: Vec<String> = by.iter().map(|(k, v)| format!("{k} {v}")).collect();
         let evidence = match median_and_range(ln_b) {
-            Some((m, lo, hi)) => format!("{m:.2} ({lo:.2} to {hi:.2})"),
+            Some((m, lo, hi)) => format!("{m:.2} ({lo:.2} to {hi:.2}), {} at 3 or more", ln_b.iter().filter(|x| **x >= 3.0).count()),
             None => "-".to_string(),
         };
         println!("| {cause} | {n} | {ok} | {:.2} | {} | {evidence} |", *ok as f64 / (*n).max(1) as f64, named.join(", "));
@@ -143,6 +152,34 @@ fn main() {
             println!("| {cause} | {kpa} | {response} | {} | {mean:.2} | {rms:.2} |", z.len());
         }
     }
+}
+
+/// Every kept draw in `out` was made by `tester` (its fills and bulk density) and is or is not an
+/// Asimov draw as asked; otherwise the first that is not, named with the options that match it.
+fn same_tester(out: &Path, tester: &cal::planted::Tester, asimov: bool) -> Result<(), String> {
+    let mut paths: Vec<PathBuf> = std::fs::read_dir(out)
+        .map_err(|e| format!("{}: {e}", out.display()))?
+        .filter_map(|e| e.ok().map(|e| e.path()))
+        .filter(|p| p.extension().is_some_and(|x| x == "json"))
+        .collect();
+    paths.sort();
+    for p in paths {
+        let Some(v) = std::fs::read_to_string(&p).ok().and_then(|t| serde_json::from_str::<serde_json::Value>(&t).ok()) else { continue };
+        let kept = tester_of(&v);
+        let kept_asimov = v["asimov"].as_bool().unwrap_or(false);
+        if kept.repeats != tester.repeats || kept.bulk_density != tester.bulk_density || kept_asimov != asimov {
+            let opts = |t: &cal::planted::Tester, a: bool| {
+                format!("--repeats {}{}{}", t.repeats, if t.bulk_density { " --bulk-density" } else { "" }, if a { " --asimov" } else { "" })
+            };
+            return Err(format!(
+                "{} is a draw of another study ({}), not of this one ({}): run with its options, or give this study another --out",
+                p.display(),
+                opts(&kept, kept_asimov),
+                opts(tester, asimov)
+            ));
+        }
+    }
+    Ok(())
 }
 
 /// `--check-models`: one DEM draw's values against its truth family's models at the truth

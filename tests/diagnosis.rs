@@ -25,10 +25,14 @@ fn seed() -> u64 {
 }
 
 /// The candidates and effect sizes at which the DEM power study (docs/diagnosis.md, a tester of
-/// one fill reporting the bulk density) names the planted cause in 80% of draws or more: EEPA at
-/// the top of its surface energy (18 of 20 draws, no false alarm in 20 controls).
+/// one fill reporting the bulk density) names the planted cause in 80% of draws or more, with no
+/// false alarm in 20 controls: free rotation over the central 80% of its design (17 of 20 draws)
+/// and EEPA at the top of its surface energy (18 of 20). An odd seed (the default 7) plants
+/// EEPA, an even one free rotation, whose runs take about three times as long. At these powers
+/// about one seed in eight misses: seed 8 plants free rotation at mu 0.21, mu_r 0.24, whose
+/// ln B of 4.79 names nothing because its held-out error (1.08) is above the baseline's (0.90).
 fn powered() -> Vec<(&'static str, BTreeMap<String, (f64, f64)>)> {
-    vec![("eepa_plasticity", [("gamma_star".to_string(), (4e-4, 6.944e-4))].into())]
+    vec![("rolling_resistance", BTreeMap::new()), ("eepa_plasticity", [("gamma_star".to_string(), (4e-4, 6.944e-4))].into())]
 }
 
 /// Plants `truth`, writes the measured file into `dir` and runs `demcal diagnose` on it (the
@@ -57,7 +61,7 @@ fn diagnose_planted(truth: &cal::planted::Truth, dir: &Path, reg: &demcal::core:
 }
 
 #[test]
-#[ignore = "validation tier: a DEM-planted cause and a control through `demcal diagnose`, about 4 minutes on 2 cores"]
+#[ignore = "validation tier: a DEM-planted cause and a control through `demcal diagnose`, about 4 minutes on 2 cores (13 with an even DEMCAL_PLANT_SEED)"]
 fn the_diagnosis_names_a_planted_cause_and_none_for_the_control() {
     let reg = demcal::builtin_registry().unwrap();
     let file = cal::diagnose::CandidatesFile::load(&library().join(cal::diagnose::CANDIDATES_FILE)).unwrap();
