@@ -158,7 +158,7 @@ pub fn measure(truth: &Truth, file: &CandidatesFile, library: &Path, registry: &
     });
     let mut results = results.into_inner().unwrap_or_else(|p| p.into_inner());
     results.sort_by_key(|r| r.0);
-    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(truth.seed ^ 0x7e57_e5);
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(truth.seed ^ 0x007e_57e5);
     let mut density_rng = rand_chacha::ChaCha8Rng::seed_from_u64(truth.seed ^ 0xde_5e);
     let e = settings.pair_modulus_pa;
     let apparent = if tester.bulk_density { Some(particle_density_g_cm3(&campaign)?) } else { None };
